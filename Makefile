@@ -1,0 +1,45 @@
+# dfgat: `make demo` runs the main job on the embedded synthetic dataset, `make test` runs the tests.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+TORCH_SPEC ?= torch==2.13.0
+STAMP := $(VENV)/.dfgat-installed
+
+.DEFAULT_GOAL := help
+.PHONY: help install test test-full demo lint format clean
+
+help: ## list the targets
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  make %-10s %s\n", $$1, $$2}'
+
+install: $(STAMP) ## create .venv with torch (CPU build), dfgat and its dev tools; provide libusb for Open3D
+
+$(STAMP): pyproject.toml scripts/ensure_libusb.sh
+	@bash scripts/ensure_libusb.sh
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
+	$(PY) -m pip install --quiet -e '.[dev,sweeps,tensorboard]'
+	$(PY) -c "import open3d, torch, lightning, hydra; print('[dfgat] installed: torch', torch.__version__, '| open3d', open3d.__version__)"
+	@touch $(STAMP)
+
+test: install ## the test suite (slow-marked tests excluded), minutes on a 2-core CPU
+	$(PY) -m pytest -m "not slow" -q
+
+test-full: install ## every test, the slow ones included
+	$(PY) -m pytest -q
+
+demo: install ## the end-to-end demo on the embedded synthetic dataset
+	@echo "[dfgat] make demo: not yet (the demo lands with the registration and report issues)."
+	@echo "        Available now: $(VENV)/bin/dfgat-synth data=synthetic_mini && $(VENV)/bin/dfgat-pairs data=synthetic_mini"
+
+lint: install ## ruff checks
+	$(VENV)/bin/ruff check src tests bench
+	$(VENV)/bin/ruff format --check src tests bench
+
+format: install ## ruff fixes and formatting
+	$(VENV)/bin/ruff check --fix src tests bench
+	$(VENV)/bin/ruff format src tests bench
+
+clean: ## remove caches and build files (keeps .venv, data and logs)
+	rm -rf .pytest_cache .ruff_cache build dist src/*.egg-info
+	find . -name __pycache__ -type d -prune -not -path './.venv/*' -exec rm -rf {} +

@@ -1,0 +1,4 @@
+# Real KITTI odometry: data.root=/path/to/dataset holding sequences/XX/velodyne and poses/XX.txt.
+name: kitti
+root: ???
+sequences: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]

@@ -1,0 +1,10 @@
+# The embedded default: procedural scenes scanned by a simulated LiDAR, written in the KITTI
+# odometry layout under `root` by `dfgat-synth`; every later stage reads it like real KITTI.
+name: synthetic
+root: ${paths.data_dir}/synthetic
+sequences: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+generator:
+  seed: 0
+  frames_per_sequence: 300
+  motion_skew: false  # true: smear each scan by the vehicle's motion during the 0.1 s sweep
+  scene: {}

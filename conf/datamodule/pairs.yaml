@@ -1,0 +1,15 @@
+_target_: dfgat.lit.datamodules.KittiPairDataModule
+_convert_: all
+root: ${data.root}
+pairs_dir: ${pairs_dir}
+protocol: ${protocol}
+voxel_size: 0.3
+batch_size: 1
+num_workers: 2
+augmentation:
+  yaw_range_deg: 180.0
+  roll_pitch_range_deg: 2.0
+  jitter_std: 0.01
+  jitter_clip: 0.05
+  rotate_src: true
+  rotate_ref: true

@@ -1,0 +1,8 @@
+# Needs the `tensorboard` extra: pip install -e '.[tensorboard]'. View with: tensorboard --logdir logs
+tensorboard:
+  _target_: lightning.pytorch.loggers.tensorboard.TensorBoardLogger
+  save_dir: ${paths.output_dir}/tensorboard
+  name: null
+  log_graph: false
+  default_hp_metric: false
+  prefix: ""

@@ -1,0 +1,13 @@
+# dfgat-pairs: build the train / val / test pair lists of a protocol, with ICP-refined ground truth.
+#   dfgat-pairs                                       # synthetic data, standard protocol
+#   dfgat-pairs data=kitti data.root=/data/kitti protocol=dfgat
+defaults:
+  - paths: default
+  - hydra: default
+  - data: synthetic
+  - protocol: standard
+  - _self_
+task_name: pairs
+pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
+num_workers: 2  # ICP processes; both cores of a small machine
+overwrite: false

@@ -1,0 +1,16 @@
+# MDGAT's released code: one random partner per frame within 0-11 m, raw poses (no ICP).
+defaults:
+  - standard
+  - _self_
+name: mdgat
+splits:
+  train: [0, 2, 3, 4, 5, 6, 7]
+  val: [9]
+  test: [10]
+partner: random_within
+min_distance: 0.0
+max_distance: 11.0
+hop: false
+exclude: []
+icp:
+  enabled: false

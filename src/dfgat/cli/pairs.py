@@ -1,0 +1,37 @@
+"""dfgat-pairs: build a protocol's pair lists with ICP-refined ground truth (resumable)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from dfgat.cli.common import config_dir, log, print_config
+
+
+def build_pairs(cfg: DictConfig) -> dict:
+    from dfgat.data.pairs import PairProtocol, build_pair_lists
+
+    protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
+    summary = build_pair_lists(
+        dataset_root=Path(cfg.data.root).resolve(),
+        protocol=protocol,
+        output_dir=Path(cfg.pairs_dir).resolve(),
+        num_workers=int(cfg.num_workers),
+        overwrite=bool(cfg.overwrite),
+    )
+    for split, info in summary.items():
+        state = "reused" if info["reused"] else f"built, {info.get('dropped', 0)} dropped"
+        log.info("%s: %d pairs (%s) -> %s", split, info["pairs"], state, info["path"])
+    return summary
+
+
+@hydra.main(version_base="1.3", config_path=config_dir(), config_name="pairs")
+def main(cfg: DictConfig) -> None:
+    print_config(cfg, ("data", "protocol", "pairs_dir"))
+    build_pairs(cfg)
+
+
+if __name__ == "__main__":
+    main()

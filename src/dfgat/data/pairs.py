@@ -1,0 +1,451 @@
+"""Pair protocols: which scans to pair, ICP-refined ground truth, and the resumable pair-list files.
+
+A pair (sequence, ref_frame i, src_frame j) carries T_ij, the transform that maps the source scan j
+into the reference scan i's LiDAR frame, refined by ICP from the raw poses when the protocol asks.
+
+A pair list is a tab-separated file per split with a commented header naming the protocol and a
+fingerprint of its settings, so a list written under other settings is never silently reused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dfgat.data.kitti import KittiOdometry
+from dfgat.geometry.registration import icp, voxel_overlap
+
+FORMAT_VERSION = 1
+COLUMNS = ["sequence", "ref_frame", "src_frame", "distance", "overlap", "icp_fitness", "icp_rmse"] + [
+    f"T{r}{c}" for r in range(3) for c in range(4)
+]
+
+
+class PairListError(ValueError):
+    """A pair list that does not belong to the protocol asked for, or a malformed one."""
+
+
+@dataclass(frozen=True)
+class IcpSettings:
+    enabled: bool = True
+    max_correspondence_distance: float = 0.2
+    max_iteration: int = 200
+    voxel_size: float = 0.05
+    method: str = "point_to_point"
+    min_fitness: float = 0.0
+
+
+@dataclass(frozen=True)
+class PairProtocol:
+    """The rules of one pair protocol (REFERENCE.md section 4)."""
+
+    name: str
+    splits: Mapping[str, Sequence[int]]
+    partner: str = "last_within"  # last_within | first_beyond | random_within
+    min_distance: float = 10.0
+    max_distance: float | None = None
+    lookahead: int = 100
+    hop: bool = True  # after a pair (i, j), continue from j + 1 rather than i + 1
+    frame_stride: int = 1
+    exclude: Sequence[Sequence[int]] = ()  # (sequence, ref_frame, src_frame) triples to drop
+    min_overlap: float = 0.0
+    min_matching_voxels: int = 0
+    overlap_voxel_size: float = 0.3
+    icp: IcpSettings = field(default_factory=IcpSettings)
+    seed: int = 0
+
+    PARTNERS = ("last_within", "first_beyond", "random_within")
+
+    def __post_init__(self) -> None:
+        if self.partner not in self.PARTNERS:
+            raise ValueError(
+                f"protocol {self.name!r}: partner {self.partner!r} is not one of {self.PARTNERS}"
+            )
+        if self.max_distance is not None and self.max_distance < self.min_distance:
+            raise ValueError(
+                f"protocol {self.name!r}: max_distance {self.max_distance} < min_distance {self.min_distance}"
+            )
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> PairProtocol:
+        settings = dict(config)
+        unknown = set(settings) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(
+                f"protocol {settings.get('name')!r}: unknown settings {sorted(unknown)}; "
+                f"expected some of {sorted(cls.__dataclass_fields__)}"
+            )
+        settings["icp"] = IcpSettings(**dict(settings.get("icp") or {}))
+        settings["splits"] = {
+            split: [int(s) for s in seqs] for split, seqs in dict(settings["splits"]).items()
+        }
+        settings["exclude"] = tuple(tuple(int(v) for v in triple) for triple in settings.get("exclude") or ())
+        return cls(**settings)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "splits": {k: list(v) for k, v in self.splits.items()},
+            "partner": self.partner,
+            "min_distance": self.min_distance,
+            "max_distance": self.max_distance,
+            "lookahead": self.lookahead,
+            "hop": self.hop,
+            "frame_stride": self.frame_stride,
+            "exclude": [list(t) for t in self.exclude],
+            "min_overlap": self.min_overlap,
+            "min_matching_voxels": self.min_matching_voxels,
+            "overlap_voxel_size": self.overlap_voxel_size,
+            "icp": vars(self.icp),
+            "seed": self.seed,
+        }
+
+    @property
+    def fingerprint(self) -> str:
+        return hashlib.sha1(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+
+
+@dataclass
+class Pair:
+    sequence: int
+    ref_frame: int
+    src_frame: int
+    distance: float
+    transform: np.ndarray  # (4, 4) src -> ref, ICP-refined when the protocol refines
+    overlap: float = float("nan")
+    icp_fitness: float = float("nan")
+    icp_rmse: float = float("nan")
+
+    @property
+    def key(self) -> tuple[int, int, int]:
+        return (self.sequence, self.ref_frame, self.src_frame)
+
+    def to_row(self) -> list[str]:
+        values = [str(self.sequence), str(self.ref_frame), str(self.src_frame)]
+        values += [f"{v:.6f}" for v in (self.distance, self.overlap, self.icp_fitness, self.icp_rmse)]
+        values += [f"{v:.10e}" for v in self.transform[:3, :4].reshape(-1)]
+        return values
+
+    @classmethod
+    def from_row(cls, values: Sequence[str]) -> Pair:
+        transform = np.eye(4)
+        transform[:3, :4] = np.array(values[7:19], dtype=np.float64).reshape(3, 4)
+        return cls(
+            sequence=int(values[0]),
+            ref_frame=int(values[1]),
+            src_frame=int(values[2]),
+            distance=float(values[3]),
+            overlap=float(values[4]),
+            icp_fitness=float(values[5]),
+            icp_rmse=float(values[6]),
+            transform=transform,
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# Choosing partners
+
+
+def select_frame_pairs(
+    positions: np.ndarray, protocol: PairProtocol, sequence: int
+) -> list[tuple[int, int, float]]:
+    """positions: (F, 3) LiDAR centres -> [(ref_frame, src_frame, distance)] under the protocol's rule.
+
+    last_within: the last frame before the first one more than min_distance away within the next
+    `lookahead` frames ("about 10 m", FCGF / D3Feat). first_beyond: the first frame at least
+    min_distance (and at most max_distance) away. random_within: one random frame whose distance lies
+    in [min_distance, max_distance].
+    """
+    rng = np.random.default_rng([protocol.seed, sequence])
+    excluded = {(s, i, j) for s, i, j in protocol.exclude}
+    num_frames = len(positions)
+    pairs: list[tuple[int, int, float]] = []
+    frame = 0
+    while frame < num_frames:
+        window = np.arange(frame + 1, min(frame + 1 + protocol.lookahead, num_frames))
+        distances = np.linalg.norm(positions[window] - positions[frame], axis=1)
+        partner: int | None = None
+        if protocol.partner == "last_within":
+            beyond = np.flatnonzero(distances > protocol.min_distance)
+            if len(beyond) and beyond[0] > 0:
+                partner = int(window[beyond[0] - 1])
+        else:
+            upper = np.inf if protocol.max_distance is None else protocol.max_distance
+            candidates = np.flatnonzero((distances >= protocol.min_distance) & (distances <= upper))
+            if len(candidates):
+                pick = candidates[0] if protocol.partner == "first_beyond" else rng.choice(candidates)
+                partner = int(window[pick])
+        if partner is not None and (sequence, frame, partner) not in excluded:
+            distance = float(np.linalg.norm(positions[partner] - positions[frame]))
+            pairs.append((frame, partner, distance))
+            frame = partner + 1 if protocol.hop else frame + protocol.frame_stride
+        else:
+            frame += protocol.frame_stride
+    return pairs
+
+
+# ---------------------------------------------------------------------------------------------
+# Refining one pair (runs in a worker process)
+
+
+@dataclass
+class _Job:
+    root: str
+    sequence: int
+    ref_frame: int
+    src_frame: int
+    distance: float
+    raw_transform: np.ndarray
+    protocol: PairProtocol
+
+
+def _refine(job: _Job) -> tuple[Pair, bool]:
+    """Returns the pair and whether the protocol keeps it."""
+    sequence = KittiOdometry(job.root)[job.sequence]
+    ref_xyz = sequence.read_scan(job.ref_frame).xyz
+    src_xyz = sequence.read_scan(job.src_frame).xyz
+    settings = job.protocol.icp
+    transform, fitness, rmse = job.raw_transform, float("nan"), float("nan")
+    if settings.enabled:
+        result = icp(
+            source_xyz=src_xyz,
+            target_xyz=ref_xyz,
+            init=job.raw_transform,
+            max_correspondence_distance=settings.max_correspondence_distance,
+            max_iteration=settings.max_iteration,
+            voxel_size=settings.voxel_size,
+            method=settings.method,
+        )
+        transform, fitness, rmse = result.transformation, result.fitness, result.inlier_rmse
+    overlap, matching_voxels = voxel_overlap(
+        src_xyz, ref_xyz, transform, voxel_size=job.protocol.overlap_voxel_size
+    )
+    pair = Pair(job.sequence, job.ref_frame, job.src_frame, job.distance, transform, overlap, fitness, rmse)
+    keep = (
+        overlap >= job.protocol.min_overlap
+        and matching_voxels >= job.protocol.min_matching_voxels
+        and (not settings.enabled or fitness >= settings.min_fitness)
+    )
+    return pair, keep
+
+
+# ---------------------------------------------------------------------------------------------
+# Files
+
+
+def pair_list_path(directory: Path, split: str) -> Path:
+    return Path(directory) / f"{split}.tsv"
+
+
+def _header(protocol: PairProtocol, split: str) -> list[str]:
+    return [
+        f"# dfgat pair list, format {FORMAT_VERSION}",
+        f"# protocol: {protocol.name}",
+        f"# fingerprint: {protocol.fingerprint}",
+        f"# split: {split}",
+        f"# settings: {json.dumps(protocol.to_dict(), sort_keys=True)}",
+        "# transform T (3x4 row-major) maps src_frame points into the ref_frame LiDAR frame",
+        "\t".join(COLUMNS),
+    ]
+
+
+def _read_header(path: Path) -> dict[str, str]:
+    header: dict[str, str] = {}
+    with open(path) as handle:
+        for line in handle:
+            if not line.startswith("#"):
+                break
+            key, _, value = line[1:].partition(":")
+            header[key.strip()] = value.strip()
+    return header
+
+
+def _check_header(path: Path, protocol: PairProtocol, split: str) -> None:
+    header = _read_header(path)
+    if header.get("protocol") != protocol.name or header.get("fingerprint") != protocol.fingerprint:
+        raise PairListError(
+            f"{path}: written by protocol {header.get('protocol')!r} (fingerprint {header.get('fingerprint')}), "
+            f"not by protocol {protocol.name!r} (fingerprint {protocol.fingerprint}); its settings differ. "
+            "Remove the file, write elsewhere, or pass overwrite=true to rebuild it."
+        )
+    if header.get("split") != split:
+        raise PairListError(f"{path}: holds split {header.get('split')!r}, expected {split!r}")
+
+
+def read_pair_list(
+    path: str | Path, protocol: PairProtocol | None = None, split: str | None = None
+) -> list[Pair]:
+    """Read a pair list; with `protocol` (and `split`), refuse one written under other settings."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: pair list not found; build it with `dfgat-pairs`")
+    if protocol is not None:
+        _check_header(path, protocol, split or path.stem)
+    pairs = []
+    with open(path) as handle:
+        for line_number, line in enumerate(handle, start=1):
+            if line.startswith("#") or line.startswith("sequence\t") or not line.strip():
+                continue
+            values = line.rstrip("\n").split("\t")
+            if len(values) != len(COLUMNS):
+                raise PairListError(f"{path}:{line_number}: {len(values)} columns, {len(COLUMNS)} expected")
+            pairs.append(Pair.from_row(values))
+    return pairs
+
+
+def _write_atomic(path: Path, lines: Iterable[str]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as handle:
+        for line in lines:
+            handle.write(line + "\n")
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+class _Journal:
+    """Append-only record of refined pairs, so a killed run resumes where it stopped."""
+
+    def __init__(self, path: Path, protocol: PairProtocol):
+        self.path = path
+        self.protocol = protocol
+
+    def load(self) -> dict[tuple[int, int, int], tuple[Pair, bool]]:
+        done: dict[tuple[int, int, int], tuple[Pair, bool]] = {}
+        if not self.path.is_file():
+            return done
+        with open(self.path) as handle:
+            first = handle.readline()
+            if json.loads(first or "{}").get("fingerprint") != self.protocol.fingerprint:
+                return done  # a journal of other settings: start over
+            for line in handle:
+                try:
+                    record = json.loads(line)
+                except json.JSONDecodeError:
+                    break  # the run was killed mid-line; everything before it is sound
+                pair = Pair.from_row(record["row"])
+                done[pair.key] = (pair, bool(record["keep"]))
+        return done
+
+    def open(self, resume: bool):
+        handle = open(self.path, "a" if resume else "w")
+        if not resume:
+            handle.write(json.dumps({"fingerprint": self.protocol.fingerprint}) + "\n")
+            handle.flush()
+        return handle
+
+
+# ---------------------------------------------------------------------------------------------
+# Building the lists
+
+
+def _candidate_jobs(dataset: KittiOdometry, protocol: PairProtocol) -> dict[str, list[_Job]]:
+    jobs: dict[str, list[_Job]] = {}
+    for split, sequences in protocol.splits.items():
+        jobs[split] = []
+        for sequence_id in sequences:
+            sequence = dataset[sequence_id]
+            for ref_frame, src_frame, distance in select_frame_pairs(
+                sequence.positions(), protocol, sequence_id
+            ):
+                jobs[split].append(
+                    _Job(
+                        str(dataset.root),
+                        sequence_id,
+                        ref_frame,
+                        src_frame,
+                        distance,
+                        sequence.relative_transform(ref_frame, src_frame),
+                        protocol,
+                    )
+                )
+    return jobs
+
+
+def _run_jobs(jobs: list[_Job], num_workers: int) -> Iterator[tuple[Pair, bool]]:
+    if num_workers <= 1 or len(jobs) <= 1:
+        yield from map(_refine, jobs)
+        return
+    # spawn: Open3D's thread pools do not survive a fork cleanly
+    with multiprocessing.get_context("spawn").Pool(processes=num_workers) as pool:
+        yield from pool.imap_unordered(_refine, jobs, chunksize=1)
+
+
+def build_pair_lists(
+    dataset_root: str | Path,
+    protocol: PairProtocol,
+    output_dir: str | Path,
+    num_workers: int | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> dict[str, dict[str, Any]]:
+    """Build (or reuse) one pair list per split under `output_dir`; resumable after a kill.
+
+    Returns per split: path, number of pairs kept and dropped, and whether the list was reused.
+    """
+    from tqdm import tqdm
+
+    dataset = KittiOdometry(dataset_root)
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    num_workers = num_workers or min(os.cpu_count() or 1, 8)
+    summary: dict[str, dict[str, Any]] = {}
+
+    pending_splits = []
+    for split in protocol.splits:
+        path = pair_list_path(output_dir, split)
+        if path.is_file() and not overwrite:
+            _check_header(path, protocol, split)
+            summary[split] = {"path": str(path), "pairs": len(read_pair_list(path)), "reused": True}
+        else:
+            pending_splits.append(split)
+    if not pending_splits:
+        return summary
+
+    all_jobs = _candidate_jobs(dataset, protocol)
+    journal = _Journal(output_dir / f".{protocol.name}.journal.jsonl", protocol)
+    done = {} if overwrite else journal.load()
+    todo = [
+        job
+        for split in pending_splits
+        for job in all_jobs[split]
+        if (job.sequence, job.ref_frame, job.src_frame) not in done
+    ]
+    with journal.open(resume=bool(done)) as handle:
+        bar = tqdm(
+            total=len(todo),
+            desc=f"ICP {protocol.name} pairs",
+            unit="pair",
+            disable=not progress,
+            initial=0,
+            postfix={"resumed": len(done)},
+        )
+        for pair, keep in _run_jobs(todo, num_workers):
+            handle.write(json.dumps({"row": pair.to_row(), "keep": keep}) + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+            done[pair.key] = (pair, keep)
+            bar.update(1)
+        bar.close()
+
+    for split in pending_splits:
+        results = [done[(job.sequence, job.ref_frame, job.src_frame)] for job in all_jobs[split]]
+        kept = [pair for pair, keep in results if keep]
+        path = pair_list_path(output_dir, split)
+        _write_atomic(path, _header(protocol, split) + ["\t".join(pair.to_row()) for pair in kept])
+        summary[split] = {
+            "path": str(path),
+            "pairs": len(kept),
+            "dropped": len(results) - len(kept),
+            "reused": False,
+        }
+    journal.path.unlink(missing_ok=True)
+    return summary

@@ -1,0 +1,96 @@
+"""ICP refinement and overlap, through Open3D called with keyword arguments only."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+from scipy.spatial import cKDTree
+
+from dfgat.geometry.se3 import apply
+
+
+def to_open3d(xyz: np.ndarray) -> o3d.geometry.PointCloud:
+    """xyz: (N, 3) -> a legacy Open3D cloud (float64 inside)."""
+    cloud = o3d.geometry.PointCloud()
+    cloud.points = o3d.utility.Vector3dVector(np.asarray(xyz, dtype=np.float64))
+    return cloud
+
+
+def voxel_downsample(xyz: np.ndarray, voxel_size: float) -> np.ndarray:
+    """xyz: (N, 3) -> (V, 3) float32, one point (the centroid) per occupied voxel."""
+    if voxel_size <= 0:
+        return np.asarray(xyz, dtype=np.float32)
+    cloud = to_open3d(xyz).voxel_down_sample(voxel_size=voxel_size)
+    return np.asarray(cloud.points, dtype=np.float32)
+
+
+@dataclass
+class IcpResult:
+    transformation: np.ndarray  # (4, 4) maps source points into the target frame
+    fitness: float  # fraction of source points with a correspondence
+    inlier_rmse: float  # metres
+
+
+def icp(
+    source_xyz: np.ndarray,
+    target_xyz: np.ndarray,
+    init: np.ndarray,
+    max_correspondence_distance: float = 0.2,
+    max_iteration: int = 200,
+    voxel_size: float = 0.0,
+    method: str = "point_to_point",
+    relative_fitness: float = 1e-6,
+    relative_rmse: float = 1e-6,
+) -> IcpResult:
+    """Refine `init` (source -> target, (4, 4)) with Open3D ICP on optionally voxelised clouds.
+
+    method: 'point_to_point' or 'point_to_plane' (normals from a hybrid radius search, 3 voxels or 0.3 m).
+    """
+    source = to_open3d(voxel_downsample(source_xyz, voxel_size))
+    target = to_open3d(voxel_downsample(target_xyz, voxel_size))
+    registration = o3d.pipelines.registration
+    if method == "point_to_point":
+        estimation = registration.TransformationEstimationPointToPoint(with_scaling=False)
+    elif method == "point_to_plane":
+        normal_radius = max(3.0 * voxel_size, 0.3)
+        for cloud in (source, target):
+            cloud.estimate_normals(
+                search_param=o3d.geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=30)
+            )
+        estimation = registration.TransformationEstimationPointToPlane()
+    else:
+        raise ValueError(f"icp method {method!r}: expected 'point_to_point' or 'point_to_plane'")
+    result = registration.registration_icp(
+        source=source,
+        target=target,
+        max_correspondence_distance=max_correspondence_distance,
+        init=np.asarray(init, dtype=np.float64),
+        estimation_method=estimation,
+        criteria=registration.ICPConvergenceCriteria(
+            relative_fitness=relative_fitness, relative_rmse=relative_rmse, max_iteration=max_iteration
+        ),
+    )
+    return IcpResult(
+        transformation=np.asarray(result.transformation).copy(),
+        fitness=float(result.fitness),
+        inlier_rmse=float(result.inlier_rmse),
+    )
+
+
+def voxel_overlap(
+    source_xyz: np.ndarray, target_xyz: np.ndarray, transform: np.ndarray, voxel_size: float = 0.3
+) -> tuple[float, int]:
+    """Overlap of two clouds under `transform` (source -> target, (4, 4)), measured on voxels.
+
+    source_xyz: (N, 3), target_xyz: (M, 3) -> (fraction of source voxels that land within one voxel
+    size of a target voxel, number of such voxels).
+    """
+    source = voxel_downsample(source_xyz, voxel_size)
+    target = voxel_downsample(target_xyz, voxel_size)
+    if len(source) == 0 or len(target) == 0:
+        return 0.0, 0
+    distances, _ = cKDTree(target).query(apply(transform, source), k=1, distance_upper_bound=voxel_size)
+    matched = np.isfinite(distances)
+    return float(matched.mean()), int(matched.sum())

@@ -1,0 +1,46 @@
+"""Write small KITTI-layout datasets by hand, for tests of the readers and the pair builder."""
+
+from pathlib import Path
+
+import numpy as np
+
+from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
+
+# velodyne -> cam0 as KITTI mounts it: x_cam = -y_velo, y_cam = -z_velo, z_cam = x_velo, plus an offset
+TR = make_transform(
+    np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    @ rotation_about_axes(0.004, -0.003, 0.002),
+    np.array([-0.012, -0.054, -0.292]),
+)
+
+
+def row12(transform: np.ndarray) -> str:
+    return " ".join(f"{v:.12e}" for v in transform[:3, :4].reshape(-1))
+
+
+def write_sequence(root: Path, sequence: int, world_points: np.ndarray, lidar_poses: np.ndarray) -> None:
+    """Scans of `world_points` seen from each LiDAR pose (sensor -> world), with KITTI's files."""
+    directory = root / "sequences" / f"{sequence:02d}"
+    (directory / "velodyne").mkdir(parents=True, exist_ok=True)
+    (root / "poses").mkdir(parents=True, exist_ok=True)
+    for frame, pose in enumerate(lidar_poses):
+        local = apply(invert(pose), world_points)
+        near = np.linalg.norm(local, axis=1) < 60.0
+        rows = np.hstack([local[near], np.full((near.sum(), 1), 0.5)]).astype(np.float32)
+        rows.tofile(directory / "velodyne" / f"{frame:06d}.bin")
+    (directory / "calib.txt").write_text(
+        "".join(f"P{k}: {row12(np.eye(4))}\n" for k in range(4)) + f"Tr: {row12(TR)}\n"
+    )
+    (directory / "times.txt").write_text("".join(f"{0.1 * f:.6e}\n" for f in range(len(lidar_poses))))
+    cam0_poses = [TR @ invert(lidar_poses[0]) @ pose @ invert(TR) for pose in lidar_poses]
+    (root / "poses" / f"{sequence:02d}.txt").write_text("".join(row12(p) + "\n" for p in cam0_poses))
+
+
+def straight_drive(num_frames: int, step: float, yaw_rate: float = 0.01) -> np.ndarray:
+    """(F, 4, 4) LiDAR poses along a gently curving road, `step` metres a frame."""
+    poses, position, yaw = [], np.array([5.0, -3.0, 1.73]), 0.3
+    for _ in range(num_frames):
+        poses.append(make_transform(rotation_about_axes(0.002, -0.003, yaw), position.copy()))
+        position = position + step * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        yaw += yaw_rate
+    return np.stack(poses)

@@ -1,0 +1,127 @@
+"""Dynamic (top-k) attention, the propagation layers, the network and the decay-schedule configs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from dfgat.models.attention import AttentionalPropagation, DynamicGraphAttentionNetwork, topk_attention
+
+SCHEDULE_DIR = Path(__file__).resolve().parents[1] / "conf" / "model" / "schedule"
+FULL = None
+EXPECTED_SCHEDULES = {
+    "dfgat": ([FULL] * 5 + [128, 128, 64, 64], [FULL] * 9),
+    "variant1": ([128] * 7 + [64, 64], [256] * 9),
+    "variant2": ([FULL] * 5 + [128, 128, 64, 64], [FULL] * 5 + [128, 128, 64, 64]),
+    "full": ([FULL] * 9, [FULL] * 9),
+}
+
+
+def _qkv(b: int = 2, h: int = 4, m: int = 5, n: int = 7, d: int = 8) -> tuple[torch.Tensor, ...]:
+    torch.manual_seed(0)
+    return torch.randn(b, h, m, d), torch.randn(b, h, n, d), torch.randn(b, h, n, d)
+
+
+@pytest.mark.parametrize("topk", [7, 10])
+def test_topk_at_least_number_of_keys_is_full_attention(topk: int) -> None:
+    query, key, value = _qkv(n=7)
+    full, full_weights = topk_attention(query, key, value, None, return_weights=True)
+    out, weights = topk_attention(query, key, value, topk, return_weights=True)
+    torch.testing.assert_close(out, full)
+    torch.testing.assert_close(weights, full_weights)
+    reference = torch.softmax(query @ key.transpose(-1, -2) / 8**0.5, dim=-1) @ value
+    torch.testing.assert_close(full, reference)
+
+
+def test_topk_keeps_exactly_k_largest_logits_per_query_and_head() -> None:
+    query, key, value = _qkv(n=7)
+    out, weights = topk_attention(query, key, value, 3, return_weights=True)
+    assert weights.shape == (2, 4, 5, 7)
+    assert torch.all((weights > 0).sum(dim=-1) == 3)
+    torch.testing.assert_close(weights.sum(dim=-1), torch.ones(2, 4, 5))
+    logits = query @ key.transpose(-1, -2) / 8**0.5
+    kept = torch.zeros_like(logits, dtype=torch.bool).scatter(3, logits.topk(3, dim=-1).indices, True)
+    assert torch.equal(weights > 0, kept)
+    # Softmax over the kept logits only, and the output is those weights applied to the values.
+    expected = torch.softmax(logits.masked_fill(~kept, float("-inf")), dim=-1)
+    torch.testing.assert_close(weights, expected)
+    torch.testing.assert_close(out, weights @ value)
+
+
+def test_padded_keys_never_selected_and_k_clipped_to_real_keys() -> None:
+    query, key, value = _qkv(n=7)
+    key_mask = torch.ones(2, 7, dtype=torch.bool)
+    key_mask[1, 4:] = False  # element 1 has 4 real keys
+    key_mask[0, 0] = False
+    out, weights = topk_attention(query, key, value, 5, key_mask, return_weights=True)
+    assert torch.all(weights[~key_mask[:, None, None, :].expand_as(weights)] == 0)
+    assert torch.all((weights[0] > 0).sum(dim=-1) == 5)
+    assert torch.all((weights[1] > 0).sum(dim=-1) == 4)
+    # k = 5 >= 4 real keys: element 1 gets full attention over its real keys.
+    full, _ = topk_attention(query, key, value, None, key_mask)
+    torch.testing.assert_close(out[1], full[1])
+    unpadded, _ = topk_attention(query[1:], key[1:, :, :4], value[1:, :, :4], None)
+    torch.testing.assert_close(out[1:], unpadded)
+
+
+def test_topk_gradients_flow_to_selected_keys_only() -> None:
+    query, key, value = _qkv(n=7)
+    value.requires_grad_()
+    out, _ = topk_attention(query, key, value, 1)
+    out.sum().backward()
+    # With k = 1, gradient reaches exactly the value rows that are some query's best key.
+    best = (query @ key.transpose(-1, -2)).argmax(dim=-1)  # (B, H, M)
+    selected = torch.zeros(2, 4, 7, dtype=torch.bool).scatter(2, best, True)
+    assert torch.equal(value.grad.abs().sum(dim=-1) > 0, selected)
+
+
+def test_propagation_last_bias_is_zero() -> None:
+    layer = AttentionalPropagation(width=16, heads=4, topk=3)
+    assert torch.all(layer.mlp[-1].bias == 0)
+    assert layer.mlp[0].in_features == 32 and layer.mlp[0].out_features == 32
+    assert layer.mlp[-1].out_features == 16
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_SCHEDULES))
+def test_schedule_configs_give_the_reference_table(name: str) -> None:
+    conf = OmegaConf.load(SCHEDULE_DIR / f"{name}.yaml")
+    assert conf.name == name
+    self_k, cross_k = OmegaConf.to_container(conf.self_k), OmegaConf.to_container(conf.cross_k)
+    assert (self_k, cross_k) == EXPECTED_SCHEDULES[name]
+    net = DynamicGraphAttentionNetwork(width=16, heads=4, self_k=self_k, cross_k=cross_k)
+    assert [layer.topk for layer in net.self_layers] == self_k
+    assert [layer.topk for layer in net.cross_layers] == cross_k
+
+
+def test_network_with_padding_matches_unpadded_and_backpropagates() -> None:
+    torch.manual_seed(1)
+    net = DynamicGraphAttentionNetwork(width=32, heads=4, self_k=[None, 4], cross_k=[3, None])
+    q_desc = torch.randn(2, 10, 32, requires_grad=True)
+    s_desc = torch.randn(2, 8, 32, requires_grad=True)
+    q_mask = torch.ones(2, 10, dtype=torch.bool)
+    s_mask = torch.ones(2, 8, dtype=torch.bool)
+    q_mask[1, 6:] = False
+    s_mask[1, 5:] = False
+    q_out, s_out = net(q_desc, s_desc, q_mask, s_mask)
+    assert q_out.shape == (2, 10, 32) and s_out.shape == (2, 8, 32)
+    assert torch.isfinite(q_out).all() and torch.isfinite(s_out).all()
+
+    # Padding changes nothing for the real points.
+    q_alone, s_alone = net(q_desc[1:, :6], s_desc[1:, :5])
+    torch.testing.assert_close(q_out[1:, :6], q_alone, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(s_out[1:, :5], s_alone, atol=1e-5, rtol=1e-5)
+
+    loss = (q_out[q_mask] ** 2).sum() + (s_out[s_mask] ** 2).sum()
+    loss.backward()
+    assert torch.isfinite(q_desc.grad).all() and q_desc.grad[0].abs().sum() > 0
+    assert torch.all(q_desc.grad[1, 6:] == 0) and torch.all(s_desc.grad[1, 5:] == 0)
+    for name, param in net.named_parameters():
+        assert param.grad is not None and torch.isfinite(param.grad).all(), name
+
+
+def test_network_rejects_mismatched_schedules() -> None:
+    with pytest.raises(ValueError):
+        DynamicGraphAttentionNetwork(width=16, heads=4, self_k=[None], cross_k=[None, None])
