@@ -2,7 +2,7 @@ model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: "epoch_{epoch:03d}"
-  monitor: ${monitor}
+  monitor: ${oc.select:monitor,null}
   mode: max
   save_last: true
   save_top_k: 1

@@ -7,6 +7,6 @@ wandb:
   project: dfgat
   name: ${task_name}
   group: ""
-  tags: ${tags}
+  tags: ${oc.select:tags,[]}
   log_model: false
   prefix: ""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import multiprocessing
 import os
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -22,6 +23,8 @@ import numpy as np
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.geometry.registration import icp, voxel_overlap
+
+log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 COLUMNS = ["sequence", "ref_frame", "src_frame", "distance", "overlap", "icp_fitness", "icp_rmse"] + [
@@ -419,6 +422,8 @@ def build_pair_lists(
         for job in all_jobs[split]
         if (job.sequence, job.ref_frame, job.src_frame) not in done
     ]
+    if done:
+        log.info("resuming %s: %d pairs already refined, %d to go", protocol.name, len(done), len(todo))
     with journal.open(resume=bool(done)) as handle:
         bar = tqdm(
             total=len(todo),

@@ -1,0 +1,145 @@
+"""Every config file composes and resolves; trainer, logger and callback configs build real objects."""
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import ConfigCompositionException
+from hydra.utils import instantiate
+from omegaconf import OmegaConf, open_dict
+
+from conftest import CONFIG_DIR, compose_config
+from dfgat.data.pairs import PairProtocol, build_pair_lists
+from kitti_layout import straight_drive, write_sequence
+
+CONF = Path(CONFIG_DIR)
+ROOTS = sorted(p.stem for p in CONF.glob("*.yaml"))
+GROUPS = sorted((str(p.parent.relative_to(CONF)), p.stem) for p in CONF.rglob("*.yaml") if p.parent != CONF)
+
+
+def resolved(cfg):
+    HydraConfig.instance().set_config(cfg)
+    return {key: _resolve(cfg, key) for key in cfg if key != "hydra"}
+
+
+def _resolve(cfg, key):
+    value = cfg[key]
+    return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+
+
+@pytest.mark.parametrize("root", ROOTS)
+def test_root_config_composes(root):
+    container = resolved(compose_config(root))
+    assert container["task_name"] == root
+    assert container["paths"]["data_dir"].endswith("data")
+
+
+def _override(group: str, option: str) -> list[str]:
+    if group in ("data", "protocol", "sensor", "paths", "hydra"):
+        return [f"{group}={option}"] if group != "hydra" else []
+    if group.startswith("model/"):
+        return [f"+{group}@model.{group.split('/')[1]}={option}"]
+    return [f"+{group}={option}"]
+
+
+@pytest.mark.parametrize(("group", "option"), GROUPS, ids=[f"{g}/{o}" for g, o in GROUPS])
+def test_group_option_composes(group, option):
+    root = "synth" if group == "sensor" else "pairs"
+    overrides = _override(group, option)
+    if group == "data" and option == "kitti":
+        overrides.append("data.root=/data/kitti")
+    if group == "debug":
+        overrides.append("+datamodule=pairs")
+    resolved(compose_config(root, overrides))
+
+
+def test_config_typo_is_named():
+    with pytest.raises(ConfigCompositionException, match=r"rooot"):
+        compose_config("pairs", ["data.rooot=/x"])
+    with pytest.raises(ConfigCompositionException, match=r"protocol.*standrad"):
+        compose_config("pairs", ["protocol=standrad"])
+
+
+def test_kitti_needs_a_root():
+    cfg = compose_config("pairs", ["data=kitti"])
+    with pytest.raises(Exception, match=r"data.root"):
+        OmegaConf.to_container(cfg.data, resolve=True, throw_on_missing=True)
+
+
+class _TinyRegressor(L.LightningModule):
+    """Learns the pair's yaw from the clouds' means: enough to exercise data, trainer, loggers, callbacks."""
+
+    def __init__(self):
+        super().__init__()
+        self.layer = torch.nn.Linear(6, 1)
+
+    def _loss(self, batch):
+        src = torch.stack(
+            [c.mean(0) for c in torch.split(batch["src_points"], batch["src_lengths"].tolist())]
+        )
+        ref = torch.stack(
+            [c.mean(0) for c in torch.split(batch["ref_points"], batch["ref_lengths"].tolist())]
+        )
+        target = torch.atan2(batch["transform"][:, 1, 0], batch["transform"][:, 0, 0])
+        return torch.nn.functional.mse_loss(self.layer(torch.cat([src, ref], 1)).squeeze(1), target)
+
+    def training_step(self, batch, batch_idx):
+        loss = self._loss(batch)
+        self.log("train/loss", loss, batch_size=len(batch["transform"]))
+        return loss
+
+    def validation_step(self, batch, batch_idx):
+        self.log("val/score", -self._loss(batch), batch_size=len(batch["transform"]))
+
+    def configure_optimizers(self):
+        return torch.optim.Adam(self.parameters(), lr=1e-2)
+
+
+def test_trainer_logger_callbacks_and_datamodule_configs_run(tmp_path):
+    world = np.random.default_rng(0).uniform([-40, -40, -2], [60, 60, 8], size=(20000, 3))
+    for sequence in range(11):
+        write_sequence(tmp_path / "kitti", sequence, world, straight_drive(12, step=1.0))
+    cfg = compose_config(
+        "pairs",
+        [
+            "data=kitti",
+            f"data.root={tmp_path / 'kitti'}",
+            "protocol=mdgat",
+            f"pairs_dir={tmp_path / 'pairs'}",
+            "+trainer=cpu",
+            "+logger=many",
+            "+callbacks=default",
+            "+datamodule=pairs",
+            "+monitor=val/score",
+            "datamodule.num_workers=0",
+            "datamodule.batch_size=2",
+            "trainer.max_epochs=2",
+        ],
+    )
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(tmp_path / "run")  # what a real Hydra run sets
+    HydraConfig.instance().set_config(cfg)
+    build_pair_lists(
+        cfg.data.root,
+        PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True)),
+        cfg.pairs_dir,
+        num_workers=1,
+        progress=False,
+    )
+    datamodule = instantiate(cfg.datamodule)
+    loggers = [instantiate(c) for c in cfg.logger.values()]
+    callbacks = [instantiate(c) for c in cfg.callbacks.values()]
+    trainer = instantiate(cfg.trainer, logger=loggers, callbacks=callbacks)
+    trainer.fit(_TinyRegressor(), datamodule=datamodule)
+    run = Path(cfg.paths.output_dir)
+    assert (run / "checkpoints" / "last.ckpt").is_file()
+    metrics = next((run / "csv").rglob("metrics.csv")).read_text()
+    assert "train/loss" in metrics and "val/score" in metrics
+    assert list((run / "wandb").glob("offline-run-*")), "wandb wrote no offline run"
+    assert list((run / "tensorboard").rglob("events.out.tfevents.*"))
+    batch = next(iter(datamodule.train_dataloader()))
+    assert batch["src_points"].shape == (int(batch["src_lengths"].sum()), 3)
+    assert batch["transform"].shape == (2, 4, 4)

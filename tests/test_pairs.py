@@ -1,0 +1,205 @@
+"""Pair protocols: the distance rules, ICP-refined ground truth, reuse, resume and foreign lists."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from conftest import CONFIG_DIR, compose_config
+from dfgat.data.kitti import KittiOdometry
+from dfgat.data.pairs import (
+    PairListError,
+    PairProtocol,
+    build_pair_lists,
+    pair_list_path,
+    read_pair_list,
+    select_frame_pairs,
+)
+from dfgat.geometry.registration import icp
+from dfgat.geometry.se3 import make_transform, rotation_about_axes, transform_errors
+
+
+def protocol_config(name: str, **overrides) -> PairProtocol:
+    config = OmegaConf.to_container(compose_config("pairs", [f"protocol={name}"]).protocol, resolve=True)
+    config.update(overrides)
+    return PairProtocol.from_config(config)
+
+
+def drive_positions(num_frames: int, seed: int = 0) -> np.ndarray:
+    """(F, 3) positions of a car that speeds up, stops and goes again (0-2 m a frame)."""
+    steps = np.abs(np.random.default_rng(seed).normal(1.0, 0.6, size=num_frames))
+    steps[40:55] = 0.0
+    return np.stack([np.cumsum(steps), np.zeros(num_frames), np.zeros(num_frames)], axis=1)
+
+
+def test_standard_rule_last_frame_within_10m_and_hop():
+    positions = drive_positions(300)
+    protocol = protocol_config("standard")
+    pairs = select_frame_pairs(positions, protocol, sequence=0)
+    assert len(pairs) > 10
+    previous_src = -1
+    for ref, src, distance in pairs:
+        assert ref > previous_src, "the standard rule hops past the previous partner"
+        assert distance == pytest.approx(np.linalg.norm(positions[src] - positions[ref]))
+        assert distance <= 10.0
+        # the next frame is the first one more than 10 m away
+        assert np.linalg.norm(positions[src + 1] - positions[ref]) > 10.0
+        assert np.all(np.linalg.norm(positions[ref + 1 : src + 1] - positions[ref], axis=1) <= 10.0)
+        previous_src = src
+
+
+def test_exclusion_list_drops_a_pair():
+    positions = drive_positions(300)
+    protocol = protocol_config("standard")
+    ref, src, _ = select_frame_pairs(positions, protocol, sequence=8)[2]
+    excluded = protocol_config("standard", exclude=[[8, ref, src]])
+    assert (ref, src) not in {(r, s) for r, s, _ in select_frame_pairs(positions, excluded, sequence=8)}
+
+
+def test_dfgat_and_mdgat_rules():
+    positions = drive_positions(300)
+    for ref, src, distance in select_frame_pairs(positions, protocol_config("dfgat"), sequence=0):
+        assert distance >= 10.0
+        assert np.all(np.linalg.norm(positions[ref + 1 : src] - positions[ref], axis=1) < 10.0)
+    mdgat = select_frame_pairs(positions, protocol_config("mdgat"), sequence=0)
+    assert len(mdgat) > 200
+    assert all(0.0 <= d <= 11.0 for _, _, d in mdgat)
+    assert mdgat == select_frame_pairs(positions, protocol_config("mdgat"), sequence=0), "seeded"
+
+
+def test_protocol_config_typo_is_named():
+    config = OmegaConf.to_container(compose_config("pairs").protocol, resolve=True)
+    config["min_distnace"] = 5.0
+    with pytest.raises(ValueError, match=r"unknown settings \['min_distnace'\]"):
+        PairProtocol.from_config(config)
+
+
+def test_icp_recovers_a_perturbed_ground_truth(synthetic_mini):
+    sequence = KittiOdometry(synthetic_mini)[0]
+    ref_xyz, src_xyz = sequence.read_scan(0).xyz, sequence.read_scan(8).xyz
+    truth = sequence.relative_transform(0, 8)
+    # the synthetic poses are exact: perturb them by 0.3 m and 1 degree and let ICP find them again
+    direction = np.array([0.6, -0.64, 0.48])
+    perturbation = make_transform(
+        rotation_about_axes(np.radians(0.3), np.radians(-0.2), np.radians(0.95)),
+        0.3 * direction / np.linalg.norm(direction),
+    )
+    start = perturbation @ truth
+    rte, rre = transform_errors(start, truth)
+    assert rte > 0.25 and rre > 0.9
+    settings = protocol_config("standard").icp
+    refined = icp(
+        src_xyz,
+        ref_xyz,
+        init=start,
+        max_correspondence_distance=settings.max_correspondence_distance,
+        max_iteration=settings.max_iteration,
+        voxel_size=settings.voxel_size,
+    ).transformation
+    rte, rre = transform_errors(refined, truth)
+    assert rte < 0.05 and rre < 0.1, (rte, rre)
+
+
+def test_build_standard_lists_then_reuse(synthetic_mini, tmp_path):
+    protocol = protocol_config("standard")
+    summary = build_pair_lists(synthetic_mini, protocol, tmp_path, num_workers=2, progress=False)
+    assert set(summary) == {"train", "val", "test"}
+    dataset = KittiOdometry(synthetic_mini)
+    for split, sequences in protocol.splits.items():
+        pairs = read_pair_list(pair_list_path(tmp_path, split), protocol=protocol, split=split)
+        assert pairs and {p.sequence for p in pairs} <= set(sequences)
+        for pair in pairs:
+            positions = dataset[pair.sequence].positions()
+            assert (
+                pair.distance
+                <= 10.0
+                < np.linalg.norm(positions[pair.src_frame + 1] - positions[pair.ref_frame])
+            )
+            # synthetic poses are exact, so ICP from them barely moves
+            rte, rre = transform_errors(
+                pair.transform, dataset[pair.sequence].relative_transform(pair.ref_frame, pair.src_frame)
+            )
+            assert rte < 0.05 and rre < 0.1
+            assert 0.3 < pair.overlap <= 1.0 and pair.icp_fitness > 0.3
+    modified = {split: pair_list_path(tmp_path, split).stat().st_mtime_ns for split in protocol.splits}
+    again = build_pair_lists(synthetic_mini, protocol, tmp_path, num_workers=2, progress=False)
+    assert all(info["reused"] for info in again.values())
+    assert modified == {
+        split: pair_list_path(tmp_path, split).stat().st_mtime_ns for split in protocol.splits
+    }
+
+
+def test_list_of_another_protocol_is_refused(synthetic_mini, tmp_path):
+    mdgat = protocol_config("mdgat", splits={"test": [10]})
+    build_pair_lists(synthetic_mini, mdgat, tmp_path, num_workers=1, progress=False)
+    standard = protocol_config("standard", splits={"test": [10]})
+    with pytest.raises(
+        PairListError, match=r"test\.tsv: written by protocol 'mdgat'.*not by protocol 'standard'"
+    ):
+        read_pair_list(pair_list_path(tmp_path, "test"), protocol=standard, split="test")
+    with pytest.raises(PairListError, match=r"written by protocol 'mdgat'"):
+        build_pair_lists(synthetic_mini, standard, tmp_path, num_workers=1, progress=False)
+    tweaked = protocol_config("mdgat", splits={"test": [10]}, max_distance=8.0)
+    with pytest.raises(PairListError, match=r"fingerprint .* not by protocol 'mdgat' \(fingerprint"):
+        read_pair_list(pair_list_path(tmp_path, "test"), protocol=tweaked, split="test")
+
+
+def _pairs_command(root: Path, out: Path) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "dfgat.cli.pairs",
+        f"data.root={root}",
+        f"pairs_dir={out}",
+        "num_workers=1",
+        "protocol.icp.voxel_size=0.0",
+        f"hydra.run.dir={out}/run",
+        "protocol.splits.val=[]",
+        "protocol.splits.test=[]",
+    ]
+
+
+def test_killed_run_resumes_with_every_pair_once(synthetic_mini, tmp_path):
+    out = tmp_path / "pairs"
+    env = {**os.environ, "DFGAT_CONFIG_DIR": CONFIG_DIR}
+    process = subprocess.Popen(
+        _pairs_command(synthetic_mini, out),
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    journal = out / ".standard.journal.jsonl"
+    deadline = time.time() + 240
+    while time.time() < deadline and process.poll() is None:
+        if journal.is_file() and len(journal.read_text().splitlines()) >= 3:  # header + 2 pairs
+            break
+        time.sleep(0.1)
+    assert process.poll() is None, "the run finished before it could be killed; make the job bigger"
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    done_before = len(journal.read_text().splitlines()) - 1
+    assert done_before >= 2 and not pair_list_path(out, "train").exists()
+
+    resumed = subprocess.run(_pairs_command(synthetic_mini, out), env=env, capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    pairs = read_pair_list(pair_list_path(out, "train"))
+    keys = [p.key for p in pairs]
+    assert len(keys) == len(set(keys)), "a pair was written twice"
+    expected = []
+    dataset = KittiOdometry(synthetic_mini)
+    protocol = protocol_config("standard")
+    for sequence in protocol.splits["train"]:
+        expected += [
+            (sequence, r, s)
+            for r, s, _ in select_frame_pairs(dataset[sequence].positions(), protocol, sequence)
+        ]
+    assert sorted(keys) == sorted(expected)
+    assert not journal.exists()
+    assert f"{done_before} pairs already refined" in resumed.stdout + resumed.stderr
