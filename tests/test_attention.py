@@ -125,3 +125,14 @@ def test_network_with_padding_matches_unpadded_and_backpropagates() -> None:
 def test_network_rejects_mismatched_schedules() -> None:
     with pytest.raises(ValueError):
         DynamicGraphAttentionNetwork(width=16, heads=4, self_k=[None], cross_k=[None, None])
+
+
+def test_network_under_bfloat16_autocast_is_finite() -> None:
+    torch.manual_seed(2)
+    net = DynamicGraphAttentionNetwork(width=32, heads=4, self_k=[None, 4], cross_k=[4, None])
+    q_desc, s_desc = torch.randn(2, 10, 32), torch.randn(2, 8, 32)
+    s_mask = torch.ones(2, 8, dtype=torch.bool)
+    s_mask[0, 2:] = False  # fewer real keys than k
+    with torch.autocast(device_type="cpu", dtype=torch.bfloat16):
+        q_out, s_out = net(q_desc, s_desc, s_mask=s_mask)
+    assert torch.isfinite(q_out.float()).all() and torch.isfinite(s_out.float()).all()

@@ -75,9 +75,7 @@ def test_ground_truth_mutual_radius_and_padding() -> None:
     q_xyz, s_xyz = q_xyz.expand(2, 6, 3), s_xyz.expand(2, 5, 3)
     q_mask = torch.tensor([[True] * 5 + [False], [True] * 6])
     s_mask = torch.tensor([[True] * 4 + [False], [True] * 5])
-    gt_rows, gt_cols = ground_truth_assignment(
-        q_xyz, s_xyz, transform.expand(2, 4, 4), 0.5, q_mask, s_mask
-    )
+    gt_rows, gt_cols = ground_truth_assignment(q_xyz, s_xyz, transform.expand(2, 4, 4), 0.5, q_mask, s_mask)
     assert gt_rows.dtype == torch.long and gt_cols.dtype == torch.long
     # Padded: q5 and s4 are ignored, so s3 has no partner in range and q4 is not mutual.
     assert gt_rows[0].tolist() == [0, 1, 5, 2, 5, 5]
@@ -122,7 +120,9 @@ def test_perfect_assignment_has_zero_gap_loss() -> None:
     assert GapLoss()(z, gt_rows, gt_cols).item() == 0.0
 
 
-@pytest.mark.parametrize("loss_fn", [GapLoss(), SuperGlueLoss(), TripletLoss()], ids=lambda f: type(f).__name__)
+@pytest.mark.parametrize(
+    "loss_fn", [GapLoss(), SuperGlueLoss(), TripletLoss()], ids=lambda f: type(f).__name__
+)
 def test_padded_rows_and_columns_are_ignored(loss_fn: torch.nn.Module) -> None:
     z, gt_rows, gt_cols = _permuted_example()
     m, n = 4, 5

@@ -89,8 +89,12 @@ def test_metric_classes_average_over_pairs() -> None:
 
     # One batched update equals two single updates, and reset starts over.
     batched = MatchingF1()
-    batched.update(torch.cat([pair1[0], pair2[0]]), torch.cat([pair1[1], pair2[1]]), N,
-                   torch.cat([torch.ones(1, 5, dtype=torch.bool), pair2[2]]))
+    batched.update(
+        torch.cat([pair1[0], pair2[0]]),
+        torch.cat([pair1[1], pair2[1]]),
+        N,
+        torch.cat([torch.ones(1, 5, dtype=torch.bool), pair2[2]]),
+    )
     assert batched.compute().item() == pytest.approx(f1)
     batched.reset()
     batched.update(*pair1[:2], N)

@@ -16,6 +16,8 @@ average by abstaining. F1 = 2PR / (P + R) is 0 when P + R = 0.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import Tensor
 from torchmetrics import Metric
@@ -66,7 +68,7 @@ class _MatchingMetric(Metric):
     is_differentiable = False
     full_state_update = False
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.add_state("precision_sum", default=torch.tensor(0.0), dist_reduce_fx="sum")
         self.add_state("accuracy_sum", default=torch.tensor(0.0), dist_reduce_fx="sum")

@@ -29,6 +29,8 @@ def topk_attention(
     those k only. `topk=None` or `topk >= N` is full attention. Padded keys are never attended to, so
     for a batch element with fewer than k real keys the effective k is its number of real keys.
     """
+    if topk is not None and topk < 1:
+        raise ValueError(f"topk must be None or at least 1, got {topk}")
     d = query.shape[-1]
     logits = torch.einsum("bhmd,bhnd->bhmn", query, key) / d**0.5
     # finfo.min rather than -inf: a query whose every key is padded (empty cloud) gets finite
@@ -44,14 +46,13 @@ def topk_attention(
         return out, (weights if return_weights else None)
 
     top_logits, top_index = torch.topk(logits, topk, dim=-1)  # (B, H, M, k)
+    b, h, m, k = top_index.shape
     if key_mask is not None:
         # Padded keys can still be among the k when a cloud has fewer than k real keys.
-        b, h, m, _ = top_index.shape
         top_valid = torch.gather(key_mask[:, None, None, :].expand(b, h, m, n), 3, top_index)
         top_logits = top_logits.masked_fill(~top_valid, masked)
     top_weights = torch.softmax(top_logits, dim=-1)  # (B, H, M, k)
     # Gather each query's k values: (B, H, M, k, D), then weight and sum over k.
-    b, h, m, k = top_index.shape
     gathered = torch.gather(
         value[:, :, None, :, :].expand(b, h, m, n, d), 3, top_index[..., None].expand(b, h, m, k, d)
     )
