@@ -1,0 +1,116 @@
+"""Grid subsampling and radius neighbours on stacked clouds, without compiled extensions.
+
+Clouds of a batch are stacked: points (sum N_b, 3) with lengths (B,). Neighbour lists are padded
+to a fixed width with the "shadow" index sum N_b, which points at an extra zero feature row, so a
+KPConv can gather them in one indexing operation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+
+def grid_subsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
+    """points: (N, 3) -> (V, 3) float32, the centroid of the points in each occupied voxel."""
+    if len(points) == 0:
+        return np.zeros((0, 3), dtype=np.float32)
+    cells = np.floor(points / voxel_size).astype(np.int64)
+    _, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.zeros((len(counts), 3), dtype=np.float64)
+    np.add.at(sums, inverse, points)
+    return (sums / counts[:, None]).astype(np.float32)
+
+
+def radius_neighbors(
+    queries: np.ndarray,
+    supports: np.ndarray,
+    query_lengths: np.ndarray,
+    support_lengths: np.ndarray,
+    radius: float,
+    max_neighbors: int,
+) -> np.ndarray:
+    """Stacked queries (Q, 3) and supports (S, 3) -> (Q, max_neighbors) int64 indices into the
+    stacked supports, nearest first, padded with the shadow index S. Each query only sees the
+    supports of its own cloud."""
+    neighbors = np.full((len(queries), max_neighbors), len(supports), dtype=np.int64)
+    query_start = support_start = 0
+    for num_queries, num_supports in zip(query_lengths.tolist(), support_lengths.tolist()):
+        if num_queries and num_supports:
+            tree = cKDTree(supports[support_start : support_start + num_supports])
+            k = min(max_neighbors, num_supports)
+            _, index = tree.query(
+                queries[query_start : query_start + num_queries], k=k, distance_upper_bound=radius
+            )
+            index = index.reshape(num_queries, k)
+            valid = index < num_supports
+            neighbors[query_start : query_start + num_queries, :k] = np.where(
+                valid, index + support_start, len(supports)
+            )
+        query_start += num_queries
+        support_start += num_supports
+    return neighbors
+
+
+@dataclass
+class PyramidLevel:
+    """One resolution of the KPConv pyramid, for a batch of stacked clouds.
+
+    points: (N_l, 3); lengths: (B,); neighbors: (N_l, K) into this level; pools: (N_{l+1}, K) into
+    this level (None at the coarsest); upsamples: (N_l, 1) into the next coarser level (None at the
+    coarsest).
+    """
+
+    points: torch.Tensor
+    lengths: torch.Tensor
+    neighbors: torch.Tensor
+    pools: torch.Tensor | None
+    upsamples: torch.Tensor | None
+
+    def to(self, device: torch.device) -> PyramidLevel:
+        move = lambda t: None if t is None else t.to(device, non_blocking=True)  # noqa: E731
+        return PyramidLevel(*(move(t) for t in (self.points, self.lengths, self.neighbors, self.pools, self.upsamples)))
+
+
+def build_pyramid(
+    points: np.ndarray,
+    lengths: np.ndarray,
+    first_voxel_size: float,
+    num_levels: int,
+    radius_factor: float = 2.5,
+    max_neighbors: int | list[int] = 32,
+) -> list[PyramidLevel]:
+    """Stacked clouds (N, 3) with lengths (B,) -> the KPConv pyramid, level 0 = the input points.
+
+    Level l has voxel size first_voxel_size * 2^l (level 0 is taken as already subsampled);
+    neighbours within radius_factor voxels of that level; pooling gathers a coarser point's
+    neighbours in the finer level, upsampling takes the nearest coarser point.
+    """
+    if isinstance(max_neighbors, int):
+        max_neighbors = [max_neighbors] * num_levels
+    level_points, level_lengths = [points.astype(np.float32)], [lengths.astype(np.int64)]
+    for level in range(1, num_levels):
+        voxel = first_voxel_size * 2**level
+        clouds = np.split(level_points[-1], np.cumsum(level_lengths[-1])[:-1])
+        coarse = [grid_subsample(cloud, voxel) for cloud in clouds]
+        level_points.append(np.concatenate(coarse, axis=0))
+        level_lengths.append(np.array([len(c) for c in coarse], dtype=np.int64))
+
+    pyramid = []
+    for level in range(num_levels):
+        radius = radius_factor * first_voxel_size * 2**level
+        pts, lens = level_points[level], level_lengths[level]
+        neighbors = radius_neighbors(pts, pts, lens, lens, radius, max_neighbors[level])
+        pools = upsamples = None
+        if level + 1 < num_levels:
+            coarse, coarse_lens = level_points[level + 1], level_lengths[level + 1]
+            pools = torch.from_numpy(radius_neighbors(coarse, pts, coarse_lens, lens, radius, max_neighbors[level]))
+            upsamples = torch.from_numpy(radius_neighbors(pts, coarse, lens, coarse_lens, np.inf, 1))
+        pyramid.append(
+            PyramidLevel(torch.from_numpy(pts), torch.from_numpy(lens), torch.from_numpy(neighbors), pools, upsamples)
+        )
+    return pyramid
