@@ -73,7 +73,9 @@ class PyramidLevel:
 
     def to(self, device: torch.device) -> PyramidLevel:
         move = lambda t: None if t is None else t.to(device, non_blocking=True)  # noqa: E731
-        return PyramidLevel(*(move(t) for t in (self.points, self.lengths, self.neighbors, self.pools, self.upsamples)))
+        return PyramidLevel(
+            *(move(t) for t in (self.points, self.lengths, self.neighbors, self.pools, self.upsamples))
+        )
 
 
 def build_pyramid(
@@ -108,9 +110,13 @@ def build_pyramid(
         pools = upsamples = None
         if level + 1 < num_levels:
             coarse, coarse_lens = level_points[level + 1], level_lengths[level + 1]
-            pools = torch.from_numpy(radius_neighbors(coarse, pts, coarse_lens, lens, radius, max_neighbors[level]))
+            pools = torch.from_numpy(
+                radius_neighbors(coarse, pts, coarse_lens, lens, radius, max_neighbors[level])
+            )
             upsamples = torch.from_numpy(radius_neighbors(pts, coarse, lens, coarse_lens, np.inf, 1))
         pyramid.append(
-            PyramidLevel(torch.from_numpy(pts), torch.from_numpy(lens), torch.from_numpy(neighbors), pools, upsamples)
+            PyramidLevel(
+                torch.from_numpy(pts), torch.from_numpy(lens), torch.from_numpy(neighbors), pools, upsamples
+            )
         )
     return pyramid

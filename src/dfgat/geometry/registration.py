@@ -94,3 +94,36 @@ def voxel_overlap(
     distances, _ = cKDTree(target).query(apply(transform, source), k=1, distance_upper_bound=voxel_size)
     matched = np.isfinite(distances)
     return float(matched.mean()), int(matched.sum())
+
+
+# ---------------------------------------------------------------------------------------------
+# Poses from correspondences
+
+
+def weighted_kabsch(
+    src_xyz: np.ndarray, ref_xyz: np.ndarray, weights: np.ndarray | None = None
+) -> np.ndarray:
+    """Least-squares rigid transform from weighted correspondences.
+
+    src_xyz: (K, 3), ref_xyz: (K, 3) matched row by row, weights: (K,) >= 0 -> (4, 4) mapping src
+    onto ref. The reflection fix flips the smallest singular direction when det(V U^T) = -1, so the
+    result is always a rotation.
+    """
+    src_xyz = np.asarray(src_xyz, dtype=np.float64)
+    ref_xyz = np.asarray(ref_xyz, dtype=np.float64)
+    if len(src_xyz) < 3:
+        raise ValueError(f"Kabsch needs at least 3 correspondences, got {len(src_xyz)}")
+    weights = np.ones(len(src_xyz)) if weights is None else np.asarray(weights, dtype=np.float64)
+    if weights.sum() <= 0:
+        raise ValueError("Kabsch weights sum to zero")
+    weights = weights / weights.sum()
+    src_centre = weights @ src_xyz
+    ref_centre = weights @ ref_xyz
+    covariance = (src_xyz - src_centre).T @ ((ref_xyz - ref_centre) * weights[:, None])
+    u, _, vt = np.linalg.svd(covariance)
+    reflection = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
+    rotation = vt.T @ reflection @ u.T
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    transform[:3, 3] = ref_centre - rotation @ src_centre
+    return transform
