@@ -37,22 +37,30 @@ def test_root_config_composes(root):
     assert container["paths"]["data_dir"].endswith("data")
 
 
-def _override(group: str, option: str) -> list[str]:
-    if group in ("data", "protocol", "sensor", "paths", "hydra"):
-        return [f"{group}={option}"] if group != "hydra" else []
-    if group.startswith("model/"):
-        return [f"+{group}@model.{group.split('/')[1]}={option}"]
-    return [f"+{group}={option}"]
+# group -> (the root config that uses it, how an option of it is selected there)
+_GROUP_USES = {
+    "sensor": ("synth", "sensor={}"),
+    "data": ("pairs", "data={}"),
+    "protocol": ("pairs", "protocol={}"),
+    "paths": ("pairs", "paths={}"),
+    "hydra": ("pairs", None),
+    "experiment": ("train_backbone", "experiment={}"),
+    "model/backbone": ("train_backbone", "model/backbone={}"),
+    "model/backbone_loss": ("train_backbone", "model/backbone_loss={}"),
+    "trainer": ("train_backbone", "trainer={}"),
+    "logger": ("train_backbone", "logger={}"),
+    "callbacks": ("train_backbone", "callbacks={}"),
+    "debug": ("train_backbone", "debug={}"),
+    "datamodule": ("train_backbone", "datamodule={}"),
+}
 
 
 @pytest.mark.parametrize(("group", "option"), GROUPS, ids=[f"{g}/{o}" for g, o in GROUPS])
 def test_group_option_composes(group, option):
-    root = "synth" if group == "sensor" else "pairs"
-    overrides = _override(group, option)
+    root, pattern = _GROUP_USES.get(group, ("pairs", f"+{group}@{group.replace('/', '.')}={{}}"))
+    overrides = [pattern.format(option)] if pattern else []
     if group == "data" and option == "kitti":
         overrides.append("data.root=/data/kitti")
-    if group == "debug":
-        overrides.append("+datamodule=pairs")
     resolved(compose_config(root, overrides))
 
 

@@ -6,3 +6,5 @@ name: synthetic_mini
 root: ${paths.data_dir}/synthetic_mini
 generator:
   frames_per_sequence: 24
+  scene:
+    extent_m: 200.0

@@ -7,11 +7,37 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
+import torch
 from torch.utils.data import DataLoader
 
 from dfgat.data.datasets import KittiPairDataset, collate_pairs
 from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
 from dfgat.data.transforms import PairAugmentation
+from dfgat.geometry.neighbors import build_pyramid
+
+
+class PyramidCollate:
+    """collate_pairs, then the KPConv pyramid over the 2B clouds (sources first, then references),
+    built in the loader's workers so the training process only runs the network.
+
+    Adds features: (sum N, 1) ones and pyramid: list of PyramidLevel to the batch.
+    """
+
+    def __init__(self, first_voxel_size: float, num_levels: int, radius_factor: float = 2.5,
+                 max_neighbors: int | list[int] = 32):
+        self.first_voxel_size = first_voxel_size
+        self.num_levels = num_levels
+        self.radius_factor = radius_factor
+        self.max_neighbors = list(max_neighbors) if not isinstance(max_neighbors, int) else max_neighbors
+
+    def __call__(self, items: list[dict]) -> dict[str, Any]:
+        batch: dict[str, Any] = collate_pairs(items)
+        points = torch.cat([batch["src_points"], batch["ref_points"]]).numpy()
+        lengths = torch.cat([batch["src_lengths"], batch["ref_lengths"]]).numpy()
+        batch["pyramid"] = build_pyramid(points, lengths, self.first_voxel_size, self.num_levels,
+                                         self.radius_factor, self.max_neighbors)
+        batch["features"] = torch.ones(len(points), 1)
+        return batch
 
 
 class KittiPairDataModule(L.LightningDataModule):
@@ -30,6 +56,7 @@ class KittiPairDataModule(L.LightningDataModule):
         batch_size: int = 1,
         num_workers: int = 0,
         augmentation: Mapping[str, Any] | None = None,
+        pyramid: Mapping[str, Any] | None = None,
     ):
         super().__init__()
         self.root = Path(root)
@@ -39,6 +66,8 @@ class KittiPairDataModule(L.LightningDataModule):
         self.batch_size = batch_size
         self.num_workers = num_workers
         self.augmentation = PairAugmentation(**augmentation) if augmentation else None
+        # with `pyramid` settings, batches carry the KPConv pyramid for the backbone
+        self.collate = PyramidCollate(**pyramid) if pyramid else collate_pairs
         self.datasets: dict[str, KittiPairDataset] = {}
 
     def _dataset(self, split: str, augment: bool) -> KittiPairDataset:
@@ -67,7 +96,7 @@ class KittiPairDataModule(L.LightningDataModule):
             batch_size=self.batch_size,
             shuffle=shuffle,
             num_workers=self.num_workers,
-            collate_fn=collate_pairs,
+            collate_fn=self.collate,
             persistent_workers=self.num_workers > 0,
         )
 

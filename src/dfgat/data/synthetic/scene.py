@@ -1,8 +1,8 @@
 """A procedural outdoor scene for the simulated LiDAR: terrain, streets, buildings, cars, vegetation.
 
-Everything is built as triangle soups with NumPy (a few hundred thousand to about a million
-triangles for a 300-400 m square), grouped by material so that the ray caster can look up an albedo
-per geometry. The layout, seeded by one integer:
+Everything is built as triangle soups with NumPy (about 0.3M triangles for a 300 m square, 0.5M for
+400 m; a quarter of a second to build), grouped by material so that the ray caster can look up an
+albedo per geometry. The layout, seeded by one integer:
 
 - a gently rolling terrain (a sum of long-wavelength sinusoids, so heights and slopes are analytic);
 - a slightly rotated, jittered grid of streets, some of them curved, a few segments removed so that
@@ -24,7 +24,9 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from scipy.ndimage import binary_dilation
 from scipy.spatial import cKDTree
+from scipy.special import j0
 
 TERRAIN_MARGIN_M = 40.0
 TERRAIN_GRID_STEP_M = 2.0
@@ -192,7 +194,9 @@ def cylinder_mesh(
     first /= np.linalg.norm(first, axis=1, keepdims=True)
     second = np.cross(axis, first)
     angles = 2.0 * np.pi * np.arange(segments) / segments
-    ring = np.cos(angles)[None, :, None] * first[:, None, :] + np.sin(angles)[None, :, None] * second[:, None, :]
+    ring = (
+        np.cos(angles)[None, :, None] * first[:, None, :] + np.sin(angles)[None, :, None] * second[:, None, :]
+    )
     vertices = np.concatenate(
         [
             starts[:, None, :] + start_radii[:, None, None] * ring,
@@ -234,19 +238,18 @@ def unit_icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
     points = [np.array(vertex, dtype=np.float64) / np.linalg.norm(vertex) for vertex in vertices]
     for _ in range(subdivisions):
         midpoint_index: dict[tuple[int, int], int] = {}
-
-        def midpoint(a: int, b: int) -> int:
-            key = (min(a, b), max(a, b))
-            if key not in midpoint_index:
-                middle = points[a] + points[b]
-                points.append(middle / np.linalg.norm(middle))
-                midpoint_index[key] = len(points) - 1
-            return midpoint_index[key]
-
         refined = []
-        for a, b, c in faces:
-            ab, bc, ca = midpoint(a, b), midpoint(b, c), midpoint(c, a)
-            refined += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
+        for face in faces:
+            middles = []
+            for a, b in ((face[0], face[1]), (face[1], face[2]), (face[2], face[0])):
+                key = (min(a, b), max(a, b))
+                if key not in midpoint_index:
+                    middle = points[a] + points[b]
+                    points.append(middle / np.linalg.norm(middle))
+                    midpoint_index[key] = len(points) - 1
+                middles.append(midpoint_index[key])
+            ab, bc, ca = middles
+            refined += [[face[0], ab, ca], [face[1], bc, ab], [face[2], ca, bc], [ab, bc, ca]]
         faces = refined
     result = np.array(points), np.array(faces)
     for array in result:
@@ -255,7 +258,11 @@ def unit_icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def lumpy_blob_mesh(
-    centers: np.ndarray, radii: np.ndarray, rng: np.random.Generator, subdivisions: int = 2, lumpiness: float = 0.25
+    centers: np.ndarray,
+    radii: np.ndarray,
+    rng: np.random.Generator,
+    subdivisions: int = 2,
+    lumpiness: float = 0.25,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Icospheres displaced by smooth random noise (a tree crown's lobe, a bush):
     centers (B, 3), radii (B, 3) per-axis -> vertices (BV, 3), triangles (BT, 3)."""
@@ -415,17 +422,21 @@ class _Occupancy:
         """Cells whose centres lie in an oriented rectangle, or None when it leaves the grid."""
         direction = np.array([np.cos(yaw), np.sin(yaw)])
         normal = np.array([-direction[1], direction[0]])
-        corners = center + np.array([[sx * half_sizes[0], sy * half_sizes[1]] for sx, sy in _CORNER_SIGNS]) @ np.stack(
-            [direction, normal]
-        )
+        corners = center + np.array(
+            [[sx * half_sizes[0], sy * half_sizes[1]] for sx, sy in _CORNER_SIGNS]
+        ) @ np.stack([direction, normal])
         low = np.floor((corners.min(axis=0) + self.half) / OCCUPANCY_CELL_M).astype(int)
         high = np.floor((corners.max(axis=0) + self.half) / OCCUPANCY_CELL_M).astype(int)
         if low.min() < 0 or high.max() >= self.cells:
             return None
         ix, iy = np.meshgrid(np.arange(low[0], high[0] + 1), np.arange(low[1], high[1] + 1), indexing="ij")
-        points = np.stack([ix.ravel(), iy.ravel()], axis=1) * OCCUPANCY_CELL_M + 0.5 * OCCUPANCY_CELL_M - self.half
+        points = (
+            np.stack([ix.ravel(), iy.ravel()], axis=1) * OCCUPANCY_CELL_M + 0.5 * OCCUPANCY_CELL_M - self.half
+        )
         relative = points - center
-        inside = (np.abs(relative @ direction) <= half_sizes[0]) & (np.abs(relative @ normal) <= half_sizes[1])
+        inside = (np.abs(relative @ direction) <= half_sizes[0]) & (
+            np.abs(relative @ normal) <= half_sizes[1]
+        )
         return ix.ravel()[inside], iy.ravel()[inside]
 
     def is_free(self, cells: tuple[np.ndarray, np.ndarray] | None, clearance: float) -> bool:
@@ -446,16 +457,20 @@ class _Occupancy:
 
 
 def make_terrain(rng: np.random.Generator, relief_m: float) -> Terrain:
-    """Five long waves (150-450 m); `relief_m` is roughly the height change seen over 100 m."""
+    """Five long waves (150-450 m) scaled so that the root-mean-square height change between two
+    points 100 m apart is `relief_m`."""
     waves = 5
     wavelengths = rng.uniform(150.0, 450.0, size=waves)
     headings = rng.uniform(0.0, np.pi, size=waves)
-    wave_vectors = (2.0 * np.pi / wavelengths)[:, None] * np.stack([np.cos(headings), np.sin(headings)], axis=1)
+    wave_numbers = 2.0 * np.pi / wavelengths
+    wave_vectors = wave_numbers[:, None] * np.stack([np.cos(headings), np.sin(headings)], axis=1)
     weights = rng.uniform(0.5, 1.0, size=waves)
-    # A wave of amplitude a and wavelength L changes height by about 2 a sin(pi 100 / L) over 100 m.
-    change_per_100m = 2.0 * np.sin(np.minimum(np.pi * 100.0 / wavelengths, np.pi / 2.0))
-    amplitudes = weights * relief_m / (weights * change_per_100m).sum() * np.sqrt(waves) / 2.0
-    return Terrain(wave_vectors=wave_vectors, amplitudes=amplitudes, phases=rng.uniform(0.0, 2.0 * np.pi, size=waves))
+    # For a wave of amplitude a, the mean squared change over a random 100 m step is 2 a^2 (1 - J0(100 k)).
+    mean_square_change = (2.0 * weights**2 * (1.0 - j0(100.0 * wave_numbers))).sum()
+    amplitudes = weights * relief_m / np.sqrt(mean_square_change)
+    return Terrain(
+        wave_vectors=wave_vectors, amplitudes=amplitudes, phases=rng.uniform(0.0, 2.0 * np.pi, size=waves)
+    )
 
 
 def _street_positions(rng: np.random.Generator, half: float, block_size_m: Sequence[float]) -> np.ndarray:
@@ -490,7 +505,9 @@ def make_road_graph(
         families.append(
             {
                 "position": positions,
-                "amplitude": np.where(curved, rng.uniform(0.05, 0.15, len(positions)) * min(min_gap, 80.0), 0.0),
+                "amplitude": np.where(
+                    curved, rng.uniform(0.05, 0.15, len(positions)) * min(min_gap, 80.0), 0.0
+                ),
                 "wavelength": rng.uniform(250.0, 500.0, len(positions)),
                 "phase": rng.uniform(0.0, 2.0 * np.pi, len(positions)),
                 "width": rng.uniform(*road_width_m, len(positions)),
@@ -521,7 +538,9 @@ def make_road_graph(
     node_index = np.arange(count_a * count_b).reshape(count_a, count_b)
     nodes = junctions.reshape(-1, 2) @ to_world.T
 
-    def street_segment(family: dict, index: int, along_start: float, along_end: float, is_a: bool) -> np.ndarray:
+    def street_segment(
+        family: dict, index: int, along_start: float, along_end: float, is_a: bool
+    ) -> np.ndarray:
         along = np.linspace(along_start, along_end, max(int(abs(along_end - along_start) / 0.5), 2) + 1)
         across = offset(family, index, along)
         local = np.stack([across, along], axis=1) if is_a else np.stack([along, across], axis=1)
@@ -532,12 +551,30 @@ def make_road_graph(
         for j in range(count_b - 1):
             polyline = street_segment(line_a, i, junctions[i, j, 1], junctions[i, j + 1, 1], True)
             border = i in (0, count_a - 1)
-            candidates.append((node_index[i, j], node_index[i, j + 1], polyline, line_a["width"][i], line_a["sidewalk"][i], border))
+            candidates.append(
+                (
+                    node_index[i, j],
+                    node_index[i, j + 1],
+                    polyline,
+                    line_a["width"][i],
+                    line_a["sidewalk"][i],
+                    border,
+                )
+            )
     for j in range(count_b):
         for i in range(count_a - 1):
             polyline = street_segment(line_b, j, junctions[i, j, 0], junctions[i + 1, j, 0], False)
             border = j in (0, count_b - 1)
-            candidates.append((node_index[i, j], node_index[i + 1, j], polyline, line_b["width"][j], line_b["sidewalk"][j], border))
+            candidates.append(
+                (
+                    node_index[i, j],
+                    node_index[i + 1, j],
+                    polyline,
+                    line_b["width"][j],
+                    line_b["sidewalk"][j],
+                    border,
+                )
+            )
 
     kept = np.ones(len(candidates), dtype=bool)
     for index in rng.permutation(len(candidates)):
@@ -588,14 +625,21 @@ def _end_clearances(roads: RoadGraph, edge: RoadEdge) -> tuple[float, float]:
     """How far the cross streets reach into this edge at its start and end junctions (their half width),
     counting only streets that actually cross rather than continue it."""
     result = []
-    for node, outward in ((edge.start, edge.polyline[0] - edge.polyline[1]), (edge.end, edge.polyline[-1] - edge.polyline[-2])):
+    for node, outward in (
+        (edge.start, edge.polyline[0] - edge.polyline[1]),
+        (edge.end, edge.polyline[-1] - edge.polyline[-2]),
+    ):
         outward = outward / np.linalg.norm(outward)
         reach = 0.0
         for other_index in roads.incident_edges(node):
             other = roads.edges[other_index]
             if other is edge:
                 continue
-            leaving = other.polyline[1] - other.polyline[0] if other.start == node else other.polyline[-2] - other.polyline[-1]
+            leaving = (
+                other.polyline[1] - other.polyline[0]
+                if other.start == node
+                else other.polyline[-2] - other.polyline[-1]
+            )
             leaving = leaving / np.linalg.norm(leaving)
             if abs(float(leaving @ outward)) < 0.8:
                 reach = max(reach, 0.5 * other.width)
@@ -605,7 +649,10 @@ def _end_clearances(roads: RoadGraph, edge: RoadEdge) -> tuple[float, float]:
 
 def _junction_reach(roads: RoadGraph, node: int) -> float:
     """Radius around a junction kept free of parked cars and street furniture (turning vehicles pass)."""
-    return max(0.5 * roads.edges[e].width + roads.edges[e].sidewalk_width for e in roads.incident_edges(node)) + 4.0
+    return (
+        max(0.5 * roads.edges[e].width + roads.edges[e].sidewalk_width for e in roads.incident_edges(node))
+        + 4.0
+    )
 
 
 def _add_streets(builder: _MeshBuilder, terrain: Terrain, roads: RoadGraph, rng: np.random.Generator) -> None:
@@ -614,7 +661,10 @@ def _add_streets(builder: _MeshBuilder, terrain: Terrain, roads: RoadGraph, rng:
         reach_start, reach_end = _end_clearances(roads, edge)
         half = 0.5 * edge.width
         ribbon = resample_polyline(extend_polyline(edge.polyline, reach_start, reach_end), POLYLINE_STEP_M)
-        builder.add("asphalt", sweep_profile(terrain, ribbon, np.array([-half, 0.0, half]), np.full(3, ROAD_SURFACE_LIFT_M)))
+        builder.add(
+            "asphalt",
+            sweep_profile(terrain, ribbon, np.array([-half, 0.0, half]), np.full(3, ROAD_SURFACE_LIFT_M)),
+        )
         length = edge.length
         inner_start, inner_end = reach_start + 1.0, length - reach_end - 1.0
         if inner_end - inner_start < 4.0:
@@ -628,13 +678,23 @@ def _add_streets(builder: _MeshBuilder, terrain: Terrain, roads: RoadGraph, rng:
             line = sub_polyline(edge.polyline, inner_start, inner_end)
             for side in (-1.0, 1.0):
                 middle = side * (half - 0.35)
-                builder.add("road_paint", sweep_profile(terrain, line, np.array([middle - 0.07, middle + 0.07]), marking_lift))
+                builder.add(
+                    "road_paint",
+                    sweep_profile(terrain, line, np.array([middle - 0.07, middle + 0.07]), marking_lift),
+                )
         # Sidewalks: a curb face at the road edge, a raised top, a back face down to the ground.
         walk = sub_polyline(edge.polyline, reach_start, length - reach_end)
         for side in (-1.0, 1.0):
             edge_offset, back_offset = side * half, side * (half + edge.sidewalk_width)
             offsets = np.array([edge_offset, edge_offset, back_offset, back_offset])
-            heights = np.array([ROAD_SURFACE_LIFT_M - 0.05, ROAD_SURFACE_LIFT_M + CURB_HEIGHT_M, ROAD_SURFACE_LIFT_M + CURB_HEIGHT_M, -0.1])
+            heights = np.array(
+                [
+                    ROAD_SURFACE_LIFT_M - 0.05,
+                    ROAD_SURFACE_LIFT_M + CURB_HEIGHT_M,
+                    ROAD_SURFACE_LIFT_M + CURB_HEIGHT_M,
+                    -0.1,
+                ]
+            )
             builder.add("concrete", sweep_profile(terrain, walk, offsets, heights))
 
 
@@ -668,6 +728,15 @@ class _Frontage:
         tangent /= np.linalg.norm(tangent)
         return point, tangent, self.side * np.array([-tangent[1], tangent[0]])
 
+    def sidewalk_point(
+        self, s: float, offset: float, terrain: Terrain
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A point on the sidewalk top `offset` metres from the centreline -> (x, y, z), tangent, normal."""
+        point, tangent, away = self.frame(s)
+        xy = point + away * offset
+        ground = float(terrain.height_at(xy[0], xy[1])) + ROAD_SURFACE_LIFT_M + CURB_HEIGHT_M
+        return np.array([*xy, ground]), tangent, away
+
 
 def _frontages(roads: RoadGraph) -> list[_Frontage]:
     result = []
@@ -678,7 +747,9 @@ def _frontages(roads: RoadGraph) -> list[_Frontage]:
     return result
 
 
-def _building_parts(rng: np.random.Generator, width: float, depth: float) -> list[tuple[float, float, float, float]]:
+def _building_parts(
+    rng: np.random.Generator, width: float, depth: float
+) -> list[tuple[float, float, float, float]]:
     """Footprint rectangles (x0, x1, y0, y1) in the plot frame: x along the street, y away from it."""
     shape = rng.choice(["rectangle", "l_shape", "u_shape", "courtyard"], p=[0.45, 0.25, 0.15, 0.15])
     if shape == "rectangle" or width < 14.0 or depth < 14.0:
@@ -732,7 +803,10 @@ def _add_building(
         center_xy = world(0.5 * (x0 + x1), 0.5 * (y0 + y1))
         length, width = x1 - x0, y1 - y0
         builder.add_boxes(
-            wall_material, np.array([[*center_xy, 0.5 * (base_z + top_z)]]), np.array([[length, width, top_z - base_z]]), yaw
+            wall_material,
+            np.array([[*center_xy, 0.5 * (base_z + top_z)]]),
+            np.array([[length, width, top_z - base_z]]),
+            yaw,
         )
         # Facades as (start corner, direction along, outward normal, length) in the plot frame.
         facades = [
@@ -750,15 +824,21 @@ def _add_building(
                 positions = (np.arange(count + 1) / count) * facade_length
                 local = corner + positions[:, None] * along + (0.5 * pilaster_depth - 0.05) * outward
                 centers_xy = world(local[:, 0], local[:, 1])
-                centers = np.concatenate([centers_xy, np.full((len(local), 1), 0.5 * (base_z + top_z))], axis=1)
-                builder.add_boxes(trim_material, centers, np.array([0.5, pilaster_depth, top_z - base_z]), facade_yaw)
+                centers = np.concatenate(
+                    [centers_xy, np.full((len(local), 1), 0.5 * (base_z + top_z))], axis=1
+                )
+                builder.add_boxes(
+                    trim_material, centers, np.array([0.5, pilaster_depth, top_z - base_z]), facade_yaw
+                )
             if has_bands:
                 band_z = floor_z + floor_height * np.arange(1, floors)
                 if len(band_z):
                     local = corner + 0.5 * facade_length * along + 0.1 * outward
                     center_xy = world(local[0], local[1])
                     centers = np.concatenate([np.tile(center_xy, (len(band_z), 1)), band_z[:, None]], axis=1)
-                    builder.add_boxes(trim_material, centers, np.array([facade_length + 0.4, 0.3, 0.25]), facade_yaw)
+                    builder.add_boxes(
+                        trim_material, centers, np.array([facade_length + 0.4, 0.3, 0.25]), facade_yaw
+                    )
             if has_balconies and facade_index == 0 and floors > 1 and facade_length > 6.0:
                 # Slabs with a railing on each upper floor, on the street-facing facade.
                 slots = np.arange(2.5, facade_length - 2.0, rng.uniform(5.0, 8.0))
@@ -767,10 +847,20 @@ def _add_building(
                     slab_z = floor_z + level * floor_height
                     local = corner + slots[:, None] * along + 0.5 * depth * outward
                     slab_xy = world(local[:, 0], local[:, 1])
-                    builder.add_boxes("concrete", np.concatenate([slab_xy, np.full((len(slots), 1), slab_z)], axis=1), np.array([3.0, depth, 0.2]), facade_yaw)
+                    builder.add_boxes(
+                        "concrete",
+                        np.concatenate([slab_xy, np.full((len(slots), 1), slab_z)], axis=1),
+                        np.array([3.0, depth, 0.2]),
+                        facade_yaw,
+                    )
                     rail_local = corner + slots[:, None] * along + (depth - 0.03) * outward
                     rail_xy = world(rail_local[:, 0], rail_local[:, 1])
-                    builder.add_boxes("metal", np.concatenate([rail_xy, np.full((len(slots), 1), slab_z + 0.55)], axis=1), np.array([3.0, 0.06, 0.9]), facade_yaw)
+                    builder.add_boxes(
+                        "metal",
+                        np.concatenate([rail_xy, np.full((len(slots), 1), slab_z + 0.55)], axis=1),
+                        np.array([3.0, 0.06, 0.9]),
+                        facade_yaw,
+                    )
         if rng.random() < 0.7:  # roof parapet
             parapet_height = rng.uniform(0.5, 1.2)
             for corner, along, outward, facade_length in facades:
@@ -787,9 +877,21 @@ def _add_building(
         if roof_boxes and length > 6.0 and width > 6.0:
             local_x = rng.uniform(x0 + 2.0, x1 - 2.0, roof_boxes)
             local_y = rng.uniform(y0 + 2.0, y1 - 2.0, roof_boxes)
-            sizes = np.stack([rng.uniform(1.5, 4.0, roof_boxes), rng.uniform(1.5, 4.0, roof_boxes), rng.uniform(1.0, 3.0, roof_boxes)], axis=1)
+            sizes = np.stack(
+                [
+                    rng.uniform(1.5, 4.0, roof_boxes),
+                    rng.uniform(1.5, 4.0, roof_boxes),
+                    rng.uniform(1.0, 3.0, roof_boxes),
+                ],
+                axis=1,
+            )
             centers_xy = world(local_x, local_y)
-            builder.add_boxes("metal", np.concatenate([centers_xy, (top_z + 0.5 * sizes[:, 2])[:, None]], axis=1), sizes, yaw)
+            builder.add_boxes(
+                "metal",
+                np.concatenate([centers_xy, (top_z + 0.5 * sizes[:, 2])[:, None]], axis=1),
+                sizes,
+                yaw,
+            )
 
 
 def _add_buildings(
@@ -823,12 +925,12 @@ def _add_buildings(
                 part_cells = [
                     occupancy.rectangle_cells(
                         origin + 0.5 * (x0 + x1) * tangent + 0.5 * (y0 + y1) * away,
-                        (0.5 * (x1 - x0) + 0.5, 0.5 * (y1 - y0) + 0.5),
+                        (0.5 * (x1 - x0) + 0.3, 0.5 * (y1 - y0) + 0.3),
                         yaw,
                     )
                     for x0, x1, y0, y1 in parts
                 ]
-                if all(occupancy.is_free(cells, clearance=0.3) for cells in part_cells):
+                if all(occupancy.is_free(cells, clearance=0.0) for cells in part_cells):
                     _add_building(builder, terrain, rng, origin, tangent, away, parts, height)
                     for cells in part_cells:
                         occupancy.take(cells)
@@ -839,10 +941,18 @@ def _add_buildings(
                 s += 3.0
 
 
-def _add_cars(builder: _MeshBuilder, terrain: Terrain, frontages: list[_Frontage], rng: np.random.Generator, probability: float) -> None:
+def _add_cars(
+    builder: _MeshBuilder,
+    terrain: Terrain,
+    frontages: list[_Frontage],
+    rng: np.random.Generator,
+    probability: float,
+) -> None:
     """Parked cars in the parking lanes: body, tapered cabin with glass, four wheels. A few sizes."""
     # (length, width, body height, cabin height) for compact, sedan, SUV, van.
-    kinds = np.array([[3.8, 1.70, 0.75, 0.65], [4.6, 1.80, 0.75, 0.70], [4.7, 1.90, 0.95, 0.80], [5.2, 1.95, 1.15, 0.95]])
+    kinds = np.array(
+        [[3.8, 1.70, 0.75, 0.65], [4.6, 1.80, 0.75, 0.70], [4.7, 1.90, 0.95, 0.80], [5.2, 1.95, 1.15, 0.95]]
+    )
     bodies, body_sizes, cabins, cabin_bottom, cabin_top, cabin_heights, yaws = [], [], [], [], [], [], []
     wheel_starts, wheel_ends, wheel_radii = [], [], []
     for frontage in frontages:
@@ -883,14 +993,34 @@ def _add_cars(builder: _MeshBuilder, terrain: Terrain, frontages: list[_Frontage
     if not bodies:
         return
     yaws_array = np.array(yaws)
-    builder.add("metal", prism_mesh(np.array(bodies), np.array(body_sizes)[:, :2], np.array(body_sizes)[:, :2], np.array(body_sizes)[:, 2], yaws_array))
-    builder.add("glass", prism_mesh(np.array(cabins), np.array(cabin_bottom), np.array(cabin_top), np.array(cabin_heights), yaws_array))
+    builder.add(
+        "metal",
+        prism_mesh(
+            np.array(bodies),
+            np.array(body_sizes)[:, :2],
+            np.array(body_sizes)[:, :2],
+            np.array(body_sizes)[:, 2],
+            yaws_array,
+        ),
+    )
+    builder.add(
+        "glass",
+        prism_mesh(
+            np.array(cabins), np.array(cabin_bottom), np.array(cabin_top), np.array(cabin_heights), yaws_array
+        ),
+    )
     radii = np.array(wheel_radii)
-    builder.add("rubber", cylinder_mesh(np.array(wheel_starts), np.array(wheel_ends), radii, radii, segments=12))
+    builder.add(
+        "rubber", cylinder_mesh(np.array(wheel_starts), np.array(wheel_ends), radii, radii, segments=12)
+    )
 
 
 def _add_street_furniture(
-    builder: _MeshBuilder, terrain: Terrain, frontages: list[_Frontage], rng: np.random.Generator, street_tree_probability: float
+    builder: _MeshBuilder,
+    terrain: Terrain,
+    frontages: list[_Frontage],
+    rng: np.random.Generator,
+    street_tree_probability: float,
 ) -> list[np.ndarray]:
     """Lamps, signs, bollards and street trees on the sidewalks. Returns the tree bases (x, y, z)."""
     pole_starts, pole_ends, pole_radii = [], [], []
@@ -898,43 +1028,53 @@ def _add_street_furniture(
     for frontage in frontages:
         edge = frontage.edge
         curb_offset = 0.5 * edge.width
-        top = ROAD_SURFACE_LIFT_M + CURB_HEIGHT_M
         taken: list[float] = []
-
-        def base(s: float, offset: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            point, tangent, away = frontage.frame(s)
-            xy = point + away * offset
-            return np.array([*xy, float(terrain.height_at(xy[0], xy[1])) + top]), tangent, away
-
         if rng.random() < 0.7:  # street lamps: pole, arm over the road, lamp head
             height = rng.uniform(6.0, 9.0)
-            for s in np.arange(frontage.start + rng.uniform(0.0, 10.0), frontage.end, rng.uniform(22.0, 35.0)):
-                foot, tangent, away = base(s, curb_offset + 0.5)
+            for s in np.arange(
+                frontage.start + rng.uniform(0.0, 10.0), frontage.end, rng.uniform(22.0, 35.0)
+            ):
+                foot, tangent, away = frontage.sidewalk_point(s, curb_offset + 0.5, terrain)
                 pole_starts.append(foot)
                 pole_ends.append(foot + [0.0, 0.0, height])
                 pole_radii.append(0.09)
                 arm_center = foot[:2] - away * 0.9
                 arm_yaw = float(np.arctan2(away[1], away[0]))
-                builder.add_boxes("metal", np.array([[*arm_center, foot[2] + height - 0.1]]), np.array([1.9, 0.1, 0.1]), arm_yaw)
+                builder.add_boxes(
+                    "metal",
+                    np.array([[*arm_center, foot[2] + height - 0.1]]),
+                    np.array([1.9, 0.1, 0.1]),
+                    arm_yaw,
+                )
                 head_center = foot[:2] - away * 1.8
-                builder.add_boxes("metal", np.array([[*head_center, foot[2] + height - 0.25]]), np.array([0.7, 0.35, 0.2]), arm_yaw)
+                builder.add_boxes(
+                    "metal",
+                    np.array([[*head_center, foot[2] + height - 0.25]]),
+                    np.array([0.7, 0.35, 0.2]),
+                    arm_yaw,
+                )
                 taken.append(s)
         for s in rng.uniform(frontage.start, frontage.end, rng.integers(0, 3)):  # signs facing the traffic
             if any(abs(s - other) < 3.0 for other in taken):
                 continue
-            foot, tangent, away = base(s, curb_offset + 0.35)
+            foot, tangent, away = frontage.sidewalk_point(s, curb_offset + 0.35, terrain)
             height = rng.uniform(2.2, 2.8)
             pole_starts.append(foot)
             pole_ends.append(foot + [0.0, 0.0, height])
             pole_radii.append(0.04)
             plate = rng.uniform(0.6, 0.9)
             plate_yaw = float(np.arctan2(away[1], away[0]))  # plate spans across, faces along the street
-            builder.add_boxes("sign", np.array([[*foot[:2], foot[2] + height - 0.5 * plate]]), np.array([plate, 0.04, plate]), plate_yaw)
+            builder.add_boxes(
+                "sign",
+                np.array([[*foot[:2], foot[2] + height - 0.5 * plate]]),
+                np.array([plate, 0.04, plate]),
+                plate_yaw,
+            )
             taken.append(s)
         if rng.random() < 0.2:  # a row of bollards
             start = rng.uniform(frontage.start, max(frontage.start, frontage.end - 12.0))
             for s in np.arange(start, min(start + 12.0, frontage.end), 1.5):
-                foot, _, _ = base(s, curb_offset + 0.3)
+                foot, _, _ = frontage.sidewalk_point(s, curb_offset + 0.3, terrain)
                 pole_starts.append(foot)
                 pole_ends.append(foot + [0.0, 0.0, 0.9])
                 pole_radii.append(0.1)
@@ -943,16 +1083,22 @@ def _add_street_furniture(
             for s in np.arange(frontage.start + rng.uniform(0.0, 5.0), frontage.end, rng.uniform(8.0, 14.0)):
                 if any(abs(s - other) < 2.5 for other in taken):
                     continue
-                foot, _, _ = base(s, curb_offset + edge.sidewalk_width - 0.8)
+                foot, _, _ = frontage.sidewalk_point(s, curb_offset + edge.sidewalk_width - 0.8, terrain)
                 tree_bases.append(foot)
     if pole_starts:
         radii = np.array(pole_radii)
-        builder.add("metal", cylinder_mesh(np.array(pole_starts), np.array(pole_ends), radii, radii * 0.8, segments=8))
+        builder.add(
+            "metal", cylinder_mesh(np.array(pole_starts), np.array(pole_ends), radii, radii * 0.8, segments=8)
+        )
     return tree_bases
 
 
 def _add_walls_and_fences(
-    builder: _MeshBuilder, terrain: Terrain, occupancy: _Occupancy, frontages: list[_Frontage], rng: np.random.Generator
+    builder: _MeshBuilder,
+    terrain: Terrain,
+    occupancy: _Occupancy,
+    frontages: list[_Frontage],
+    rng: np.random.Generator,
 ) -> None:
     """Along the back of the sidewalk where no building stands: a wall or a fence (posts and rails)."""
     post_starts, post_ends = [], []
@@ -964,7 +1110,9 @@ def _add_walls_and_fences(
             continue
         polyline = frontage.edge.polyline
         arc = frontage.arc
-        points = np.stack([np.interp(samples, arc, polyline[:, 0]), np.interp(samples, arc, polyline[:, 1])], axis=1)
+        points = np.stack(
+            [np.interp(samples, arc, polyline[:, 0]), np.interp(samples, arc, polyline[:, 1])], axis=1
+        )
         normals = frontage.side * left_normals(polyline_tangents(points))
         line = points + offset * normals
         cells = occupancy.point_cells(line)
@@ -981,7 +1129,9 @@ def _add_walls_and_fences(
                 thickness, height = rng.uniform(0.2, 0.3), rng.uniform(0.8, 2.2)
                 profile = np.array([-0.5 * thickness, -0.5 * thickness, 0.5 * thickness, 0.5 * thickness])
                 heights = np.array([-0.2, height, height, -0.2])
-                builder.add(str(rng.choice(["brick", "concrete"])), sweep_profile(terrain, path, profile, heights))
+                builder.add(
+                    str(rng.choice(["brick", "concrete"])), sweep_profile(terrain, path, profile, heights)
+                )
             else:
                 height = rng.uniform(1.1, 1.8)
                 posts = resample_polyline(path, rng.uniform(2.0, 2.8))
@@ -990,12 +1140,16 @@ def _add_walls_and_fences(
                 post_ends += list(np.concatenate([posts, (post_z + height)[:, None]], axis=1))
                 for rail_height in (0.3, height - 0.1):
                     rail = np.array([-0.02, -0.02, 0.02, 0.02])
-                    heights = np.array([rail_height - 0.04, rail_height + 0.04, rail_height + 0.04, rail_height - 0.04])
+                    heights = np.array(
+                        [rail_height - 0.04, rail_height + 0.04, rail_height + 0.04, rail_height - 0.04]
+                    )
                     builder.add("metal", sweep_profile(terrain, path, rail, heights))
             occupancy.take((cells[0][run_start:run_end], cells[1][run_start:run_end]))
     if post_starts:
         radii = np.full(len(post_starts), 0.04)
-        builder.add("metal", cylinder_mesh(np.array(post_starts), np.array(post_ends), radii, radii, segments=6))
+        builder.add(
+            "metal", cylinder_mesh(np.array(post_starts), np.array(post_ends), radii, radii, segments=6)
+        )
 
 
 def _add_trees(builder: _MeshBuilder, rng: np.random.Generator, bases: np.ndarray) -> None:
@@ -1007,7 +1161,12 @@ def _add_trees(builder: _MeshBuilder, rng: np.random.Generator, bases: np.ndarra
     crown_radius = rng.uniform(1.6, 3.2, count)
     trunk_radius = rng.uniform(0.12, 0.25, count)
     tops = bases + np.stack([rng.normal(0.0, 0.1, count), rng.normal(0.0, 0.1, count), trunk_height], axis=1)
-    builder.add("bark", cylinder_mesh(bases - [0.0, 0.0, 0.2], tops + [0.0, 0.0, 0.5 * crown_radius.mean()], trunk_radius, 0.6 * trunk_radius, segments=8))
+    trunk_ends = tops.copy()
+    trunk_ends[:, 2] += 0.5 * crown_radius  # the trunk reaches into the crown
+    builder.add(
+        "bark",
+        cylinder_mesh(bases - [0.0, 0.0, 0.2], trunk_ends, trunk_radius, 0.6 * trunk_radius, segments=8),
+    )
     lobes = rng.integers(3, 7, count)
     owner = np.repeat(np.arange(count), lobes)
     # Lobes around a point one radius above the trunk top, biased upward so the crown clears the trunk.
@@ -1017,15 +1176,26 @@ def _add_trees(builder: _MeshBuilder, rng: np.random.Generator, bases: np.ndarra
     builder.add("vegetation", lumpy_blob_mesh(centers, radii, rng, subdivisions=2, lumpiness=0.3))
 
 
-def _yard_points(occupancy: _Occupancy, rng: np.random.Generator, density_per_ha: float, max_clearance: float, keep_free: float) -> np.ndarray:
-    """Random free ground near the streets (where the sensor can see it) -> (N, 2)."""
+def _yard_points(
+    occupancy: _Occupancy,
+    rng: np.random.Generator,
+    density_per_ha: float,
+    max_clearance: float,
+    keep_free: float,
+) -> np.ndarray:
+    """Random free ground near the streets (where the sensor can see it), at least `keep_free` metres
+    from the street space and from anything already placed -> (N, 2)."""
     area_ha = (2.0 * occupancy.half) ** 2 / 1e4
     candidates = rng.uniform(-occupancy.half, occupancy.half, size=(int(density_per_ha * area_ha * 3.0), 2))
     cells = occupancy.point_cells(candidates)
     if cells is None:
         return np.zeros((0, 2))
+    radius = int(np.ceil(keep_free / OCCUPANCY_CELL_M))
+    near_taken = binary_dilation(
+        occupancy.taken, structure=np.ones((2 * radius + 1, 2 * radius + 1), dtype=bool)
+    )
     clearance = occupancy.clearance[cells]
-    good = (~occupancy.taken[cells]) & (clearance > keep_free) & (clearance < max_clearance)
+    good = (~near_taken[cells]) & (clearance > keep_free) & (clearance < max_clearance)
     # Candidates were oversampled threefold so that the density is about right after the rejection.
     chosen = candidates[good][: int(density_per_ha * area_ha)]
     chosen_cells = occupancy.point_cells(chosen)
@@ -1053,12 +1223,18 @@ def build_scene(
     """A procedural outdoor scene, the same for the same arguments.
 
     extent_m: side of the square that holds streets and objects (the terrain reaches 40 m beyond).
-    A 300 m square with the defaults holds about 0.6-1M triangles.
+    A 300 m square with the defaults holds 0.25-0.4M triangles, a 400 m one about 0.5M.
     """
     rng = np.random.default_rng(seed)
     terrain = make_terrain(rng, rng.uniform(*terrain_relief_m))
     roads = make_road_graph(
-        rng, extent_m, block_size_m, road_width_m, sidewalk_width_m, curved_street_probability, removed_street_probability
+        rng,
+        extent_m,
+        block_size_m,
+        road_width_m,
+        sidewalk_width_m,
+        curved_street_probability,
+        removed_street_probability,
     )
     builder = _MeshBuilder()
     _add_terrain(builder, terrain, extent_m)
@@ -1070,13 +1246,18 @@ def build_scene(
     _add_cars(builder, terrain, frontages, rng, parked_car_probability)
     street_trees = _add_street_furniture(builder, terrain, frontages, rng, street_tree_probability)
     yard_trees = _yard_points(occupancy, rng, yard_tree_density_per_ha, max_clearance=30.0, keep_free=2.0)
-    yard_tree_bases = np.concatenate([yard_trees, terrain.height_at(yard_trees[:, 0], yard_trees[:, 1])[:, None]], axis=1)
+    yard_tree_bases = np.concatenate(
+        [yard_trees, terrain.height_at(yard_trees[:, 0], yard_trees[:, 1])[:, None]], axis=1
+    )
     _add_trees(builder, rng, np.concatenate([np.array(street_trees).reshape(-1, 3), yard_tree_bases]))
     bushes = _yard_points(occupancy, rng, bush_density_per_ha, max_clearance=20.0, keep_free=0.8)
     if len(bushes):
         radius = rng.uniform(0.5, 1.4, len(bushes))
         ground = terrain.height_at(bushes[:, 0], bushes[:, 1])
         centers = np.concatenate([bushes, (ground + 0.4 * radius)[:, None]], axis=1)
-        radii = radius[:, None] * np.stack([rng.uniform(0.8, 1.6, len(bushes)), np.ones(len(bushes)), rng.uniform(0.6, 0.9, len(bushes))], axis=1)
+        radii = radius[:, None] * np.stack(
+            [rng.uniform(0.8, 1.6, len(bushes)), np.ones(len(bushes)), rng.uniform(0.6, 0.9, len(bushes))],
+            axis=1,
+        )
         builder.add("vegetation", lumpy_blob_mesh(centers, radii, rng, subdivisions=1, lumpiness=0.35))
     return Scene(seed=seed, extent_m=float(extent_m), meshes=builder.meshes(), terrain=terrain, roads=roads)

@@ -1,0 +1,56 @@
+# dfgat-train-backbone: the D3Feat-style KPConv backbone, trained from scratch.
+#   dfgat-train-backbone experiment=backbone_mini                  # CPU-sized, on the synthetic data
+#   dfgat-train-backbone experiment=backbone_kitti trainer=gpu data=kitti data.root=/data/kitti
+#   dfgat-train-backbone ckpt_path=logs/.../checkpoints/last.ckpt   # resume
+defaults:
+  - paths: default
+  - hydra: default
+  - data: synthetic
+  - protocol: standard
+  - datamodule: pairs
+  - model/backbone@model.backbone: backbone_mini
+  - model/backbone_loss: circle
+  - trainer: cpu
+  - logger: csv
+  - callbacks: default
+  - debug: null
+  - experiment: null
+  - _self_
+
+task_name: train_backbone
+tags: [backbone]
+seed: 0
+train: true
+test: true
+ckpt_path: null
+monitor: val/success
+optimized_metric: val/success_best
+pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
+
+model:
+  _target_: dfgat.lit.backbone_module.BackboneModule
+  optimizer:
+    _target_: torch.optim.Adam
+    _partial_: true
+    lr: 1.0e-3
+    weight_decay: 1.0e-4
+  scheduler:
+    _target_: torch.optim.lr_scheduler.ExponentialLR
+    _partial_: true
+    gamma: 0.95
+  positive_radius: 0.45     # 1.5 voxels of 0.30 m
+  max_correspondences: 512
+  num_keypoints: 250        # D3Feat's registration protocol
+  keypoint_radius: 0.9
+  inlier_radius: 1.0        # GeoTransformer's KITTI setting
+  inlier_ratio_threshold: 0.05
+  ransac_distance: 0.6
+  ransac_iterations: 50000
+
+datamodule:
+  voxel_size: ${model.backbone.first_voxel_size}
+  pyramid:
+    first_voxel_size: ${model.backbone.first_voxel_size}
+    num_levels: ${model.backbone.num_levels}
+    radius_factor: ${model.backbone.radius_factor}
+    max_neighbors: ${model.backbone.max_neighbors}

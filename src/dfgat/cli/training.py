@@ -1,0 +1,84 @@
+"""The fit-then-test loop every training entry point shares (dfgat-train-backbone, dfgat-train)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig
+
+from dfgat.cli.common import log, print_config, save_run_info
+
+
+def instantiate_list(section: DictConfig | None) -> list[Any]:
+    """A config mapping of `_target_` entries (loggers, callbacks) -> the built objects."""
+    from hydra.utils import instantiate
+
+    if not section:
+        return []
+    return [instantiate(entry) for entry in section.values() if entry is not None and "_target_" in entry]
+
+
+def check_checkpoint(path: str | None) -> str | None:
+    """Refuse a missing or unreadable checkpoint with a message that names it, before any work."""
+    if path is None:
+        return None
+    import torch
+
+    checkpoint = Path(path).expanduser()
+    if not checkpoint.is_file():
+        raise FileNotFoundError(f"ckpt_path={checkpoint}: no such checkpoint")
+    try:
+        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    except Exception as error:  # torch raises several types for a truncated or foreign file
+        raise ValueError(f"ckpt_path={checkpoint}: not a readable PyTorch checkpoint ({error})") from error
+    if not isinstance(state, dict) or "state_dict" not in state:
+        raise ValueError(f"ckpt_path={checkpoint}: not a Lightning checkpoint (no 'state_dict')")
+    return str(checkpoint)
+
+
+def train(cfg: DictConfig) -> dict[str, float]:
+    """Fit (resuming from ckpt_path when given), then test the best checkpoint; returns the metrics."""
+    import lightning as L
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.utils import instantiate
+
+    print_config(cfg, ("data", "protocol", "datamodule", "model", "trainer", "seed", "ckpt_path"))
+    output_dir = Path(HydraConfig.get().runtime.output_dir)
+    save_run_info(cfg, output_dir)
+    ckpt_path = check_checkpoint(cfg.get("ckpt_path"))
+    L.seed_everything(cfg.seed, workers=True)
+
+    datamodule = instantiate(cfg.datamodule)
+    model = instantiate(cfg.model)
+    loggers = instantiate_list(cfg.get("logger"))
+    callbacks = instantiate_list(cfg.get("callbacks"))
+    trainer = instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
+    try:
+        if cfg.get("train", True):
+            trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt_path)
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+        if cfg.get("test", True):
+            best = getattr(trainer.checkpoint_callback, "best_model_path", "") or None
+            trainer.test(model=model, datamodule=datamodule, ckpt_path=best if cfg.get("train", True) else ckpt_path)
+            metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
+    finally:
+        # one crashed job must not leave a logger open for the rest of a multirun
+        for logger in loggers:
+            if type(logger).__name__ == "WandbLogger":
+                import wandb
+
+                wandb.finish()
+    log.info("metrics: %s", {k: round(v, 4) for k, v in metrics.items()})
+    log.info("outputs in %s", output_dir)
+    return metrics
+
+
+def optimized_metric(cfg: DictConfig, metrics: dict[str, float]) -> float | None:
+    """The value a Hydra sweeper optimises (cfg.optimized_metric), or None."""
+    name = cfg.get("optimized_metric")
+    if not name:
+        return None
+    if name not in metrics:
+        raise KeyError(f"optimized_metric={name!r} was not logged; logged: {sorted(metrics)}")
+    return metrics[name]

@@ -1,0 +1,302 @@
+"""Write a synthetic LiDAR dataset in exactly the KITTI odometry layout.
+
+    root/dataset.json                           settings, sensor per sequence, a `complete` flag each
+    root/poses/XX.txt                           3x4 row-major cam0(i) -> cam0(0), one row per frame
+    root/sequences/XX/calib.txt                 P0..P3 (3x4 camera matrices) and Tr (velodyne -> cam0)
+    root/sequences/XX/times.txt                 one timestamp per frame, seconds
+    root/sequences/XX/velodyne/NNNNNN.bin       float32 rows x, y, z, reflectance (sensor frame)
+
+Each sequence is its own procedural scene and drive, seeded by (seed, sequence); each frame's noise by
+(seed, sequence, frame), so the same seed gives byte-identical files and an interrupted run resumes
+where it stopped: every file is written to a temporary name and renamed, so none is ever half there.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
+from dfgat.data.synthetic.scene import build_scene
+from dfgat.data.synthetic.sensors import sensor_for_sequence
+from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
+from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
+
+GENERATOR_VERSION = 1
+DEFAULT_EXTENT_M = 300.0
+SWEEP_S = 0.1
+MANIFEST_NAME = "dataset.json"
+
+# KITTI's cameras look along the LiDAR's x axis: x_cam = -y_velo, y_cam = -z_velo, z_cam = x_velo.
+VELODYNE_TO_CAMERA_AXES = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+def velodyne_to_camera(rng: np.random.Generator) -> np.ndarray:
+    """A KITTI-like Tr (4, 4): the axis permutation, a calibration rotation of a fraction of a degree,
+    and the LiDAR sitting a few cm left of and about 0.3 m behind camera 0."""
+    small = rotation_about_axes(*np.radians(np.clip(rng.normal(0.0, 0.3, size=3), -0.8, 0.8)))
+    translation = np.array([-0.01, -0.06, -0.28]) + rng.normal(0.0, 0.02, size=3)
+    return make_transform(VELODYNE_TO_CAMERA_AXES @ small, translation)
+
+
+def camera_matrices(rng: np.random.Generator) -> list[np.ndarray]:
+    """P0..P3 (3, 4) like KITTI's rectified stereo rigs: grey pair 0.54 m apart, colour pair beside it."""
+    focal = rng.uniform(700.0, 720.0)
+    intrinsics = np.array(
+        [[focal, 0.0, rng.uniform(600.0, 610.0)], [0.0, focal, rng.uniform(172.0, 186.0)], [0.0, 0.0, 1.0]]
+    )
+    baseline = rng.uniform(0.532, 0.540)
+    # The last column is K t for each camera's offset t from camera 0 (x right, y down, z forward).
+    offsets = [
+        np.zeros(3),
+        np.array([-baseline, 0.0, 0.0]),
+        np.array([0.06, -0.0002, 0.0045]) + rng.normal(0.0, 0.0005, 3),
+        np.array([-0.47, 0.003, 0.0046]) + rng.normal(0.0, 0.0005, 3),
+    ]
+    return [np.concatenate([intrinsics, (intrinsics @ offset)[:, None]], axis=1) for offset in offsets]
+
+
+def lidar_poses_to_camera_poses(lidar_poses: np.ndarray, tr: np.ndarray) -> np.ndarray:
+    """Sensor->scene poses L_i (N, 4, 4) -> KITTI poses P_i = Tr inv(L_0) L_i inv(Tr) (N, 4, 4),
+    cam0 of frame i into cam0 of frame 0, so that inv(P_i Tr) (P_j Tr) = inv(L_i) L_j."""
+    first_inverse = invert(lidar_poses[0])
+    tr_inverse = invert(tr)
+    camera_poses = np.stack([tr @ first_inverse @ pose @ tr_inverse for pose in lidar_poses])
+    camera_poses[0] = np.eye(4)  # exactly, rather than up to rounding
+    return camera_poses
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    temporary = path.with_name(f".{path.name}.tmp")
+    with open(temporary, "wb") as handle:
+        handle.write(data)
+    os.replace(temporary, path)
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    _atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _rows(matrices: Iterable[np.ndarray], fmt: str) -> str:
+    return "".join(" ".join(fmt % value for value in matrix[:3, :4].ravel()) + "\n" for matrix in matrices)
+
+
+def write_calib(path: Path, cameras: list[np.ndarray], tr: np.ndarray) -> None:
+    lines = [f"P{index}: " + _rows([matrix], "%.12e") for index, matrix in enumerate(cameras)]
+    _atomic_write_text(path, "".join(lines) + "Tr: " + _rows([tr], "%.12e"))
+
+
+def write_poses(path: Path, poses: np.ndarray) -> None:
+    _atomic_write_text(path, _rows(poses, "%.12e"))
+
+
+def write_times(path: Path, timestamps: np.ndarray) -> None:
+    _atomic_write_text(path, "".join(f"{value:e}\n" for value in timestamps))
+
+
+def _plain(value: Any) -> Any:
+    """Config objects (OmegaConf's included) -> JSON-ready dicts, lists and numbers."""
+    if isinstance(value, Mapping):
+        return {str(key): _plain(item) for key, item in value.items()}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Sequence) and not isinstance(value, (str, bytes)):
+        return [_plain(item) for item in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _load_manifest(path: Path) -> dict[str, Any] | None:
+    if not path.exists():
+        return None
+    return json.loads(path.read_text())
+
+
+def _save_manifest(path: Path, manifest: dict[str, Any]) -> None:
+    _atomic_write_text(path, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+
+
+def _sequence_name(sequence: int) -> str:
+    return f"{sequence:02d}"
+
+
+def _remove_sequence(root: Path, name: str) -> None:
+    shutil.rmtree(root / "sequences" / name, ignore_errors=True)
+    (root / "poses" / f"{name}.txt").unlink(missing_ok=True)
+
+
+def _is_complete(root: Path, name: str, entry: dict[str, Any] | None, frames: int) -> bool:
+    if not entry or not entry.get("complete") or entry.get("frames") != frames:
+        return False
+    folder = root / "sequences" / name
+    scans = len(list((folder / "velodyne").glob("*.bin")))
+    files = [folder / "calib.txt", folder / "times.txt", root / "poses" / f"{name}.txt"]
+    return scans == frames and all(path.exists() for path in files)
+
+
+def generate_dataset(
+    root: Path,
+    sequences: list[int],
+    frames_per_sequence: int,
+    seed: int,
+    sensor_cfg: Mapping[str, Any],
+    scene_cfg: Mapping[str, Any] | None = None,
+    motion_skew: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Generate (or finish) the sequences under `root`; complete sequences are left untouched.
+
+    sensor_cfg: a sensor mapping (`conf/sensor/*.yaml`); one with `choices` draws a sensor per sequence.
+    scene_cfg: keyword arguments of `build_scene` (`extent_m` included, default 300 m).
+    overwrite: regenerate the requested sequences from scratch; needed when `root` holds a dataset made
+    with other settings (its sequences are then removed).
+    Returns a summary: scans written, seconds, scans per second, points per scan, sequences done/skipped.
+    """
+    root = Path(root)
+    scene_kwargs = {"extent_m": DEFAULT_EXTENT_M, **_plain(scene_cfg or {})}
+    settings = {
+        "generator": "dfgat.data.synthetic",
+        "version": GENERATOR_VERSION,
+        "seed": int(seed),
+        "frames_per_sequence": int(frames_per_sequence),
+        "sensor": _plain(sensor_cfg),
+        "scene": scene_kwargs,
+        "motion_skew": bool(motion_skew),
+    }
+    manifest_path = root / MANIFEST_NAME
+    manifest = _load_manifest(manifest_path)
+    if manifest is not None and manifest.get("settings") != settings:
+        if not overwrite:
+            raise ValueError(
+                f"{root} holds a dataset generated with other settings; pass overwrite=True to replace it "
+                f"(stored: {manifest.get('settings')}, requested: {settings})"
+            )
+        for name in manifest.get("sequences", {}):
+            _remove_sequence(root, name)
+        manifest = None
+    if manifest is None:
+        manifest = {"format": "KITTI odometry", "settings": settings, "sequences": {}}
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "poses").mkdir(exist_ok=True)
+    _save_manifest(manifest_path, manifest)
+
+    started = time.perf_counter()
+    points_per_scan: list[int] = []
+    generated, skipped = [], []
+    for sequence in sequences:
+        name = _sequence_name(sequence)
+        if not overwrite and _is_complete(root, name, manifest["sequences"].get(name), frames_per_sequence):
+            skipped.append(sequence)
+            continue
+        if overwrite or name not in manifest["sequences"]:
+            # Files the manifest does not vouch for may come from other settings: start clean.
+            _remove_sequence(root, name)
+        points_per_scan += _generate_sequence(
+            root,
+            sequence,
+            frames_per_sequence,
+            seed,
+            sensor_cfg,
+            scene_kwargs,
+            motion_skew,
+            manifest,
+            progress,
+        )
+        _save_manifest(manifest_path, manifest)
+        generated.append(sequence)
+    seconds = time.perf_counter() - started
+    counts = np.array(points_per_scan)
+    return {
+        "root": str(root),
+        "scans_written": len(points_per_scan),
+        "seconds": seconds,
+        "scans_per_second": len(points_per_scan) / seconds if seconds > 0 else 0.0,
+        "points_per_scan": (
+            {"min": int(counts.min()), "mean": float(counts.mean()), "max": int(counts.max())}
+            if len(counts)
+            else None
+        ),
+        "sequences_generated": generated,
+        "sequences_skipped": skipped,
+    }
+
+
+def _generate_sequence(
+    root: Path,
+    sequence: int,
+    frames: int,
+    seed: int,
+    sensor_cfg: Mapping[str, Any],
+    scene_kwargs: dict[str, Any],
+    motion_skew: bool,
+    manifest: dict[str, Any],
+    progress: bool,
+) -> list[int]:
+    """Write one sequence, keeping scans already on disk (they are byte-identical to what would be
+    written). Marks it complete in `manifest`. Returns the point counts of the scans written."""
+    name = _sequence_name(sequence)
+    folder = root / "sequences" / name
+    velodyne = folder / "velodyne"
+    velodyne.mkdir(parents=True, exist_ok=True)
+    for leftover in velodyne.glob(".*.tmp"):  # from a run killed mid-write
+        leftover.unlink()
+
+    # Every sequence-level draw comes from this one stream, in a fixed order.
+    sequence_rng = np.random.default_rng([seed, sequence])
+    sensor = sensor_for_sequence(sensor_cfg, sequence_rng)
+    scene_seed = int(sequence_rng.integers(2**63))
+    tr = velodyne_to_camera(sequence_rng)
+    cameras = camera_matrices(sequence_rng)
+    drive_rng = np.random.default_rng(sequence_rng.integers(2**63))
+
+    scene = build_scene(scene_seed, **scene_kwargs)
+    timestamps = frame_timestamps(frames, drive_rng, period_s=SWEEP_S)
+    trajectory = plan_trajectory(scene, float(timestamps[-1]) + SWEEP_S, sensor.mount_height, drive_rng)
+    poses = trajectory.poses_at(timestamps)
+    sweep_end_poses = trajectory.poses_at(timestamps + SWEEP_S) if motion_skew else None
+
+    manifest["sequences"][name] = {
+        "sensor": asdict(sensor),
+        "scene_seed": scene_seed,
+        "scene_triangles": scene.num_triangles,
+        "frames": frames,
+        "path_length_m": float(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1).sum()),
+        "complete": False,
+    }
+    _save_manifest(root / MANIFEST_NAME, manifest)
+    write_calib(folder / "calib.txt", cameras, tr)
+    write_times(folder / "times.txt", timestamps)
+    write_poses(root / "poses" / f"{name}.txt", lidar_poses_to_camera_poses(poses, tr))
+
+    raycasting_scene, albedo = build_raycasting_scene(scene.meshes)
+    counts = []
+    frame_range = tqdm(
+        range(frames), desc=f"sequence {name} ({sensor.name})", unit="scan", disable=not progress, leave=False
+    )
+    for frame in frame_range:
+        path = velodyne / f"{frame:06d}.bin"
+        if path.exists():
+            continue
+        points = simulate_scan(
+            raycasting_scene,
+            albedo,
+            sensor,
+            poses[frame],
+            np.random.default_rng([seed, sequence, frame]),
+            next_pose=None if sweep_end_poses is None else sweep_end_poses[frame],
+        )
+        _atomic_write_bytes(path, points.astype("<f4").tobytes())
+        counts.append(len(points))
+    manifest["sequences"][name]["complete"] = True
+    return counts

@@ -1,0 +1,140 @@
+"""FPFH descriptors and the RANSAC registrations built on Open3D (REFERENCE section 6).
+
+Normals are oriented towards the sensor (a LiDAR scan's origin) before FPFH: Open3D leaves their
+signs arbitrary, FPFH depends on them, and on a scan turned to a new heading unoriented signs stop
+agreeing. Every Open3D call uses keyword arguments: its positional API changed across releases.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+
+from dfgat.geometry.registration import to_open3d, voxel_downsample
+
+registration = o3d.pipelines.registration
+
+
+def estimate_oriented_normals(
+    cloud: o3d.geometry.PointCloud, radius: float, max_nn: int = 30, sensor_origin=(0.0, 0.0, 0.0)
+) -> None:
+    """Normals from a hybrid radius search, flipped to face `sensor_origin`; modifies `cloud`."""
+    cloud.estimate_normals(search_param=o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
+    cloud.orient_normals_towards_camera_location(camera_location=np.asarray(sensor_origin, dtype=np.float64))
+
+
+def fpfh_features(
+    xyz: np.ndarray,
+    voxel_size: float,
+    indices: np.ndarray | None = None,
+    sensor_origin=(0.0, 0.0, 0.0),
+) -> np.ndarray:
+    """33-d FPFH of the points `indices` of `xyz` (default: every point).
+
+    xyz: (N, 3) already voxelised at `voxel_size`, indices: (K,) -> (K, 33) float32. Normals with
+    radius 2 voxels and 30 neighbours, oriented towards the sensor; FPFH with radius 5 voxels and
+    100 neighbours.
+    """
+    cloud = to_open3d(xyz)
+    estimate_oriented_normals(cloud, radius=2 * voxel_size, sensor_origin=sensor_origin)
+    search = o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel_size, max_nn=100)
+    if indices is None:
+        feature = registration.compute_fpfh_feature(input=cloud, search_param=search)
+    else:
+        feature = registration.compute_fpfh_feature(
+            input=cloud, search_param=search, indices=np.asarray(indices, dtype=np.int64).tolist()
+        )
+    return np.asarray(feature.data, dtype=np.float32).T
+
+
+@dataclass
+class RansacResult:
+    transformation: np.ndarray  # (4, 4) src -> ref
+    fitness: float
+    inlier_rmse: float
+    num_correspondences: int
+
+
+def _criteria(max_iteration: int, confidence: float):
+    return registration.RANSACConvergenceCriteria(max_iteration=max_iteration, confidence=confidence)
+
+
+def fpfh_ransac(
+    src_xyz: np.ndarray,
+    ref_xyz: np.ndarray,
+    voxel_size: float = 0.3,
+    max_iteration: int = 100_000,
+    confidence: float = 0.999,
+    seed: int | None = 0,
+) -> RansacResult:
+    """The FPFH + RANSAC baseline: voxelise, oriented normals, FPFH, mutual-filtered RANSAC.
+
+    src_xyz: (N, 3), ref_xyz: (M, 3) raw scans in their own sensor frames -> src -> ref transform.
+    """
+    if seed is not None:
+        o3d.utility.random.seed(seed)
+    clouds, features = [], []
+    for xyz in (src_xyz, ref_xyz):
+        down = voxel_downsample(xyz, voxel_size)
+        clouds.append(to_open3d(down))
+        feature = registration.Feature()
+        feature.data = fpfh_features(down, voxel_size).T.astype(np.float64)
+        features.append(feature)
+    distance = 1.5 * voxel_size
+    result = registration.registration_ransac_based_on_feature_matching(
+        source=clouds[0],
+        target=clouds[1],
+        source_feature=features[0],
+        target_feature=features[1],
+        mutual_filter=True,
+        max_correspondence_distance=distance,
+        estimation_method=registration.TransformationEstimationPointToPoint(with_scaling=False),
+        ransac_n=3,
+        checkers=[
+            registration.CorrespondenceCheckerBasedOnEdgeLength(similarity_threshold=0.9),
+            registration.CorrespondenceCheckerBasedOnDistance(distance_threshold=distance),
+        ],
+        criteria=_criteria(max_iteration, confidence),
+    )
+    return RansacResult(
+        np.asarray(result.transformation).copy(), float(result.fitness), float(result.inlier_rmse),
+        len(result.correspondence_set),
+    )
+
+
+def ransac_on_correspondences(
+    src_xyz: np.ndarray,
+    ref_xyz: np.ndarray,
+    correspondences: np.ndarray,
+    distance: float = 0.6,
+    max_iteration: int = 50_000,
+    confidence: float = 0.999,
+    seed: int | None = 0,
+) -> RansacResult:
+    """RANSAC over given matches (keypoints' mutual nearest neighbours, or a matcher's output).
+
+    src_xyz: (N, 3), ref_xyz: (M, 3), correspondences: (K, 2) int (src index, ref index).
+    """
+    if seed is not None:
+        o3d.utility.random.seed(seed)
+    if len(correspondences) < 3:
+        return RansacResult(np.eye(4), 0.0, 0.0, len(correspondences))
+    result = registration.registration_ransac_based_on_correspondence(
+        source=to_open3d(src_xyz),
+        target=to_open3d(ref_xyz),
+        corres=o3d.utility.Vector2iVector(np.asarray(correspondences, dtype=np.int32)),
+        max_correspondence_distance=distance,
+        estimation_method=registration.TransformationEstimationPointToPoint(with_scaling=False),
+        ransac_n=3,
+        checkers=[
+            registration.CorrespondenceCheckerBasedOnEdgeLength(similarity_threshold=0.9),
+            registration.CorrespondenceCheckerBasedOnDistance(distance_threshold=distance),
+        ],
+        criteria=_criteria(max_iteration, confidence),
+    )
+    return RansacResult(
+        np.asarray(result.transformation).copy(), float(result.fitness), float(result.inlier_rmse),
+        len(correspondences),
+    )
