@@ -1,20 +1,23 @@
-"""The mini backbone, trained with circle + detection loss, overfits one structured pair on a CPU."""
+"""The mini backbone, trained with the circle + detection loss config, overfits one structured pair on a CPU."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 import torch
+from hydra.utils import instantiate
 
 from conftest import compose_config
 from dfgat.geometry.neighbors import grid_subsample
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
-from dfgat.losses.descriptor import CircleLoss, DescriptorDetectionLoss, correspondences
-from dfgat.models.backbone import KPConvBackbone
+from dfgat.losses.descriptor import correspondences
 from dfgat.models.keypoints import select_keypoints
 
 VOXEL = 0.3
+MAX_STEPS = 200  # bound on training steps; the inlier ratio is checked every CHECK_EVERY
+CHECK_EVERY = 10
 
 
 def _sample_rectangle(rng: np.random.Generator, corner, edge_u, edge_v, density: float) -> np.ndarray:
@@ -25,7 +28,9 @@ def _sample_rectangle(rng: np.random.Generator, corner, edge_u, edge_v, density:
     return corner + a * edge_u + b * edge_v
 
 
-def structured_scene(layout_seed: int, sampling_seed: int, extent: float = 20.0, density: float = 120.0) -> np.ndarray:
+def structured_scene(
+    layout_seed: int, sampling_seed: int, extent: float = 20.0, density: float = 120.0
+) -> np.ndarray:
     """A small street-like scene as surface samples (P, 3): rolling ground, boxes (buildings, cars),
     walls and poles. `layout_seed` fixes the geometry, `sampling_seed` the samples drawn on it, so two
     sampling seeds give two scans of the same scene."""
@@ -60,7 +65,11 @@ def structured_pair(seed: int = 0, extent: float = 20.0):
     src = apply(invert(transform), structured_scene(seed, seed + 2, extent))
     src = src + 0.02 * noise.standard_normal(src.shape)
     ref = ref + 0.02 * noise.standard_normal(ref.shape)
-    return grid_subsample(src.astype(np.float32), VOXEL), grid_subsample(ref.astype(np.float32), VOXEL), transform
+    return (
+        grid_subsample(src.astype(np.float32), VOXEL),
+        grid_subsample(ref.astype(np.float32), VOXEL),
+        transform,
+    )
 
 
 def mutual_inlier_ratio(
@@ -82,25 +91,38 @@ def mutual_inlier_ratio(
     return (residual < inlier_radius).float().mean().item()
 
 
-def test_mini_backbone_overfits_one_pair():
+@pytest.fixture
+def one_thread():
+    """One intra-op thread: on a 2-core machine shared with other jobs, two OpenMP threads that wait
+    for each other made the small per-point ops of this network 5-10x slower, not faster."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_mini_backbone_overfits_one_pair(one_thread):
     torch.manual_seed(0)
-    src, ref, transform_np = structured_pair()
+    src, ref, transform_np = structured_pair(extent=12.0)
     transform = torch.from_numpy(transform_np).float()
-    cfg = compose_config("pairs", ["+model/backbone@model.backbone=backbone_mini"]).model.backbone
-    backbone = KPConvBackbone(**{key: value for key, value in cfg.items() if key != "_target_"})
+    model_cfg = compose_config(
+        "pairs",
+        ["+model/backbone@model.backbone=backbone_mini", "+model/backbone_loss@model.backbone_loss=circle"],
+    ).model
+    backbone, criterion = instantiate(model_cfg.backbone), instantiate(model_cfg.backbone_loss)
     features, pyramid = backbone.prepare_batch(np.concatenate([src, ref]), [len(src), len(ref)])
-    src_xyz, ref_xyz = torch.from_numpy(src), torch.from_numpy(ref)
-    criterion = DescriptorDetectionLoss(CircleLoss(safe_radius=1.0), detection_weight=1.0)
-    optimizer = torch.optim.Adam(backbone.parameters(), lr=5e-3)
+    src_xyz, ref_xyz, n = torch.from_numpy(src), torch.from_numpy(ref), len(src)
+    optimizer = torch.optim.Adam(backbone.parameters(), lr=1e-2)
     generator = torch.Generator().manual_seed(0)
     nms_radius = backbone.radius_factor * VOXEL
 
     def inlier_ratio() -> float:
+        """Top-250 keypoints of each cloud, mutual nearest neighbours in descriptor space, inlier
+        when the ground truth puts the two within 0.6 m (two voxels)."""
         backbone.eval()
         with torch.no_grad():
             out = backbone(features, pyramid)
         backbone.train()
-        n = len(src)
         src_kp = select_keypoints(src_xyz, out["features"][:n], out["scores"][:n], nms_radius, 250)
         ref_kp = select_keypoints(ref_xyz, out["features"][n:], out["scores"][n:], nms_radius, 250)
         descriptors = out["descriptors"]
@@ -108,23 +130,25 @@ def test_mini_backbone_overfits_one_pair():
             src_xyz[src_kp], ref_xyz[ref_kp], descriptors[:n][src_kp], descriptors[n:][ref_kp], transform, 0.6
         )
 
-    before = inlier_ratio()
-    losses = []
-    for _ in range(STEPS):
-        pairs = correspondences(src_xyz, ref_xyz, transform, 0.45, max_correspondences=256, generator=generator)
-        out = backbone(features, pyramid)
-        n = len(src)
-        result = criterion(
-            out["descriptors"][:n], out["descriptors"][n:], out["scores"][:n], out["scores"][n:], ref_xyz, pairs
+    ratios, losses = [inlier_ratio()], []
+    for step in range(1, MAX_STEPS + 1):
+        pairs = correspondences(
+            src_xyz, ref_xyz, transform, 0.45, max_correspondences=512, generator=generator
         )
+        out = backbone(features, pyramid)
+        descriptors, scores = out["descriptors"], out["scores"]
+        result = criterion(descriptors[:n], descriptors[n:], scores[:n], scores[n:], ref_xyz, pairs)
         optimizer.zero_grad()
         result["loss"].backward()
         optimizer.step()
         losses.append(result["loss"].item())
-    after = inlier_ratio()
-    print(f"points {len(src)}/{len(ref)} loss {np.mean(losses[:5]):.3f} -> {np.mean(losses[-5:]):.3f} inliers {before:.2f} -> {after:.2f}")
-    assert np.mean(losses[-5:]) < np.mean(losses[:5]) - 0.1
-    assert after > 0.8 > before
-
-
-STEPS = 80
+        if step % CHECK_EVERY == 0:
+            ratios.append(inlier_ratio())
+            if ratios[-1] > 0.8:
+                break
+    print(
+        f"points {n}/{len(ref)}, {step} steps, loss {losses[0]:.3f} -> {losses[-1]:.3f}, inlier ratios {ratios}"
+    )
+    assert ratios[0] < 0.5
+    assert ratios[-1] > 0.8, ratios
+    assert np.mean(losses[-5:]) < np.mean(losses[:5]) - 0.3

@@ -41,7 +41,9 @@ def test_detection_score_is_per_cloud_and_scale_free():
     # the same cloud stacked twice, the second copy's features scaled by 10: same scores for both
     features = torch.cat([FEATURES, 10.0 * FEATURES])
     shadow = 8
-    neighbors = torch.cat([torch.where(NEIGHBORS == 4, shadow, NEIGHBORS), torch.where(NEIGHBORS == 4, shadow, NEIGHBORS + 4)])
+    neighbors = torch.cat(
+        [torch.where(NEIGHBORS == 4, shadow, NEIGHBORS), torch.where(NEIGHBORS == 4, shadow, NEIGHBORS + 4)]
+    )
     scores = detection_scores(features, neighbors, lengths=torch.tensor([4, 4]))
     single = detection_scores(FEATURES, NEIGHBORS)
     assert torch.allclose(scores[:4], single, atol=1e-5)
@@ -80,7 +82,9 @@ def test_candidates_are_channel_wise_local_maxima(seed):
     kept = np.flatnonzero(candidate)
     dominant = features.argmax(1)[kept]
     distance = np.linalg.norm(points[kept, None] - points[None, kept], axis=-1)
-    same_channel_close = (dominant[:, None] == dominant[None]) & (distance <= radius) & ~np.eye(len(kept), dtype=bool)
+    same_channel_close = (
+        (dominant[:, None] == dominant[None]) & (distance <= radius) & ~np.eye(len(kept), dtype=bool)
+    )
     assert not same_channel_close.any()
 
 
@@ -92,7 +96,9 @@ def test_select_keypoints_takes_the_top_candidates_then_fills(seed):
     by_score = candidate[np.argsort(-scores[candidate], kind="stable")]
 
     few = len(candidate) // 2
-    chosen = select_keypoints(torch.from_numpy(points), torch.from_numpy(features), torch.from_numpy(scores), radius, few)
+    chosen = select_keypoints(
+        torch.from_numpy(points), torch.from_numpy(features), torch.from_numpy(scores), radius, few
+    )
     assert chosen.dtype == torch.long and chosen.shape == (few,)
     assert np.array_equal(chosen.numpy(), by_score[:few])
 

@@ -22,7 +22,9 @@ from dfgat.losses.descriptor import (
 def _yaw_transform(angle_deg: float, translation: tuple[float, float, float]) -> torch.Tensor:
     angle = math.radians(angle_deg)
     transform = torch.eye(4)
-    transform[:2, :2] = torch.tensor([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    transform[:2, :2] = torch.tensor(
+        [[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]]
+    )
     transform[:3, 3] = torch.tensor(translation)
     return transform
 
@@ -51,8 +53,12 @@ def test_correspondences_are_subsampled_reproducibly():
     ref = src @ transform[:3, :3].T + transform[:3, 3] + 0.01 * torch.randn(300, 3)
     every = correspondences(src, ref, transform, positive_radius=0.1)
     assert len(every) == 300 and torch.equal(every[:, 0], every[:, 1])
-    sub = correspondences(src, ref, transform, 0.1, max_correspondences=40, generator=torch.Generator().manual_seed(5))
-    again = correspondences(src, ref, transform, 0.1, max_correspondences=40, generator=torch.Generator().manual_seed(5))
+    sub = correspondences(
+        src, ref, transform, 0.1, max_correspondences=40, generator=torch.Generator().manual_seed(5)
+    )
+    again = correspondences(
+        src, ref, transform, 0.1, max_correspondences=40, generator=torch.Generator().manual_seed(5)
+    )
     assert torch.equal(sub, again) and len(sub) == 40 and len(torch.unique(sub[:, 0])) == 40
 
 
@@ -66,7 +72,9 @@ def _pair(seed: int, count: int = 64, dim: int = 32):
     return partners, src, ref, shuffled
 
 
-@pytest.mark.parametrize("loss", [CircleLoss(safe_radius=1.0), ContrastiveLoss(safe_radius=1.0)], ids=["circle", "contrastive"])
+@pytest.mark.parametrize(
+    "loss", [CircleLoss(safe_radius=1.0), ContrastiveLoss(safe_radius=1.0)], ids=["circle", "contrastive"]
+)
 def test_losses_are_lower_for_matching_descriptors(loss):
     for seed in range(3):
         partners, src, ref, shuffled = _pair(seed)

@@ -19,7 +19,9 @@ def _cloud(seed: int, count: int = 200, extent: float = 2.0) -> np.ndarray:
 
 def _neighbors(queries: np.ndarray, supports: np.ndarray, max_neighbors: int) -> torch.Tensor:
     return torch.from_numpy(
-        radius_neighbors(queries, supports, np.array([len(queries)]), np.array([len(supports)]), RADIUS, max_neighbors)
+        radius_neighbors(
+            queries, supports, np.array([len(queries)]), np.array([len(supports)]), RADIUS, max_neighbors
+        )
     )
 
 
@@ -90,12 +92,16 @@ def test_shadow_neighbours_contribute_nothing():
     assert torch.equal(pooled[0], torch.zeros(4))
     real = padded[1][padded[1] < shadow]
     assert torch.equal(pooled[1], (features[real] - 10.0).amax(dim=0))
-    assert torch.equal(nearest_upsample(features, torch.tensor([[2], [shadow]])), torch.stack([features[2], torch.zeros(4)]))
+    assert torch.equal(
+        nearest_upsample(features, torch.tensor([[2], [shadow]])), torch.stack([features[2], torch.zeros(4)])
+    )
 
 
 def _backbone(seed: int = 0) -> KPConvBackbone:
     torch.manual_seed(seed)
-    return KPConvBackbone(base_channels=8, num_levels=4, descriptor_dim=16, first_voxel_size=0.3, max_neighbors=40)
+    return KPConvBackbone(
+        base_channels=8, num_levels=4, descriptor_dim=16, first_voxel_size=0.3, max_neighbors=40
+    )
 
 
 def _scan(seed: int, extent: float) -> np.ndarray:
@@ -117,7 +123,9 @@ def test_backbone_descriptors_are_translation_invariant():
     out = backbone(*backbone.prepare_batch(cloud, [len(cloud)]))
     features, pyramid = backbone.prepare_batch(cloud + shift, [len(cloud)])
     moved = backbone(features, pyramid)
-    assert [len(level.points) for level in pyramid] == [len(level.points) for level in backbone.prepare_batch(cloud, [len(cloud)])[1]]
+    assert [len(level.points) for level in pyramid] == [
+        len(level.points) for level in backbone.prepare_batch(cloud, [len(cloud)])[1]
+    ]
     assert torch.allclose(out["descriptors"], moved["descriptors"], atol=1e-4)
     assert torch.allclose(out["scores"], moved["scores"], atol=1e-4)
 
@@ -144,7 +152,9 @@ def test_backbone_batch_shapes_gradients_and_no_cross_talk():
     backbone.eval()  # batch statistics couple the clouds in training mode, by design of BatchNorm
     with torch.no_grad():
         out = backbone(features, pyramid)
-        other = backbone(*backbone.prepare_batch(np.concatenate([first, other_second]), [len(first), len(other_second)]))
+        other = backbone(
+            *backbone.prepare_batch(np.concatenate([first, other_second]), [len(first), len(other_second)])
+        )
     k = len(first)
     for key in ("descriptors", "scores", "features"):
         assert torch.allclose(out[key][:k], other[key][:k], atol=1e-6), key

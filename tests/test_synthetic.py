@@ -12,6 +12,7 @@ import open3d as o3d
 import pytest
 from omegaconf import OmegaConf
 
+from dfgat.data.kitti import KittiOdometry
 from dfgat.data.synthetic.generate import generate_dataset, lidar_poses_to_camera_poses
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import MATERIALS, build_scene
@@ -22,6 +23,7 @@ from dfgat.data.synthetic.sensors import (
     sensor_from_config,
 )
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
+from dfgat.geometry.registration import icp
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes, transform_errors
 from dfgat.viz.birdseye import render_birds_eye
 
@@ -71,22 +73,10 @@ def lidar_poses(root: Path, sequence: str) -> np.ndarray:
 
 
 def icp_movement(source: np.ndarray, target: np.ndarray, initial: np.ndarray) -> tuple[float, float]:
-    """Point-to-plane ICP of scan `source` onto `target` from `initial` -> how far it moved (m, deg)."""
-
-    def prepare(points: np.ndarray) -> o3d.geometry.PointCloud:
-        cloud = o3d.geometry.PointCloud(points=o3d.utility.Vector3dVector(points[:, :3].astype(np.float64)))
-        cloud = cloud.voxel_down_sample(voxel_size=0.1)
-        cloud.estimate_normals(search_param=o3d.geometry.KDTreeSearchParamHybrid(radius=0.5, max_nn=30))
-        return cloud
-
-    result = o3d.pipelines.registration.registration_icp(
-        source=prepare(source),
-        target=prepare(target),
-        max_correspondence_distance=0.4,
-        init=initial,
-        estimation_method=o3d.pipelines.registration.TransformationEstimationPointToPlane(),
-        criteria=o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=50),
-    )
+    """Point-to-plane ICP (0.1 m voxels) of scan `source` onto `target` from `initial` -> how far it
+    moved (m, deg)."""
+    result = icp(source[:, :3], target[:, :3], init=initial, max_correspondence_distance=0.4,
+                 max_iteration=50, voxel_size=0.1, method="point_to_plane")
     return transform_errors(result.transformation, initial)
 
 
@@ -389,17 +379,20 @@ def test_generation_resumes_only_what_is_missing(dataset, tmp_path: Path) -> Non
 
 
 def test_consecutive_scans_agree_with_the_written_poses(dataset) -> None:
-    """ICP started from the ground truth inv(W_i) W_j barely moves: scans and poses are consistent."""
+    """Read back through the KITTI reader, 20 random consecutive pairs: ICP started from the ground
+    truth T_ij = inv(W_i) W_j barely moves, so scans and poses agree."""
     root, _ = dataset
+    kitti = KittiOdometry(root)
+    rng = np.random.default_rng(0)
     movements = []
-    for sequence, i in [("00", 2), ("00", 7), ("01", 4), ("01", 9)]:
-        poses = lidar_poses(root, sequence)
-        ground_truth = invert(poses[i]) @ poses[i + 1]
-        source = read_scan(root / "sequences" / sequence / "velodyne" / f"{i + 1:06d}.bin")
-        target = read_scan(root / "sequences" / sequence / "velodyne" / f"{i:06d}.bin")
-        movements.append(icp_movement(source, target, ground_truth))
+    for _ in range(20):
+        sequence = kitti[int(rng.integers(0, 2))]
+        i = int(rng.integers(0, len(sequence) - 1))
+        movements.append(
+            icp_movement(sequence.read_scan(i + 1).xyz, sequence.read_scan(i).xyz, sequence.relative_transform(i, i + 1))
+        )
     translation, rotation = np.median(np.array(movements), axis=0)
-    assert translation < 0.01 and rotation < 0.03
+    assert translation < 0.01 and rotation < 0.03, (translation, rotation)
 
 
 def test_birds_eye_picture(dataset, tmp_path: Path) -> None:

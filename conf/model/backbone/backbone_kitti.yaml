@@ -10,5 +10,7 @@ radius_factor: 2.5
 sigma_factor: 1.2
 kernel_size: 15
 blocks_per_level: 2
-max_neighbors: 32
+# neighbour lists per level, nearest first (KPConv's "neighborhood limits"): about the 80th
+# percentile of the neighbour counts of 0.3 m voxelised street scenes, so few lists are cut short
+max_neighbors: [32, 40, 40, 40, 40]
 bn_momentum: 0.1

@@ -1,5 +1,6 @@
-# Circle loss on backbone correspondences (D3Feat's defaults). safe_radius: partners farther apart
-# than this are negatives; 1.0 m is about 3 voxels of 0.3 m, the ratio D3Feat uses on 3DMatch.
+# Circle loss on backbone correspondences (D3Feat's margins) plus D3Feat's detection loss.
+# safe_radius: correspondences whose ref points are farther apart than this are each other's
+# negatives; 1.0 m is about 3 voxels of 0.3 m, the ratio D3Feat uses on 3DMatch.
 _target_: dfgat.losses.descriptor.DescriptorDetectionLoss
 detection_weight: 1.0
 descriptor_loss:

@@ -1,4 +1,5 @@
-# Hardest-negative contrastive loss on backbone correspondences (D3Feat's margins).
+# Hardest-negative contrastive loss on backbone correspondences (D3Feat's margins) plus D3Feat's
+# detection loss. safe_radius as in circle.yaml.
 _target_: dfgat.losses.descriptor.DescriptorDetectionLoss
 detection_weight: 1.0
 descriptor_loss:

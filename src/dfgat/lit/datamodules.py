@@ -13,7 +13,7 @@ from torch.utils.data import DataLoader
 from dfgat.data.datasets import KittiPairDataset, collate_pairs
 from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
 from dfgat.data.transforms import PairAugmentation
-from dfgat.geometry.neighbors import build_pyramid
+from dfgat.models.backbone import prepare_batch
 
 
 class PyramidCollate:
@@ -34,9 +34,9 @@ class PyramidCollate:
         batch: dict[str, Any] = collate_pairs(items)
         points = torch.cat([batch["src_points"], batch["ref_points"]]).numpy()
         lengths = torch.cat([batch["src_lengths"], batch["ref_lengths"]]).numpy()
-        batch["pyramid"] = build_pyramid(points, lengths, self.first_voxel_size, self.num_levels,
-                                         self.radius_factor, self.max_neighbors)
-        batch["features"] = torch.ones(len(points), 1)
+        batch["features"], batch["pyramid"] = prepare_batch(
+            points, lengths, self.first_voxel_size, self.num_levels, self.radius_factor, self.max_neighbors
+        )
         return batch
 
 

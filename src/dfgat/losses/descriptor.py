@@ -128,7 +128,9 @@ class CircleLoss(DescriptorLoss):
         negative_logit = negative_logit.masked_fill(~negatives, -MASKED)
         row_loss = F.softplus(positive_logit + negative_logit.logsumexp(dim=1)) / self.log_scale
         column_loss = F.softplus(positive_logit + negative_logit.logsumexp(dim=0)) / self.log_scale
-        return (_mean_over(row_loss, negatives.any(dim=1)) + _mean_over(column_loss, negatives.any(dim=0))) / 2
+        return (
+            _mean_over(row_loss, negatives.any(dim=1)) + _mean_over(column_loss, negatives.any(dim=0))
+        ) / 2
 
 
 class ContrastiveLoss(DescriptorLoss):
@@ -139,7 +141,9 @@ class ContrastiveLoss(DescriptorLoss):
     over those with a negative).
     """
 
-    def __init__(self, positive_margin: float = 0.1, negative_margin: float = 1.4, safe_radius: float = 1.0) -> None:
+    def __init__(
+        self, positive_margin: float = 0.1, negative_margin: float = 1.4, safe_radius: float = 1.0
+    ) -> None:
         super().__init__(safe_radius)
         self.positive_margin = positive_margin
         self.negative_margin = negative_margin
@@ -150,7 +154,9 @@ class ContrastiveLoss(DescriptorLoss):
         row_hardest, column_hardest = _hardest_negatives(distances, negatives)
         row_loss = torch.relu(self.negative_margin - row_hardest).square()
         column_loss = torch.relu(self.negative_margin - column_hardest).square()
-        negative_loss = (_mean_over(row_loss, negatives.any(dim=1)) + _mean_over(column_loss, negatives.any(dim=0))) / 2
+        negative_loss = (
+            _mean_over(row_loss, negatives.any(dim=1)) + _mean_over(column_loss, negatives.any(dim=0))
+        ) / 2
         return positive_loss + negative_loss
 
 
@@ -191,7 +197,9 @@ class DescriptorDetectionLoss(nn.Module):
         src_index, ref_index = correspondences[:, 0], correspondences[:, 1]
         zero = (src_descriptors.sum() + ref_descriptors.sum()) * 0.0
         if len(correspondences) < 2:  # no negatives can exist: nothing to learn from this pair
-            stats = dict.fromkeys(("feature_match_accuracy", "positive_distance", "hardest_negative_distance"), zero.detach())
+            stats = dict.fromkeys(
+                ("feature_match_accuracy", "positive_distance", "hardest_negative_distance"), zero.detach()
+            )
             return {
                 "loss": zero,
                 "descriptor_loss": zero,

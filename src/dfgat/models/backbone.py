@@ -69,9 +69,13 @@ def detection_scores(features: Tensor, neighbors: Tensor, lengths: Tensor | None
         cloud_max = positive.amax()
         scaled = positive / (cloud_max + SCORE_EPS)
     else:
-        cloud_index = torch.repeat_interleave(torch.arange(len(lengths), device=features.device), lengths.to(features.device))
+        cloud_index = torch.repeat_interleave(
+            torch.arange(len(lengths), device=features.device), lengths.to(features.device)
+        )
         cloud_max = torch.zeros(len(lengths), device=features.device, dtype=features.dtype)
-        cloud_max = cloud_max.scatter_reduce(0, cloud_index, positive.amax(dim=1), reduce="amax", include_self=True)
+        cloud_max = cloud_max.scatter_reduce(
+            0, cloud_index, positive.amax(dim=1), reduce="amax", include_self=True
+        )
         scaled = positive / (cloud_max[cloud_index, None] + SCORE_EPS)
 
     real = real_neighbor_mask(neighbors, len(features))
@@ -116,34 +120,55 @@ class KPConvBackbone(nn.Module):
     ) -> None:
         super().__init__()
         if num_levels < 1 or blocks_per_level < 1:
-            raise ValueError(f"need num_levels >= 1 and blocks_per_level >= 1, got {num_levels}, {blocks_per_level}")
+            raise ValueError(
+                f"need num_levels >= 1 and blocks_per_level >= 1, got {num_levels}, {blocks_per_level}"
+            )
         self.num_levels = num_levels
         self.first_voxel_size = first_voxel_size
         self.radius_factor = radius_factor
-        self.max_neighbors = list(max_neighbors) if isinstance(max_neighbors, Sequence) else max_neighbors
+        if isinstance(max_neighbors, Sequence):
+            if len(max_neighbors) < num_levels:
+                raise ValueError(
+                    f"max_neighbors lists {len(max_neighbors)} levels, the backbone has {num_levels}"
+                )
+            max_neighbors = [int(limit) for limit in max_neighbors[:num_levels]]
+        self.max_neighbors = max_neighbors
         self.widths = [base_channels * 2**level for level in range(num_levels)]
         self.descriptor_dim = descriptor_dim
         self.global_dim = self.widths[-1]
 
         def geometry(level: int) -> dict[str, float]:
             voxel = first_voxel_size * 2**level
-            return {"radius": radius_factor * voxel, "sigma": sigma_factor * voxel, "kernel_size": kernel_size}
+            return {
+                "radius": radius_factor * voxel,
+                "sigma": sigma_factor * voxel,
+                "kernel_size": kernel_size,
+            }
 
         def resnet(in_c: int, out_c: int, level: int, strided: bool = False) -> ResnetBottleneckBlock:
-            return ResnetBottleneckBlock(in_c, out_c, strided=strided, bn_momentum=bn_momentum, **geometry(level))
+            return ResnetBottleneckBlock(
+                in_c, out_c, strided=strided, bn_momentum=bn_momentum, **geometry(level)
+            )
 
         w = self.widths
         self.stem = KPConvBlock(in_channels, w[0], bn_momentum=bn_momentum, **geometry(0))
         # the strided block into level l convolves level l-1's points, so it takes level l-1's geometry
-        self.strided = nn.ModuleList([resnet(w[level - 1], w[level], level - 1, True) for level in range(1, num_levels)])
+        self.strided = nn.ModuleList(
+            [resnet(w[level - 1], w[level], level - 1, True) for level in range(1, num_levels)]
+        )
         self.encoder = nn.ModuleList(
             [
-                nn.ModuleList([resnet(w[level], w[level], level) for _ in range(blocks_per_level - (level == 0))])
+                nn.ModuleList(
+                    [resnet(w[level], w[level], level) for _ in range(blocks_per_level - (level == 0))]
+                )
                 for level in range(num_levels)
             ]
         )
         self.decoder = nn.ModuleList(
-            [UnaryBlock(w[level + 1] + w[level], w[level], bn_momentum=bn_momentum) for level in range(num_levels - 1)]
+            [
+                UnaryBlock(w[level + 1] + w[level], w[level], bn_momentum=bn_momentum)
+                for level in range(num_levels - 1)
+            ]
         )
         self.head = nn.Linear(w[0], descriptor_dim)
 
@@ -161,15 +186,24 @@ class KPConvBackbone(nn.Module):
         if len(pyramid) != self.num_levels:
             raise ValueError(f"the backbone has {self.num_levels} levels but the pyramid has {len(pyramid)}")
         finest = pyramid[0]
-        x = self.stem(finest.points, finest.points, finest.neighbors, features)
+        # the kernel weights depend on geometry only: one (Q, H, K) tensor per level, shared by its blocks
+        influence = self.stem.influence(finest.points, finest.points, finest.neighbors)
+        x = self.stem(finest.points, finest.points, finest.neighbors, features, influence)
         skips = []
         for level, blocks in enumerate(self.encoder):
             here = pyramid[level]
             if level > 0:
-                finer = pyramid[level - 1]
-                x = self.strided[level - 1](here.points, finer.points, finer.pools, x)
+                finer, strided = pyramid[level - 1], self.strided[level - 1]
+                x = strided(
+                    here.points,
+                    finer.points,
+                    finer.pools,
+                    x,
+                    strided.influence(here.points, finer.points, finer.pools),
+                )
+                influence = blocks[0].influence(here.points, here.points, here.neighbors)
             for block in blocks:
-                x = block(here.points, here.points, here.neighbors, x)
+                x = block(here.points, here.points, here.neighbors, x, influence)
             skips.append(x)
 
         global_feature = per_cloud_max(x, pyramid[-1].lengths)

@@ -52,6 +52,23 @@ def gather_with_shadow(values: Tensor, neighbors: Tensor, shadow_value: float = 
     return torch.cat([values, shadow], dim=0)[neighbors]
 
 
+@torch.no_grad()
+def kernel_influence(
+    query_points: Tensor, support_points: Tensor, neighbors: Tensor, kernel: Tensor, sigma: float
+) -> Tensor:
+    """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H) (shadow = S), kernel: (K, 3)
+    -> (Q, H, K) linear correlation max(0, 1 - ||(y_j - x_i) - p_k|| / sigma), 0 at shadow neighbours.
+
+    Geometry only (no gradient: a rigid KPConv never differentiates with respect to the points)."""
+    kernel = kernel.to(query_points.dtype)
+    real = real_neighbor_mask(neighbors, support_points.shape[0])
+    offsets = gather_with_shadow(support_points, neighbors) - query_points[:, None, :]  # (Q, H, 3)
+    # ||o - p||^2 = ||o||^2 + ||p||^2 - 2 o.p gives (Q, H, K) without a (Q, H, K, 3) difference tensor
+    squared = offsets.square().sum(-1, keepdim=True) + kernel.square().sum(-1) - 2.0 * offsets @ kernel.T
+    influence = (1.0 - squared.clamp_(min=0.0).sqrt_() / sigma).clamp_(min=0.0)
+    return influence.mul_(real[..., None])
+
+
 class KPConv(nn.Module):
     """Rigid KPConv with linear correlation and density normalisation (KPConv eq. 3 as D3Feat uses it).
 
@@ -61,7 +78,12 @@ class KPConv(nn.Module):
     """
 
     def __init__(
-        self, in_channels: int, out_channels: int, kernel_size: int = 15, radius: float = 0.75, sigma: float = 0.36
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel_size: int = 15,
+        radius: float = 0.75,
+        sigma: float = 0.36,
     ) -> None:
         super().__init__()
         self.in_channels = in_channels
@@ -74,20 +96,26 @@ class KPConv(nn.Module):
         bound = 1.0 / math.sqrt(kernel_size * in_channels)
         nn.init.uniform_(self.weights, -bound, bound)
 
-    def forward(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor, features: Tensor) -> Tensor:
+    def influence(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor) -> Tensor:
+        """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H) -> (Q, H, K) kernel weights."""
+        return kernel_influence(query_points, support_points, neighbors, self.kernel, self.sigma)
+
+    def forward(
+        self,
+        query_points: Tensor,
+        support_points: Tensor,
+        neighbors: Tensor,
+        features: Tensor,
+        influence: Tensor | None = None,
+    ) -> Tensor:
         """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H) into supports (shadow = S),
-        features: (S, C_in) -> (Q, C_out)."""
-        num_supports = support_points.shape[0]
-        real = real_neighbor_mask(neighbors, num_supports)  # (Q, H)
-        offsets = gather_with_shadow(support_points, neighbors) - query_points[:, None, :]  # (Q, H, 3)
-        # ||o - p||^2 = ||o||^2 + ||p||^2 - 2 o.p gives (Q, H, K) without a (Q, H, K, 3) difference tensor
-        squared = (
-            offsets.square().sum(-1, keepdim=True)
-            + self.kernel.square().sum(-1)
-            - 2.0 * offsets @ self.kernel.T.to(offsets.dtype)
-        )
-        distances = squared.clamp(min=0.0).sqrt()
-        influence = torch.relu(1.0 - distances / self.sigma) * real[..., None]  # (Q, H, K)
+        features: (S, C_in), influence: (Q, H, K) from `influence()` (computed here when None) -> (Q, C_out).
+
+        Every KPConv of a level shares the same geometry, so a network computes `influence` once per
+        level and passes it to all of them."""
+        if influence is None:
+            influence = self.influence(query_points, support_points, neighbors)
+        real = real_neighbor_mask(neighbors, support_points.shape[0])  # (Q, H)
         neighbor_features = gather_with_shadow(features, neighbors)  # (Q, H, C_in)
         per_kernel = torch.einsum("qhk,qhc->qkc", influence, neighbor_features)  # (Q, K, C_in)
         out = per_kernel.reshape(len(query_points), -1) @ self.weights.reshape(-1, self.out_channels)
@@ -102,7 +130,9 @@ class KPConv(nn.Module):
 class UnaryBlock(nn.Module):
     """Per-point linear layer, BatchNorm over points, then leaky ReLU (or none for a residual branch)."""
 
-    def __init__(self, in_channels: int, out_channels: int, activation: bool = True, bn_momentum: float = 0.1) -> None:
+    def __init__(
+        self, in_channels: int, out_channels: int, activation: bool = True, bn_momentum: float = 0.1
+    ) -> None:
         super().__init__()
         self.linear = nn.Linear(in_channels, out_channels, bias=False)
         self.norm = nn.BatchNorm1d(out_channels, momentum=bn_momentum)
@@ -130,9 +160,23 @@ class KPConvBlock(nn.Module):
         self.norm = nn.BatchNorm1d(out_channels, momentum=bn_momentum)
         self.activation = nn.LeakyReLU(LEAKY_SLOPE)
 
-    def forward(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor, features: Tensor) -> Tensor:
-        """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H), features: (S, C_in) -> (Q, C_out)."""
-        return self.activation(self.norm(self.conv(query_points, support_points, neighbors, features)))
+    def influence(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor) -> Tensor:
+        """-> (Q, H, K), see `KPConv.influence`."""
+        return self.conv.influence(query_points, support_points, neighbors)
+
+    def forward(
+        self,
+        query_points: Tensor,
+        support_points: Tensor,
+        neighbors: Tensor,
+        features: Tensor,
+        influence: Tensor | None = None,
+    ) -> Tensor:
+        """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H), features: (S, C_in),
+        influence: (Q, H, K) | None -> (Q, C_out)."""
+        return self.activation(
+            self.norm(self.conv(query_points, support_points, neighbors, features, influence))
+        )
 
 
 def max_pool(features: Tensor, neighbors: Tensor) -> Tensor:
@@ -178,10 +222,21 @@ class ResnetBottleneckBlock(nn.Module):
         )
         self.activation = nn.LeakyReLU(LEAKY_SLOPE)
 
-    def forward(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor, features: Tensor) -> Tensor:
-        """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H), features: (S, C_in) -> (Q, C_out).
+    def influence(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor) -> Tensor:
+        """-> (Q, H, K), see `KPConv.influence`."""
+        return self.conv.influence(query_points, support_points, neighbors)
 
-        Not strided: queries and supports are the same points (Q = S)."""
-        residual = self.up(self.conv(query_points, support_points, neighbors, self.down(features)))
+    def forward(
+        self,
+        query_points: Tensor,
+        support_points: Tensor,
+        neighbors: Tensor,
+        features: Tensor,
+        influence: Tensor | None = None,
+    ) -> Tensor:
+        """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H), features: (S, C_in),
+        influence: (Q, H, K) | None -> (Q, C_out). Not strided: queries and supports are the same
+        points (Q = S)."""
+        residual = self.up(self.conv(query_points, support_points, neighbors, self.down(features), influence))
         shortcut = max_pool(features, neighbors) if self.strided else features
         return self.activation(residual + self.shortcut(shortcut))
