@@ -3,11 +3,12 @@
 #   dfgat-train-backbone experiment=backbone_kitti trainer=gpu data=kitti data.root=/data/kitti
 #   dfgat-train-backbone ckpt_path=logs/.../checkpoints/last.ckpt   # resume
 defaults:
+  - _self_
   - paths: default
   - hydra: default
   - data: synthetic
   - protocol: standard
-  - datamodule: pairs
+  - datamodule: backbone_pairs
   - model/backbone@model.backbone: backbone_mini
   - model/backbone_loss: circle
   - trainer: cpu
@@ -15,11 +16,11 @@ defaults:
   - callbacks: default
   - debug: null
   - experiment: null
-  - _self_
 
 task_name: train_backbone
 tags: [backbone]
 seed: 0
+torch_threads: null  # threads for the network's CPU maths; null = torch's default
 train: true
 test: true
 ckpt_path: null
@@ -47,10 +48,3 @@ model:
   ransac_distance: 0.6
   ransac_iterations: 50000
 
-datamodule:
-  voxel_size: ${model.backbone.first_voxel_size}
-  pyramid:
-    first_voxel_size: ${model.backbone.first_voxel_size}
-    num_levels: ${model.backbone.num_levels}
-    radius_factor: ${model.backbone.radius_factor}
-    max_neighbors: ${model.backbone.max_neighbors}

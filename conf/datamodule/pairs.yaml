@@ -13,3 +13,7 @@ augmentation:
   jitter_clip: 0.05
   rotate_src: true
   rotate_ref: true
+# applied to validation and test pairs, with a fixed seed; e.g. the robustness setting
+# `+datamodule.eval_augmentation={yaw_range_deg:180,roll_pitch_range_deg:0,jitter_std:0,rotate_ref:false}`
+eval_augmentation: null
+eval_seed: 0

@@ -7,14 +7,16 @@ defaults:
   - override /trainer: cpu
 
 tags: [backbone, mini]
+torch_threads: 1  # the second core builds the next batches' pyramids
 trainer:
-  max_epochs: 12
-  check_val_every_n_epoch: 4
-  limit_val_batches: 24
+  max_epochs: 4
+  check_val_every_n_epoch: 2
   log_every_n_steps: 20
 datamodule:
   batch_size: 1
-  num_workers: 2
+  num_workers: 1
 model:
   optimizer:
-    lr: 1.0e-2
+    lr: 1.0e-3
+  scheduler:
+    gamma: 0.8

@@ -9,3 +9,9 @@ check_val_every_n_epoch: 1
 log_every_n_steps: 10
 gradient_clip_val: null
 deterministic: false
+max_steps: -1
+limit_train_batches: null
+limit_val_batches: null
+limit_test_batches: null
+num_sanity_val_steps: 0
+accumulate_grad_batches: 1

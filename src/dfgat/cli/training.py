@@ -47,6 +47,11 @@ def train(cfg: DictConfig) -> dict[str, float]:
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     save_run_info(cfg, output_dir)
     ckpt_path = check_checkpoint(cfg.get("ckpt_path"))
+    if cfg.get("torch_threads"):
+        import torch
+
+        # on a small CPU the loader workers need the other cores: oversubscribed OpenMP is far slower
+        torch.set_num_threads(int(cfg.torch_threads))
     L.seed_everything(cfg.seed, workers=True)
 
     datamodule = instantiate(cfg.datamodule)
@@ -60,7 +65,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
         if cfg.get("test", True):
             best = getattr(trainer.checkpoint_callback, "best_model_path", "") or None
-            trainer.test(model=model, datamodule=datamodule, ckpt_path=best if cfg.get("train", True) else ckpt_path)
+            trainer.test(
+                model=model, datamodule=datamodule, ckpt_path=best if cfg.get("train", True) else ckpt_path
+            )
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
     finally:
         # one crashed job must not leave a logger open for the rest of a multirun

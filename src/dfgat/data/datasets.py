@@ -20,8 +20,9 @@ class KittiPairDataset(Dataset):
 
     Each item: src_xyz (N, 3) float32, ref_xyz (M, 3) float32, transform (4, 4) float32 mapping src
     into ref, and the pair's ids. With `augmentation` the clouds are rotated and jittered and the
-    transform updated to match; the augmentation draws its seed from torch's generator, which
-    DataLoader seeds per worker and per epoch, so `seed_everything` makes runs repeat.
+    transform updated to match. Training draws the augmentation's seed from torch's generator, which
+    DataLoader seeds per worker and per epoch, so `seed_everything` makes runs repeat; evaluation
+    passes `augmentation_seed` so every run sees the same rotation for each pair.
     """
 
     def __init__(
@@ -31,12 +32,14 @@ class KittiPairDataset(Dataset):
         voxel_size: float = 0.3,
         augmentation: PairAugmentation | None = None,
         min_points: int = 100,
+        augmentation_seed: int | None = None,
     ):
         self.dataset = KittiOdometry(root)
         self.pairs = list(pairs)
         self.voxel_size = voxel_size
         self.augmentation = augmentation
         self.min_points = min_points
+        self.augmentation_seed = augmentation_seed
 
     def __len__(self) -> int:
         return len(self.pairs)
@@ -51,7 +54,13 @@ class KittiPairDataset(Dataset):
         ref_xyz = self._load(pair.sequence, pair.ref_frame)
         transform = pair.transform
         if self.augmentation is not None:
-            rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,)).item()))
+            # a fixed seed makes an evaluation's rotations the same pair by pair, run after run
+            seed = (
+                self.augmentation_seed
+                if self.augmentation_seed is not None
+                else int(torch.randint(0, 2**62, (1,)))
+            )
+            rng = np.random.default_rng([seed, index])
             src_xyz, ref_xyz, transform = self.augmentation(src_xyz, ref_xyz, transform, rng)
         return {
             "src_xyz": torch.from_numpy(np.ascontiguousarray(src_xyz, dtype=np.float32)),

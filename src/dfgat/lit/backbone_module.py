@@ -48,7 +48,13 @@ class BackboneModule(L.LightningModule):
         ransac_iterations: int = 50_000,
     ):
         super().__init__()
-        self.save_hyperparameters(logger=False, ignore=["backbone", "backbone_loss"])
+        # the modules and the optimiser factories are built from the config; keep them out of the
+        # checkpoint's hyper-parameters so it loads with torch's safe (weights-only) unpickler
+        self.save_hyperparameters(
+            logger=False, ignore=["backbone", "backbone_loss", "optimizer", "scheduler"]
+        )
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
         self.backbone = backbone
         self.loss = backbone_loss
         self.train_loss = MeanMetric()
@@ -70,11 +76,21 @@ class BackboneModule(L.LightningModule):
         for b in range(num_pairs):
             src, ref = clouds[b], clouds[num_pairs + b]
             matches = correspondences(
-                points[b], points[num_pairs + b], batch["transform"][b], self.hparams.positive_radius,
-                max_correspondences=self.hparams.max_correspondences, generator=generator,
+                points[b],
+                points[num_pairs + b],
+                batch["transform"][b],
+                self.hparams.positive_radius,
+                max_correspondences=self.hparams.max_correspondences,
+                generator=generator,
             )
-            terms = self.loss(src["descriptors"], ref["descriptors"], src["scores"], ref["scores"],
-                              points[num_pairs + b], matches)
+            terms = self.loss(
+                src["descriptors"],
+                ref["descriptors"],
+                src["scores"],
+                ref["scores"],
+                points[num_pairs + b],
+                matches,
+            )
             for key, value in terms.items():
                 totals[key] = totals.get(key, 0.0) + value / num_pairs
         return totals
@@ -85,8 +101,13 @@ class BackboneModule(L.LightningModule):
         self.train_loss(terms["loss"].detach())
         size = len(batch["transform"])
         self.log("train/loss", self.train_loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=size)
-        for key in ("descriptor_loss", "detection_loss", "feature_match_accuracy", "positive_distance",
-                    "hardest_negative_distance"):
+        for key in (
+            "descriptor_loss",
+            "detection_loss",
+            "feature_match_accuracy",
+            "positive_distance",
+            "hardest_negative_distance",
+        ):
             self.log(f"train/{key}", terms[key].detach(), on_step=False, on_epoch=True, batch_size=size)
         return terms["loss"]
 
@@ -109,13 +130,20 @@ class BackboneModule(L.LightningModule):
             src, ref = clouds[b], clouds[size + b]
             numpy = lambda t: t.detach().cpu().numpy()  # noqa: E731
             result = register_with_keypoints(
-                numpy(points[b]), numpy(src["descriptors"]), numpy(src["scores"]),
-                numpy(points[size + b]), numpy(ref["descriptors"]), numpy(ref["scores"]),
+                numpy(points[b]),
+                numpy(src["descriptors"]),
+                numpy(src["scores"]),
+                numpy(points[size + b]),
+                numpy(ref["descriptors"]),
+                numpy(ref["scores"]),
                 transform_gt=numpy(batch["transform"][b]).astype(np.float64),
-                num_keypoints=self.hparams.num_keypoints, keypoint_radius=self.hparams.keypoint_radius,
-                inlier_radius=self.hparams.inlier_radius, ransac_distance=self.hparams.ransac_distance,
+                num_keypoints=self.hparams.num_keypoints,
+                keypoint_radius=self.hparams.keypoint_radius,
+                inlier_radius=self.hparams.inlier_radius,
+                ransac_distance=self.hparams.ransac_distance,
                 ransac_iterations=self.hparams.ransac_iterations,
-                src_raw_features=numpy(src["features"]), ref_raw_features=numpy(ref["features"]),
+                src_raw_features=numpy(src["features"]),
+                ref_raw_features=numpy(ref["features"]),
             )
             estimates.append(torch.from_numpy(result.transform))
             self.inlier_ratio(result.inlier_ratio)
@@ -141,13 +169,17 @@ class BackboneModule(L.LightningModule):
         self._log_evaluation("test")
 
     def configure_optimizers(self) -> dict[str, Any]:
-        optimizer = self.hparams.optimizer(params=self.parameters())
-        if self.hparams.scheduler is None:
+        optimizer = self.optimizer_factory(params=self.parameters())
+        if self.scheduler_factory is None:
             return {"optimizer": optimizer}
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": self.hparams.scheduler(optimizer=optimizer),
-                                                         "interval": "epoch"}}
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer=optimizer), "interval": "epoch"},
+        }
 
-    def transfer_batch_to_device(self, batch: dict[str, Any], device: torch.device, dataloader_idx: int) -> dict:
+    def transfer_batch_to_device(
+        self, batch: dict[str, Any], device: torch.device, dataloader_idx: int
+    ) -> dict:
         moved = {k: v.to(device) if isinstance(v, Tensor) else v for k, v in batch.items() if k != "pyramid"}
         moved["pyramid"] = [level.to(device) for level in batch["pyramid"]]
         return moved

@@ -23,8 +23,13 @@ class PyramidCollate:
     Adds features: (sum N, 1) ones and pyramid: list of PyramidLevel to the batch.
     """
 
-    def __init__(self, first_voxel_size: float, num_levels: int, radius_factor: float = 2.5,
-                 max_neighbors: int | list[int] = 32):
+    def __init__(
+        self,
+        first_voxel_size: float,
+        num_levels: int,
+        radius_factor: float = 2.5,
+        max_neighbors: int | list[int] = 32,
+    ):
         self.first_voxel_size = first_voxel_size
         self.num_levels = num_levels
         self.radius_factor = radius_factor
@@ -57,6 +62,8 @@ class KittiPairDataModule(L.LightningDataModule):
         num_workers: int = 0,
         augmentation: Mapping[str, Any] | None = None,
         pyramid: Mapping[str, Any] | None = None,
+        eval_augmentation: Mapping[str, Any] | None = None,
+        eval_seed: int = 0,
     ):
         super().__init__()
         self.root = Path(root)
@@ -66,6 +73,9 @@ class KittiPairDataModule(L.LightningDataModule):
         self.batch_size = batch_size
         self.num_workers = num_workers
         self.augmentation = PairAugmentation(**augmentation) if augmentation else None
+        # e.g. every source turned to a random heading: evaluates loop closures, not only driving
+        self.eval_augmentation = PairAugmentation(**eval_augmentation) if eval_augmentation else None
+        self.eval_seed = eval_seed
         # with `pyramid` settings, batches carry the KPConv pyramid for the backbone
         self.collate = PyramidCollate(**pyramid) if pyramid else collate_pairs
         self.datasets: dict[str, KittiPairDataset] = {}
@@ -77,7 +87,8 @@ class KittiPairDataModule(L.LightningDataModule):
                 self.root,
                 pairs,
                 voxel_size=self.voxel_size,
-                augmentation=self.augmentation if augment else None,
+                augmentation=self.augmentation if augment else self.eval_augmentation,
+                augmentation_seed=None if augment else self.eval_seed,
             )
         return self.datasets[split]
 
