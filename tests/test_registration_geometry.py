@@ -58,3 +58,18 @@ def test_icp_and_overlap_on_a_structured_cloud():
     assert fraction > 0.95 and count > 1000
     fraction_far, _ = voxel_overlap(src + 100.0, ref, truth, voxel_size=0.3)
     assert fraction_far == 0.0
+
+
+def test_fpfh_ransac_registers_a_synthetic_pair_turned_to_a_new_heading(synthetic_mini):
+    from dfgat.data.kitti import KittiOdometry
+    from dfgat.geometry.features import fpfh_ransac
+
+    sequence = KittiOdometry(synthetic_mini)[1]
+    ref, src = sequence.read_scan(0).xyz, sequence.read_scan(6).xyz
+    truth = sequence.relative_transform(0, 6)
+    # turn the source about its sensor: oriented normals keep FPFH consistent across headings
+    turn = make_transform(rotation_about_axes(0.0, 0.0, np.radians(137.0)), np.zeros(3))
+    result = fpfh_ransac(apply(turn, src), ref, voxel_size=0.3, max_iteration=50_000)
+    rte, rre = transform_errors(result.transformation, truth @ invert(turn))
+    assert rte < 0.5 and rre < 1.0, (rte, rre)
+    assert result.num_correspondences > 100

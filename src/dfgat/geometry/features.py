@@ -57,8 +57,28 @@ class RansacResult:
     num_correspondences: int
 
 
-def _criteria(max_iteration: int, confidence: float):
-    return registration.RANSACConvergenceCriteria(max_iteration=max_iteration, confidence=confidence)
+def _ransac_settings(distance: float, max_iteration: int, confidence: float, seed: int | None) -> dict:
+    """The keyword arguments both RANSAC variants share: point-to-point estimation from 3 samples,
+    edge-length (0.9) and distance checkers, the convergence criteria. Seeds Open3D's generator."""
+    if seed is not None:
+        o3d.utility.random.seed(seed)
+    return {
+        "max_correspondence_distance": distance,
+        "estimation_method": registration.TransformationEstimationPointToPoint(with_scaling=False),
+        "ransac_n": 3,
+        "checkers": [
+            registration.CorrespondenceCheckerBasedOnEdgeLength(similarity_threshold=0.9),
+            registration.CorrespondenceCheckerBasedOnDistance(distance_threshold=distance),
+        ],
+        "criteria": registration.RANSACConvergenceCriteria(max_iteration=max_iteration, confidence=confidence),
+    }
+
+
+def _result(result, num_correspondences: int) -> RansacResult:
+    return RansacResult(
+        np.asarray(result.transformation).copy(), float(result.fitness), float(result.inlier_rmse),
+        num_correspondences,
+    )
 
 
 def fpfh_ransac(
@@ -73,8 +93,6 @@ def fpfh_ransac(
 
     src_xyz: (N, 3), ref_xyz: (M, 3) raw scans in their own sensor frames -> src -> ref transform.
     """
-    if seed is not None:
-        o3d.utility.random.seed(seed)
     clouds, features = [], []
     for xyz in (src_xyz, ref_xyz):
         down = voxel_downsample(xyz, voxel_size)
@@ -82,26 +100,15 @@ def fpfh_ransac(
         feature = registration.Feature()
         feature.data = fpfh_features(down, voxel_size).T.astype(np.float64)
         features.append(feature)
-    distance = 1.5 * voxel_size
     result = registration.registration_ransac_based_on_feature_matching(
         source=clouds[0],
         target=clouds[1],
         source_feature=features[0],
         target_feature=features[1],
         mutual_filter=True,
-        max_correspondence_distance=distance,
-        estimation_method=registration.TransformationEstimationPointToPoint(with_scaling=False),
-        ransac_n=3,
-        checkers=[
-            registration.CorrespondenceCheckerBasedOnEdgeLength(similarity_threshold=0.9),
-            registration.CorrespondenceCheckerBasedOnDistance(distance_threshold=distance),
-        ],
-        criteria=_criteria(max_iteration, confidence),
+        **_ransac_settings(1.5 * voxel_size, max_iteration, confidence, seed),
     )
-    return RansacResult(
-        np.asarray(result.transformation).copy(), float(result.fitness), float(result.inlier_rmse),
-        len(result.correspondence_set),
-    )
+    return _result(result, len(result.correspondence_set))
 
 
 def ransac_on_correspondences(
@@ -117,24 +124,12 @@ def ransac_on_correspondences(
 
     src_xyz: (N, 3), ref_xyz: (M, 3), correspondences: (K, 2) int (src index, ref index).
     """
-    if seed is not None:
-        o3d.utility.random.seed(seed)
     if len(correspondences) < 3:
         return RansacResult(np.eye(4), 0.0, 0.0, len(correspondences))
     result = registration.registration_ransac_based_on_correspondence(
         source=to_open3d(src_xyz),
         target=to_open3d(ref_xyz),
         corres=o3d.utility.Vector2iVector(np.asarray(correspondences, dtype=np.int32)),
-        max_correspondence_distance=distance,
-        estimation_method=registration.TransformationEstimationPointToPoint(with_scaling=False),
-        ransac_n=3,
-        checkers=[
-            registration.CorrespondenceCheckerBasedOnEdgeLength(similarity_threshold=0.9),
-            registration.CorrespondenceCheckerBasedOnDistance(distance_threshold=distance),
-        ],
-        criteria=_criteria(max_iteration, confidence),
+        **_ransac_settings(distance, max_iteration, confidence, seed),
     )
-    return RansacResult(
-        np.asarray(result.transformation).copy(), float(result.fitness), float(result.inlier_rmse),
-        len(correspondences),
-    )
+    return _result(result, len(correspondences))

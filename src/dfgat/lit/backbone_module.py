@@ -183,3 +183,7 @@ class BackboneModule(L.LightningModule):
         moved = {k: v.to(device) if isinstance(v, Tensor) else v for k, v in batch.items() if k != "pyramid"}
         moved["pyramid"] = [level.to(device) for level in batch["pyramid"]]
         return moved
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # lets `load_backbone` rebuild the network from the checkpoint alone
+        checkpoint["backbone_config"] = dict(self.backbone.config)

@@ -7,6 +7,7 @@ in its geometry): stacked clouds -> features of ones `(N, 1)` and the `build_pyr
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -123,6 +124,15 @@ class KPConvBackbone(nn.Module):
             raise ValueError(
                 f"need num_levels >= 1 and blocks_per_level >= 1, got {num_levels}, {blocks_per_level}"
             )
+        # the constructor's arguments, saved beside the weights so a checkpoint rebuilds its network
+        self.config = {
+            "in_channels": in_channels, "base_channels": base_channels, "num_levels": num_levels,
+            "descriptor_dim": descriptor_dim, "first_voxel_size": first_voxel_size,
+            "radius_factor": radius_factor, "sigma_factor": sigma_factor, "kernel_size": kernel_size,
+            "blocks_per_level": blocks_per_level,
+            "max_neighbors": list(max_neighbors) if not isinstance(max_neighbors, int) else max_neighbors,
+            "bn_momentum": bn_momentum,
+        }
         self.num_levels = num_levels
         self.first_voxel_size = first_voxel_size
         self.radius_factor = radius_factor
@@ -217,3 +227,34 @@ class KPConvBackbone(nn.Module):
             "features": raw,
             "global_feature": global_feature,
         }
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used, with the path and what was expected."""
+
+
+def load_backbone(path: str | Path, config: dict | None = None, map_location: str = "cpu") -> KPConvBackbone:
+    """A trained backbone from a Lightning checkpoint of `BackboneModule` or a weights file holding
+    {"backbone_config", "state_dict"}. `config` (KPConvBackbone's arguments) is needed only when the
+    file does not record its own."""
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        checkpoint = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as error:  # a truncated or foreign file raises any of several types
+        raise CheckpointError(f"{path}: not a readable PyTorch checkpoint ({error})") from error
+    if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
+        raise CheckpointError(f"{path}: no 'state_dict' inside; expected a dfgat backbone checkpoint")
+    config = checkpoint.get("backbone_config") or config
+    if config is None:
+        raise CheckpointError(f"{path}: records no backbone_config; pass the backbone's config (model/backbone=...)")
+    state = checkpoint["state_dict"]
+    if any(key.startswith("backbone.") for key in state):
+        state = {key[len("backbone."):]: value for key, value in state.items() if key.startswith("backbone.")}
+    backbone = KPConvBackbone(**config)
+    try:
+        backbone.load_state_dict(state)
+    except RuntimeError as error:
+        raise CheckpointError(f"{path}: weights do not fit the backbone config {config} ({error})") from error
+    return backbone.eval()

@@ -1,0 +1,144 @@
+"""The per-frame keypoint cache the matcher trains on: one file per (sequence, frame, heading).
+
+Each entry holds what every encoder needs, computed by one backbone on the scan turned to one
+heading about its sensor: keypoint xyz, detection scores, descriptors, 33-d FPFH (normals oriented
+towards the sensor), the k nearest raw points around each keypoint (relative coordinates, for a
+PointNet encoder) and the backbone's global max-pooled feature. Heading 0 is the scan as recorded.
+
+The matcher needs rotated copies because a descriptor computed on an unrotated scan does not match
+one computed on a rotated scan unless the backbone is rotation invariant (KPConv is not): rotating
+only the cached xyz would train on something the test never shows.
+
+`manifest.json` records the checkpoint (its SHA-1) and the extraction settings; every entry records
+the checkpoint too, so entries of two checkpoints are never mixed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+MANIFEST = "manifest.json"
+ARRAYS = ("xyz", "scores", "descriptors", "fpfh", "patches", "global_feature", "rotation")
+
+
+class KeypointCacheError(ValueError):
+    """A cache that belongs to another checkpoint or other settings, or a damaged entry."""
+
+
+def file_sha1(path: str | Path) -> str:
+    digest = hashlib.sha1()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@dataclass
+class CacheEntry:
+    """One frame at one heading. K keypoints, D descriptor channels, P patch points, G global channels.
+
+    xyz: (K, 3) in the rotated scan's frame; scores: (K,); descriptors: (K, D) L2-normalised;
+    fpfh: (K, 33); patches: (K, P, 3) neighbours minus their keypoint; global_feature: (G,);
+    rotation: (4, 4) the turn applied to the recorded scan (points_rotated = R points).
+    """
+
+    sequence: int
+    frame: int
+    heading: int
+    xyz: np.ndarray
+    scores: np.ndarray
+    descriptors: np.ndarray
+    fpfh: np.ndarray
+    patches: np.ndarray
+    global_feature: np.ndarray
+    rotation: np.ndarray
+
+
+class KeypointCache:
+    """A folder of entries under one manifest: `KeypointCache.create(dir, manifest)` for writing,
+    `KeypointCache.open(dir)` for reading."""
+
+    def __init__(self, directory: Path, manifest: dict[str, Any]):
+        self.directory = Path(directory)
+        self.manifest = manifest
+
+    @property
+    def source(self) -> str:
+        return self.manifest["checkpoint_sha1"]
+
+    @classmethod
+    def create(cls, directory: str | Path, manifest: dict[str, Any], overwrite: bool = False) -> KeypointCache:
+        """Start or resume a cache; refuse one made by another checkpoint or with other settings."""
+        directory = Path(directory)
+        path = directory / MANIFEST
+        if path.is_file() and not overwrite:
+            existing = json.loads(path.read_text())
+            differences = {
+                key: (existing.get(key), manifest.get(key))
+                for key in sorted(set(existing) | set(manifest))
+                if key != "checkpoint_path" and existing.get(key) != manifest.get(key)
+            }
+            if differences:
+                raise KeypointCacheError(
+                    f"{directory}: this keypoint cache was extracted from checkpoint {existing.get('checkpoint_path')} "
+                    f"(sha1 {str(existing.get('checkpoint_sha1'))[:12]}) with other settings: "
+                    + ", ".join(f"{k}: cached {a!r} vs now {b!r}" for k, (a, b) in differences.items())
+                    + ". Extract into another cache_dir, or pass overwrite=true to replace it."
+                )
+        elif path.is_file() and overwrite:
+            for old in directory.glob("*.npz"):
+                old.unlink()
+        directory.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True))
+        os.replace(tmp, path)
+        return cls(directory, manifest)
+
+    @classmethod
+    def open(cls, directory: str | Path) -> KeypointCache:
+        directory = Path(directory)
+        path = directory / MANIFEST
+        if not path.is_file():
+            raise KeypointCacheError(f"{directory}: no keypoint cache here (no {MANIFEST}); build it with `dfgat-extract`")
+        return cls(directory, json.loads(path.read_text()))
+
+    def entry_path(self, sequence: int, frame: int, heading: int) -> Path:
+        return self.directory / f"{sequence:02d}_{frame:06d}_h{heading}.npz"
+
+    def has(self, sequence: int, frame: int, heading: int) -> bool:
+        return self.entry_path(sequence, frame, heading).is_file()
+
+    def write(self, entry: CacheEntry) -> None:
+        """Atomic: a kill leaves either the whole entry or none of it."""
+        path = self.entry_path(entry.sequence, entry.frame, entry.heading)
+        tmp = path.with_name(path.stem + ".tmp.npz")
+        np.savez(tmp, source=np.array(self.source), **{name: getattr(entry, name) for name in ARRAYS})
+        os.replace(tmp, path)
+
+    def read(self, sequence: int, frame: int, heading: int) -> CacheEntry:
+        path = self.entry_path(sequence, frame, heading)
+        if not path.is_file():
+            raise KeypointCacheError(
+                f"{path}: missing from the keypoint cache (sequence {sequence:02d}, frame {frame}, heading {heading}); "
+                "run `dfgat-extract` for this pair list"
+            )
+        try:
+            with np.load(path, allow_pickle=False) as archive:
+                if str(archive["source"]) != self.source:
+                    raise KeypointCacheError(
+                        f"{path}: extracted from checkpoint sha1 {str(archive['source'])[:12]}, but the cache "
+                        f"manifest names {self.source[:12]}: stale entry; re-run `dfgat-extract overwrite=true`"
+                    )
+                arrays = {name: archive[name] for name in ARRAYS}
+        except (OSError, ValueError, KeyError) as error:
+            if isinstance(error, KeypointCacheError):
+                raise
+            raise KeypointCacheError(f"{path}: damaged cache entry ({error}); delete it and re-run `dfgat-extract`") from error
+        return CacheEntry(sequence, frame, heading, **arrays)
