@@ -87,5 +87,7 @@ def optimized_metric(cfg: DictConfig, metrics: dict[str, float]) -> float | None
     if not name:
         return None
     if name not in metrics:
+        if not cfg.get("train", True):
+            return None  # an evaluation-only run logs no validation metric
         raise KeyError(f"optimized_metric={name!r} was not logged; logged: {sorted(metrics)}")
     return metrics[name]

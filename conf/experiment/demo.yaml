@@ -1,0 +1,26 @@
+# @package _global_
+# A CPU-sized matcher (2 cores, about 10 minutes) on the keypoint cache of the synthetic data:
+# width 64, 5 layers sampled from the chosen schedule's 9, 128 keypoints (the schedule's k scale with K).
+#   dfgat-train experiment=demo
+#   dfgat-train experiment=demo model/encoder=mdgat model/schedule=variant2 model/loss=superglue
+defaults:
+  - override /trainer: cpu
+
+tags: [matcher, demo]
+torch_threads: 1  # the second core reads and pads the next batches
+trainer:
+  max_epochs: 12
+  check_val_every_n_epoch: 2
+  log_every_n_steps: 10
+datamodule:
+  batch_size: 8
+  num_workers: 1
+  num_keypoints: 128
+model:
+  matcher:
+    width: 64
+    gnn:
+      heads: 4
+      num_layers: 5
+  scheduler:
+    milestones: [9]  # the paper's 1e-3 -> 1e-4 step, at the same fraction of a shorter run

@@ -1,0 +1,18 @@
+"""dfgat-train: train the DFGAT matcher on the keypoint cache (resumable with ckpt_path)."""
+
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from dfgat.cli.common import config_dir
+from dfgat.cli.training import optimized_metric, train
+
+
+@hydra.main(version_base="1.3", config_path=config_dir(), config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    return optimized_metric(cfg, train(cfg))
+
+
+if __name__ == "__main__":
+    main()

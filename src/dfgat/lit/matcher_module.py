@@ -1,0 +1,202 @@
+"""MatcherModule: trains the DFGAT matcher on keypoint pairs and reports Table 1's matching metrics."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor, nn
+from torchmetrics import MaxMetric, MeanMetric
+
+from dfgat.losses.matching import extract_matches, ground_truth_assignment
+from dfgat.metrics.matching import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
+from dfgat.models.encoders import plain_config
+from dfgat.models.matcher import DFGATMatcher
+
+# where a width mismatch between the encoder and the cache is fixed in the configs
+_DIM_SETTINGS = {
+    "descriptors": "cache_features.descriptor_dim",
+    "global_feature": "cache_features.global_dim",
+}
+
+
+def threshold_key(threshold: float) -> str:
+    """0.2 -> 'f1@0.2': the logged name of the F1 at one confidence threshold."""
+    return f"f1@{threshold:g}"
+
+
+class _StageMetrics(nn.Module):
+    """Precision, accuracy, recall and F1 at the module's threshold, F1 at each candidate threshold,
+    and the mean loss, for one stage (val or test)."""
+
+    def __init__(self, thresholds: Sequence[float]):
+        super().__init__()
+        self.precision = MatchingPrecision()
+        self.accuracy = MatchingAccuracy()
+        self.recall = MatchingRecall()
+        self.f1 = MatchingF1()
+        self.threshold_f1 = nn.ModuleList(MatchingF1() for _ in thresholds)
+        self.loss = MeanMetric()
+
+    def main(self) -> dict[str, nn.Module]:
+        return {"precision": self.precision, "accuracy": self.accuracy, "recall": self.recall, "f1": self.f1}
+
+    def reset(self) -> None:
+        for metric in (*self.main().values(), *self.threshold_f1, self.loss):
+            metric.reset()
+
+
+class MatcherModule(L.LightningModule):
+    """Wires the matcher, its loss, the optimiser and the matching metrics.
+
+    A batch (see `dfgat.lit.keypoint_datamodule.PadCollate`) holds q (source) and s (reference)
+    padded keypoint tensors with masks and `transform` (B, 4, 4) mapping q into s. The ground-truth
+    assignment is computed in the step (mutual nearest neighbours within `match_radius` metres).
+    Matches are mutual argmaxes with confidence above `match_threshold`; validation and test also
+    score every threshold of `thresholds_for_best` and report the best one, to choose the threshold.
+
+    Logs train/loss; {val,test}/{loss,precision,accuracy,recall,f1}, {val,test}/f1@<t>,
+    {val,test}/best_threshold, {val,test}/f1_at_best_threshold; val/f1_best (the best val/f1 of
+    all epochs so far, kept in the checkpoint so a resumed run continues it). Metrics are averaged
+    over pairs (see `dfgat.metrics.matching`).
+
+    `schedule` is the decay schedule as configured ({name, self_k, cross_k}, `conf/model/schedule`),
+    kept with the hyper-parameters so a checkpoint names it; the graph network is built from it by
+    the config (`model.matcher.gnn.schedule`), not here.
+    """
+
+    def __init__(
+        self,
+        matcher: DFGATMatcher,
+        loss: nn.Module,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        scheduler: Callable[..., Any] | None = None,
+        match_radius: float = 0.5,
+        match_threshold: float = 0.0,
+        thresholds_for_best: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
+        schedule: Mapping[str, Any] | None = None,
+    ):
+        super().__init__()
+        # the modules and the optimiser factories are built from the config; keep them out of the
+        # checkpoint's hyper-parameters so it loads with torch's safe (weights-only) unpickler
+        self.save_hyperparameters(logger=False, ignore=["matcher", "loss", "optimizer", "scheduler"])
+        # plain Python values only (the config hands over OmegaConf containers)
+        self.hparams.thresholds_for_best = [float(t) for t in thresholds_for_best]
+        self.hparams.schedule = plain_config(schedule) if schedule is not None else None
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.matcher = matcher
+        self.loss = loss
+        self.thresholds = [float(t) for t in thresholds_for_best]
+        self.train_loss = MeanMetric()
+        self.stage_metrics = nn.ModuleDict(
+            {stage: _StageMetrics(self.thresholds) for stage in ("val", "test")}
+        )
+        self.f1_best = MaxMetric()
+        self.f1_best.persistent(True)
+
+    def forward(self, q: Mapping[str, Tensor], s: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """-> scores: (B, M, N), log_assignment: (B, M+1, N+1)."""
+        return self.matcher(q, s)
+
+    def setup(self, stage: str) -> None:
+        # a cache from another backbone has other widths: say so now, not as a shape error mid-epoch
+        dims = getattr(getattr(self.trainer, "datamodule", None), "feature_dims", None)
+        expected = getattr(self.matcher.encoder, "input_dims", {})
+        if not dims:
+            return
+        for key, width in expected.items():
+            if key in dims and dims[key] != width:
+                setting = _DIM_SETTINGS.get(key, key)
+                raise ValueError(
+                    f"the {getattr(self.matcher.encoder, 'name', 'matcher')} encoder was built for {key} of width "
+                    f"{width}, but the keypoint cache holds width {dims[key]}: set {setting}={dims[key]}"
+                )
+
+    def _step(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
+        q, s = batch["q"], batch["s"]
+        scores, log_assignment = self.matcher(q, s)
+        # ground truth in float32 whatever the precision setting: bf16 keeps 8 bits of mantissa,
+        # decimetres at 50 m, which would move keypoints across the 0.5 m match radius
+        with torch.autocast(device_type=self.device.type, enabled=False):
+            gt_rows, gt_cols = ground_truth_assignment(
+                q["xyz"].float(),
+                s["xyz"].float(),
+                batch["transform"].float(),
+                self.hparams.match_radius,
+                q["mask"],
+                s["mask"],
+            )
+            loss = self.loss(log_assignment.float(), gt_rows, gt_cols, q["mask"], s["mask"])
+        return {"loss": loss, "log_assignment": log_assignment, "gt_rows": gt_rows}
+
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+        out = self._step(batch)
+        self.train_loss(out["loss"].detach())
+        self.log(
+            "train/loss",
+            self.train_loss,
+            on_step=True,
+            on_epoch=True,
+            prog_bar=True,
+            batch_size=len(batch["transform"]),
+        )
+        return out["loss"]
+
+    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self._evaluate(batch, "val")
+
+    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self._evaluate(batch, "test")
+
+    def _evaluate(self, batch: Mapping[str, Any], stage: str) -> None:
+        out = self._step(batch)
+        metrics = self.stage_metrics[stage]
+        metrics.loss.update(out["loss"].detach())
+        q_mask, s_mask = batch["q"]["mask"], batch["s"]["mask"]
+        num_s = s_mask.shape[1]
+        matches, _ = extract_matches(out["log_assignment"], self.hparams.match_threshold, q_mask, s_mask)
+        for metric in metrics.main().values():
+            metric.update(matches, out["gt_rows"], num_s, q_mask)
+        for threshold, metric in zip(self.thresholds, metrics.threshold_f1):
+            at_threshold, _ = extract_matches(out["log_assignment"], threshold, q_mask, s_mask)
+            metric.update(at_threshold, out["gt_rows"], num_s, q_mask)
+
+    def _log_stage(self, stage: str) -> None:
+        metrics = self.stage_metrics[stage]
+        self.log(f"{stage}/loss", metrics.loss.compute())
+        values = {name: metric.compute() for name, metric in metrics.main().items()}
+        for name, value in values.items():
+            self.log(f"{stage}/{name}", value)
+        if self.thresholds:
+            threshold_f1 = torch.stack([metric.compute() for metric in metrics.threshold_f1])
+            for threshold, value in zip(self.thresholds, threshold_f1):
+                self.log(f"{stage}/{threshold_key(threshold)}", value)
+            best = int(threshold_f1.argmax())
+            self.log(f"{stage}/best_threshold", self.thresholds[best])
+            self.log(f"{stage}/f1_at_best_threshold", threshold_f1[best])
+        if stage == "val" and not self.trainer.sanity_checking:
+            self.f1_best(values["f1"])
+            self.log("val/f1_best", self.f1_best.compute())
+        metrics.reset()
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_stage("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_stage("test")
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        optimizer = self.optimizer_factory(params=self.parameters())
+        if self.scheduler_factory is None:
+            return {"optimizer": optimizer}
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer=optimizer), "interval": "epoch"},
+        }
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # lets `dfgat.models.matcher.build_matcher` rebuild the network from the checkpoint alone
+        checkpoint["matcher_config"] = self.matcher.config

@@ -1,0 +1,453 @@
+"""The matcher's configs, datamodule, LightningModule and entry points, on a tiny fake keypoint cache."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
+from omegaconf import OmegaConf, open_dict
+
+from conftest import CONFIG_DIR, compose_config
+from dfgat.data.keypoint_cache import CacheEntry, KeypointCache
+from dfgat.data.pairs import Pair, PairProtocol, _header, pair_list_path
+from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
+from dfgat.lit.keypoint_datamodule import KeypointPairDataModule
+from dfgat.lit.matcher_module import MatcherModule
+from dfgat.losses.matching import GapLoss, SuperGlueLoss, TripletLoss, ground_truth_assignment
+from dfgat.models.encoders import (
+    DescriptorEncoder,
+    FPFHEncoder,
+    GlobalDescriptorEncoder,
+    PatchPointNetEncoder,
+)
+from dfgat.models.matcher import adapt_schedule, build_matcher
+from dfgat.models.sinkhorn import MASKED_LOG_VALUE
+
+CONF = Path(CONFIG_DIR)
+ENCODERS = {
+    "dfgat": DescriptorEncoder,
+    "pointnet": PatchPointNetEncoder,
+    "global": GlobalDescriptorEncoder,
+    "mdgat": FPFHEncoder,
+}
+SCHEDULES = ("dfgat", "variant1", "variant2", "full")
+LOSSES = {"gap": GapLoss, "superglue": SuperGlueLoss, "triplet": TripletLoss}
+
+K, D, G, P = 32, 32, 64, 8  # keypoints, descriptor, global and patch sizes of the fake cache
+SHORT_FRAME = (0, 3, 20)  # (sequence, frame, keypoints): one cloud with fewer than K keypoints
+HEADINGS = {"train": 3, "val": 2, "test": 2}
+# split -> (sequence, [(ref_frame, src_frame)]), sequences of the standard protocol's splits
+PAIRS = {"train": (0, [(1, 0), (3, 2)]), "val": (6, [(1, 0)]), "test": (8, [(1, 0)])}
+
+
+def frame_pose(sequence: int, frame: int) -> np.ndarray:
+    """(4, 4) the fake frame's LiDAR pose in the world: a short drive with a small turn."""
+    return make_transform(
+        rotation_about_axes(0.0, 0.0, 0.05 * frame + 0.1 * sequence), [2.0 * frame, 0.3 * frame, 0.0]
+    )
+
+
+def heading_rotation(sequence: int, frame: int, heading: int) -> np.ndarray:
+    if heading == 0:
+        return np.eye(4)
+    rng = np.random.default_rng([sequence, frame, heading])
+    roll, pitch = np.radians(rng.uniform(-2, 2, size=2))
+    return make_transform(rotation_about_axes(roll, pitch, rng.uniform(-np.pi, np.pi)), np.zeros(3))
+
+
+def write_fake_cache(root: Path, protocol: PairProtocol) -> tuple[Path, Path]:
+    """A cache whose frames all see the same K world keypoints, in the same order (so keypoint i of
+    any two entries is the same world point), and the pair lists that use them."""
+    rng = np.random.default_rng(0)
+    world = rng.uniform([-30, -30, -2], [30, 30, 5], size=(K, 3))
+    world_descriptors = rng.normal(size=(K, D))
+    cache_dir, pairs_dir = root / "cache", root / "pairs"
+    manifest = {
+        "checkpoint_path": "fake.ckpt",
+        "checkpoint_sha1": "f" * 40,
+        "headings": HEADINGS,
+        "protocol_fingerprint": protocol.fingerprint,
+    }
+    cache = KeypointCache.create(cache_dir, manifest)
+    pairs_dir.mkdir(parents=True)
+    for split, (sequence, frame_pairs) in PAIRS.items():
+        rows = []
+        for ref_frame, src_frame in frame_pairs:
+            transform = invert(frame_pose(sequence, ref_frame)) @ frame_pose(sequence, src_frame)
+            rows.append("\t".join(Pair(sequence, ref_frame, src_frame, 2.0, transform).to_row()))
+        pair_list_path(pairs_dir, split).write_text("\n".join(_header(protocol, split) + rows) + "\n")
+        for frame in sorted({f for pair in frame_pairs for f in pair}):
+            count = SHORT_FRAME[2] if (sequence, frame) == SHORT_FRAME[:2] else K
+            recorded = apply(invert(frame_pose(sequence, frame)), world[:count])
+            for heading in range(HEADINGS[split]):
+                rotation = heading_rotation(sequence, frame, heading)
+                descriptors = world_descriptors[:count] + 0.1 * rng.normal(size=(count, D))
+                fpfh = rng.uniform(0, 1, size=(count, 33))
+                cache.write(
+                    CacheEntry(
+                        sequence=sequence,
+                        frame=frame,
+                        heading=heading,
+                        xyz=apply(rotation, recorded).astype(np.float32),
+                        scores=rng.uniform(0.1, 1.0, size=count).astype(np.float32),
+                        descriptors=(descriptors / np.linalg.norm(descriptors, axis=1, keepdims=True)).astype(
+                            np.float32
+                        ),
+                        fpfh=(300 * fpfh / fpfh.sum(axis=1, keepdims=True)).astype(np.float32),
+                        patches=(0.3 * rng.normal(size=(count, P, 3))).astype(np.float32),
+                        global_feature=rng.uniform(0, 3, size=G).astype(np.float32),
+                        rotation=rotation,
+                    )
+                )
+    return cache_dir, pairs_dir
+
+
+@pytest.fixture(scope="module")
+def fake_cache(tmp_path_factory) -> tuple[Path, Path]:
+    protocol = PairProtocol.from_config(
+        OmegaConf.to_container(compose_config("train").protocol, resolve=True)
+    )
+    return write_fake_cache(tmp_path_factory.mktemp("fake_cache"), protocol)
+
+
+def tiny_overrides(fake_cache: tuple[Path, Path]) -> list[str]:
+    cache_dir, pairs_dir = fake_cache
+    return [
+        f"cache_dir={cache_dir}",
+        f"pairs_dir={pairs_dir}",
+        f"cache_features.global_dim={G}",
+        f"datamodule.num_keypoints={K}",
+        "datamodule.batch_size=2",
+        "datamodule.num_workers=0",
+        "model.matcher.width=32",
+        "model.matcher.gnn.num_layers=3",
+        "model.matcher.sinkhorn.iterations=5",
+    ]
+
+
+def compose(overrides: list[str], config: str = "train", output_dir: Path | None = None):
+    cfg = compose_config(config, overrides)
+    if output_dir is not None:
+        with open_dict(cfg):
+            cfg.hydra.runtime.output_dir = str(output_dir)  # what a real Hydra run sets
+            cfg.hydra.job.num = 0
+    HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+def tiny_trainer(tmp_path: Path, **settings) -> L.Trainer:
+    options = dict(
+        accelerator="cpu",
+        devices=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        default_root_dir=tmp_path,
+    )
+    return L.Trainer(**{**options, **settings})
+
+
+# ---------------------------------------------------------------------------------------------
+# Configs
+
+
+@pytest.mark.parametrize(
+    ("encoder", "schedule", "loss"), list(itertools.product(ENCODERS, SCHEDULES, LOSSES))
+)
+def test_every_encoder_schedule_and_loss_compose_and_instantiate(encoder, schedule, loss):
+    cfg = compose([f"model/encoder={encoder}", f"model/schedule={schedule}", f"model/loss={loss}"])
+    model = instantiate(cfg.model)
+    assert isinstance(model, MatcherModule)
+    assert type(model.matcher.encoder) is ENCODERS[encoder]
+    assert type(model.loss) is LOSSES[loss]
+    expected = OmegaConf.load(CONF / "model" / "schedule" / f"{schedule}.yaml")
+    assert [layer.topk for layer in model.matcher.gnn.self_layers] == list(expected.self_k)
+    assert [layer.topk for layer in model.matcher.gnn.cross_layers] == list(expected.cross_k)
+    assert model.matcher.width == 128 and model.hparams.schedule["name"] == schedule
+
+
+@pytest.mark.parametrize("experiment", ["demo", "paper"])
+def test_experiments_compose_and_instantiate(experiment):
+    cfg = compose([f"experiment={experiment}"])
+    model = instantiate(cfg.model)
+    assert model.matcher.width == {"demo": 64, "paper": 128}[experiment]
+    assert len(model.matcher.gnn.self_layers) <= 9
+    if experiment == "paper":
+        assert cfg.trainer.precision == "bf16-mixed" and cfg.datamodule.num_keypoints == 256
+        assert model.matcher.config["self_k"] == [None] * 5 + [128, 128, 64, 64]
+        optimizer = model.optimizer_factory(params=model.parameters())
+        scheduler = model.scheduler_factory(optimizer=optimizer)
+        rates = []
+        for _ in range(17):
+            rates.append(optimizer.param_groups[0]["lr"])
+            optimizer.step()
+            scheduler.step()
+        assert rates[14] == pytest.approx(1e-3) and rates[15] == pytest.approx(1e-4)
+
+
+def test_eval_config_demands_a_checkpoint():
+    cfg = compose_config("eval")
+    assert OmegaConf.is_missing(cfg, "ckpt_path")
+    assert cfg.task_name == "eval" and cfg.model._target_ == "dfgat.lit.matcher_module.MatcherModule"
+
+
+def test_schedules_adapt_to_fewer_layers_and_keypoints():
+    dfgat = [None] * 5 + [128, 128, 64, 64]
+    assert adapt_schedule(dfgat) == dfgat
+    assert adapt_schedule(dfgat, num_layers=5) == [None, None, None, 128, 64]
+    assert adapt_schedule(dfgat, num_keypoints=128) == [None] * 5 + [64, 64, 32, 32]
+    assert adapt_schedule([256] * 9, num_layers=3, num_keypoints=128) == [128] * 3
+
+
+# ---------------------------------------------------------------------------------------------
+# The datamodule
+
+
+def datamodule(fake_cache, **settings) -> KeypointPairDataModule:
+    cache_dir, pairs_dir = fake_cache
+    protocol = OmegaConf.to_container(compose_config("train").protocol, resolve=True)
+    options = dict(batch_size=2, num_keypoints=K, train_random_headings=True)
+    module = KeypointPairDataModule(cache_dir, pairs_dir, protocol, **{**options, **settings})
+    module.setup()
+    return module
+
+
+def _mapped_residual(batch) -> torch.Tensor:
+    """max over real, shared keypoints of |T' q_i - s_i| (keypoint i is the same world point)."""
+    q, s, transform = batch["q"], batch["s"], batch["transform"].double()
+    mapped = q["xyz"].double() @ transform[:, :3, :3].transpose(1, 2) + transform[:, None, :3, 3]
+    both = (q["mask"] & s["mask"])[..., None]
+    return ((mapped - s["xyz"].double()).norm(dim=-1, keepdim=True) * both).amax()
+
+
+def test_random_headings_come_with_the_matching_ground_truth(fake_cache):
+    module = datamodule(fake_cache)
+    torch.manual_seed(0)
+    seen = set()
+    for _ in range(6):
+        for batch in module.train_dataloader():
+            assert _mapped_residual(batch) < 1e-4
+            seen.update(zip(batch["q_heading"].tolist(), batch["s_heading"].tolist()))
+            # the recorded transform alone no longer maps turned entries onto each other
+            turned = (batch["q_heading"] > 0) | (batch["s_heading"] > 0)
+            if turned.any():
+                recorded = [module.datasets["train"].pairs[0].transform] * len(turned)
+                wrong = dict(batch, transform=torch.from_numpy(np.stack(recorded)).float())
+                assert _mapped_residual(wrong) > 1.0
+    assert {q for q, _ in seen} == {0, 1, 2} and {s for _, s in seen} == {0, 1, 2}
+    assert any(q != s for q, s in seen), "the two sides draw their headings independently"
+    # the ground-truth assignment then finds every shared keypoint
+    batch = next(iter(module.train_dataloader()))
+    gt_rows, _ = ground_truth_assignment(
+        batch["q"]["xyz"], batch["s"]["xyz"], batch["transform"], 0.5, batch["q"]["mask"], batch["s"]["mask"]
+    )
+    shared = batch["q"]["mask"] & batch["s"]["mask"]
+    expected = torch.where(shared, torch.arange(K).expand_as(gt_rows), torch.full_like(gt_rows, K))
+    assert torch.equal(gt_rows, expected)
+
+
+def test_evaluation_uses_heading_zero_or_the_turned_source(fake_cache):
+    batch = next(iter(datamodule(fake_cache).val_dataloader()))
+    assert batch["q_heading"].tolist() == [0] and batch["s_heading"].tolist() == [0]
+    turned = next(iter(datamodule(fake_cache, eval_src_heading=1).test_dataloader()))
+    assert turned["q_heading"].tolist() == [1] and turned["s_heading"].tolist() == [0]
+    assert _mapped_residual(turned) < 1e-4
+    with pytest.raises(ValueError, match=r"eval_src_heading=2.*headings 0\.\.1"):
+        datamodule(fake_cache, eval_src_heading=2)
+
+
+def test_short_clouds_are_padded_and_masked(fake_cache, tmp_path):
+    module = datamodule(fake_cache, train_random_headings=False)
+    batch = module.collate([module.datasets["train"][i] for i in range(2)])  # pairs (1, 0) and (3, 2)
+    assert batch["s"]["mask"].sum(1).tolist() == [K, SHORT_FRAME[2]]  # ref frame 3 is short
+    assert batch["s"]["xyz"].shape == (2, K, 3) and batch["s"]["patches"].shape == (2, K, P, 3)
+    assert (batch["s"]["xyz"][1, SHORT_FRAME[2] :] == 0).all()
+    cfg = compose(tiny_overrides(fake_cache))
+    model = instantiate(cfg.model).eval()
+    with torch.no_grad():
+        scores, log_assignment = model(batch["q"], batch["s"])
+        # whatever the padding holds, the real keypoints' assignment does not change
+        noisy = {k: v.clone() for k, v in batch["s"].items()}
+        for name in ("xyz", "scores", "descriptors", "fpfh", "patches"):
+            noisy[name][1, SHORT_FRAME[2] :] = 100 * torch.randn_like(noisy[name][1, SHORT_FRAME[2] :])
+        _, noisy_assignment = model(batch["q"], noisy)
+    real = SHORT_FRAME[2]
+    torch.testing.assert_close(noisy_assignment[1, :, :real], log_assignment[1, :, :real])
+    torch.testing.assert_close(noisy_assignment[1, :, -1], log_assignment[1, :, -1])
+    assert (log_assignment[1, :, real:K] == MASKED_LOG_VALUE).all()
+    assert torch.isfinite(scores).all()
+    # a smaller K keeps each cloud's best-scored keypoints
+    small = datamodule(fake_cache, num_keypoints=8, train_random_headings=False)
+    item = small.datasets["train"][0]
+    entry = KeypointCache.open(fake_cache[0]).read(0, 0, 0)
+    assert sorted(item["q"]["scores"].tolist()) == pytest.approx(sorted(np.sort(entry.scores)[-8:].tolist()))
+
+
+def test_a_cache_of_other_widths_is_named(fake_cache, tmp_path):
+    cfg = compose(tiny_overrides(fake_cache) + ["model/encoder=global", "cache_features.global_dim=512"])
+    with pytest.raises(ValueError, match=r"global_feature of width 512.*cache_features.global_dim=64"):
+        tiny_trainer(tmp_path, fast_dev_run=1).fit(
+            instantiate(cfg.model), datamodule=instantiate(cfg.datamodule)
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# Training steps
+
+
+def _one_step(fake_cache, tmp_path, overrides: list[str], **trainer_settings) -> MatcherModule:
+    cfg = compose(tiny_overrides(fake_cache) + overrides)
+    L.seed_everything(0, workers=True)
+    model = instantiate(cfg.model)
+    before = {k: v.detach().clone() for k, v in model.matcher.named_parameters()}
+    trainer = tiny_trainer(tmp_path, fast_dev_run=1, **trainer_settings)  # one train and one val batch
+    trainer.fit(model, datamodule=instantiate(cfg.datamodule))
+    loss = trainer.callback_metrics["train/loss"]
+    assert torch.isfinite(loss), f"{overrides}: loss {loss}"
+    for key in ("val/precision", "val/accuracy", "val/recall", "val/f1", "val/f1_best", "val/f1@0.2"):
+        assert key in trainer.callback_metrics, key
+    changed = [k for k, v in model.matcher.named_parameters() if not torch.equal(v, before[k])]
+    assert any(k.startswith("encoder.descriptor_mlp") or k.startswith("encoder.point_mlp") for k in changed)
+    assert any(k.startswith("gnn.") for k in changed)
+    return model
+
+
+@pytest.mark.parametrize("encoder", list(ENCODERS))
+def test_each_encoder_trains_one_step(fake_cache, tmp_path, encoder):
+    _one_step(fake_cache, tmp_path, [f"model/encoder={encoder}"])
+
+
+@pytest.mark.parametrize("schedule", SCHEDULES)
+def test_each_schedule_trains_one_step(fake_cache, tmp_path, schedule):
+    model = _one_step(fake_cache, tmp_path, [f"model/schedule={schedule}"])
+    # 3 layers sampled from the 9 and k scaled from 256 to 32 keypoints: the top-k stays real
+    expected = {
+        "dfgat": [None, None, 8],
+        "variant1": [16, 16, 8],
+        "variant2": [None, None, 8],
+        "full": [None, None, None],
+    }[schedule]
+    assert [layer.topk for layer in model.matcher.gnn.self_layers] == expected
+
+
+@pytest.mark.parametrize("loss", list(LOSSES))
+def test_each_loss_trains_one_step(fake_cache, tmp_path, loss):
+    _one_step(fake_cache, tmp_path, [f"model/loss={loss}"])
+
+
+def test_bf16_mixed_precision_trains(fake_cache, tmp_path):
+    _one_step(fake_cache, tmp_path, [], precision="bf16-mixed")
+
+
+def test_float16_autocast_step_has_finite_gradients(fake_cache):
+    # Lightning runs "16-mixed" on CUDA only (on a CPU it falls back to bf16): autocast directly
+    cfg = compose(tiny_overrides(fake_cache))
+    model = instantiate(cfg.model)
+    batch = next(iter(datamodule(fake_cache).train_dataloader()))
+    with torch.autocast("cpu", dtype=torch.float16):
+        out = model._step(batch)
+    assert out["log_assignment"].dtype == torch.float32 and torch.isfinite(out["loss"])
+    out["loss"].backward()
+    grads = [p.grad for p in model.parameters() if p.grad is not None]
+    assert grads and all(torch.isfinite(g).all() for g in grads)
+
+
+def test_ground_truth_stays_float32_under_autocast(fake_cache):
+    cfg = compose(tiny_overrides(fake_cache))
+    model = instantiate(cfg.model)
+    batch = next(iter(datamodule(fake_cache, train_random_headings=False).val_dataloader()))
+    # keypoints about 50 m out, partners 0.3-0.49 m away: bfloat16 (a 0.25 m step at 50 m) moves some
+    # of them across the 0.5 m radius
+    generator = torch.Generator().manual_seed(0)
+    q_xyz = 40 + 20 * torch.rand(1, K, 3, generator=generator)
+    offset = torch.zeros(1, K, 3)
+    offset[..., 0] = 0.3 + 0.19 * torch.rand(1, K, generator=generator)
+    batch["q"]["xyz"], batch["s"]["xyz"], batch["transform"] = q_xyz, q_xyz + offset, torch.eye(4)[None]
+    reference, _ = ground_truth_assignment(q_xyz, q_xyz + offset, torch.eye(4)[None], 0.5)
+    assert (reference < K).all()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        unguarded, _ = ground_truth_assignment(q_xyz, q_xyz + offset, torch.eye(4)[None], 0.5)
+        guarded = model._step(batch)["gt_rows"]
+    assert not torch.equal(unguarded, reference), "the check needs a case bfloat16 gets wrong"
+    assert torch.equal(guarded, reference)
+
+
+# ---------------------------------------------------------------------------------------------
+# Checkpoints and entry points
+
+
+def test_checkpoint_loads_weights_only_rebuilds_and_resumes(fake_cache, tmp_path):
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    cfg = compose(tiny_overrides(fake_cache))
+    L.seed_everything(0, workers=True)
+    first = instantiate(cfg.model)
+    checkpoints = tmp_path / "checkpoints"
+
+    def trainer(epochs):
+        callback = ModelCheckpoint(dirpath=checkpoints, monitor="val/f1", mode="max", save_last=True)
+        return tiny_trainer(tmp_path, max_epochs=epochs, callbacks=[callback], enable_checkpointing=True)
+
+    trainer(1).fit(first, datamodule=instantiate(cfg.datamodule))
+    last = checkpoints / "last.ckpt"
+    state = torch.load(last, map_location="cpu", weights_only=True)
+    assert state["global_step"] == 1 and state["epoch"] == 0
+    assert state["hyper_parameters"]["match_radius"] == 0.5
+    assert state["hyper_parameters"]["schedule"]["name"] == "dfgat"
+    assert "f1_best.max_value" in state["state_dict"]
+    # the recorded config rebuilds the network without the Hydra configs
+    matcher = build_matcher(state["matcher_config"])
+    weights = {
+        k.removeprefix("matcher."): v for k, v in state["state_dict"].items() if k.startswith("matcher.")
+    }
+    matcher.load_state_dict(weights)
+
+    resumed = instantiate(cfg.model)
+    run = trainer(2)
+    run.fit(resumed, datamodule=instantiate(cfg.datamodule), ckpt_path=str(last), weights_only=True)
+    assert run.global_step == 2 and run.current_epoch == 2
+    assert run.lr_scheduler_configs[0].scheduler.last_epoch == 2
+    again = torch.load(last, map_location="cpu", weights_only=True)
+    assert again["global_step"] == 2
+    # val/f1_best continues over the resumed epochs
+    assert again["state_dict"]["f1_best.max_value"] >= state["state_dict"]["f1_best.max_value"]
+
+
+def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
+    from dfgat.cli.eval import evaluate
+    from dfgat.cli.training import train
+
+    run = tmp_path / "train"
+    overrides = tiny_overrides(fake_cache) + [
+        "trainer.max_epochs=1",
+        "logger=csv",
+        "callbacks=default",
+        "~callbacks.progress_bar",
+        "~callbacks.model_summary",
+    ]
+    metrics = train(compose(overrides, output_dir=run))
+    assert {"train/loss", "val/f1", "val/f1_best", "test/f1", "test/precision"} <= set(metrics)
+    checkpoint = next((run / "checkpoints").glob("epoch_*.ckpt"))
+
+    results = evaluate(
+        compose(overrides + [f"ckpt_path={checkpoint}"], config="eval", output_dir=tmp_path / "eval")
+    )
+    assert results["test/f1"] == pytest.approx(metrics["test/f1"])
+    table = capsys.readouterr().out
+    assert "P (%)" in table and "F1 (%)" in table and "DFGAT paper" in table
+    with pytest.raises(ValueError, match=r"encoder.name: checkpoint 'dfgat' vs config 'mdgat'"):
+        evaluate(
+            compose(
+                overrides + [f"ckpt_path={checkpoint}", "model/encoder=mdgat"],
+                config="eval",
+                output_dir=tmp_path / "eval2",
+            )
+        )
