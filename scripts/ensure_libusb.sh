@@ -8,7 +8,8 @@ if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
   echo "[dfgat] libusb-1.0 is missing (Open3D needs it): installing the Debian package libusb-1.0-0"
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq
-  apt-get install -y -qq libusb-1.0-0 >/dev/null
+  # --reinstall also restores the library when the package is registered but its files are gone
+  apt-get install -y -qq --reinstall libusb-1.0-0 >/dev/null
   exit 0
 fi
 cat >&2 <<'MSG'
