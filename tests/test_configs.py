@@ -22,7 +22,7 @@ GROUPS = sorted((str(p.parent.relative_to(CONF)), p.stem) for p in CONF.rglob("*
 
 def resolved(cfg):
     HydraConfig.instance().set_config(cfg)
-    return {key: _resolve(cfg, key) for key in cfg if key != "hydra"}
+    return {key: _resolve(cfg, key) for key in cfg if key != "hydra" and not OmegaConf.is_missing(cfg, key)}
 
 
 def _resolve(cfg, key):
@@ -52,12 +52,22 @@ _GROUP_USES = {
     "callbacks": ("train_backbone", "callbacks={}"),
     "debug": ("train_backbone", "debug={}"),
     "datamodule": ("train_backbone", "datamodule={}"),
+    "model": ("train", "model={}"),
+    "model/encoder": ("train", "model/encoder={}"),
+    "model/schedule": ("train", "model/schedule={}"),
+    "model/loss": ("train", "model/loss={}"),
+}
+# options that belong to another root than the rest of their group
+_OPTION_USES = {
+    ("datamodule", "keypoints"): ("train", "datamodule={}"),
+    ("experiment", "demo"): ("train", "experiment={}"),
+    ("experiment", "paper"): ("train", "experiment={}"),
 }
 
 
 @pytest.mark.parametrize(("group", "option"), GROUPS, ids=[f"{g}/{o}" for g, o in GROUPS])
 def test_group_option_composes(group, option):
-    root, pattern = _GROUP_USES.get(group, ("pairs", f"+{group}@{group.replace('/', '.')}={{}}"))
+    root, pattern = _OPTION_USES.get((group, option)) or _GROUP_USES[group]
     overrides = [pattern.format(option)] if pattern else []
     if group == "data" and option == "kitti":
         overrides.append("data.root=/data/kitti")

@@ -193,6 +193,16 @@ def test_experiments_compose_and_instantiate(experiment):
         assert rates[14] == pytest.approx(1e-3) and rates[15] == pytest.approx(1e-4)
 
 
+def test_demo_composes_with_other_groups():
+    cfg = compose(
+        ["experiment=demo", "model/encoder=mdgat", "model/schedule=variant2", "model/loss=superglue"]
+    )
+    model = instantiate(cfg.model)
+    assert type(model.matcher.encoder) is FPFHEncoder and type(model.loss) is SuperGlueLoss
+    # 5 of variant2's 9 layers, k scaled from 256 to the demo's 128 keypoints
+    assert model.matcher.config["cross_k"] == [None, None, None, 64, 32]
+
+
 def test_eval_config_demands_a_checkpoint():
     cfg = compose_config("eval")
     assert OmegaConf.is_missing(cfg, "ckpt_path")
@@ -427,6 +437,7 @@ def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
 
     run = tmp_path / "train"
     overrides = tiny_overrides(fake_cache) + [
+        "datamodule.num_workers=1",  # the dataset travels to a worker process
         "trainer.max_epochs=1",
         "logger=csv",
         "callbacks=default",
@@ -451,3 +462,16 @@ def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
                 output_dir=tmp_path / "eval2",
             )
         )
+
+
+@pytest.mark.parametrize("encoder", list(ENCODERS))
+def test_concatenation_is_the_other_combine(fake_cache, encoder):
+    cfg = compose(
+        tiny_overrides(fake_cache) + [f"model/encoder={encoder}", "model.matcher.encoder.combine=concat"]
+    )
+    model = instantiate(cfg.model)
+    assert model.matcher.encoder.config["combine"] == "concat"
+    batch = next(iter(datamodule(fake_cache).val_dataloader()))
+    assert model.matcher.encoder(batch["q"]).shape == (1, K, 32)
+    with pytest.raises(ValueError, match="combine must be one of"):
+        ENCODERS[encoder](width=32, combine="product")

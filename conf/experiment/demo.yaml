@@ -1,6 +1,7 @@
 # @package _global_
-# A CPU-sized matcher (2 cores, about 10 minutes) on the keypoint cache of the synthetic data:
-# width 64, 5 layers sampled from the chosen schedule's 9, 128 keypoints (the schedule's k scale with K).
+# A CPU-sized matcher on the keypoint cache of the synthetic data: width 64, 5 layers sampled from the
+# chosen schedule's 9, 128 keypoints (the schedule's k scale with K). One step of 8 pairs takes about
+# 0.55 s on one core, so 30 epochs of the ~130 standard train pairs take about 5-6 minutes on 2 cores.
 #   dfgat-train experiment=demo
 #   dfgat-train experiment=demo model/encoder=mdgat model/schedule=variant2 model/loss=superglue
 defaults:
@@ -9,8 +10,8 @@ defaults:
 tags: [matcher, demo]
 torch_threads: 1  # the second core reads and pads the next batches
 trainer:
-  max_epochs: 12
-  check_val_every_n_epoch: 2
+  max_epochs: 30
+  check_val_every_n_epoch: 3
   log_every_n_steps: 10
 datamodule:
   batch_size: 8
@@ -23,4 +24,4 @@ model:
       heads: 4
       num_layers: 5
   scheduler:
-    milestones: [9]  # the paper's 1e-3 -> 1e-4 step, at the same fraction of a shorter run
+    milestones: [20]  # the paper's 1e-3 -> 1e-4 step, at about the same fraction of the run

@@ -80,8 +80,8 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     from hydra.core.hydra_config import HydraConfig
     from hydra.utils import instantiate
 
+    checkpoint = load_checkpoint(cfg.ckpt_path)  # first: a missing ckpt_path fails before any output
     print_config(cfg, ("data", "protocol", "datamodule", "model", "ckpt_path"))
-    checkpoint = load_checkpoint(cfg.ckpt_path)
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     save_run_info(cfg, output_dir)
     if cfg.get("torch_threads"):

@@ -83,13 +83,13 @@ class MatcherModule(L.LightningModule):
         # checkpoint's hyper-parameters so it loads with torch's safe (weights-only) unpickler
         self.save_hyperparameters(logger=False, ignore=["matcher", "loss", "optimizer", "scheduler"])
         # plain Python values only (the config hands over OmegaConf containers)
-        self.hparams.thresholds_for_best = [float(t) for t in thresholds_for_best]
+        self.thresholds = [float(t) for t in thresholds_for_best]
+        self.hparams.thresholds_for_best = list(self.thresholds)
         self.hparams.schedule = plain_config(schedule) if schedule is not None else None
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
         self.matcher = matcher
         self.loss = loss
-        self.thresholds = [float(t) for t in thresholds_for_best]
         self.train_loss = MeanMetric()
         self.stage_metrics = nn.ModuleDict(
             {stage: _StageMetrics(self.thresholds) for stage in ("val", "test")}
@@ -104,10 +104,9 @@ class MatcherModule(L.LightningModule):
     def setup(self, stage: str) -> None:
         # a cache from another backbone has other widths: say so now, not as a shape error mid-epoch
         dims = getattr(getattr(self.trainer, "datamodule", None), "feature_dims", None)
-        expected = getattr(self.matcher.encoder, "input_dims", {})
         if not dims:
             return
-        for key, width in expected.items():
+        for key, width in getattr(self.matcher.encoder, "input_dims", {}).items():
             if key in dims and dims[key] != width:
                 setting = _DIM_SETTINGS.get(key, key)
                 raise ValueError(
@@ -117,9 +116,9 @@ class MatcherModule(L.LightningModule):
 
     def _step(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
         q, s = batch["q"], batch["s"]
-        scores, log_assignment = self.matcher(q, s)
-        # ground truth in float32 whatever the precision setting: bf16 keeps 8 bits of mantissa,
-        # decimetres at 50 m, which would move keypoints across the 0.5 m match radius
+        _, log_assignment = self.matcher(q, s)
+        # ground truth in float32 whatever the precision setting: bfloat16 steps by 0.25 m between
+        # 32 and 64 m, which would move keypoints across the 0.5 m match radius
         with torch.autocast(device_type=self.device.type, enabled=False):
             gt_rows, gt_cols = ground_truth_assignment(
                 q["xyz"].float(),

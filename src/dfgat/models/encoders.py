@@ -21,8 +21,9 @@ or `concat` (d_i = MLP([F_i, pos_i]), one MLP over both).
 Input scaling, so that every first layer sees values of order one:
 - xyz is divided by `xyz_scale` (50 m: a KITTI keypoint lies within about 50 m of its sensor);
 - patch offsets by `patch_scale` (1 m: a 32-point neighbourhood of a raw scan spans well under 1 m);
-- FPFH by its own sum (Open3D's three 11-bin histograms sum to 100 each, other tools to 1; dividing by
-  the total is the same whatever the convention, and a point with an empty histogram stays 0);
+- FPFH by its own sum (Open3D's 33 bins sum to 600 on the cache, 200 per 11-bin histogram; other
+  tools use 300 or 1: dividing by the total is the same whatever the convention, and a point with an
+  empty histogram stays 0);
 - the global feature by its L2 norm (its magnitude depends on the backbone and the scan size, its
   direction is what describes the place).
 Scores and D3Feat descriptors (already L2-normalised) are used as they are.
@@ -70,8 +71,8 @@ class KeypointEncoder(nn.Module):
             raise ValueError(f"xyz_scale must be positive, got {xyz_scale}")
         self.xyz_scale = float(xyz_scale)
         self.layers = mlp([4, *hidden, width])
-        # the keypoint encoding starts at zero: early training leans on the descriptors (SuperGlue's
-        # choice), position information is learned on top
+        # zero last bias (SuperGlue's choice): the position term starts centred on zero, so it shifts
+        # the descriptor embedding rather than biasing every keypoint the same way
         nn.init.zeros_(self.layers[-1].bias)
 
     def forward(self, xyz: Tensor, scores: Tensor) -> Tensor:
