@@ -133,3 +133,14 @@ def test_killed_extraction_resumes(synthetic_mini, checkpoints, tmp_path):
     assert all(after[name] == mtime for name, mtime in before.items()), "finished entries were rewritten"
     assert not list((tmp_path / "cache").glob("*.tmp*"))
     assert len(before) < len(after)
+
+
+def test_training_refuses_a_corrupt_checkpoint_before_any_work(tmp_path):
+    from dfgat.cli.training import check_checkpoint
+
+    (tmp_path / "last.ckpt").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ValueError, match=r"ckpt_path=.*last\.ckpt: not a readable weights-only PyTorch checkpoint"):
+        check_checkpoint(str(tmp_path / "last.ckpt"))
+    with pytest.raises(FileNotFoundError, match=r"ckpt_path=.*gone\.ckpt: no such checkpoint"):
+        check_checkpoint(str(tmp_path / "gone.ckpt"))
+    assert check_checkpoint(None) is None

@@ -10,29 +10,11 @@ import hydra
 from omegaconf import DictConfig
 
 from dfgat.cli.common import config_dir, log, print_config, save_run_info
-from dfgat.cli.training import instantiate_list
+from dfgat.cli.training import instantiate_list, read_checkpoint
 
 # DFGAT paper, Table 1 (KITTI), in percent
 PAPER_MATCHING = {"precision": 80.4, "accuracy": 90.2, "recall": 76.1, "f1": 78.2}
 METRICS = ("precision", "accuracy", "recall", "f1")
-
-
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """A matcher checkpoint, read with torch's safe (weights-only) unpickler."""
-    import torch
-
-    checkpoint = Path(path).expanduser()
-    if not checkpoint.is_file():
-        raise FileNotFoundError(f"ckpt_path={checkpoint}: no such checkpoint")
-    try:
-        state = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    except Exception as error:  # torch raises several types for a truncated or foreign file
-        raise ValueError(
-            f"ckpt_path={checkpoint}: not a readable weights-only PyTorch checkpoint ({error})"
-        ) from error
-    if not isinstance(state, dict) or "state_dict" not in state:
-        raise ValueError(f"ckpt_path={checkpoint}: not a Lightning checkpoint (no 'state_dict')")
-    return state
 
 
 def config_differences(
@@ -80,7 +62,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     from hydra.core.hydra_config import HydraConfig
     from hydra.utils import instantiate
 
-    checkpoint = load_checkpoint(cfg.ckpt_path)  # first: a missing ckpt_path fails before any output
+    checkpoint = read_checkpoint(cfg.ckpt_path)  # first: a missing ckpt_path fails before any output
     print_config(cfg, ("data", "protocol", "datamodule", "model", "ckpt_path"))
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     save_run_info(cfg, output_dir)

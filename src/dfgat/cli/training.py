@@ -19,22 +19,29 @@ def instantiate_list(section: DictConfig | None) -> list[Any]:
     return [instantiate(entry) for entry in section.values() if entry is not None and "_target_" in entry]
 
 
-def check_checkpoint(path: str | None) -> str | None:
-    """Refuse a missing or unreadable checkpoint with a message that names it, before any work."""
-    if path is None:
-        return None
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """A Lightning checkpoint, read with torch's safe (weights-only) unpickler; a missing, truncated
+    or foreign file raises with a message that names it."""
     import torch
 
     checkpoint = Path(path).expanduser()
     if not checkpoint.is_file():
         raise FileNotFoundError(f"ckpt_path={checkpoint}: no such checkpoint")
     try:
-        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        state = torch.load(checkpoint, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises several types for a truncated or foreign file
-        raise ValueError(f"ckpt_path={checkpoint}: not a readable PyTorch checkpoint ({error})") from error
+        raise ValueError(f"ckpt_path={checkpoint}: not a readable weights-only PyTorch checkpoint ({error})") from error
     if not isinstance(state, dict) or "state_dict" not in state:
         raise ValueError(f"ckpt_path={checkpoint}: not a Lightning checkpoint (no 'state_dict')")
-    return str(checkpoint)
+    return state
+
+
+def check_checkpoint(path: str | None) -> str | None:
+    """Refuse an unusable checkpoint before any work; returns the path."""
+    if path is None:
+        return None
+    read_checkpoint(path)
+    return str(Path(path).expanduser())
 
 
 def train(cfg: DictConfig) -> dict[str, float]:
