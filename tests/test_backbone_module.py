@@ -1,0 +1,81 @@
+"""BackboneModule end to end on a tiny network: fit, validate by registration, checkpoint, resume."""
+
+import lightning as L
+import numpy as np
+import torch
+
+from dfgat.data.pairs import PairProtocol, build_pair_lists
+from dfgat.lit.backbone_module import BackboneModule
+from dfgat.lit.datamodules import KittiPairDataModule
+from dfgat.losses.descriptor import CircleLoss, DescriptorDetectionLoss
+from dfgat.models.backbone import KPConvBackbone, load_backbone
+from kitti_layout import straight_drive, write_sequence
+
+PROTOCOL = {
+    "name": "tiny",
+    "splits": {"train": [0], "val": [0], "test": [0]},
+    "partner": "random_within",
+    "min_distance": 0.0,
+    "max_distance": 4.0,
+    "hop": True,
+    "icp": {"enabled": False},
+}
+
+
+def make_module() -> BackboneModule:
+    torch.manual_seed(0)
+    backbone = KPConvBackbone(base_channels=8, num_levels=3, descriptor_dim=16, max_neighbors=24)
+    return BackboneModule(
+        backbone,
+        DescriptorDetectionLoss(CircleLoss(safe_radius=1.0)),
+        optimizer=lambda params: torch.optim.Adam(params, lr=1e-3),
+        num_keypoints=64,
+        ransac_iterations=2000,
+    )
+
+
+def make_trainer(tmp_path, epochs: int) -> L.Trainer:
+    return L.Trainer(
+        default_root_dir=tmp_path,
+        max_epochs=epochs,
+        limit_train_batches=2,
+        limit_val_batches=1,
+        accelerator="cpu",
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        callbacks=[L.pytorch.callbacks.ModelCheckpoint(dirpath=tmp_path / "ck", save_last=True)],
+    )
+
+
+def test_fit_validate_checkpoint_and_resume(tmp_path):
+    world = np.random.default_rng(0).uniform([-30, -30, -2], [40, 40, 6], size=(12000, 3))
+    write_sequence(tmp_path / "kitti", 0, world, straight_drive(10, step=1.0))
+    build_pair_lists(
+        tmp_path / "kitti",
+        PairProtocol.from_config(PROTOCOL),
+        tmp_path / "pairs",
+        num_workers=1,
+        progress=False,
+    )
+    datamodule = KittiPairDataModule(
+        tmp_path / "kitti",
+        tmp_path / "pairs",
+        PROTOCOL,
+        voxel_size=0.3,
+        pyramid={"first_voxel_size": 0.3, "num_levels": 3, "max_neighbors": 24},
+    )
+    trainer = make_trainer(tmp_path, epochs=1)
+    trainer.fit(make_module(), datamodule=datamodule)
+    metrics = trainer.callback_metrics
+    for key in ("train/loss", "val/inlier_ratio", "val/feature_match_recall", "val/success", "val/rre_deg"):
+        assert key in metrics and torch.isfinite(metrics[key]), key
+    last = tmp_path / "ck" / "last.ckpt"
+    checkpoint = torch.load(last, map_location="cpu", weights_only=True)  # safe to load: no pickled callables
+    assert checkpoint["global_step"] == 2 and checkpoint["backbone_config"]["base_channels"] == 8
+    assert load_backbone(last).config == checkpoint["backbone_config"]
+
+    resumed = make_trainer(tmp_path, epochs=2)
+    resumed.fit(make_module(), datamodule=datamodule, ckpt_path=last)
+    assert resumed.global_step == 4 and resumed.current_epoch == 2
