@@ -13,6 +13,7 @@ from torchmetrics import MaxMetric, MeanMetric
 
 from dfgat.eval.keypoint_registration import register_with_keypoints
 from dfgat.geometry.neighbors import PyramidLevel
+from dfgat.lit.optim import optimizer_config
 from dfgat.losses.descriptor import DescriptorDetectionLoss, correspondences
 from dfgat.metrics.registration import RegistrationMetrics
 from dfgat.models.backbone import KPConvBackbone
@@ -169,13 +170,7 @@ class BackboneModule(L.LightningModule):
         self._log_evaluation("test")
 
     def configure_optimizers(self) -> dict[str, Any]:
-        optimizer = self.optimizer_factory(params=self.parameters())
-        if self.scheduler_factory is None:
-            return {"optimizer": optimizer}
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer=optimizer), "interval": "epoch"},
-        }
+        return optimizer_config(self.parameters(), self.optimizer_factory, self.scheduler_factory)
 
     def transfer_batch_to_device(
         self, batch: dict[str, Any], device: torch.device, dataloader_idx: int

@@ -45,7 +45,38 @@ class PyramidCollate:
         return batch
 
 
-class KittiPairDataModule(L.LightningDataModule):
+class SplitDataModule(L.LightningDataModule):
+    """The loaders both pair DataModules share: subclasses build `_dataset(split)` and set `collate`,
+    `batch_size` and `num_workers`; training shuffles, validation and test keep their order."""
+
+    collate: Any
+    batch_size: int
+    num_workers: int
+
+    def _dataset(self, split: str) -> Any:
+        raise NotImplementedError
+
+    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            self._dataset(split),
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            collate_fn=self.collate,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)
+
+
+class KittiPairDataModule(SplitDataModule):
     """Train / val / test pairs of one protocol, read from the lists `dfgat-pairs` wrote.
 
     Training pairs are augmented (random yaw over the full circle, small roll and pitch, jitter);
@@ -80,8 +111,9 @@ class KittiPairDataModule(L.LightningDataModule):
         self.collate = PyramidCollate(**pyramid) if pyramid else collate_pairs
         self.datasets: dict[str, KittiPairDataset] = {}
 
-    def _dataset(self, split: str, augment: bool) -> KittiPairDataset:
+    def _dataset(self, split: str) -> KittiPairDataset:
         if split not in self.datasets:
+            augment = split == "train"
             pairs = read_pair_list(pair_list_path(self.pairs_dir, split), protocol=self.protocol, split=split)
             self.datasets[split] = KittiPairDataset(
                 self.root,
@@ -93,29 +125,6 @@ class KittiPairDataModule(L.LightningDataModule):
         return self.datasets[split]
 
     def setup(self, stage: str | None = None) -> None:
-        if stage in (None, "fit"):
-            self._dataset("train", augment=True)
-            self._dataset("val", augment=False)
-        if stage in (None, "validate"):
-            self._dataset("val", augment=False)
-        if stage in (None, "test", "predict"):
-            self._dataset("test", augment=False)
-
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
-        return DataLoader(
-            self.datasets[split],
-            batch_size=self.batch_size,
-            shuffle=shuffle,
-            num_workers=self.num_workers,
-            collate_fn=self.collate,
-            persistent_workers=self.num_workers > 0,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader("val", shuffle=False)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)
+        splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
+        for split in splits.get(stage or "", ("train", "val", "test")):
+            self._dataset(split)

@@ -20,15 +20,15 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import lightning as L
 import numpy as np
 import torch
 from torch import Tensor
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
 from dfgat.data.keypoint_cache import CacheEntry, KeypointCache, KeypointCacheError
 from dfgat.data.pairs import Pair, PairProtocol, pair_list_path, read_pair_list
 from dfgat.geometry.se3 import invert
+from dfgat.lit.datamodules import SplitDataModule
 
 # per-keypoint arrays of a cache entry, padded to K by the collate
 KEYPOINT_ARRAYS = ("xyz", "scores", "descriptors", "fpfh", "patches")
@@ -148,7 +148,7 @@ class PadCollate:
         return batch
 
 
-class KeypointPairDataModule(L.LightningDataModule):
+class KeypointPairDataModule(SplitDataModule):
     """Train / val / test pairs of one protocol, read from the keypoint cache `dfgat-extract` wrote.
 
     splits: role (train, val, test) -> pair-list split name (default: the same names).
@@ -247,22 +247,3 @@ class KeypointPairDataModule(L.LightningDataModule):
             "fpfh": int(entry.fpfh.shape[1]),
             "patches": int(entry.patches.shape[1]),
         }
-
-    def _loader(self, role: str, shuffle: bool) -> DataLoader:
-        return DataLoader(
-            self._dataset(role),
-            batch_size=self.batch_size,
-            shuffle=shuffle,
-            num_workers=self.num_workers,
-            collate_fn=self.collate,
-            persistent_workers=self.num_workers > 0,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader("val", shuffle=False)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)

@@ -10,6 +10,7 @@ import torch
 from torch import Tensor, nn
 from torchmetrics import MaxMetric, MeanMetric
 
+from dfgat.lit.optim import optimizer_config
 from dfgat.losses.matching import extract_matches, ground_truth_assignment
 from dfgat.metrics.matching import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
 from dfgat.models.encoders import plain_config
@@ -188,13 +189,7 @@ class MatcherModule(L.LightningModule):
         self._log_stage("test")
 
     def configure_optimizers(self) -> dict[str, Any]:
-        optimizer = self.optimizer_factory(params=self.parameters())
-        if self.scheduler_factory is None:
-            return {"optimizer": optimizer}
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer=optimizer), "interval": "epoch"},
-        }
+        return optimizer_config(self.parameters(), self.optimizer_factory, self.scheduler_factory)
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # lets `dfgat.models.matcher.build_matcher` rebuild the network from the checkpoint alone
