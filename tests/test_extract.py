@@ -13,7 +13,7 @@ import torch
 from conftest import CONFIG_DIR
 from dfgat.data.keypoint_cache import KeypointCache, KeypointCacheError
 from dfgat.data.kitti import KittiOdometry
-from dfgat.data.pairs import Pair
+from dfgat.data.pairs import Pair, read_pair_list
 from dfgat.geometry.se3 import apply, invert
 from dfgat.models.backbone import CheckpointError, KPConvBackbone, load_backbone
 from dfgat.pipelines.extract import ExtractionSettings, build_cache
@@ -42,8 +42,17 @@ def two_pairs(root):
 
 def test_cache_entries_hold_what_the_encoders_need(synthetic_mini, checkpoints, tmp_path):
     settings = ExtractionSettings(num_keypoints=64, patch_size=8)
-    summary = build_cache(synthetic_mini, two_pairs(synthetic_mini), load_backbone(checkpoints[0]), checkpoints[0],
-                          tmp_path, settings, {"test": 2}, "fp", progress=False)
+    summary = build_cache(
+        synthetic_mini,
+        two_pairs(synthetic_mini),
+        load_backbone(checkpoints[0]),
+        checkpoints[0],
+        tmp_path,
+        settings,
+        {"test": 2},
+        "fp",
+        progress=False,
+    )
     assert summary["entries"] == 8 and summary["written"] == 8  # frames 0, 4, 8, 12 at 2 headings
     cache = KeypointCache.open(tmp_path)
     recorded, turned = cache.read(10, 8, 0), cache.read(10, 8, 1)
@@ -64,25 +73,63 @@ def test_cache_entries_hold_what_the_encoders_need(synthetic_mini, checkpoints, 
     back = apply(invert(turned.rotation), turned.xyz.astype(np.float64))
     assert np.median(cKDTree(scan).query(back)[0]) < 0.3
     # a second run is a no-op
-    again = build_cache(synthetic_mini, two_pairs(synthetic_mini), load_backbone(checkpoints[0]), checkpoints[0],
-                        tmp_path, settings, {"test": 2}, "fp", progress=False)
+    again = build_cache(
+        synthetic_mini,
+        two_pairs(synthetic_mini),
+        load_backbone(checkpoints[0]),
+        checkpoints[0],
+        tmp_path,
+        settings,
+        {"test": 2},
+        "fp",
+        progress=False,
+    )
     assert again["written"] == 0 and again["reused"] == 8
 
 
 def test_a_cache_from_another_checkpoint_is_refused(synthetic_mini, checkpoints, tmp_path):
     settings = ExtractionSettings(num_keypoints=32, patch_size=4)
     pairs = {"test": two_pairs(synthetic_mini)["test"][:1]}
-    build_cache(synthetic_mini, pairs, load_backbone(checkpoints[0]), checkpoints[0], tmp_path, settings,
-                {"test": 1}, "fp", progress=False)
+    build_cache(
+        synthetic_mini,
+        pairs,
+        load_backbone(checkpoints[0]),
+        checkpoints[0],
+        tmp_path,
+        settings,
+        {"test": 1},
+        "fp",
+        progress=False,
+    )
     with pytest.raises(KeypointCacheError, match=r"extracted from checkpoint .*a\.pt.*checkpoint_sha1"):
-        build_cache(synthetic_mini, pairs, load_backbone(checkpoints[1]), checkpoints[1], tmp_path, settings,
-                    {"test": 1}, "fp", progress=False)
+        build_cache(
+            synthetic_mini,
+            pairs,
+            load_backbone(checkpoints[1]),
+            checkpoints[1],
+            tmp_path,
+            settings,
+            {"test": 1},
+            "fp",
+            progress=False,
+        )
     # an entry smuggled in from another cache is caught when read
     other = tmp_path.parent / (tmp_path.name + "_other")
-    build_cache(synthetic_mini, pairs, load_backbone(checkpoints[1]), checkpoints[1], other, settings,
-                {"test": 1}, "fp", progress=False)
+    build_cache(
+        synthetic_mini,
+        pairs,
+        load_backbone(checkpoints[1]),
+        checkpoints[1],
+        other,
+        settings,
+        {"test": 1},
+        "fp",
+        progress=False,
+    )
     os.replace(other / "10_000000_h0.npz", tmp_path / "10_000000_h0.npz")
-    with pytest.raises(KeypointCacheError, match=r"10_000000_h0\.npz: extracted from checkpoint sha1 .* stale entry"):
+    with pytest.raises(
+        KeypointCacheError, match=r"10_000000_h0\.npz: extracted from checkpoint sha1 .* stale entry"
+    ):
         KeypointCache.open(tmp_path).read(10, 0, 0)
     (tmp_path / "10_000008_h0.npz").write_bytes(b"not an archive")
     with pytest.raises(KeypointCacheError, match=r"10_000008_h0\.npz: damaged cache entry"):
@@ -106,17 +153,35 @@ def test_corrupt_or_foreign_checkpoint(tmp_path):
 
 
 def test_killed_extraction_resumes(synthetic_mini, checkpoints, tmp_path):
-    data = [f"data.root={synthetic_mini}", "protocol=mdgat", f"pairs_dir={tmp_path / 'pairs'}",
-            f"hydra.run.dir={tmp_path / 'run'}"]
+    data = [
+        f"data.root={synthetic_mini}",
+        "protocol=mdgat",
+        f"pairs_dir={tmp_path / 'pairs'}",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    ]
     env = {**os.environ, "DFGAT_CONFIG_DIR": CONFIG_DIR}
-    built = subprocess.run([sys.executable, "-m", "dfgat.cli.pairs", *data, "num_workers=1"], env=env,
-                           capture_output=True, text=True)
+    built = subprocess.run(
+        [sys.executable, "-m", "dfgat.cli.pairs", *data, "num_workers=1"],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert built.returncode == 0, built.stderr[-2000:]
-    command = [sys.executable, "-m", "dfgat.cli.extract", *data, f"cache_dir={tmp_path / 'cache'}",
-               f"ckpt_path={checkpoints[0]}", "splits=[test]", "headings.test=1",
-               "settings.num_keypoints=32", "settings.patch_size=4"]
-    process = subprocess.Popen(command, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
+    command = [
+        sys.executable,
+        "-m",
+        "dfgat.cli.extract",
+        *data,
+        f"cache_dir={tmp_path / 'cache'}",
+        f"ckpt_path={checkpoints[0]}",
+        "splits=[test]",
+        "headings.test=1",
+        "settings.num_keypoints=32",
+        "settings.patch_size=4",
+    ]
+    process = subprocess.Popen(
+        command, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 180
     while time.time() < deadline and len(list((tmp_path / "cache").glob("*_h0.npz"))) < 3:
         assert process.poll() is None, "extraction ended before it could be killed"
@@ -127,8 +192,11 @@ def test_killed_extraction_resumes(synthetic_mini, checkpoints, tmp_path):
     finished = subprocess.run(command, env=env, capture_output=True, text=True)
     assert finished.returncode == 0, finished.stderr[-2000:]
     after = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cache").glob("*_h0.npz")}
-    frames = {f for pair in __import__("dfgat.data.pairs", fromlist=["read_pair_list"]).read_pair_list(
-        tmp_path / "pairs" / "test.tsv") for f in (pair.ref_frame, pair.src_frame)}
+    frames = {
+        f
+        for pair in read_pair_list(tmp_path / "pairs" / "test.tsv")
+        for f in (pair.ref_frame, pair.src_frame)
+    }
     assert set(after) == {f"10_{f:06d}_h0.npz" for f in frames}
     assert all(after[name] == mtime for name, mtime in before.items()), "finished entries were rewritten"
     assert not list((tmp_path / "cache").glob("*.tmp*"))
@@ -139,7 +207,9 @@ def test_training_refuses_a_corrupt_checkpoint_before_any_work(tmp_path):
     from dfgat.cli.training import check_checkpoint
 
     (tmp_path / "last.ckpt").write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(ValueError, match=r"ckpt_path=.*last\.ckpt: not a readable weights-only PyTorch checkpoint"):
+    with pytest.raises(
+        ValueError, match=r"ckpt_path=.*last\.ckpt: not a readable weights-only PyTorch checkpoint"
+    ):
         check_checkpoint(str(tmp_path / "last.ckpt"))
     with pytest.raises(FileNotFoundError, match=r"ckpt_path=.*gone\.ckpt: no such checkpoint"):
         check_checkpoint(str(tmp_path / "gone.ckpt"))

@@ -15,7 +15,7 @@ import logging
 import multiprocessing
 import os
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -94,22 +94,11 @@ class PairProtocol:
         return cls(**settings)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "splits": {k: list(v) for k, v in self.splits.items()},
-            "partner": self.partner,
-            "min_distance": self.min_distance,
-            "max_distance": self.max_distance,
-            "lookahead": self.lookahead,
-            "hop": self.hop,
-            "frame_stride": self.frame_stride,
-            "exclude": [list(t) for t in self.exclude],
-            "min_overlap": self.min_overlap,
-            "min_matching_voxels": self.min_matching_voxels,
-            "overlap_voxel_size": self.overlap_voxel_size,
-            "icp": vars(self.icp),
-            "seed": self.seed,
-        }
+        """Every setting as plain JSON values (what the fingerprint hashes)."""
+        settings = asdict(self)
+        settings["splits"] = {split: list(sequences) for split, sequences in self.splits.items()}
+        settings["exclude"] = [list(triple) for triple in self.exclude]
+        return settings
 
     @property
     def fingerprint(self) -> str:

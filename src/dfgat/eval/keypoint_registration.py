@@ -13,24 +13,23 @@ from dfgat.geometry.se3 import apply, transform_errors
 from dfgat.models.keypoints import select_keypoints
 
 
-def mutual_nearest_neighbors(src_descriptors: np.ndarray, ref_descriptors: np.ndarray) -> np.ndarray:
-    """src_descriptors: (K, D), ref_descriptors: (L, D) -> (P, 2) index pairs that are each other's
-    nearest neighbour in descriptor space."""
+def descriptor_matches(
+    src_descriptors: np.ndarray, ref_descriptors: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """src_descriptors: (K, D), ref_descriptors: (L, D) -> (mutual (P, 2), both_ways (Q, 2)) index pairs
+    (src index, ref index): the pairs that are each other's nearest neighbour in descriptor space, and
+    every nearest-neighbour pair of either direction, de-duplicated (one KD-tree query each way)."""
     if len(src_descriptors) == 0 or len(ref_descriptors) == 0:
-        return np.zeros((0, 2), dtype=np.int64)
+        empty = np.zeros((0, 2), dtype=np.int64)
+        return empty, empty
     _, src_to_ref = cKDTree(ref_descriptors).query(src_descriptors, k=1)
     _, ref_to_src = cKDTree(src_descriptors).query(ref_descriptors, k=1)
     src_index = np.flatnonzero(ref_to_src[src_to_ref] == np.arange(len(src_descriptors)))
-    return np.stack([src_index, src_to_ref[src_index]], axis=1).astype(np.int64)
-
-
-def nearest_neighbor_matches(src_descriptors: np.ndarray, ref_descriptors: np.ndarray) -> np.ndarray:
-    """Both directions' nearest neighbours, de-duplicated: (P, 2) (src index, ref index)."""
-    _, src_to_ref = cKDTree(ref_descriptors).query(src_descriptors, k=1)
-    _, ref_to_src = cKDTree(src_descriptors).query(ref_descriptors, k=1)
+    mutual = np.stack([src_index, src_to_ref[src_index]], axis=1)
     forward = np.stack([np.arange(len(src_descriptors)), src_to_ref], axis=1)
     backward = np.stack([ref_to_src, np.arange(len(ref_descriptors))], axis=1)
-    return np.unique(np.concatenate([forward, backward]), axis=0).astype(np.int64)
+    both_ways = np.unique(np.concatenate([forward, backward]), axis=0)
+    return mutual.astype(np.int64), both_ways.astype(np.int64)
 
 
 @dataclass
@@ -63,19 +62,40 @@ def register_with_keypoints(
     xyz: (N, 3), descriptors: (N, D) L2-normalised, scores: (N,); raw features (N, D) choose the
     dominant channels of keypoint selection (the descriptors are used when absent).
     """
-    src_keep = select_keypoints(src_xyz, src_descriptors if src_raw_features is None else src_raw_features,
-                                src_scores, radius=keypoint_radius, num_keypoints=num_keypoints).cpu().numpy()
-    ref_keep = select_keypoints(ref_xyz, ref_descriptors if ref_raw_features is None else ref_raw_features,
-                                ref_scores, radius=keypoint_radius, num_keypoints=num_keypoints).cpu().numpy()
+    src_keep = (
+        select_keypoints(
+            src_xyz,
+            src_descriptors if src_raw_features is None else src_raw_features,
+            src_scores,
+            radius=keypoint_radius,
+            num_keypoints=num_keypoints,
+        )
+        .cpu()
+        .numpy()
+    )
+    ref_keep = (
+        select_keypoints(
+            ref_xyz,
+            ref_descriptors if ref_raw_features is None else ref_raw_features,
+            ref_scores,
+            radius=keypoint_radius,
+            num_keypoints=num_keypoints,
+        )
+        .cpu()
+        .numpy()
+    )
     src_kp, ref_kp = src_xyz[src_keep], ref_xyz[ref_keep]
     src_desc, ref_desc = src_descriptors[src_keep], ref_descriptors[ref_keep]
-    mutual = mutual_nearest_neighbors(src_desc, ref_desc)
+    mutual, both_ways = descriptor_matches(src_desc, ref_desc)
     ratio = float("nan")
     if transform_gt is not None:
         residual = np.linalg.norm(apply(transform_gt, src_kp[mutual[:, 0]]) - ref_kp[mutual[:, 1]], axis=1)
         ratio = float((residual < inlier_radius).mean()) if len(mutual) else 0.0
     ransac = ransac_on_correspondences(
-        src_kp, ref_kp, nearest_neighbor_matches(src_desc, ref_desc), distance=ransac_distance,
+        src_kp,
+        ref_kp,
+        both_ways,
+        distance=ransac_distance,
         max_iteration=ransac_iterations,
     )
     result = KeypointRegistration(ransac.transformation, len(mutual), ratio)

@@ -19,6 +19,10 @@ from dfgat.metrics.registration import RegistrationMetrics
 from dfgat.models.backbone import KPConvBackbone
 
 
+def numpy(tensor: Tensor) -> np.ndarray:
+    return tensor.detach().cpu().numpy()
+
+
 def split_outputs(outputs: dict[str, Tensor], lengths: Tensor) -> list[dict[str, Tensor]]:
     """Per-point outputs of stacked clouds -> one dict per cloud (global features dropped)."""
     per_point = {k: torch.split(v, lengths.tolist()) for k, v in outputs.items() if k != "global_feature"}
@@ -129,7 +133,6 @@ class BackboneModule(L.LightningModule):
         estimates = []
         for b in range(size):
             src, ref = clouds[b], clouds[size + b]
-            numpy = lambda t: t.detach().cpu().numpy()  # noqa: E731
             result = register_with_keypoints(
                 numpy(points[b]),
                 numpy(src["descriptors"]),

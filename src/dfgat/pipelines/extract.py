@@ -33,7 +33,9 @@ class ExtractionSettings:
 
 
 @torch.no_grad()
-def describe_cloud(backbone: KPConvBackbone, xyz: np.ndarray, device: torch.device | str = "cpu") -> dict[str, np.ndarray]:
+def describe_cloud(
+    backbone: KPConvBackbone, xyz: np.ndarray, device: torch.device | str = "cpu"
+) -> dict[str, np.ndarray]:
     """One scan (N, 3) -> its voxelised points (V, 3) with per-point descriptors (V, D), scores (V,),
     raw features (V, D) and the global feature (G,), as NumPy arrays."""
     points = voxel_downsample(xyz, backbone.first_voxel_size)
@@ -49,20 +51,37 @@ def heading_rotation(settings: ExtractionSettings, sequence: int, frame: int, he
     """(4, 4): identity for heading 0, else a seeded random turn about the sensor."""
     if heading == 0:
         return np.eye(4)
-    turn = PairAugmentation(yaw_range_deg=settings.yaw_range_deg, roll_pitch_range_deg=settings.roll_pitch_range_deg)
+    turn = PairAugmentation(
+        yaw_range_deg=settings.yaw_range_deg, roll_pitch_range_deg=settings.roll_pitch_range_deg
+    )
     return turn.random_rotation(np.random.default_rng([settings.seed, sequence, frame, heading]))
 
 
 def extract_entry(
-    backbone: KPConvBackbone, scan_xyz: np.ndarray, rotation: np.ndarray, settings: ExtractionSettings,
-    sequence: int, frame: int, heading: int, device: torch.device | str = "cpu",
+    backbone: KPConvBackbone,
+    scan_xyz: np.ndarray,
+    rotation: np.ndarray,
+    settings: ExtractionSettings,
+    sequence: int,
+    frame: int,
+    heading: int,
+    device: torch.device | str = "cpu",
 ) -> CacheEntry:
     """The cache entry of one scan (N, 3) turned by `rotation` (4, 4)."""
     rotated = apply(rotation, scan_xyz.astype(np.float64)).astype(np.float32)
     described = describe_cloud(backbone, rotated, device)
     points = described["points"]
-    keep = select_keypoints(points, described["features"], described["scores"], radius=settings.keypoint_radius,
-                            num_keypoints=settings.num_keypoints).cpu().numpy()
+    keep = (
+        select_keypoints(
+            points,
+            described["features"],
+            described["scores"],
+            radius=settings.keypoint_radius,
+            num_keypoints=settings.num_keypoints,
+        )
+        .cpu()
+        .numpy()
+    )
     keypoints = points[keep]
     # FPFH on the voxelised cloud the backbone saw (its voxel sets the radii); a turn about the
     # sensor leaves it at the origin, where the normals are oriented
@@ -70,15 +89,22 @@ def extract_entry(
     _, neighbours = cKDTree(rotated).query(keypoints, k=settings.patch_size)
     patches = (rotated[neighbours] - keypoints[:, None, :]).astype(np.float32)
     return CacheEntry(
-        sequence=sequence, frame=frame, heading=heading,
-        xyz=keypoints.astype(np.float32), scores=described["scores"][keep].astype(np.float32),
-        descriptors=described["descriptors"][keep].astype(np.float32), fpfh=fpfh.astype(np.float32),
-        patches=patches, global_feature=described["global_feature"].astype(np.float32),
+        sequence=sequence,
+        frame=frame,
+        heading=heading,
+        xyz=keypoints.astype(np.float32),
+        scores=described["scores"][keep].astype(np.float32),
+        descriptors=described["descriptors"][keep].astype(np.float32),
+        fpfh=fpfh.astype(np.float32),
+        patches=patches,
+        global_feature=described["global_feature"].astype(np.float32),
         rotation=rotation.astype(np.float64),
     )
 
 
-def frames_to_extract(pair_lists: Mapping[str, list[Pair]], headings: Mapping[str, int]) -> list[tuple[int, int, int]]:
+def frames_to_extract(
+    pair_lists: Mapping[str, list[Pair]], headings: Mapping[str, int]
+) -> list[tuple[int, int, int]]:
     """Every (sequence, frame, heading) that the pair lists use, each split with its heading count."""
     wanted: dict[tuple[int, int], int] = {}
     for split, pairs in pair_lists.items():
@@ -119,13 +145,16 @@ def build_cache(
     wanted = frames_to_extract(pair_lists, headings)
     todo = [key for key in wanted if not cache.has(*key)]
     backbone = backbone.to(device).eval()
-    scan_cache: dict[tuple[int, int], np.ndarray] = {}
+    # entries come sorted by frame, so each scan is read once for all its headings
+    loaded_key, scan = None, None
     for sequence, frame, heading in tqdm(todo, desc="keypoints", unit="scan", disable=not progress):
-        if (sequence, frame) not in scan_cache:
-            scan_cache.clear()  # entries come sorted by frame: one scan in memory at a time
-            scan_cache[(sequence, frame)] = dataset[sequence].read_scan(frame).xyz
+        if loaded_key != (sequence, frame):
+            loaded_key, scan = (sequence, frame), dataset[sequence].read_scan(frame).xyz
         rotation = heading_rotation(settings, sequence, frame, heading)
-        cache.write(extract_entry(backbone, scan_cache[(sequence, frame)], rotation, settings, sequence, frame,
-                                  heading, device))
-    return {"cache_dir": str(cache.directory), "entries": len(wanted), "written": len(todo),
-            "reused": len(wanted) - len(todo)}
+        cache.write(extract_entry(backbone, scan, rotation, settings, sequence, frame, heading, device))
+    return {
+        "cache_dir": str(cache.directory),
+        "entries": len(wanted),
+        "written": len(todo),
+        "reused": len(wanted) - len(todo),
+    }
