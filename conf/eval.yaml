@@ -1,32 +1,42 @@
-# dfgat-eval: Table 1's matching metrics (precision, accuracy, recall, F1) of a trained matcher.
-#   dfgat-eval ckpt_path=logs/train/runs/<run>/checkpoints/epoch_019.ckpt experiment=demo
-#   dfgat-eval ckpt_path=... datamodule.eval_src_heading=1   # every source turned (robustness)
-#   dfgat-eval ckpt_path=... datamodule.splits.test=val     # another pair-list split
-# The model is built from the same configs as dfgat-train: pass the experiment and model overrides
-# the checkpoint was trained with (a mismatch is reported by name).
+# dfgat-eval: the registration benchmark. Every method on the same scan pairs of one split, with the
+# paper's Table 1 (matching), Table 2 (failure rate, inlier ratio) and Table 3 (RTE, RRE, success).
+#   dfgat-eval                                   # shipped weights, synthetic standard test split
+#   dfgat-eval robustness=true                   # every source turned to a random heading
+#   dfgat-eval data=kitti data.root=/data/kitti protocol=dfgat weights=path/to/bundle.pt
+#   dfgat-eval matcher_ckpt=logs/train/runs/<run>/checkpoints/epoch_014.ckpt mdgat_ckpt=...
+#   dfgat-eval hydra.run.dir=<a killed run's folder>   # resume: finished pairs are kept
+# Outputs in the run folder: pairs.csv (per pair and method: errors, matches, timings),
+# summary.json, thresholds.csv and report/ (Markdown, CSV and HTML tables; dfgat-report).
 defaults:
   - _self_
   - paths: default
   - hydra: default
   - data: synthetic
   - protocol: standard
-  - datamodule: keypoints
-  - model: matcher
-  - trainer: cpu
-  - logger: csv
-  - callbacks: default
-  - debug: null
-  - experiment: null
 
 task_name: eval
-tags: [matcher, eval]
+tags: [eval]
 seed: 0
 torch_threads: null
-ckpt_path: ???
-monitor: val/f1  # the checkpoint callback of the training run, so its state matches
+device: cpu
+weights: null       # a dfgat weights bundle (python -m dfgat.weights export); null = the shipped one
+backbone_ckpt: null # a dfgat-train-backbone checkpoint in place of the bundle's backbone
+matcher_ckpt: null  # a dfgat-train checkpoint in place of the bundle's matcher (trained on that backbone's cache)
+mdgat_ckpt: null    # a dfgat-train checkpoint with model/encoder=mdgat: the MDGAT-style row (skipped without)
+num_keypoints: null # keypoints per scan; null = the bundle's (256)
+methods: [icp_identity, fpfh_ransac, fpfh_ransac_icp, keypoints_ransac, mdgat, dfgat, dfgat_icp]
+split: test
+num_pairs: null     # the first N pairs of the split; null = all
+robustness: false   # every source scan turned about its sensor: yaw over the full circle, roll/pitch 2 deg
 pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
-cache_dir: ${paths.data_dir}/cache/${data.name}/${protocol.name}/${cache_name}
-cache_name: default
-cache_features:  # see train.yaml
-  descriptor_dim: 32
-  global_dim: 512
+pose_matches: 128   # DFGAT's pose: the most confident assignment rows (0 = the mutual matches only)
+settings:
+  voxel_size: 0.3
+  fpfh_iterations: 100000
+  keypoint_ransac_distance: 0.6
+  keypoint_ransac_iterations: 50000
+  icp_distance: 0.6
+  icp_iterations: 50
+  match_radius: 0.5
+  inlier_radius: 1.0
+  thresholds: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]

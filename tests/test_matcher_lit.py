@@ -203,10 +203,10 @@ def test_demo_composes_with_other_groups():
     assert model.matcher.config["cross_k"] == [None, None, None, 64, 32]
 
 
-def test_eval_config_demands_a_checkpoint():
-    cfg = compose_config("eval")
+def test_test_matcher_config_demands_a_checkpoint():
+    cfg = compose_config("test_matcher")
     assert OmegaConf.is_missing(cfg, "ckpt_path")
-    assert cfg.task_name == "eval" and cfg.model._target_ == "dfgat.lit.matcher_module.MatcherModule"
+    assert cfg.task_name == "test_matcher" and cfg.model._target_ == "dfgat.lit.matcher_module.MatcherModule"
 
 
 def test_schedules_adapt_to_fewer_layers_and_keypoints():
@@ -432,7 +432,7 @@ def test_checkpoint_loads_weights_only_rebuilds_and_resumes(fake_cache, tmp_path
 
 
 def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
-    from dfgat.cli.eval import evaluate
+    from dfgat.cli.test_matcher import evaluate
     from dfgat.cli.training import train
 
     run = tmp_path / "train"
@@ -449,7 +449,7 @@ def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
     checkpoint = next((run / "checkpoints").glob("epoch_*.ckpt"))
 
     results = evaluate(
-        compose(overrides + [f"ckpt_path={checkpoint}"], config="eval", output_dir=tmp_path / "eval")
+        compose(overrides + [f"ckpt_path={checkpoint}"], config="test_matcher", output_dir=tmp_path / "eval")
     )
     assert results["test/f1"] == pytest.approx(metrics["test/f1"])
     table = capsys.readouterr().out
@@ -458,7 +458,7 @@ def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
         evaluate(
             compose(
                 overrides + [f"ckpt_path={checkpoint}", "model/encoder=mdgat"],
-                config="eval",
+                config="test_matcher",
                 output_dir=tmp_path / "eval2",
             )
         )

@@ -1,108 +1,237 @@
-"""dfgat-eval: test a trained matcher checkpoint and print Table 1's matching metrics."""
+"""dfgat-eval: the registration benchmark (every method on the same pairs; Tables 1-3)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import csv
+import json
+import math
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import hydra
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from dfgat.cli.common import config_dir, log, print_config, save_run_info
-from dfgat.cli.training import instantiate_list, read_checkpoint
 
-# DFGAT paper, Table 1 (KITTI), in percent
-PAPER_MATCHING = {"precision": 80.4, "accuracy": 90.2, "recall": 76.1, "f1": 78.2}
-METRICS = ("precision", "accuracy", "recall", "f1")
+JOURNAL = "records.jsonl"
 
 
-def config_differences(
-    recorded: Mapping[str, Any], configured: Mapping[str, Any], prefix: str = ""
-) -> list[str]:
-    """Two nested matcher configs -> 'key: checkpoint X vs config Y' for every value that differs."""
-    differences = []
-    for key in sorted(set(recorded) | set(configured)):
-        a, b = recorded.get(key), configured.get(key)
-        if isinstance(a, Mapping) and isinstance(b, Mapping):
-            differences += config_differences(a, b, f"{prefix}{key}.")
-        elif a != b:
-            differences.append(f"{prefix}{key}: checkpoint {a!r} vs config {b!r}")
-    return differences
+def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
+    """The DFGAT pipeline (bundle, with its backbone or matcher replaced when asked) and the
+    MDGAT-style one (the same backbone with an mdgat-encoder matcher), or None."""
+    from dfgat.models.backbone import load_backbone
+    from dfgat.pipelines.register import DFGATRegistration
+    from dfgat.weights import Weights, load_weights, matcher_from_checkpoint
+
+    bundle = load_weights(cfg.weights)
+    backbone = load_backbone(cfg.backbone_ckpt) if cfg.backbone_ckpt else bundle.backbone
+    matcher = bundle.matcher
+    inference = dict(bundle.inference)
+    if cfg.matcher_ckpt:
+        matcher, hparams = matcher_from_checkpoint(cfg.matcher_ckpt)
+        inference["match_threshold"] = float(hparams.get("match_threshold", inference["match_threshold"]))
+    if cfg.num_keypoints:
+        inference["num_keypoints"] = int(cfg.num_keypoints)
+    common = dict(device=cfg.device, pose_matches=cfg.pose_matches)
+    dfgat = DFGATRegistration(Weights(backbone, matcher, inference, bundle.metadata, bundle.path), **common)
+    mdgat = None
+    if cfg.mdgat_ckpt:
+        mdgat_matcher, _ = matcher_from_checkpoint(cfg.mdgat_ckpt)
+        if getattr(mdgat_matcher.encoder, "name", "") != "mdgat":
+            raise ValueError(
+                f"mdgat_ckpt={cfg.mdgat_ckpt}: its matcher has the {mdgat_matcher.encoder.name!r} encoder; "
+                "train one with model/encoder=mdgat"
+            )
+        mdgat = DFGATRegistration(Weights(backbone, mdgat_matcher, inference), **common)
+    return dfgat, mdgat
 
 
-def print_matching_table(metrics: Mapping[str, float], stage: str, threshold: float, title: str) -> None:
-    """Precision, accuracy, recall and F1 in percent, with the paper's row for comparison."""
-    from rich import print as rich_print
-    from rich.table import Table
-
-    table = Table(title=title)
-    table.add_column("matches")
-    for name in ("P (%)", "A (%)", "R (%)", "F1 (%)"):
-        table.add_column(name, justify="right")
-    table.add_row(
-        f"threshold {threshold:g}", *(f"{100 * metrics[f'{stage}/{name}']:.1f}" for name in METRICS)
+def _journal_key(cfg: DictConfig) -> dict[str, Any]:
+    """What must agree for a journal to be resumed."""
+    keys = (
+        "weights",
+        "backbone_ckpt",
+        "matcher_ckpt",
+        "mdgat_ckpt",
+        "num_keypoints",
+        "split",
+        "robustness",
+        "pose_matches",
+        "seed",
     )
-    if f"{stage}/best_threshold" in metrics:
-        table.add_row(
-            f"best threshold {metrics[f'{stage}/best_threshold']:g}",
-            "",
-            "",
-            "",
-            f"{100 * metrics[f'{stage}/f1_at_best_threshold']:.1f}",
+    return {
+        "data": cfg.data.name,
+        "protocol": cfg.protocol.name,
+        **{key: OmegaConf.to_container(cfg, resolve=True)[key] for key in keys},
+        "settings": OmegaConf.to_container(cfg.settings, resolve=True),
+    }
+
+
+def read_journal(
+    path: Path, key: dict[str, Any]
+) -> tuple[dict[tuple[int, int, int], list[dict]], list[dict]]:
+    """A killed run's journal -> (records per finished pair, threshold records); refuses another setup."""
+    done: dict[tuple[int, int, int], list[dict]] = {}
+    thresholds: list[dict] = []
+    if not path.is_file():
+        return done, thresholds
+    lines = path.read_text().splitlines()
+    if lines and json.loads(lines[0]).get("key") != key:
+        raise ValueError(
+            f"{path}: this folder holds an evaluation with other settings ({json.loads(lines[0]).get('key')}); "
+            "evaluate into a new folder"
         )
-    table.add_row("DFGAT paper (KITTI)", *(f"{PAPER_MATCHING[name]:.1f}" for name in METRICS), style="dim")
-    rich_print(table)
+    for line in lines[1:]:
+        try:
+            item = json.loads(line)
+        except json.JSONDecodeError:
+            break  # the line a kill cut short: that pair is evaluated again
+        done[tuple(item["pair"])] = item["records"]
+        thresholds += item["thresholds"]
+    return done, thresholds
 
 
-def evaluate(cfg: DictConfig) -> dict[str, float]:
-    """Build the datamodule and the model from the config, load ckpt_path, test; returns the metrics."""
-    import lightning as L
+def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    columns: list[str] = []
+    for row in rows:
+        columns += [key for key in row if key not in columns]
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow(
+                {k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
+            )
+
+
+def print_report(output_dir: Path, title: str) -> None:
+    """Tables 1-3 from the files just written (dfgat-report's layouts), printed and saved in report/."""
+    import sys
+
+    from rich.console import Console
+
+    from dfgat.report import build_report
+    from dfgat.report.tables import to_rich
+
+    result = build_report(output_dir, out=output_dir / "report", title=title)
+    console = Console() if sys.stdout.isatty() else Console(width=160)
+    for table in result["tables"].values():
+        console.print(to_rich(table))
+    console.print(f"report: {result['paths']['markdown']}, {result['paths']['html']}", highlight=False)
+
+
+def evaluate(cfg: DictConfig) -> dict[str, Any]:
+    import numpy as np
     import torch
     from hydra.core.hydra_config import HydraConfig
-    from hydra.utils import instantiate
+    from tqdm import tqdm
 
-    checkpoint = read_checkpoint(cfg.ckpt_path)  # first: a missing ckpt_path fails before any output
-    print_config(cfg, ("data", "protocol", "datamodule", "model", "ckpt_path"))
+    from dfgat.data.kitti import KittiOdometry
+    from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
+    from dfgat.eval.benchmark import (
+        MATCHER_METHODS,
+        METHODS,
+        BenchmarkSettings,
+        PairRecord,
+        RegistrationBenchmark,
+        ThresholdRecord,
+        ground_truth_after_turn,
+        random_heading,
+        record_rows,
+        summarise,
+        threshold_summary,
+    )
+    from dfgat.geometry.se3 import apply
+
+    print_config(
+        cfg, ("data", "protocol", "weights", "matcher_ckpt", "mdgat_ckpt", "methods", "split", "robustness")
+    )
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     save_run_info(cfg, output_dir)
-    if cfg.get("torch_threads"):
+    if cfg.torch_threads:
         torch.set_num_threads(int(cfg.torch_threads))
-    L.seed_everything(cfg.seed, workers=True)
+    methods = list(cfg.methods)
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"methods={unknown}: unknown; expected some of {list(METHODS)}")
+    if "mdgat" in methods and not cfg.mdgat_ckpt:
+        log.warning(
+            "method mdgat skipped: pass mdgat_ckpt=<a dfgat-train checkpoint with model/encoder=mdgat>"
+        )
+        methods.remove("mdgat")
+    protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
+    pairs = read_pair_list(pair_list_path(cfg.pairs_dir, cfg.split), protocol=protocol, split=cfg.split)
+    if cfg.num_pairs:
+        pairs = pairs[: int(cfg.num_pairs)]
+    if not pairs:
+        raise ValueError(f"the {cfg.split!r} pair list in {cfg.pairs_dir} is empty")
+    dataset = KittiOdometry(cfg.data.root)
+    needs_weights = set(methods) & {"keypoints_ransac", *MATCHER_METHODS}
+    dfgat, mdgat = load_pipelines(cfg) if needs_weights else (None, None)
+    settings = BenchmarkSettings(**OmegaConf.to_container(cfg.settings, resolve=True), seed=int(cfg.seed))
+    benchmark = RegistrationBenchmark(methods, dfgat, mdgat, settings)
 
-    datamodule = instantiate(cfg.datamodule)
-    model = instantiate(cfg.model)
-    recorded = checkpoint.get("matcher_config")
-    if recorded is not None:
-        differences = config_differences(recorded, model.matcher.config)
-        if differences:
-            raise ValueError(
-                f"ckpt_path={cfg.ckpt_path} holds another matcher than the configured one: "
-                + "; ".join(differences)
-                + ". Pass the experiment and model overrides it was trained with."
+    key = _journal_key(cfg)
+    journal_path = output_dir / JOURNAL
+    done, threshold_rows = read_journal(journal_path, key)
+    if done:
+        log.info("resuming %s: %d of %d pairs already evaluated", journal_path, len(done), len(pairs))
+    records: list[PairRecord] = []
+    with open(journal_path, "a") as journal:
+        if not journal_path.stat().st_size:
+            journal.write(json.dumps({"key": key}) + "\n")
+        for pair in tqdm(pairs, desc=f"eval {cfg.split}", unit="pair"):
+            ident = (pair.sequence, pair.src_frame, pair.ref_frame)
+            if ident in done:
+                records += [PairRecord(**row) for row in done[ident]]
+                continue
+            sequence = dataset[pair.sequence]
+            src = sequence.read_scan(pair.src_frame).xyz.astype(np.float32)
+            ref = sequence.read_scan(pair.ref_frame).xyz.astype(np.float32)
+            transform = pair.transform
+            if cfg.robustness:
+                turn = random_heading(int(cfg.seed), *ident[:2])
+                src = apply(turn, src.astype(np.float64)).astype(np.float32)
+                transform = ground_truth_after_turn(transform, turn)
+            before = len(benchmark.threshold_records)
+            pair_records = benchmark.evaluate_pair(src, ref, transform, *ident)
+            records += pair_records
+            pair_thresholds = [asdict(t) for t in benchmark.threshold_records[before:]]
+            threshold_rows += pair_thresholds
+            journal.write(
+                json.dumps(
+                    {
+                        "pair": ident,
+                        "records": [asdict(r) for r in pair_records],
+                        "thresholds": pair_thresholds,
+                    }
+                )
+                + "\n"
             )
-    trainer = instantiate(
-        cfg.trainer,
-        logger=instantiate_list(cfg.get("logger")) or False,
-        callbacks=instantiate_list(cfg.get("callbacks")),
-    )
-    trainer.test(model=model, datamodule=datamodule, ckpt_path=str(cfg.ckpt_path), weights_only=True)
-    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-    split = datamodule.splits["test"]
-    heading = datamodule.eval_src_heading
-    print_matching_table(
-        metrics,
-        "test",
-        float(model.hparams.match_threshold),
-        f"matching on {cfg.data.name} / {cfg.protocol.name} / {split}"
-        + (f", sources at heading {heading}" if heading else ""),
-    )
+            journal.flush()
+
+    summary = {
+        "dataset": cfg.data.name,
+        "protocol": cfg.protocol.name,
+        "split": cfg.split,
+        "robustness": bool(cfg.robustness),
+        "num_pairs": len(pairs),
+        "weights": str(dfgat.weights.path) if dfgat is not None else None,
+        "methods": summarise(records),
+    }
+    write_csv(output_dir / "pairs.csv", record_rows(records))
+    thresholds = threshold_summary([ThresholdRecord(**row) for row in threshold_rows])
+    if thresholds:
+        write_csv(output_dir / "thresholds.csv", thresholds)
+    (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+    print_report(output_dir, f"dfgat-eval {cfg.data.name} / {cfg.protocol.name} / {cfg.split}")
     log.info("outputs in %s", output_dir)
-    return metrics
+    return summary
 
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="eval")
-def main(cfg: DictConfig) -> dict[str, float]:
+def main(cfg: DictConfig) -> dict[str, Any]:
     return evaluate(cfg)
 
 

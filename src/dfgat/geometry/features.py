@@ -70,13 +70,17 @@ def _ransac_settings(distance: float, max_iteration: int, confidence: float, see
             registration.CorrespondenceCheckerBasedOnEdgeLength(similarity_threshold=0.9),
             registration.CorrespondenceCheckerBasedOnDistance(distance_threshold=distance),
         ],
-        "criteria": registration.RANSACConvergenceCriteria(max_iteration=max_iteration, confidence=confidence),
+        "criteria": registration.RANSACConvergenceCriteria(
+            max_iteration=max_iteration, confidence=confidence
+        ),
     }
 
 
 def _result(result, num_correspondences: int) -> RansacResult:
     return RansacResult(
-        np.asarray(result.transformation).copy(), float(result.fitness), float(result.inlier_rmse),
+        np.asarray(result.transformation).copy(),
+        float(result.fitness),
+        float(result.inlier_rmse),
         num_correspondences,
     )
 
@@ -93,18 +97,34 @@ def fpfh_ransac(
 
     src_xyz: (N, 3), ref_xyz: (M, 3) raw scans in their own sensor frames -> src -> ref transform.
     """
-    clouds, features = [], []
-    for xyz in (src_xyz, ref_xyz):
-        down = voxel_downsample(xyz, voxel_size)
-        clouds.append(to_open3d(down))
+    downs = [voxel_downsample(xyz, voxel_size) for xyz in (src_xyz, ref_xyz)]
+    features = [fpfh_features(down, voxel_size) for down in downs]
+    return ransac_on_features(*downs, *features, voxel_size, max_iteration, confidence, seed)
+
+
+def ransac_on_features(
+    src_xyz: np.ndarray,
+    ref_xyz: np.ndarray,
+    src_features: np.ndarray,
+    ref_features: np.ndarray,
+    voxel_size: float = 0.3,
+    max_iteration: int = 100_000,
+    confidence: float = 0.999,
+    seed: int | None = 0,
+) -> RansacResult:
+    """Open3D's feature-matching RANSAC with REFERENCE 6's settings (mutual filter, 1.5 voxels).
+
+    src_xyz: (N, 3), ref_xyz: (M, 3) voxelised, src_features: (N, F), ref_features: (M, F)."""
+    wrapped = []
+    for feature_rows in (src_features, ref_features):
         feature = registration.Feature()
-        feature.data = fpfh_features(down, voxel_size).T.astype(np.float64)
-        features.append(feature)
+        feature.data = np.asarray(feature_rows, dtype=np.float64).T
+        wrapped.append(feature)
     result = registration.registration_ransac_based_on_feature_matching(
-        source=clouds[0],
-        target=clouds[1],
-        source_feature=features[0],
-        target_feature=features[1],
+        source=to_open3d(src_xyz),
+        target=to_open3d(ref_xyz),
+        source_feature=wrapped[0],
+        target_feature=wrapped[1],
         mutual_filter=True,
         **_ransac_settings(1.5 * voxel_size, max_iteration, confidence, seed),
     )

@@ -88,11 +88,18 @@ class DFGATMatcher(nn.Module):
         self.width = width
 
     def forward(self, q: Mapping[str, Tensor], s: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
+        return self.assign(*self.embed(q, s), q["mask"], s["mask"])
+
+    def embed(self, q: Mapping[str, Tensor], s: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """Encoder and graph network -> final descriptors q_desc: (B, M, W), s_desc: (B, N, W)."""
         q_mask, s_mask = q["mask"], s["mask"]
         # padded points are zeroed: they are masked everywhere downstream, this only keeps them tidy
         q_desc = self.encoder(q) * q_mask[..., None]
         s_desc = self.encoder(s) * s_mask[..., None]
-        q_desc, s_desc = self.gnn(q_desc, s_desc, q_mask, s_mask)
+        return self.gnn(q_desc, s_desc, q_mask, s_mask)
+
+    def assign(self, q_desc: Tensor, s_desc: Tensor, q_mask: Tensor, s_mask: Tensor) -> tuple[Tensor, Tensor]:
+        """Final descriptors -> scores: (B, M, N), log_assignment: (B, M+1, N+1)."""
         scores = q_desc @ s_desc.transpose(1, 2) / math.sqrt(self.width)
         return scores, self.sinkhorn(scores, q_mask, s_mask)
 

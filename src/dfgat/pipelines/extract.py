@@ -3,6 +3,7 @@ headings, and keep the top keypoints with everything the matcher's encoders need
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,18 +34,24 @@ class ExtractionSettings:
 
 
 @torch.no_grad()
-def describe_cloud(
-    backbone: KPConvBackbone, xyz: np.ndarray, device: torch.device | str = "cpu"
+def describe_voxels(
+    backbone: KPConvBackbone, points: np.ndarray, device: torch.device | str = "cpu"
 ) -> dict[str, np.ndarray]:
-    """One scan (N, 3) -> its voxelised points (V, 3) with per-point descriptors (V, D), scores (V,),
-    raw features (V, D) and the global feature (G,), as NumPy arrays."""
-    points = voxel_downsample(xyz, backbone.first_voxel_size)
+    """Voxelised points (V, 3) -> per-point descriptors (V, D), scores (V,), raw features (V, D) and
+    the global feature (G,), as NumPy arrays."""
     features, pyramid = backbone.prepare_batch(points, [len(points)])
     outputs = backbone(features.to(device), [level.to(device) for level in pyramid])
     result = {k: v.float().cpu().numpy() for k, v in outputs.items()}
     result["global_feature"] = result["global_feature"][0]
-    result["points"] = points
     return result
+
+
+def describe_cloud(
+    backbone: KPConvBackbone, xyz: np.ndarray, device: torch.device | str = "cpu"
+) -> dict[str, np.ndarray]:
+    """One scan (N, 3) -> `describe_voxels` of its voxelised points, with those points (V, 3)."""
+    points = voxel_downsample(xyz, backbone.first_voxel_size)
+    return {**describe_voxels(backbone, points, device), "points": points}
 
 
 def heading_rotation(settings: ExtractionSettings, sequence: int, frame: int, heading: int) -> np.ndarray:
@@ -55,6 +62,72 @@ def heading_rotation(settings: ExtractionSettings, sequence: int, frame: int, he
         yaw_range_deg=settings.yaw_range_deg, roll_pitch_range_deg=settings.roll_pitch_range_deg
     )
     return turn.random_rotation(np.random.default_rng([settings.seed, sequence, frame, heading]))
+
+
+def entry_from_scan(
+    backbone: KPConvBackbone,
+    scan_xyz: np.ndarray,
+    settings: ExtractionSettings,
+    device: torch.device | str = "cpu",
+    needs: frozenset[str] | set[str] | None = None,
+    timings: dict[str, float] | None = None,
+    sequence: int = -1,
+    frame: int = -1,
+    heading: int = 0,
+    rotation: np.ndarray | None = None,
+) -> CacheEntry:
+    """One scan (N, 3), as the backbone should see it -> its cache entry (keypoints and what every
+    encoder reads). `needs` limits the optional arrays to those an encoder reads ('fpfh',
+    'patches'; default both; the others are filled with zeros); `timings` receives seconds per
+    stage (voxelise, backbone, keypoints, fpfh, patches)."""
+    timings = {} if timings is None else timings
+    start = time.perf_counter()
+    points = voxel_downsample(scan_xyz, backbone.first_voxel_size)
+    timings["voxelise"] = time.perf_counter() - start
+    described = describe_voxels(backbone, points, device)
+    timings["backbone"] = time.perf_counter() - start - timings["voxelise"]
+    start = time.perf_counter()
+    keep = (
+        select_keypoints(
+            points,
+            described["features"],
+            described["scores"],
+            radius=settings.keypoint_radius,
+            num_keypoints=settings.num_keypoints,
+        )
+        .cpu()
+        .numpy()
+    )
+    keypoints = points[keep]
+    timings["keypoints"] = time.perf_counter() - start
+    needs = {"fpfh", "patches"} if needs is None else set(needs)
+    start = time.perf_counter()
+    if "fpfh" in needs:
+        # FPFH on the voxelised cloud the backbone saw (its voxel sets the radii); a turn about the
+        # sensor leaves it at the origin, where the normals are oriented
+        fpfh = fpfh_features(points, backbone.first_voxel_size, indices=keep)
+    else:
+        fpfh = np.zeros((len(keep), 33), dtype=np.float32)
+    timings["fpfh"] = time.perf_counter() - start
+    start = time.perf_counter()
+    if "patches" in needs:
+        _, neighbours = cKDTree(scan_xyz).query(keypoints, k=settings.patch_size)
+        patches = (scan_xyz[neighbours] - keypoints[:, None, :]).astype(np.float32)
+    else:
+        patches = np.zeros((len(keep), settings.patch_size, 3), dtype=np.float32)
+    timings["patches"] = time.perf_counter() - start
+    return CacheEntry(
+        sequence=sequence,
+        frame=frame,
+        heading=heading,
+        xyz=keypoints.astype(np.float32),
+        scores=described["scores"][keep].astype(np.float32),
+        descriptors=described["descriptors"][keep].astype(np.float32),
+        fpfh=fpfh.astype(np.float32),
+        patches=patches,
+        global_feature=described["global_feature"].astype(np.float32),
+        rotation=(np.eye(4) if rotation is None else rotation).astype(np.float64),
+    )
 
 
 def extract_entry(
@@ -69,36 +142,15 @@ def extract_entry(
 ) -> CacheEntry:
     """The cache entry of one scan (N, 3) turned by `rotation` (4, 4)."""
     rotated = apply(rotation, scan_xyz.astype(np.float64)).astype(np.float32)
-    described = describe_cloud(backbone, rotated, device)
-    points = described["points"]
-    keep = (
-        select_keypoints(
-            points,
-            described["features"],
-            described["scores"],
-            radius=settings.keypoint_radius,
-            num_keypoints=settings.num_keypoints,
-        )
-        .cpu()
-        .numpy()
-    )
-    keypoints = points[keep]
-    # FPFH on the voxelised cloud the backbone saw (its voxel sets the radii); a turn about the
-    # sensor leaves it at the origin, where the normals are oriented
-    fpfh = fpfh_features(points, backbone.first_voxel_size, indices=keep)
-    _, neighbours = cKDTree(rotated).query(keypoints, k=settings.patch_size)
-    patches = (rotated[neighbours] - keypoints[:, None, :]).astype(np.float32)
-    return CacheEntry(
+    return entry_from_scan(
+        backbone,
+        rotated,
+        settings,
+        device,
         sequence=sequence,
         frame=frame,
         heading=heading,
-        xyz=keypoints.astype(np.float32),
-        scores=described["scores"][keep].astype(np.float32),
-        descriptors=described["descriptors"][keep].astype(np.float32),
-        fpfh=fpfh.astype(np.float32),
-        patches=patches,
-        global_feature=described["global_feature"].astype(np.float32),
-        rotation=rotation.astype(np.float64),
+        rotation=rotation,
     )
 
 

@@ -1,0 +1,111 @@
+"""dfgat-test-matcher: test a trained matcher checkpoint on the keypoint cache and print Table 1's
+matching metrics (the registration benchmark on scans is dfgat-eval)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig
+
+from dfgat.cli.common import config_dir, log, print_config, save_run_info
+from dfgat.cli.training import instantiate_list, read_checkpoint
+
+# DFGAT paper, Table 1 (KITTI), in percent
+PAPER_MATCHING = {"precision": 80.4, "accuracy": 90.2, "recall": 76.1, "f1": 78.2}
+METRICS = ("precision", "accuracy", "recall", "f1")
+
+
+def config_differences(
+    recorded: Mapping[str, Any], configured: Mapping[str, Any], prefix: str = ""
+) -> list[str]:
+    """Two nested matcher configs -> 'key: checkpoint X vs config Y' for every value that differs."""
+    differences = []
+    for key in sorted(set(recorded) | set(configured)):
+        a, b = recorded.get(key), configured.get(key)
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            differences += config_differences(a, b, f"{prefix}{key}.")
+        elif a != b:
+            differences.append(f"{prefix}{key}: checkpoint {a!r} vs config {b!r}")
+    return differences
+
+
+def print_matching_table(metrics: Mapping[str, float], stage: str, threshold: float, title: str) -> None:
+    """Precision, accuracy, recall and F1 in percent, with the paper's row for comparison."""
+    from rich import print as rich_print
+    from rich.table import Table
+
+    table = Table(title=title)
+    table.add_column("matches")
+    for name in ("P (%)", "A (%)", "R (%)", "F1 (%)"):
+        table.add_column(name, justify="right")
+    table.add_row(
+        f"threshold {threshold:g}", *(f"{100 * metrics[f'{stage}/{name}']:.1f}" for name in METRICS)
+    )
+    if f"{stage}/best_threshold" in metrics:
+        table.add_row(
+            f"best threshold {metrics[f'{stage}/best_threshold']:g}",
+            "",
+            "",
+            "",
+            f"{100 * metrics[f'{stage}/f1_at_best_threshold']:.1f}",
+        )
+    table.add_row("DFGAT paper (KITTI)", *(f"{PAPER_MATCHING[name]:.1f}" for name in METRICS), style="dim")
+    rich_print(table)
+
+
+def evaluate(cfg: DictConfig) -> dict[str, float]:
+    """Build the datamodule and the model from the config, load ckpt_path, test; returns the metrics."""
+    import lightning as L
+    import torch
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.utils import instantiate
+
+    checkpoint = read_checkpoint(cfg.ckpt_path)  # first: a missing ckpt_path fails before any output
+    print_config(cfg, ("data", "protocol", "datamodule", "model", "ckpt_path"))
+    output_dir = Path(HydraConfig.get().runtime.output_dir)
+    save_run_info(cfg, output_dir)
+    if cfg.get("torch_threads"):
+        torch.set_num_threads(int(cfg.torch_threads))
+    L.seed_everything(cfg.seed, workers=True)
+
+    datamodule = instantiate(cfg.datamodule)
+    model = instantiate(cfg.model)
+    recorded = checkpoint.get("matcher_config")
+    if recorded is not None:
+        differences = config_differences(recorded, model.matcher.config)
+        if differences:
+            raise ValueError(
+                f"ckpt_path={cfg.ckpt_path} holds another matcher than the configured one: "
+                + "; ".join(differences)
+                + ". Pass the experiment and model overrides it was trained with."
+            )
+    trainer = instantiate(
+        cfg.trainer,
+        logger=instantiate_list(cfg.get("logger")) or False,
+        callbacks=instantiate_list(cfg.get("callbacks")),
+    )
+    trainer.test(model=model, datamodule=datamodule, ckpt_path=str(cfg.ckpt_path), weights_only=True)
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    split = datamodule.splits["test"]
+    heading = datamodule.eval_src_heading
+    print_matching_table(
+        metrics,
+        "test",
+        float(model.hparams.match_threshold),
+        f"matching on {cfg.data.name} / {cfg.protocol.name} / {split}"
+        + (f", sources at heading {heading}" if heading else ""),
+    )
+    log.info("outputs in %s", output_dir)
+    return metrics
+
+
+@hydra.main(version_base="1.3", config_path=config_dir(), config_name="test_matcher")
+def main(cfg: DictConfig) -> dict[str, float]:
+    return evaluate(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,178 @@
+"""DFGAT end to end on two scans: voxelise, backbone, keypoints, matcher (encoder, graph attention,
+Sinkhorn), matches, pose by RANSAC on the matches, optional ICP; with seconds per stage.
+
+Which matches make the pose: Table 1's matches are the mutual argmaxes of the assignment, which a
+well-trained matcher keeps precise but few (a weak one: a handful per pair). RANSAC needs more
+candidates, so the pose uses the `pose_matches` rows of highest confidence, each with its best real
+column (the dustbin excluded) and the assignment probability as its weight: a superset of the mutual
+matches that RANSAC's consensus filters. `pose_matches=0` uses the mutual matches alone.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from dfgat.data.keypoint_cache import CacheEntry
+from dfgat.lit.keypoint_datamodule import entry_tensors, pad_clouds
+from dfgat.losses.matching import extract_matches
+from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan
+from dfgat.pipelines.poses import RegistrationResult, pose_from_matches, refine_with_icp
+from dfgat.weights import Weights
+
+
+@dataclass
+class MatchSet:
+    """The matcher's output for one pair. M source and N reference keypoints.
+
+    src_keypoints: (M, 3), ref_keypoints: (N, 3); mutual: (P, 2) index pairs (src, ref) of the mutual
+    argmax matches above the threshold (Table 1's matches), mutual_confidence: (P,);
+    candidates: (Q, 2) the pairs the pose is estimated from, candidate_confidence: (Q,);
+    log_assignment: (M+1, N+1) with the dustbins last.
+    """
+
+    src_keypoints: np.ndarray
+    ref_keypoints: np.ndarray
+    mutual: np.ndarray
+    mutual_confidence: np.ndarray
+    candidates: np.ndarray
+    candidate_confidence: np.ndarray
+    log_assignment: np.ndarray
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def encoder_needs(encoder: torch.nn.Module) -> set[str]:
+    """The optional cache arrays ('fpfh', 'patches') an encoder reads: the others are not computed."""
+    needs = set(getattr(encoder, "input_dims", {})) & {"fpfh", "patches"}
+    if getattr(encoder, "name", "") == "pointnet":
+        needs.add("patches")
+    return needs
+
+
+def _batch(entry: CacheEntry, num_keypoints: int, device: torch.device) -> dict[str, Tensor]:
+    count = min(len(entry.xyz), num_keypoints)
+    return {k: v.to(device) for k, v in pad_clouds([entry_tensors(entry, num_keypoints)], count).items()}
+
+
+class DFGATRegistration:
+    """A loaded bundle (`dfgat.weights.load_weights`) as a registration method.
+
+    describe(scan) -> CacheEntry; match(src, ref) -> MatchSet; register(src_scan, ref_scan) ->
+    (RegistrationResult mapping src into ref, MatchSet). Scans are (N, 3) in their sensor's frame.
+    """
+
+    def __init__(
+        self,
+        weights: Weights,
+        device: torch.device | str = "cpu",
+        pose_matches: int = 128,
+        inlier_distance: float = 0.6,
+        ransac_iterations: int = 50_000,
+        match_threshold: float | None = None,
+    ):
+        self.weights = weights
+        self.device = torch.device(device)
+        self.backbone = weights.backbone.to(self.device).eval()
+        self.matcher = weights.matcher.to(self.device).eval()
+        inference = weights.inference
+        self.num_keypoints = int(inference["num_keypoints"])
+        self.settings = ExtractionSettings(
+            num_keypoints=self.num_keypoints,
+            keypoint_radius=float(inference["keypoint_radius"]),
+            patch_size=int(inference["patch_size"]),
+        )
+        self.match_threshold = float(
+            inference["match_threshold"] if match_threshold is None else match_threshold
+        )
+        self.pose_matches = int(pose_matches)
+        self.inlier_distance = float(inlier_distance)
+        self.ransac_iterations = int(ransac_iterations)
+        self.needs = encoder_needs(self.matcher.encoder)
+
+    def describe(self, scan_xyz: np.ndarray, timings: dict[str, float] | None = None) -> CacheEntry:
+        """One scan (N, 3) -> its keypoints with what the matcher's encoder reads."""
+        return entry_from_scan(
+            self.backbone,
+            np.asarray(scan_xyz, dtype=np.float32),
+            self.settings,
+            self.device,
+            self.needs,
+            timings,
+        )
+
+    @torch.no_grad()
+    def match(self, src: CacheEntry, ref: CacheEntry) -> MatchSet:
+        timings: dict[str, float] = {}
+        start = time.perf_counter()
+        q = _batch(src, self.num_keypoints, self.device)
+        s = _batch(ref, self.num_keypoints, self.device)
+        q_desc, s_desc = self.matcher.embed(q, s)
+        timings["gat"] = time.perf_counter() - start
+        start = time.perf_counter()
+        _, log_assignment = self.matcher.assign(q_desc, s_desc, q["mask"], s["mask"])
+        matches, confidence = extract_matches(log_assignment, self.match_threshold)
+        timings["sinkhorn"] = time.perf_counter() - start
+        z = log_assignment[0].float().cpu().numpy()
+        matches, confidence = matches[0].cpu().numpy(), confidence[0].cpu().numpy()
+        rows = np.flatnonzero(matches >= 0)
+        mutual = np.stack([rows, matches[rows]], axis=1).astype(np.int64)
+        if self.pose_matches > 0:
+            probability = np.exp(z[:-1, :-1])
+            best_col, best_p = probability.argmax(axis=1), probability.max(axis=1)
+            top = np.argsort(-best_p, kind="stable")[: self.pose_matches]
+            candidates, candidate_confidence = (
+                np.stack([top, best_col[top]], axis=1).astype(np.int64),
+                best_p[top],
+            )
+        else:
+            candidates, candidate_confidence = mutual, confidence[rows]
+        return MatchSet(
+            q["xyz"][0].cpu().numpy(),
+            s["xyz"][0].cpu().numpy(),
+            mutual,
+            confidence[rows],
+            candidates,
+            candidate_confidence,
+            z,
+            timings,
+        )
+
+    def pose(self, matches: MatchSet) -> RegistrationResult:
+        pairs = matches.candidates
+        result = pose_from_matches(
+            matches.src_keypoints[pairs[:, 0]],
+            matches.ref_keypoints[pairs[:, 1]],
+            matches.candidate_confidence,
+            inlier_distance=self.inlier_distance,
+            ransac_iterations=self.ransac_iterations,
+        )
+        result.num_matches = len(matches.mutual)
+        return result
+
+    def register(
+        self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool = False
+    ) -> tuple[RegistrationResult, MatchSet]:
+        """Two scans (N, 3), (M, 3) -> the src -> ref pose (ICP-refined when `refine`) and the matches;
+        result.timings holds seconds per stage, both scans' describing stages summed."""
+        timings: dict[str, float] = {}
+        entries = []
+        for scan in (src_scan, ref_scan):
+            stage: dict[str, float] = {}
+            entries.append(self.describe(scan, stage))
+            for key, value in stage.items():
+                timings[key] = timings.get(key, 0.0) + value
+        matches = self.match(*entries)
+        result = self.pose(matches)
+        result.timings = {**timings, **matches.timings, **result.timings}
+        if refine:
+            result = refine_with_icp(result, src_scan, ref_scan, voxel_size=self.backbone.first_voxel_size)
+        return result, matches
+
+
+def summed(timings: Mapping[str, float]) -> float:
+    return float(sum(timings.values()))

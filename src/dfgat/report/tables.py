@@ -1,0 +1,328 @@
+"""The paper's table layouts built from the collected jobs: the training / matching table (Tables 4,
+5, 6 and 1) and, from dfgat-eval's summary.json, Tables 1 (matching), 2 (failure) and 3
+(registration); written as Markdown, CSV and rich tables, the best value per column in bold."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dfgat.report.collect import Job
+
+MISSING = "–"
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, float | int) and math.isfinite(value)
+
+
+@dataclass(frozen=True)
+class Column:
+    header: str
+    digits: int | None = None  # None: a text column
+    better: str | None = None  # "max" or "min": which value is bold
+    optional: bool = False  # dropped when no row has a value
+
+
+@dataclass
+class Table:
+    name: str  # the CSV's file stem
+    title: str
+    caption: str
+    columns: list[Column]
+    rows: list[dict[str, Any]]  # header -> label text or number (NaN where not applicable)
+
+    def cell(self, row: dict[str, Any], column: Column) -> str:
+        value = row.get(column.header)
+        if column.digits is None:
+            return MISSING if value is None else str(value)
+        if value is None or not math.isfinite(value):
+            return MISSING
+        return f"{value:.{column.digits}f}"
+
+    def best_rows(self, column: Column) -> set[int]:
+        """The rows holding the column's best value as printed (printed ties are all bold)."""
+        if column.better is None or column.digits is None:
+            return set()
+        shown = {
+            i: round(row[column.header], column.digits)
+            for i, row in enumerate(self.rows)
+            if _finite(row.get(column.header))
+        }
+        if len(shown) < 2:
+            return set()  # one number is not a comparison
+        best = max(shown.values()) if column.better == "max" else min(shown.values())
+        return {i for i, value in shown.items() if value == best}
+
+    def formatted(self) -> list[list[tuple[str, bool]]]:
+        """Each row's cells as (text, is_best)."""
+        best = {column.header: self.best_rows(column) for column in self.columns}
+        return [
+            [(self.cell(row, column), i in best[column.header]) for column in self.columns]
+            for i, row in enumerate(self.rows)
+        ]
+
+
+def _finalise(table: Table) -> Table:
+    """Drop the optional columns no row fills."""
+    table.columns = [
+        column
+        for column in table.columns
+        if not column.optional or any(_finite(row.get(column.header)) for row in table.rows)
+    ]
+    return table
+
+
+# (header, logged name, factor to the printed unit); logged fractions print as percent
+MATCHING_METRICS = (
+    ("P (%)", "precision", 100.0),
+    ("A (%)", "accuracy", 100.0),
+    ("R (%)", "recall", 100.0),
+    ("F1 (%)", "f1", 100.0),
+)
+# what dfgat-train-backbone logs instead of matching metrics
+BACKBONE_METRICS = (
+    ("FMR (%)", "feature_match_recall", 100.0),
+    ("IR (%)", "inlier_ratio", 100.0),
+    ("success (%)", "success", 100.0),
+    ("RTE (cm)", "rte_cm", 1.0),
+    ("RRE (deg)", "rre_deg", 1.0),
+)
+_LOWER_IS_BETTER = {"rte_cm", "rre_deg"}
+_BEST_MONITORS = ("val/f1", "val/success")
+
+
+def best_val_epoch(job: Job) -> int | None:
+    """The epoch the checkpoint callback kept: the first maximum of the job's monitor (mode max)."""
+    if job.history is None:
+        return None
+    candidates = ([job.monitor] if job.monitor else []) + list(_BEST_MONITORS)
+    for monitor in candidates:
+        per_epoch = {e: v for e, v in job.history.per_epoch(monitor).items() if math.isfinite(v)}
+        if per_epoch:
+            return max(sorted(per_epoch), key=lambda epoch: per_epoch[epoch])
+    return None
+
+
+def reported_metrics(job: Job) -> tuple[str, dict[str, float]]:
+    """(where from, logged name -> value): the test metrics when logged, else the best validation
+    epoch's, else the last validation values of metrics.json."""
+    names = [name for _, name, _ in MATCHING_METRICS + BACKBONE_METRICS]
+    final = job.final_metrics
+    test = {name: final[f"test/{name}"] for name in names if f"test/{name}" in final}
+    if test:
+        return "test", test
+    epoch = best_val_epoch(job)
+    if epoch is not None:
+        values = job.history.epoch_values(epoch, "val/")
+        return f"val, epoch {epoch}", {
+            name: values[f"val/{name}"] for name in names if f"val/{name}" in values
+        }
+    val = {name: final[f"val/{name}"] for name in names if f"val/{name}" in final}
+    return ("val, last", val) if val else (MISSING, {})
+
+
+def _best_val(job: Job, name: str) -> float:
+    """val/<name>_best as logged (a MaxMetric), else the maximum over the epochs."""
+    logged = job.final_metrics.get(f"val/{name}_best")
+    if logged is not None:
+        return logged
+    if job.history is None:
+        return math.nan
+    values = [v for v in job.history.per_epoch(f"val/{name}").values() if math.isfinite(v)]
+    return max(values) if values else math.nan
+
+
+def training_table(jobs: list[Job]) -> Table:
+    rows = []
+    for job in jobs:
+        source, metrics = reported_metrics(job)
+        row: dict[str, Any] = {"run": job.label, "metrics": source}
+        for header, name, factor in MATCHING_METRICS + BACKBONE_METRICS:
+            row[header] = factor * metrics[name] if name in metrics else math.nan
+        row["best val F1 (%)"] = 100.0 * _best_val(job, "f1")
+        row["best val success (%)"] = 100.0 * _best_val(job, "success")
+        epochs = job.history.epochs_trained if job.history else None
+        row["epochs"] = math.nan if epochs is None else float(epochs)
+        rows.append(row)
+    sources = {row["metrics"] for row in rows}
+    if sources == {"test"}:
+        caption = "Test metrics of each run."
+    elif "test" not in sources:
+        caption = "No test metrics logged: the validation metrics of each run's best epoch (by its monitor)."
+    else:
+        caption = (
+            "Test metrics where logged, else the best validation epoch's; the metrics column says which."
+        )
+    columns = [Column("run"), Column("metrics")]
+    columns += [Column(header, 1, "max") for header, _, _ in MATCHING_METRICS]
+    columns += [
+        Column(header, 2 if factor == 1.0 else 1, "min" if name in _LOWER_IS_BETTER else "max", optional=True)
+        for header, name, factor in BACKBONE_METRICS
+    ]
+    columns += [
+        Column("best val F1 (%)", 1, "max"),
+        Column("best val success (%)", 1, "max", optional=True),
+        Column("epochs", 0),
+    ]
+    caption += " Values in percent except RTE and RRE; the best per column in bold."
+    return _finalise(Table("training", "Training and matching", caption, columns, rows))
+
+
+def _evaluation_rows(jobs: list[Job]) -> list[tuple[str, dict[str, Any]]]:
+    """(row label, method summary) over every evaluation job's methods."""
+    evaluated = [job for job in jobs if job.evaluation is not None]
+    rows = []
+    for job in evaluated:
+        for key, method in job.evaluation.summary["methods"].items():
+            label = (method or {}).get("label") or key
+            rows.append((f"{job.label}: {label}" if len(evaluated) > 1 else label, method or {}))
+    return rows
+
+
+def evaluation_caption(jobs: list[Job]) -> str:
+    parts = []
+    for job in jobs:
+        if job.evaluation is None:
+            continue
+        summary = job.evaluation.summary
+        where = " / ".join(str(summary.get(key, "?")) for key in ("dataset", "protocol", "split"))
+        extra = ", robustness" if summary.get("robustness") else ""
+        parts.append(f"{where} ({summary.get('num_pairs', '?')} pairs{extra})")
+    return "; ".join(dict.fromkeys(parts))
+
+
+def _value(mapping: dict[str, Any] | None, key: str) -> float:
+    value = (mapping or {}).get(key)
+    return math.nan if value is None else float(value)
+
+
+def matching_table(jobs: list[Job]) -> Table:
+    rows = [
+        {
+            "method": label,
+            **{header: _value(method["matching"], name) for header, name, _ in MATCHING_METRICS},
+        }
+        for label, method in _evaluation_rows(jobs)
+        if method.get("matching")
+    ]
+    columns = [Column("method")] + [Column(header, 1, "max") for header, _, _ in MATCHING_METRICS]
+    caption = f"Matching, {evaluation_caption(jobs)}; the best per column in bold."
+    return Table("table1_matching", "Table 1: matching", caption, columns, rows)
+
+
+def failure_table(jobs: list[Job]) -> Table:
+    rows = [
+        {
+            "method": label,
+            "failure rate (%)": _value(method, "failure_rate"),
+            "inlier ratio (%)": _value(method, "inlier_ratio"),
+            "FMR (%)": _value(method, "feature_match_recall"),
+        }
+        for label, method in _evaluation_rows(jobs)
+    ]
+    columns = [
+        Column("method"),
+        Column("failure rate (%)", 1, "min"),
+        Column("inlier ratio (%)", 1, "max"),
+        Column("FMR (%)", 1, "max"),
+    ]
+    caption = f"Failure rate, inlier ratio and feature-match recall, {evaluation_caption(jobs)}; the best per column in bold."
+    return Table("table2_failure", "Table 2: failure", caption, columns, rows)
+
+
+def registration_table(jobs: list[Job]) -> Table:
+    rows = [
+        {
+            "method": label,
+            "RTE (cm)": _value(method, "rte_cm_mean"),
+            "RTE std (cm)": _value(method, "rte_cm_std"),
+            "RRE (deg)": _value(method, "rre_deg_mean"),
+            "RRE std (deg)": _value(method, "rre_deg_std"),
+            "success (%)": _value(method, "success"),
+        }
+        for label, method in _evaluation_rows(jobs)
+    ]
+    columns = [
+        Column("method"),
+        Column("RTE (cm)", 2, "min"),
+        Column("RTE std (cm)", 2),
+        Column("RRE (deg)", 2, "min"),
+        Column("RRE std (deg)", 2),
+        Column("success (%)", 1, "max"),
+    ]
+    caption = (
+        f"Registration, {evaluation_caption(jobs)}: RTE and RRE mean and standard deviation over the "
+        "successful pairs; the best mean and success in bold."
+    )
+    return Table("table3_registration", "Table 3: registration", caption, columns, rows)
+
+
+def build_tables(jobs: list[Job]) -> list[Table]:
+    """Every table the jobs can fill, in the report's order."""
+    tables = []
+    if any(job.history is not None or job.final_metrics for job in jobs):
+        tables.append(training_table([job for job in jobs if job.history is not None or job.final_metrics]))
+    if any(job.evaluation is not None for job in jobs):
+        matching = matching_table(jobs)
+        if matching.rows:
+            tables.append(matching)
+        tables += [failure_table(jobs), registration_table(jobs)]
+    return tables
+
+
+def to_markdown(table: Table) -> str:
+    def line(cells: list[str]) -> str:
+        return "| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |"
+
+    align = ["---" if column.digits is None else "---:" for column in table.columns]
+    body = [line([f"**{text}**" if best else text for text, best in row]) for row in table.formatted()]
+    return "\n".join(
+        [
+            f"## {table.title}",
+            "",
+            table.caption,
+            "",
+            line([c.header for c in table.columns]),
+            line(align),
+            *body,
+        ]
+    )
+
+
+def write_csv(table: Table, path: Path) -> Path:
+    """The table's numbers at full precision (rounded to 4 decimals against float noise), empty
+    where not applicable."""
+
+    def value(row: dict[str, Any], column: Column) -> Any:
+        cell = row.get(column.header)
+        if column.digits is None:
+            return cell
+        return round(cell, 4) if _finite(cell) else ""
+
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow([column.header for column in table.columns])
+        writer.writerows([value(row, column) for column in table.columns] for row in table.rows)
+    return path
+
+
+def to_rich(table: Table):
+    """A rich Table with the best cells in bold."""
+    from rich.table import Table as RichTable
+    from rich.text import Text
+
+    rich_table = RichTable(title=table.title, caption=table.caption, caption_justify="left")
+    for column in table.columns:
+        if column.digits is None:
+            rich_table.add_column(
+                column.header, overflow="fold", min_width=24
+            )  # labels wrap, never cut to "…"
+        else:
+            rich_table.add_column(column.header, justify="right")
+    for row in table.formatted():
+        rich_table.add_row(*(Text(text, style="bold" if best else "") for text, best in row))
+    return rich_table

@@ -1,0 +1,142 @@
+"""The weights that ship with dfgat, and the bundle format: one file holding a backbone and a
+matcher with the configs that rebuild them and the inference settings they were trained with.
+
+Float tensors are stored in float16 (half the size; the networks run in float32 after loading).
+A bundle loads with torch's weights-only unpickler, so a downloaded one cannot run code.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from dfgat.models.backbone import CheckpointError, KPConvBackbone, load_backbone
+from dfgat.models.matcher import DFGATMatcher, build_matcher
+
+FORMAT = "dfgat-weights/1"
+WEIGHTS_DIR = Path(__file__).resolve().parent
+DEFAULT_WEIGHTS = WEIGHTS_DIR / "dfgat_synthetic_mixed.pt"
+MODEL_CARD = WEIGHTS_DIR / "MODEL_CARD.md"
+# what the matcher was trained on: keypoints per cloud, the non-maximum suppression radius of their
+# selection, the raw points per patch (PointNet encoder) and the confidence a match needs
+DEFAULT_INFERENCE = {"num_keypoints": 256, "keypoint_radius": 0.9, "patch_size": 32, "match_threshold": 0.0}
+
+
+@dataclass
+class Weights:
+    """A loaded bundle: the two networks in eval mode, the inference settings and the metadata."""
+
+    backbone: KPConvBackbone
+    matcher: DFGATMatcher
+    inference: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_INFERENCE))
+    metadata: dict[str, Any] = field(default_factory=dict)
+    path: Path | None = None
+
+
+def _half(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
+
+
+def _float(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
+
+
+def _sha1(path: Path) -> str:
+    return hashlib.sha1(path.read_bytes()).hexdigest()
+
+
+def matcher_from_checkpoint(path: str | Path) -> tuple[DFGATMatcher, dict[str, Any]]:
+    """A MatcherModule checkpoint (dfgat-train) -> (matcher in eval mode, its hyper-parameters)."""
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such matcher checkpoint")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # a truncated or foreign file raises any of several types
+        raise CheckpointError(f"{path}: not a readable PyTorch checkpoint ({error})") from error
+    if not isinstance(checkpoint, dict) or "matcher_config" not in checkpoint:
+        raise CheckpointError(
+            f"{path}: records no matcher_config; expected a checkpoint written by dfgat-train (MatcherModule)"
+        )
+    matcher = build_matcher(checkpoint["matcher_config"])
+    state = {k[len("matcher.") :]: v for k, v in checkpoint["state_dict"].items() if k.startswith("matcher.")}
+    try:
+        matcher.load_state_dict(state)
+    except RuntimeError as error:
+        raise CheckpointError(f"{path}: weights do not fit its matcher_config ({error})") from error
+    return matcher.eval(), dict(checkpoint.get("hyper_parameters", {}))
+
+
+def export_weights(
+    backbone_path: str | Path,
+    matcher_path: str | Path,
+    out: str | Path,
+    inference: Mapping[str, Any] | None = None,
+    metadata: Mapping[str, Any] | None = None,
+) -> Path:
+    """A backbone checkpoint and a matcher checkpoint -> one bundle at `out` (float16 weights)."""
+    backbone_path, matcher_path, out = Path(backbone_path), Path(matcher_path), Path(out)
+    backbone = load_backbone(backbone_path)
+    matcher, hparams = matcher_from_checkpoint(matcher_path)
+    settings = {**DEFAULT_INFERENCE, **dict(inference or {})}
+    if "match_threshold" in hparams and not (inference and "match_threshold" in inference):
+        settings["match_threshold"] = float(hparams["match_threshold"])
+    bundle = {
+        "format": FORMAT,
+        "backbone_config": backbone.config,
+        "backbone_state": _half(backbone.state_dict()),
+        "matcher_config": matcher.config,
+        "matcher_state": _half(matcher.state_dict()),
+        "inference": settings,
+        "metadata": {
+            "created": datetime.date.today().isoformat(),
+            "backbone_checkpoint": backbone_path.name,
+            "backbone_sha1": _sha1(backbone_path),
+            "matcher_checkpoint": matcher_path.name,
+            "matcher_sha1": _sha1(matcher_path),
+            **dict(metadata or {}),
+        },
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    torch.save(bundle, tmp)
+    tmp.replace(out)
+    return out
+
+
+def load_weights(path: str | Path | None = None, device: torch.device | str = "cpu") -> Weights:
+    """A bundle (default: the shipped one) -> Weights, networks in float32 eval mode on `device`."""
+    path = Path(path).expanduser() if path is not None else DEFAULT_WEIGHTS
+    if not path.is_file():
+        hint = " (the shipped weights are missing: reinstall dfgat)" if path == DEFAULT_WEIGHTS else ""
+        raise CheckpointError(f"{path}: no such weights file{hint}")
+    try:
+        bundle = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # a truncated or foreign file raises any of several types
+        raise CheckpointError(f"{path}: not a readable dfgat weights file ({error})") from error
+    if not isinstance(bundle, dict) or bundle.get("format") != FORMAT:
+        found = bundle.get("format") if isinstance(bundle, dict) else type(bundle).__name__
+        raise CheckpointError(
+            f"{path}: not a dfgat weights bundle (format {found!r}, expected {FORMAT!r}); "
+            "build one with `python -m dfgat.weights export --backbone CKPT --matcher CKPT --out FILE`"
+        )
+    backbone = KPConvBackbone(**bundle["backbone_config"])
+    matcher = build_matcher(bundle["matcher_config"])
+    try:
+        backbone.load_state_dict(_float(bundle["backbone_state"]))
+        matcher.load_state_dict(_float(bundle["matcher_state"]))
+    except RuntimeError as error:
+        raise CheckpointError(f"{path}: weights do not fit the configs they record ({error})") from error
+    return Weights(
+        backbone.to(device).eval(),
+        matcher.to(device).eval(),
+        {**DEFAULT_INFERENCE, **bundle.get("inference", {})},
+        dict(bundle.get("metadata", {})),
+        path,
+    )
