@@ -6,7 +6,7 @@ TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.dfgat-installed
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-full demo lint format clean
+.PHONY: help install test test-full demo demo-train bench lint format clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  make %-10s %s\n", $$1, $$2}'
@@ -28,9 +28,14 @@ test: install ## the test suite (slow-marked tests excluded), minutes on a 2-cor
 test-full: install ## every test, the slow ones included
 	$(PY) -m pytest -q
 
-demo: install ## the end-to-end demo on the embedded synthetic dataset
-	@echo "[dfgat] make demo: not yet (the demo lands with the registration and report issues)."
-	@echo "        Available now: $(VENV)/bin/dfgat-synth data=synthetic_mini && $(VENV)/bin/dfgat-pairs data=synthetic_mini"
+demo: install ## the main job: synthetic test drives, DFGAT (shipped weights) vs FPFH + RANSAC, report (about 3 min)
+	@bash scripts/demo.sh
+
+demo-train: install ## the demo with the backbone and the matcher trained from scratch (about 30 min on 2 cores)
+	@bash scripts/demo.sh --train
+
+bench: install ## DFGAT vs FPFH + RANSAC latency side by side (needs dfgat-synth and dfgat-pairs first)
+	$(PY) bench/registration_speed.py
 
 lint: install ## ruff checks
 	$(VENV)/bin/ruff check src tests bench

@@ -1,6 +1,7 @@
 # dfgat-pairs: build the train / val / test pair lists of a protocol, with ICP-refined ground truth.
 #   dfgat-pairs                                       # synthetic data, standard protocol
 #   dfgat-pairs data=kitti data.root=/data/kitti protocol=dfgat
+#   dfgat-pairs 'splits=[test]'                      # only the test list (e.g. for make demo)
 defaults:
   - paths: default
   - hydra: default
@@ -11,3 +12,4 @@ task_name: pairs
 pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 num_workers: 2  # ICP processes; both cores of a small machine
 overwrite: false
+splits: null    # null = every split of the protocol

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Trains the weights that ship with dfgat (src/dfgat/weights/dfgat_synthetic_mixed.pt) from scratch
+# Trains the weights that ship with dfgat (src/dfgat/weights/dfgat_synthetic.pt) from scratch
 # on the embedded synthetic data with a different sensor per sequence. CPU-sized: about 45 minutes on
 # 2 cores. Each stage is skipped when its output exists, so a killed run restarts where it stopped.
 #   bash scripts/train_weights.sh [OUT]
 set -euo pipefail
-out=${1:-src/dfgat/weights/dfgat_synthetic_mixed.pt}
+out=${1:-src/dfgat/weights/dfgat_synthetic.pt}
 data=synthetic_mixed
 runs=logs/weights
 threads=${TORCH_THREADS:-1}

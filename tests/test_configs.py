@@ -44,6 +44,7 @@ _GROUP_USES = {
     "protocol": ("pairs", "protocol={}"),
     "paths": ("pairs", "paths={}"),
     "hydra": ("pairs", None),
+    "hydra/launcher": ("train", "hydra/launcher={}"),
     "experiment": ("train_backbone", "experiment={}"),
     "model/backbone": ("train_backbone", "model/backbone={}"),
     "model/backbone_loss": ("train_backbone", "model/backbone_loss={}"),
@@ -62,6 +63,10 @@ _OPTION_USES = {
     ("datamodule", "keypoints"): ("train", "datamodule={}"),
     ("experiment", "demo"): ("train", "experiment={}"),
     ("experiment", "paper"): ("train", "experiment={}"),
+    ("experiment", "ablation_encoder"): ("train", "experiment={}"),
+    ("experiment", "ablation_gat"): ("train", "experiment={}"),
+    ("experiment", "ablation_loss"): ("train", "experiment={}"),
+    ("experiment", "matcher_comparison"): ("train", "experiment={}"),
 }
 
 

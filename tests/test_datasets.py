@@ -18,7 +18,9 @@ def make_dataset(tmp_path, augmentation, seed=None):
     sequence = KittiOdometry(tmp_path)[0]
     pairs = [Pair(0, i, i + 3, 3.6, sequence.relative_transform(i, i + 3)) for i in range(4)]
     # voxel 0: keep every point, so a correct transform maps points exactly onto their twins
-    return KittiPairDataset(tmp_path, pairs, voxel_size=0.0, augmentation=augmentation, augmentation_seed=seed)
+    return KittiPairDataset(
+        tmp_path, pairs, voxel_size=0.0, augmentation=augmentation, augmentation_seed=seed
+    )
 
 
 def residual(item) -> float:

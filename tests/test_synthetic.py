@@ -75,8 +75,15 @@ def lidar_poses(root: Path, sequence: str) -> np.ndarray:
 def icp_movement(source: np.ndarray, target: np.ndarray, initial: np.ndarray) -> tuple[float, float]:
     """Point-to-plane ICP (0.1 m voxels) of scan `source` onto `target` from `initial` -> how far it
     moved (m, deg)."""
-    result = icp(source[:, :3], target[:, :3], init=initial, max_correspondence_distance=0.4,
-                 max_iteration=50, voxel_size=0.1, method="point_to_plane")
+    result = icp(
+        source[:, :3],
+        target[:, :3],
+        init=initial,
+        max_correspondence_distance=0.4,
+        max_iteration=50,
+        voxel_size=0.1,
+        method="point_to_plane",
+    )
     return transform_errors(result.transformation, initial)
 
 
@@ -389,7 +396,11 @@ def test_consecutive_scans_agree_with_the_written_poses(dataset) -> None:
         sequence = kitti[int(rng.integers(0, 2))]
         i = int(rng.integers(0, len(sequence) - 1))
         movements.append(
-            icp_movement(sequence.read_scan(i + 1).xyz, sequence.read_scan(i).xyz, sequence.relative_transform(i, i + 1))
+            icp_movement(
+                sequence.read_scan(i + 1).xyz,
+                sequence.read_scan(i).xyz,
+                sequence.relative_transform(i, i + 1),
+            )
         )
     translation, rotation = np.median(np.array(movements), axis=0)
     assert translation < 0.01 and rotation < 0.03, (translation, rotation)

@@ -15,3 +15,7 @@ model_summary:
   max_depth: 2
 progress_bar:
   _target_: lightning.pytorch.callbacks.RichProgressBar
+match_pictures:  # Figure-3 picture of the first val pair's matches (the matcher only; no-op for the backbone)
+  _target_: dfgat.lit.callbacks.MatchPictureLogger
+  every_n_epochs: 5
+  max_pairs: 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 from dataclasses import asdict
@@ -60,7 +61,11 @@ def _journal_key(cfg: DictConfig) -> dict[str, Any]:
         "pose_matches",
         "seed",
     )
+    from dfgat.weights import DEFAULT_WEIGHTS
+
+    weights = Path(cfg.weights or DEFAULT_WEIGHTS).expanduser()
     return {
+        "weights_sha1": hashlib.sha1(weights.read_bytes()).hexdigest() if weights.is_file() else None,
         "data": cfg.data.name,
         "protocol": cfg.protocol.name,
         **{key: OmegaConf.to_container(cfg, resolve=True)[key] for key in keys},

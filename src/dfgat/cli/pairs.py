@@ -20,6 +20,7 @@ def build_pairs(cfg: DictConfig) -> dict:
         output_dir=Path(cfg.pairs_dir).resolve(),
         num_workers=int(cfg.num_workers),
         overwrite=bool(cfg.overwrite),
+        splits=list(cfg.splits) if cfg.get("splits") else None,
     )
     for split, info in summary.items():
         state = "reused" if info["reused"] else f"built, {info.get('dropped', 0)} dropped"

@@ -30,7 +30,9 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         state = torch.load(checkpoint, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises several types for a truncated or foreign file
-        raise ValueError(f"ckpt_path={checkpoint}: not a readable weights-only PyTorch checkpoint ({error})") from error
+        raise ValueError(
+            f"ckpt_path={checkpoint}: not a readable weights-only PyTorch checkpoint ({error})"
+        ) from error
     if not isinstance(state, dict) or "state_dict" not in state:
         raise ValueError(f"ckpt_path={checkpoint}: not a Lightning checkpoint (no 'state_dict')")
     return state
@@ -54,6 +56,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     save_run_info(cfg, output_dir)
     ckpt_path = check_checkpoint(cfg.get("ckpt_path"))
+    if not cfg.get("train", True) and ckpt_path is None:
+        raise ValueError("train=false tests a trained model: pass ckpt_path=<a checkpoint of this task>")
     if cfg.get("torch_threads"):
         import torch
 

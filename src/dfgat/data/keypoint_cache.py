@@ -74,7 +74,9 @@ class KeypointCache:
         return self.manifest["checkpoint_sha1"]
 
     @classmethod
-    def create(cls, directory: str | Path, manifest: dict[str, Any], overwrite: bool = False) -> KeypointCache:
+    def create(
+        cls, directory: str | Path, manifest: dict[str, Any], overwrite: bool = False
+    ) -> KeypointCache:
         """Start or resume a cache; refuse one made by another checkpoint or with other settings."""
         directory = Path(directory)
         path = directory / MANIFEST
@@ -106,7 +108,9 @@ class KeypointCache:
         directory = Path(directory)
         path = directory / MANIFEST
         if not path.is_file():
-            raise KeypointCacheError(f"{directory}: no keypoint cache here (no {MANIFEST}); build it with `dfgat-extract`")
+            raise KeypointCacheError(
+                f"{directory}: no keypoint cache here (no {MANIFEST}); build it with `dfgat-extract`"
+            )
         return cls(directory, json.loads(path.read_text()))
 
     def entry_path(self, sequence: int, frame: int, heading: int) -> Path:
@@ -140,5 +144,7 @@ class KeypointCache:
         except (OSError, ValueError, KeyError) as error:
             if isinstance(error, KeypointCacheError):
                 raise
-            raise KeypointCacheError(f"{path}: damaged cache entry ({error}); delete it and re-run `dfgat-extract`") from error
+            raise KeypointCacheError(
+                f"{path}: damaged cache entry ({error}); delete it and re-run `dfgat-extract`"
+            ) from error
         return CacheEntry(sequence, frame, heading, **arrays)

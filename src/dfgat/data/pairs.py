@@ -339,9 +339,12 @@ class _Journal:
 # Building the lists
 
 
-def _candidate_jobs(dataset: KittiOdometry, protocol: PairProtocol) -> dict[str, list[_Job]]:
+def _candidate_jobs(
+    dataset: KittiOdometry, protocol: PairProtocol, splits: Sequence[str]
+) -> dict[str, list[_Job]]:
     jobs: dict[str, list[_Job]] = {}
-    for split, sequences in protocol.splits.items():
+    for split in splits:
+        sequences = protocol.splits[split]
         jobs[split] = []
         for sequence_id in sequences:
             sequence = dataset[sequence_id]
@@ -378,8 +381,11 @@ def build_pair_lists(
     num_workers: int | None = None,
     overwrite: bool = False,
     progress: bool = True,
+    splits: Sequence[str] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Build (or reuse) one pair list per split under `output_dir`; resumable after a kill.
+    `splits` limits the work to some of the protocol's splits (e.g. only `test` for an evaluation
+    on a dataset that holds only the test sequences); the lists keep the whole protocol's fingerprint.
 
     Returns per split: path, number of pairs kept and dropped, and whether the list was reused.
     """
@@ -391,8 +397,13 @@ def build_pair_lists(
     num_workers = num_workers or min(os.cpu_count() or 1, 8)
     summary: dict[str, dict[str, Any]] = {}
 
+    unknown = sorted(set(splits or ()) - set(protocol.splits))
+    if unknown:
+        raise PairListError(
+            f"splits={unknown}: protocol {protocol.name!r} has splits {sorted(protocol.splits)}"
+        )
     pending_splits = []
-    for split in protocol.splits:
+    for split in splits or protocol.splits:
         path = pair_list_path(output_dir, split)
         if path.is_file() and not overwrite:
             _check_header(path, protocol, split)
@@ -402,7 +413,7 @@ def build_pair_lists(
     if not pending_splits:
         return summary
 
-    all_jobs = _candidate_jobs(dataset, protocol)
+    all_jobs = _candidate_jobs(dataset, protocol, pending_splits)
     journal = _Journal(output_dir / f".{protocol.name}.journal.jsonl", protocol)
     done = {} if overwrite else journal.load()
     todo = [

@@ -126,9 +126,14 @@ class KPConvBackbone(nn.Module):
             )
         # the constructor's arguments, saved beside the weights so a checkpoint rebuilds its network
         self.config = {
-            "in_channels": in_channels, "base_channels": base_channels, "num_levels": num_levels,
-            "descriptor_dim": descriptor_dim, "first_voxel_size": first_voxel_size,
-            "radius_factor": radius_factor, "sigma_factor": sigma_factor, "kernel_size": kernel_size,
+            "in_channels": in_channels,
+            "base_channels": base_channels,
+            "num_levels": num_levels,
+            "descriptor_dim": descriptor_dim,
+            "first_voxel_size": first_voxel_size,
+            "radius_factor": radius_factor,
+            "sigma_factor": sigma_factor,
+            "kernel_size": kernel_size,
             "blocks_per_level": blocks_per_level,
             "max_neighbors": list(max_neighbors) if not isinstance(max_neighbors, int) else max_neighbors,
             "bn_momentum": bn_momentum,
@@ -248,10 +253,14 @@ def load_backbone(path: str | Path, config: dict | None = None, map_location: st
         raise CheckpointError(f"{path}: no 'state_dict' inside; expected a dfgat backbone checkpoint")
     config = checkpoint.get("backbone_config") or config
     if config is None:
-        raise CheckpointError(f"{path}: records no backbone_config; pass the backbone's config (model/backbone=...)")
+        raise CheckpointError(
+            f"{path}: records no backbone_config; pass the backbone's config (model/backbone=...)"
+        )
     state = checkpoint["state_dict"]
     if any(key.startswith("backbone.") for key in state):
-        state = {key[len("backbone."):]: value for key, value in state.items() if key.startswith("backbone.")}
+        state = {
+            key[len("backbone.") :]: value for key, value in state.items() if key.startswith("backbone.")
+        }
     backbone = KPConvBackbone(**config)
     try:
         backbone.load_state_dict(state)

@@ -21,7 +21,7 @@ from dfgat.models.matcher import DFGATMatcher, build_matcher
 
 FORMAT = "dfgat-weights/1"
 WEIGHTS_DIR = Path(__file__).resolve().parent
-DEFAULT_WEIGHTS = WEIGHTS_DIR / "dfgat_synthetic_mixed.pt"
+DEFAULT_WEIGHTS = WEIGHTS_DIR / "dfgat_synthetic.pt"
 MODEL_CARD = WEIGHTS_DIR / "MODEL_CARD.md"
 # what the matcher was trained on: keypoints per cloud, the non-maximum suppression radius of their
 # selection, the raw points per patch (PointNet encoder) and the confidence a match needs

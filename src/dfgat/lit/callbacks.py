@@ -1,0 +1,125 @@
+"""Lightning callbacks of the training entry points (configured in conf/callbacks/default.yaml)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from lightning.pytorch.loggers import CSVLogger, Logger, TensorBoardLogger, WandbLogger
+
+from dfgat.losses.matching import extract_matches, ground_truth_assignment
+from dfgat.viz.matches import draw_matches, write_png
+
+# the loggers that keep pictures (see _log_image)
+_IMAGE_LOGGERS = (TensorBoardLogger, WandbLogger, CSVLogger)
+
+
+class MatchPictureLogger(L.Callback):
+    """A Figure-3 picture of the matcher's matches on the first `max_pairs` validation pairs, at the
+    end of every `every_n_epochs`-th epoch's validation (epochs n, 2n, ... counted from 1; an epoch
+    without validation draws nothing, nor does the sanity check).
+
+    The keypoint cache holds no raw scans, so the keypoints of both clouds stand for the clouds. The
+    source is drawn aligned by the ground-truth transform; a match is correct (green) when it is the
+    ground-truth assignment the matching metrics use (mutual nearest neighbours within the module's
+    `match_radius`), wrong (red) otherwise; matches are the module's mutual argmaxes above its
+    `match_threshold`. Several pairs are drawn side by side in one picture.
+
+    Logged as `tag` to TensorBoard (add_image) and Weights & Biases (log_image), and written as
+    <log_dir>/match_pictures/epoch_XXX.png (XXX: the 0-based epoch, as in checkpoint names) next to a
+    CSVLogger's metrics. Does nothing for a module without a `matcher` (the backbone) or when no
+    logger takes images; runs on the global-zero process only.
+    """
+
+    def __init__(self, every_n_epochs: int = 5, max_pairs: int = 1, tag: str = "val/match_picture"):
+        if every_n_epochs < 1 or max_pairs < 1:
+            raise ValueError(f"every_n_epochs={every_n_epochs} and max_pairs={max_pairs} must be at least 1")
+        self.every_n_epochs = every_n_epochs
+        self.max_pairs = max_pairs
+        self.tag = tag
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking or not trainer.is_global_zero:
+            return
+        if (trainer.current_epoch + 1) % self.every_n_epochs:
+            return
+        matcher = getattr(pl_module, "matcher", None)
+        loggers = [logger for logger in trainer.loggers if isinstance(logger, _IMAGE_LOGGERS)]
+        if matcher is None or not loggers:
+            return
+        batch = self.first_pairs(trainer)
+        if batch is None:
+            return
+        image = self.render(
+            pl_module, matcher, pl_module.transfer_batch_to_device(batch, pl_module.device, 0)
+        )
+        for logger in loggers:
+            _log_image(logger, self.tag, image, trainer)
+
+    def first_pairs(self, trainer: L.Trainer) -> Mapping[str, Any] | None:
+        """The first `max_pairs` items of the (first) validation dataset, collated as the loader does."""
+        loader = trainer.val_dataloaders
+        if isinstance(loader, Mapping):
+            loader = next(iter(loader.values()), None)
+        elif isinstance(loader, (list, tuple)):
+            loader = loader[0] if loader else None
+        dataset = getattr(loader, "dataset", None)
+        if dataset is None or not hasattr(dataset, "__len__") or len(dataset) == 0:
+            return None
+        batch = loader.collate_fn([dataset[i] for i in range(min(self.max_pairs, len(dataset)))])
+        if not isinstance(batch, Mapping) or not {"q", "s", "transform"} <= set(batch):
+            return None
+        return batch
+
+    @staticmethod
+    def render(
+        pl_module: L.LightningModule, matcher: torch.nn.Module, batch: Mapping[str, Any]
+    ) -> np.ndarray:
+        """A padded batch (see `dfgat.lit.keypoint_datamodule.PadCollate`) of B pairs
+        -> (H, B * W, 3) uint8: one `draw_matches` picture per pair, side by side."""
+        hparams = pl_module.hparams
+        q, s = batch["q"], batch["s"]
+        was_training = matcher.training
+        matcher.eval()
+        try:
+            with torch.no_grad():
+                _, log_assignment = matcher(q, s)
+        finally:
+            matcher.train(was_training)
+        matches_q, _ = extract_matches(
+            log_assignment.float(), float(hparams.get("match_threshold", 0.0)), q["mask"], s["mask"]
+        )
+        gt_rows, _ = ground_truth_assignment(
+            q["xyz"].float(),
+            s["xyz"].float(),
+            batch["transform"].float(),
+            float(hparams.get("match_radius", 0.5)),
+            q["mask"],
+            s["mask"],
+        )
+        pictures = []
+        for b in range(len(matches_q)):
+            # padding follows the real keypoints, so cache indices and padded indices agree
+            q_xyz = q["xyz"][b][q["mask"][b]].cpu().numpy()
+            s_xyz = s["xyz"][b][s["mask"][b]].cpu().numpy()
+            rows = torch.nonzero(matches_q[b] >= 0).squeeze(1)
+            columns = matches_q[b][rows]
+            matches = torch.stack([rows, columns], dim=1).cpu().numpy()
+            correct = (gt_rows[b][rows] == columns).cpu().numpy()
+            transform = batch["transform"][b].double().cpu().numpy()
+            pictures.append(draw_matches(q_xyz, s_xyz, transform, q_xyz, s_xyz, matches, correct))
+        return np.concatenate(pictures, axis=1)
+
+
+def _log_image(logger: Logger, tag: str, image: np.ndarray, trainer: L.Trainer) -> None:
+    """image: (H, W, 3) uint8 -> `logger`, in the way that logger keeps images."""
+    if isinstance(logger, TensorBoardLogger):
+        logger.experiment.add_image(tag, image, trainer.global_step, dataformats="HWC")
+    elif isinstance(logger, WandbLogger):
+        logger.log_image(key=tag, images=[image], step=trainer.global_step)
+    elif isinstance(logger, CSVLogger):
+        write_png(Path(logger.log_dir) / "match_pictures" / f"epoch_{trainer.current_epoch:03d}.png", image)

@@ -1,0 +1,298 @@
+"""The registration benchmark (dfgat-eval), dfgat-register, and the weights bundles."""
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import OmegaConf, open_dict
+
+from conftest import compose_config
+from dfgat.cli.register import main as register_main
+from dfgat.cli.register import read_transform
+from dfgat.eval.benchmark import (
+    PairRecord,
+    ground_truth_after_turn,
+    matching_values,
+    random_heading,
+    summarise,
+)
+from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes, transform_errors
+from dfgat.models.backbone import CheckpointError, KPConvBackbone
+from dfgat.models.matcher import DFGATMatcher
+from dfgat.weights import DEFAULT_WEIGHTS, MODEL_CARD, export_weights, load_weights
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "hdl64" / "velodyne"
+
+
+# ---------------------------------------------------------------------------------------------
+# Benchmark maths on hand-made values
+
+
+def record(method, rte_cm, rre_deg, ratio=math.nan, p=math.nan, a=math.nan, r=math.nan):
+    success = rte_cm < 200 and rre_deg < 5
+    return PairRecord(method, 8, 1, 0, rte_cm, rre_deg, success, 10, ratio, p, a, r, math.nan, 1.0)
+
+
+def test_summary_on_hand_made_records():
+    records = [
+        record("dfgat", 10.0, 0.2, 0.5, p=1.0, a=1.0, r=0.5),
+        record("dfgat", 30.0, 0.4, 0.04, p=0.0, a=0.5, r=0.0),
+        record("dfgat", 500.0, 20.0, 0.0, p=0.5, a=0.6, r=0.25),
+        record("fpfh_ransac", 20.0, 1.0),
+    ]
+    summary = summarise(records)
+    dfgat = summary["dfgat"]
+    assert dfgat["success"] == pytest.approx(200 / 3) and dfgat["failure_rate"] == pytest.approx(100 / 3)
+    # errors over the successful pairs, and over all
+    assert dfgat["rte_cm_mean"] == pytest.approx(20.0) and dfgat["rte_cm_std"] == pytest.approx(10.0)
+    assert dfgat["rre_deg_mean"] == pytest.approx(0.3)
+    assert dfgat["rte_cm_mean_all"] == pytest.approx(540 / 3)
+    assert dfgat["inlier_ratio"] == pytest.approx(100 * 0.54 / 3)
+    assert dfgat["feature_match_recall"] == pytest.approx(100 / 3)  # only the 50 % pair reaches 5 %
+    # F1 from the pair-averaged precision (0.5) and recall (0.25), not an average of F1s
+    assert dfgat["matching"]["precision"] == pytest.approx(50.0)
+    assert dfgat["matching"]["f1"] == pytest.approx(100 * 2 * 0.5 * 0.25 / 0.75)
+    assert summary["fpfh_ransac"]["matching"] is None and summary["fpfh_ransac"]["success"] == 100.0
+    assert list(summary) == ["fpfh_ransac", "dfgat"]  # the table's order, not the records'
+
+
+def test_matching_values_on_hand_made_keypoints():
+    rng = np.random.default_rng(0)
+    src = rng.uniform(-30, 30, (6, 3)) * np.array([1, 1, 0.1])
+    truth = make_transform(rotation_about_axes(0, 0, np.radians(30)), np.array([5.0, 1.0, 0.0]))
+    ref = apply(truth, src)
+    ref[5] += 3.0  # keypoint 5 has no partner within 0.5 m
+    matches = np.array([[0, 0], [1, 1], [2, 3], [5, 5]])  # 2 right, 2 wrong (2 -> 3, 5 has none)
+    precision, accuracy, recall = matching_values(src, ref, matches, truth, 0.5)
+    assert precision == pytest.approx(2 / 4)
+    assert recall == pytest.approx(2 / 5)
+    assert accuracy == pytest.approx(2 / 6)  # no true negative: 5 was matched although it has none
+    assert matching_values(src, ref, np.zeros((0, 2), dtype=np.int64), truth, 0.5) == (
+        0.0,
+        pytest.approx(1 / 6),
+        0.0,
+    )
+
+
+def test_random_headings_cover_the_circle_and_keep_the_ground_truth():
+    turns = [random_heading(0, 8, frame) for frame in range(200)]
+    yaws = np.degrees([np.arctan2(t[1, 0], t[0, 0]) for t in turns])
+    assert yaws.min() < -150 and yaws.max() > 150
+    tilts = [
+        transform_errors(t, make_transform(rotation_about_axes(0, 0, np.radians(y)), np.zeros(3)))[1]
+        for t, y in zip(turns, yaws)
+    ]
+    assert max(tilts) < 2.0 * math.sqrt(2) + 1e-6
+    assert np.allclose(turns[0], random_heading(0, 8, 0))  # seeded
+    points = np.random.default_rng(1).normal(size=(10, 3))
+    truth = make_transform(rotation_about_axes(0.01, 0, 0.2), np.array([9.0, 0.5, 0.1]))
+    turned = apply(turns[3], points)
+    assert np.allclose(apply(ground_truth_after_turn(truth, turns[3]), turned), apply(truth, points))
+
+
+# ---------------------------------------------------------------------------------------------
+# Weights bundles
+
+
+def tiny_networks():
+    backbone = KPConvBackbone(base_channels=8, num_levels=2, descriptor_dim=8)
+    cfg = compose_config(
+        "train",
+        [
+            "model.matcher.width=16",
+            "model.matcher.gnn.num_layers=2",
+            "cache_features.descriptor_dim=8",
+            "datamodule.num_keypoints=32",
+        ],
+    )
+    from hydra.utils import instantiate
+
+    module = instantiate(cfg.model)
+    return backbone, module
+
+
+def test_weights_round_trip_and_bad_files(tmp_path):
+    backbone, module = tiny_networks()
+    torch.save(
+        {"backbone_config": backbone.config, "state_dict": backbone.state_dict()}, tmp_path / "backbone.pt"
+    )
+    torch.save(
+        {
+            "state_dict": {f"matcher.{k}": v for k, v in module.matcher.state_dict().items()},
+            "matcher_config": module.matcher.config,
+            "hyper_parameters": {"match_threshold": 0.2},
+        },
+        tmp_path / "matcher.ckpt",
+    )
+    path = export_weights(
+        tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", tmp_path / "bundle.pt", metadata={"data": "x"}
+    )
+    weights = load_weights(path)
+    assert isinstance(weights.matcher, DFGATMatcher) and weights.inference["match_threshold"] == 0.2
+    assert weights.metadata["data"] == "x" and len(weights.metadata["matcher_sha1"]) == 40
+    for name, original in backbone.state_dict().items():
+        restored = weights.backbone.state_dict()[name]
+        assert restored.dtype == original.dtype
+        assert torch.allclose(restored, original, rtol=1e-3, atol=1e-4)  # stored in float16
+    (tmp_path / "corrupt.pt").write_bytes(path.read_bytes()[:1000])
+    with pytest.raises(CheckpointError, match="corrupt.pt: not a readable dfgat weights file"):
+        load_weights(tmp_path / "corrupt.pt")
+    with pytest.raises(CheckpointError, match="backbone.pt: not a dfgat weights bundle"):
+        load_weights(tmp_path / "backbone.pt")
+    with pytest.raises(CheckpointError, match="missing.pt: no such weights file"):
+        load_weights(tmp_path / "missing.pt")
+    with pytest.raises(CheckpointError, match="records no matcher_config"):
+        export_weights(tmp_path / "backbone.pt", tmp_path / "backbone.pt", tmp_path / "x.pt")
+
+
+def test_shipped_weights_load_and_have_a_model_card():
+    assert DEFAULT_WEIGHTS.stat().st_size < 20 * 2**20
+    weights = load_weights()
+    assert weights.inference["num_keypoints"] == 256
+    card = MODEL_CARD.read_text()
+    for needed in ("scripts/train_weights.sh", "Training data", "Known limits", "success"):
+        assert needed in card
+
+
+# ---------------------------------------------------------------------------------------------
+# dfgat-register
+
+
+def test_register_rejects_bad_input_by_name(tmp_path, capsys):
+    (tmp_path / "empty.bin").write_bytes(b"")
+    np.save(tmp_path / "tiny.npy", np.random.default_rng(0).normal(size=(50, 3)).astype(np.float32))
+    (tmp_path / "scan.las").write_bytes(b"LASF")
+    for name in ("empty.bin", "tiny.npy", "scan.las", "missing.bin"):
+        assert register_main([str(tmp_path / name), str(tmp_path / "tiny.npy")]) == 1
+        error = capsys.readouterr().err
+        assert name in error, error
+    (tmp_path / "gt.txt").write_text("1 2 3\n")
+    with pytest.raises(ValueError, match="gt.txt: holds"):
+        read_transform(tmp_path / "gt.txt")
+
+
+def turned_real_pair(tmp_path, seed=0):
+    """Frames 000000 (target) and 000002 (source, turned about its origin); the ICP-refined reference."""
+    from dfgat.data.io import read_points
+    from dfgat.geometry.registration import icp
+    from dfgat.geometry.se3 import invert
+
+    target, source = (read_points(REAL / f"{frame:06d}.bin").xyz for frame in (0, 2))
+    reference = icp(
+        source,
+        target,
+        init=np.eye(4),
+        max_correspondence_distance=1.0,
+        max_iteration=100,
+        voxel_size=0.2,
+        method="point_to_plane",
+    ).transformation
+    turn = random_heading(seed, 0, 2)
+    np.save(tmp_path / "source_turned.npy", apply(turn, source.astype(np.float64)).astype(np.float32))
+    truth = reference @ invert(turn)
+    np.savetxt(tmp_path / "reference.txt", truth)
+    return tmp_path / "source_turned.npy", REAL / "000000.bin", truth
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data/real/hdl64 is not present")
+def test_register_real_scans_at_a_new_heading(tmp_path, capsys):
+    source, target, truth = turned_real_pair(tmp_path)
+    yaw = np.degrees(np.arctan2(truth[1, 0], truth[0, 0]))
+    assert abs(yaw) > 20  # the turn is a real one
+    out = tmp_path / "out" / "pose"
+    code = register_main(
+        [
+            str(source),
+            str(target),
+            "--gt",
+            str(tmp_path / "reference.txt"),
+            "--out",
+            str(out),
+            "--png",
+            str(tmp_path / "m.png"),
+        ]
+    )
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    estimate = np.loadtxt(out.with_suffix(".txt"))
+    rte, rre = transform_errors(estimate, truth)
+    assert rte < 2.0 and rre < 5.0, (rte, rre)
+    assert np.allclose(np.load(out.with_suffix(".npy")), estimate)
+    assert np.loadtxt(out.with_name("pose.kitti.txt")).shape == (12,)
+    assert "RTE" in printed and "time:" in printed
+    from PIL import Image
+
+    image = np.asarray(Image.open(tmp_path / "m.png").convert("RGB"))
+    assert image.ndim == 3 and image.std() > 0
+
+
+# ---------------------------------------------------------------------------------------------
+# dfgat-eval end to end on the small synthetic dataset
+
+
+def eval_config(root, pairs_dir, output_dir, *extra):
+    cfg = compose_config(
+        "eval",
+        [
+            f"data.root={root}",
+            "data=synthetic_mini",
+            f"pairs_dir={pairs_dir}",
+            "protocol.splits={train:[0],val:[6],test:[10]}",
+            "num_pairs=2",
+            *extra,
+        ],
+    )
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(output_dir)
+        cfg.hydra.job.num = 0
+    HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+def test_eval_prints_the_three_tables_and_resumes(synthetic_mini, tmp_path, capsys):
+    from dfgat.cli.eval import evaluate
+    from dfgat.data.pairs import PairProtocol, build_pair_lists
+
+    pairs_dir = tmp_path / "pairs"
+    cfg = eval_config(synthetic_mini, pairs_dir, tmp_path / "run")
+    build_pair_lists(
+        synthetic_mini,
+        PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True)),
+        pairs_dir,
+        num_workers=1,
+        progress=False,
+    )
+    methods = "methods=[icp_identity,fpfh_ransac,keypoints_ransac,dfgat,dfgat_icp]"
+    summary = evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=true"))
+    printed = capsys.readouterr().out
+    for title in ("Table 1", "Table 2", "Table 3", "DFGAT + ICP", "FPFH + RANSAC"):
+        assert title in printed
+    run = tmp_path / "run"
+    with open(run / "pairs.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 2 * 5 and {"rte_cm", "rre_deg", "time_backbone_s", "f1"} <= set(rows[0])
+    saved = json.loads((run / "summary.json").read_text())
+    assert saved["robustness"] is True and set(saved["methods"]) == {
+        "icp_identity",
+        "fpfh_ransac",
+        "keypoints_ransac",
+        "dfgat",
+        "dfgat_icp",
+    }
+    dfgat = [r for r in rows if r["method"] == "dfgat"]
+    assert saved["methods"]["dfgat"]["success"] == pytest.approx(50.0 * sum(int(r["success"]) for r in dfgat))
+    assert (run / "report" / "report.md").is_file() and (run / "thresholds.csv").is_file()
+    # the pairs of a rerun into the same folder are read back, not computed again
+    again = evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=true"))
+    assert again["methods"] == summary["methods"]
+    with pytest.raises(
+        ValueError, match="records.jsonl: this folder holds an evaluation with other settings"
+    ):
+        evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=false"))
+    with pytest.raises(ValueError, match=r"methods=\['sift'\]: unknown"):
+        evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "other", "methods=[sift]"))
