@@ -9,6 +9,7 @@ import math
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -325,3 +326,45 @@ def test_console_script_prints_the_table_and_the_written_paths(loss_ablation, tm
     assert "61.2" in printed and "70.5" in printed and "50.2" in printed
     assert str(out / "report.html") in printed and str(out / "training.csv") in printed
     assert "<title>Loss ablation</title>" in (out / "report.html").read_text()
+
+
+def _browser() -> str | None:
+    import shutil
+
+    return next(
+        (
+            shutil.which(name)
+            for name in ("chromium", "chromium-browser", "google-chrome")
+            if shutil.which(name)
+        ),
+        None,
+    )
+
+
+@pytest.mark.skipif(_browser() is None, reason="no headless Chromium on this machine")
+def test_the_html_report_renders_its_plots_in_a_headless_browser(evaluation_run, tmp_path):
+    import subprocess
+
+    from PIL import Image
+
+    html = build_report(evaluation_run)["paths"]["html"]
+    shot = tmp_path / "report.png"
+    subprocess.run(
+        [
+            _browser(),
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--hide-scrollbars",
+            "--window-size=1280,2400",
+            f"--screenshot={shot}",
+            html.resolve().as_uri(),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
+    pixels = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    # the plots' coloured curves: pixels far from grey, which the black-on-white tables never have
+    saturation = pixels.max(axis=2) - pixels.min(axis=2)
+    assert (saturation > 80).sum() > 2000
