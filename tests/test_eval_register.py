@@ -144,7 +144,7 @@ def test_weights_round_trip_and_bad_files(tmp_path):
         load_weights(tmp_path / "corrupt.pt")
     with pytest.raises(CheckpointError, match="backbone.pt: not a dfgat weights bundle"):
         load_weights(tmp_path / "backbone.pt")
-    with pytest.raises(CheckpointError, match="missing.pt: no such weights file"):
+    with pytest.raises(CheckpointError, match="missing.pt: no such dfgat weights file"):
         load_weights(tmp_path / "missing.pt")
     with pytest.raises(CheckpointError, match="records no matcher_config"):
         export_weights(tmp_path / "backbone.pt", tmp_path / "backbone.pt", tmp_path / "x.pt")

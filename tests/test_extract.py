@@ -138,7 +138,7 @@ def test_a_cache_from_another_checkpoint_is_refused(synthetic_mini, checkpoints,
 
 def test_corrupt_or_foreign_checkpoint(tmp_path):
     (tmp_path / "broken.ckpt").write_bytes(b"\x80\x04garbage")
-    with pytest.raises(CheckpointError, match=r"broken\.ckpt: not a readable PyTorch checkpoint"):
+    with pytest.raises(CheckpointError, match=r"broken\.ckpt: not a readable checkpoint"):
         load_backbone(tmp_path / "broken.ckpt")
     torch.save({"weights": 1}, tmp_path / "foreign.pt")
     with pytest.raises(CheckpointError, match=r"foreign\.pt: no 'state_dict' inside"):

@@ -16,7 +16,7 @@ from typing import Any
 
 import torch
 
-from dfgat.models.backbone import CheckpointError, KPConvBackbone, load_backbone
+from dfgat.models.backbone import CheckpointError, KPConvBackbone, load_backbone, read_weights_file
 from dfgat.models.matcher import DFGATMatcher, build_matcher
 
 FORMAT = "dfgat-weights/1"
@@ -54,12 +54,7 @@ def _sha1(path: Path) -> str:
 def matcher_from_checkpoint(path: str | Path) -> tuple[DFGATMatcher, dict[str, Any]]:
     """A MatcherModule checkpoint (dfgat-train) -> (matcher in eval mode, its hyper-parameters)."""
     path = Path(path).expanduser()
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such matcher checkpoint")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # a truncated or foreign file raises any of several types
-        raise CheckpointError(f"{path}: not a readable PyTorch checkpoint ({error})") from error
+    checkpoint = read_weights_file(path, "matcher checkpoint")
     if not isinstance(checkpoint, dict) or "matcher_config" not in checkpoint:
         raise CheckpointError(
             f"{path}: records no matcher_config; expected a checkpoint written by dfgat-train (MatcherModule)"
@@ -113,13 +108,11 @@ def export_weights(
 def load_weights(path: str | Path | None = None, device: torch.device | str = "cpu") -> Weights:
     """A bundle (default: the shipped one) -> Weights, networks in float32 eval mode on `device`."""
     path = Path(path).expanduser() if path is not None else DEFAULT_WEIGHTS
-    if not path.is_file():
-        hint = " (the shipped weights are missing: reinstall dfgat)" if path == DEFAULT_WEIGHTS else ""
-        raise CheckpointError(f"{path}: no such weights file{hint}")
-    try:
-        bundle = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # a truncated or foreign file raises any of several types
-        raise CheckpointError(f"{path}: not a readable dfgat weights file ({error})") from error
+    if not path.is_file() and path == DEFAULT_WEIGHTS:
+        raise CheckpointError(
+            f"{path}: no such weights file (the shipped weights are missing: reinstall dfgat)"
+        )
+    bundle = read_weights_file(path, "dfgat weights file")
     if not isinstance(bundle, dict) or bundle.get("format") != FORMAT:
         found = bundle.get("format") if isinstance(bundle, dict) else type(bundle).__name__
         raise CheckpointError(
