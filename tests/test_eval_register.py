@@ -171,6 +171,9 @@ def test_register_rejects_bad_input_by_name(tmp_path, capsys):
         assert register_main([str(tmp_path / name), str(tmp_path / "tiny.npy")]) == 1
         error = capsys.readouterr().err
         assert name in error, error
+    if not torch.cuda.is_available():
+        assert register_main([str(tmp_path / "tiny.npy")] * 2 + ["--device", "cuda"]) == 1
+        assert "device='cuda': this torch build sees no CUDA GPU" in capsys.readouterr().err
     (tmp_path / "gt.txt").write_text("1 2 3\n")
     with pytest.raises(ValueError, match="gt.txt: holds"):
         read_transform(tmp_path / "gt.txt")

@@ -80,7 +80,7 @@ def register(args: argparse.Namespace) -> dict:
 
     from dfgat.data.io import read_points
     from dfgat.geometry.se3 import transform_errors
-    from dfgat.pipelines.register import DFGATRegistration
+    from dfgat.pipelines.register import DFGATRegistration, resolve_device
     from dfgat.weights import load_weights
 
     if args.threads:
@@ -92,7 +92,8 @@ def register(args: argparse.Namespace) -> dict:
         scans.append(cloud.xyz.astype(np.float32))
     read_s = time.perf_counter() - start
     transform_gt = read_transform(args.gt) if args.gt else None
-    pipeline = DFGATRegistration(load_weights(args.weights, device=args.device), device=args.device)
+    device = resolve_device(args.device)
+    pipeline = DFGATRegistration(load_weights(args.weights, device=device), device=device)
     result, matches = pipeline.register(scans[0], scans[1], refine=args.icp)
     timings = {"read": read_s, **result.timings}
     out = {

@@ -46,6 +46,23 @@ class MatchSet:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+def resolve_device(name: str | torch.device) -> torch.device:
+    """'cpu', 'cuda', 'cuda:1', ... -> torch.device; a GPU that is not there is refused by name."""
+    try:
+        device = torch.device(name)
+    except RuntimeError as error:
+        raise ValueError(
+            f"device={name!r}: not a device name ({error}); expected cpu, cuda or cuda:N"
+        ) from error
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(
+            f"device={name!r}: this torch build sees no CUDA GPU (torch {torch.__version__}); use cpu"
+        )
+    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
+        raise ValueError(f"device={name!r}: only {torch.cuda.device_count()} CUDA device(s) visible")
+    return device
+
+
 def encoder_needs(encoder: torch.nn.Module) -> set[str]:
     """The optional cache arrays ('fpfh', 'patches') an encoder reads: the others are not computed."""
     needs = set(getattr(encoder, "input_dims", {})) & {"fpfh", "patches"}
@@ -76,7 +93,7 @@ class DFGATRegistration:
         match_threshold: float | None = None,
     ):
         self.weights = weights
-        self.device = torch.device(device)
+        self.device = resolve_device(device)
         self.backbone = weights.backbone.to(self.device).eval()
         self.matcher = weights.matcher.to(self.device).eval()
         inference = weights.inference
