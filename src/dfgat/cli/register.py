@@ -83,6 +83,7 @@ def register(args: argparse.Namespace) -> dict:
     from dfgat.pipelines.register import DFGATRegistration, resolve_device
     from dfgat.weights import load_weights
 
+    device = resolve_device(args.device)  # before any work
     if args.threads:
         torch.set_num_threads(args.threads)
     start = time.perf_counter()
@@ -92,7 +93,6 @@ def register(args: argparse.Namespace) -> dict:
         scans.append(cloud.xyz.astype(np.float32))
     read_s = time.perf_counter() - start
     transform_gt = read_transform(args.gt) if args.gt else None
-    device = resolve_device(args.device)
     pipeline = DFGATRegistration(load_weights(args.weights, device=device), device=device)
     result, matches = pipeline.register(scans[0], scans[1], refine=args.icp)
     timings = {"read": read_s, **result.timings}
