@@ -5,6 +5,7 @@
 #   bash scripts/demo.sh --train  # the same with the backbone and the matcher trained from scratch
 # Every stage resumes or reuses what an earlier run wrote (data/, logs/demo/).
 set -euo pipefail
+source "$(dirname "$0")/stages.sh"
 bin=${DFGAT_BIN:-.venv/bin}
 data=synthetic_demo
 runs=logs/demo
@@ -30,23 +31,15 @@ $bin/dfgat-synth data=$data hydra.run.dir=$train/synth
 stamp "2/6 pairs with ICP-refined ground truth"
 $bin/dfgat-pairs data=$data hydra.run.dir=$train/pairs
 stamp "3/6 train the backbone from scratch"
-backbone=$(ls $train/backbone/checkpoints/epoch_*.ckpt 2>/dev/null | tail -1 || true)
-if [ -z "$backbone" ]; then
-  resume=$([ -f $train/backbone/checkpoints/last.ckpt ] && echo "ckpt_path=$train/backbone/checkpoints/last.ckpt" || true)
-  $bin/dfgat-train-backbone experiment=backbone_demo data=$data hydra.run.dir=$train/backbone $resume
-  backbone=$(ls $train/backbone/checkpoints/epoch_*.ckpt | tail -1)
-fi
+train_once $train/backbone $bin/dfgat-train-backbone experiment=backbone_demo data=$data
+backbone=$train/backbone/checkpoints/last.ckpt  # the last epoch (see scripts/train_weights.sh)
 stamp "4/6 extract the keypoint cache"
 $bin/dfgat-extract data=$data ckpt_path="$backbone" cache_name=demo_train torch_threads=$threads \
   hydra.run.dir=$train/extract
 stamp "5/6 train the matcher"
-matcher=$(ls $train/matcher/checkpoints/epoch_*.ckpt 2>/dev/null | tail -1 || true)
-if [ -z "$matcher" ]; then
-  resume=$([ -f $train/matcher/checkpoints/last.ckpt ] && echo "ckpt_path=$train/matcher/checkpoints/last.ckpt" || true)
-  $bin/dfgat-train experiment=demo data=$data cache_name=demo_train model/loss=superglue \
-    datamodule.num_keypoints=256 trainer.max_epochs=15 hydra.run.dir=$train/matcher $resume
-  matcher=$(ls $train/matcher/checkpoints/epoch_*.ckpt | tail -1)
-fi
+train_once $train/matcher $bin/dfgat-train experiment=demo data=$data cache_name=demo_train \
+  model/loss=superglue datamodule.num_keypoints=256 trainer.max_epochs=15
+matcher=$(ls $train/matcher/checkpoints/epoch_*.ckpt | tail -1)  # the best val/f1
 $bin/python -m dfgat.weights export --backbone "$backbone" --matcher "$matcher" --out $train/weights.pt --data $data \
   --commands "bash scripts/demo.sh --train"
 stamp "6/6 evaluate the trained weights"

@@ -11,19 +11,14 @@ threads=${TORCH_THREADS:-1}
 
 dfgat-synth data=$data sensor=mixed
 dfgat-pairs data=$data
-backbone=$(ls $runs/backbone/checkpoints/epoch_*.ckpt 2>/dev/null | tail -1 || true)
-if [ -z "$backbone" ]; then
-  resume=$([ -f $runs/backbone/checkpoints/last.ckpt ] && echo "ckpt_path=$runs/backbone/checkpoints/last.ckpt" || true)
-  dfgat-train-backbone experiment=backbone_mini data=$data hydra.run.dir=$runs/backbone \
-    callbacks.progress_bar=null $resume
-  backbone=$(ls $runs/backbone/checkpoints/epoch_*.ckpt | tail -1)
-fi
+source "$(dirname "$0")/stages.sh"
+train_once $runs/backbone dfgat-train-backbone experiment=backbone_mini data=$data
+# the last epoch's weights: on the small synthetic val split registration success ties early, so the
+# monitored "best" checkpoint can be an early, less trained one
+backbone=$runs/backbone/checkpoints/last.ckpt
 dfgat-extract data=$data ckpt_path="$backbone" torch_threads=$threads
-matcher=$(ls $runs/matcher/checkpoints/epoch_*.ckpt 2>/dev/null | tail -1 || true)
-if [ -z "$matcher" ]; then
-  dfgat-train experiment=demo data=$data model/loss=superglue datamodule.num_keypoints=256 \
-    trainer.max_epochs=18 hydra.run.dir=$runs/matcher callbacks.progress_bar=null
-  matcher=$(ls $runs/matcher/checkpoints/epoch_*.ckpt | tail -1)
-fi
+train_once $runs/matcher dfgat-train experiment=demo data=$data model/loss=superglue \
+  datamodule.num_keypoints=256 trainer.max_epochs=18
+matcher=$(ls $runs/matcher/checkpoints/epoch_*.ckpt | tail -1)  # the best val/f1
 python -m dfgat.weights export --backbone "$backbone" --matcher "$matcher" --out "$out" \
   --data "$data" --commands "bash scripts/train_weights.sh"
