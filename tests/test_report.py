@@ -79,7 +79,7 @@ def loss_ablation(tmp_path) -> Path:
     (sweep / "multirun.yaml").write_text(yaml.safe_dump({"hydra": {"mode": "MULTIRUN"}}))
     for number, loss in enumerate(TEST_METRICS):
         write_job(
-            sweep / str(number),
+            sweep / f"{number}_{loss}",  # the experiments name job folders <num>_<choice>
             ["experiment=ablation_loss", f"model/loss={loss}"],
             training_rows(VAL_F1[loss], {**TEST_METRICS[loss], "loss": 1.5}),
         )
@@ -300,7 +300,7 @@ def test_missing_and_empty_folders_name_the_path(tmp_path, capsys):
 
 
 def test_corrupt_metrics_csv_is_skipped_with_a_warning(loss_ablation, caplog):
-    corrupt = loss_ablation / "1" / "csv" / "version_0" / "metrics.csv"
+    corrupt = loss_ablation / "1_superglue" / "csv" / "version_0" / "metrics.csv"
     corrupt.write_text("epoch,step,val/f1\n0,9,0.5\n1,18,not-a-number\n")
 
     with caplog.at_level(logging.WARNING, logger="dfgat"):

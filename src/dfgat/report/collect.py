@@ -275,8 +275,15 @@ def read_job(job_dir: Path, name: str) -> Job:
     )
 
 
+def _job_number(folder: Path) -> int | None:
+    """A multirun job folder is named by its job number, alone or followed by '_<choice>' (0, 3_gap)."""
+    head = folder.name.split("_", 1)[0]
+    return int(head) if head.isdigit() else None
+
+
 def _numbered_jobs(folder: Path) -> list[Path]:
-    return sorted((p for p in folder.iterdir() if p.is_dir() and p.name.isdigit()), key=lambda p: int(p.name))
+    jobs = [p for p in folder.iterdir() if p.is_dir() and _job_number(p) is not None]
+    return sorted(jobs, key=_job_number)
 
 
 def _is_multirun(folder: Path) -> bool:
