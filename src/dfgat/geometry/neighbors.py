@@ -43,8 +43,9 @@ def radius_neighbors(
         if num_queries and num_supports:
             tree = cKDTree(supports[support_start : support_start + num_supports])
             k = min(max_neighbors, num_supports)
+            # workers=-1: the queries are split over every core (same result, about half the time on 2)
             _, index = tree.query(
-                queries[query_start : query_start + num_queries], k=k, distance_upper_bound=radius
+                queries[query_start : query_start + num_queries], k=k, distance_upper_bound=radius, workers=-1
             )
             index = index.reshape(num_queries, k)
             valid = index < num_supports
