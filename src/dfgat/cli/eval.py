@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import math
 from dataclasses import asdict
@@ -61,15 +60,17 @@ def _journal_key(cfg: DictConfig) -> dict[str, Any]:
         "pose_matches",
         "seed",
     )
+    from dfgat.data.keypoint_cache import file_sha1
     from dfgat.weights import DEFAULT_WEIGHTS
 
+    plain = OmegaConf.to_container(cfg, resolve=True)
     weights = Path(cfg.weights or DEFAULT_WEIGHTS).expanduser()
     return {
-        "weights_sha1": hashlib.sha1(weights.read_bytes()).hexdigest() if weights.is_file() else None,
+        "weights_sha1": file_sha1(weights) if weights.is_file() else None,
         "data": cfg.data.name,
         "protocol": cfg.protocol.name,
-        **{key: OmegaConf.to_container(cfg, resolve=True)[key] for key in keys},
-        "settings": OmegaConf.to_container(cfg.settings, resolve=True),
+        **{key: plain[key] for key in keys},
+        "settings": plain["settings"],
     }
 
 
@@ -82,10 +83,10 @@ def read_journal(
     if not path.is_file():
         return done, thresholds
     lines = path.read_text().splitlines()
-    if lines and json.loads(lines[0]).get("key") != key:
+    recorded = json.loads(lines[0]).get("key") if lines else key
+    if recorded != key:
         raise ValueError(
-            f"{path}: this folder holds an evaluation with other settings ({json.loads(lines[0]).get('key')}); "
-            "evaluate into a new folder"
+            f"{path}: this folder holds an evaluation with other settings ({recorded}); evaluate into a new folder"
         )
     for line in lines[1:]:
         try:

@@ -28,13 +28,13 @@ import torch
 
 from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.data.transforms import PairAugmentation
-from dfgat.eval.keypoint_registration import descriptor_matches
-from dfgat.geometry.features import fpfh_features, ransac_on_correspondences, ransac_on_features
+from dfgat.eval.keypoint_registration import descriptor_matches, match_and_register
+from dfgat.geometry.features import fpfh_features, ransac_on_features
 from dfgat.geometry.registration import voxel_downsample
-from dfgat.geometry.se3 import apply, invert, transform_errors
+from dfgat.geometry.se3 import invert, transform_errors
 from dfgat.losses.matching import extract_matches, ground_truth_assignment
 from dfgat.metrics.matching import f1_score, matching_scores
-from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M
+from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M, inlier_ratio
 from dfgat.pipelines.extract import entry_from_scan
 from dfgat.pipelines.poses import RegistrationResult, refine_with_icp
 from dfgat.pipelines.register import DFGATRegistration, MatchSet
@@ -125,12 +125,12 @@ def matching_values(
 def _inlier_ratio(
     src: np.ndarray, ref: np.ndarray, matches: np.ndarray, transform_gt: np.ndarray, radius: float
 ) -> float:
-    if len(matches) == 0:
-        return 0.0
-    residual = np.linalg.norm(
-        apply(transform_gt, src[matches[:, 0]].astype(np.float64)) - ref[matches[:, 1]], axis=1
-    )
-    return float((residual < radius).mean())
+    """Points (N, 3), (M, 3), matches (P, 2) -> `dfgat.metrics.registration.inlier_ratio` of them."""
+    pick = [
+        torch.from_numpy(np.asarray(points[matches[:, side]], dtype=np.float64))
+        for side, points in enumerate((src, ref))
+    ]
+    return float(inlier_ratio(*pick, torch.from_numpy(transform_gt), radius))
 
 
 class RegistrationBenchmark:
@@ -244,24 +244,21 @@ class RegistrationBenchmark:
 
         if "keypoints_ransac" in self.methods:
             start = time.perf_counter()
-            mutual, both_ways = descriptor_matches(src_entry.descriptors, ref_entry.descriptors)
-            ransac = ransac_on_correspondences(
+            keypoints = match_and_register(
                 src_entry.xyz,
+                src_entry.descriptors,
                 ref_entry.xyz,
-                both_ways,
-                distance=cfg.keypoint_ransac_distance,
-                max_iteration=cfg.keypoint_ransac_iterations,
+                ref_entry.descriptors,
+                ransac_distance=cfg.keypoint_ransac_distance,
+                ransac_iterations=cfg.keypoint_ransac_iterations,
                 seed=cfg.seed,
             )
             timings = {**describe_timings, "match_and_ransac": time.perf_counter() - start}
             result = RegistrationResult(
-                ransac.transformation, ransac.fitness, ransac.inlier_rmse, len(mutual), timings
+                keypoints.transform, keypoints.fitness, keypoints.inlier_rmse, keypoints.num_matches, timings
             )
-            record(
-                "keypoints_ransac",
-                result,
-                **self._matching(src_entry.xyz, ref_entry.xyz, mutual, transform_gt),
-            )
+            matching = self._matching(src_entry.xyz, ref_entry.xyz, keypoints.mutual, transform_gt)
+            record("keypoints_ransac", result, **matching)
 
         for method, pipeline in (("mdgat", self.mdgat), ("dfgat", self.dfgat)):
             wanted = {method} | ({"dfgat_icp"} if method == "dfgat" else set())

@@ -3,13 +3,15 @@ matches, RANSAC. Used to validate a backbone and as a baseline row of the evalua
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 from scipy.spatial import cKDTree
 
 from dfgat.geometry.features import ransac_on_correspondences
-from dfgat.geometry.se3 import apply, transform_errors
+from dfgat.geometry.se3 import transform_errors
+from dfgat.metrics.registration import inlier_ratio
 from dfgat.models.keypoints import select_keypoints
 
 
@@ -39,6 +41,49 @@ class KeypointRegistration:
     inlier_ratio: float  # of the mutual matches, under the ground truth (nan without one)
     rte_m: float = float("nan")
     rre_deg: float = float("nan")
+    fitness: float = 0.0  # RANSAC's
+    inlier_rmse: float = 0.0  # RANSAC's, metres
+    mutual: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))  # (P, 2)
+
+
+def match_and_register(
+    src_kp: np.ndarray,
+    src_desc: np.ndarray,
+    ref_kp: np.ndarray,
+    ref_desc: np.ndarray,
+    transform_gt: np.ndarray | None = None,
+    inlier_radius: float = 1.0,
+    ransac_distance: float = 0.6,
+    ransac_iterations: int = 50_000,
+    seed: int | None = 0,
+) -> KeypointRegistration:
+    """Selected keypoints (K, 3), (L, 3) with descriptors (K, D), (L, D) -> RANSAC over the nearest
+    descriptor matches of both directions; the inlier ratio is that of the mutual ones."""
+    mutual, both_ways = descriptor_matches(src_desc, ref_desc)
+    ratio = float("nan")
+    if transform_gt is not None:
+        ratio = float(
+            inlier_ratio(
+                torch.from_numpy(src_kp[mutual[:, 0]]),
+                torch.from_numpy(ref_kp[mutual[:, 1]]),
+                torch.from_numpy(transform_gt),
+                inlier_radius,
+            )
+        )
+    ransac = ransac_on_correspondences(
+        src_kp, ref_kp, both_ways, distance=ransac_distance, max_iteration=ransac_iterations, seed=seed
+    )
+    result = KeypointRegistration(
+        ransac.transformation,
+        len(mutual),
+        ratio,
+        fitness=ransac.fitness,
+        inlier_rmse=ransac.inlier_rmse,
+        mutual=mutual,
+    )
+    if transform_gt is not None:
+        result.rte_m, result.rre_deg = transform_errors(ransac.transformation, transform_gt)
+    return result
 
 
 def register_with_keypoints(
@@ -62,43 +107,28 @@ def register_with_keypoints(
     xyz: (N, 3), descriptors: (N, D) L2-normalised, scores: (N,); raw features (N, D) choose the
     dominant channels of keypoint selection (the descriptors are used when absent).
     """
-    src_keep = (
-        select_keypoints(
-            src_xyz,
-            src_descriptors if src_raw_features is None else src_raw_features,
-            src_scores,
+
+    def keep(
+        xyz: np.ndarray, descriptors: np.ndarray, scores: np.ndarray, raw: np.ndarray | None
+    ) -> np.ndarray:
+        chosen = select_keypoints(
+            xyz,
+            descriptors if raw is None else raw,
+            scores,
             radius=keypoint_radius,
             num_keypoints=num_keypoints,
         )
-        .cpu()
-        .numpy()
+        return chosen.cpu().numpy()
+
+    src_keep = keep(src_xyz, src_descriptors, src_scores, src_raw_features)
+    ref_keep = keep(ref_xyz, ref_descriptors, ref_scores, ref_raw_features)
+    return match_and_register(
+        src_xyz[src_keep],
+        src_descriptors[src_keep],
+        ref_xyz[ref_keep],
+        ref_descriptors[ref_keep],
+        transform_gt,
+        inlier_radius,
+        ransac_distance,
+        ransac_iterations,
     )
-    ref_keep = (
-        select_keypoints(
-            ref_xyz,
-            ref_descriptors if ref_raw_features is None else ref_raw_features,
-            ref_scores,
-            radius=keypoint_radius,
-            num_keypoints=num_keypoints,
-        )
-        .cpu()
-        .numpy()
-    )
-    src_kp, ref_kp = src_xyz[src_keep], ref_xyz[ref_keep]
-    src_desc, ref_desc = src_descriptors[src_keep], ref_descriptors[ref_keep]
-    mutual, both_ways = descriptor_matches(src_desc, ref_desc)
-    ratio = float("nan")
-    if transform_gt is not None:
-        residual = np.linalg.norm(apply(transform_gt, src_kp[mutual[:, 0]]) - ref_kp[mutual[:, 1]], axis=1)
-        ratio = float((residual < inlier_radius).mean()) if len(mutual) else 0.0
-    ransac = ransac_on_correspondences(
-        src_kp,
-        ref_kp,
-        both_ways,
-        distance=ransac_distance,
-        max_iteration=ransac_iterations,
-    )
-    result = KeypointRegistration(ransac.transformation, len(mutual), ratio)
-    if transform_gt is not None:
-        result.rte_m, result.rre_deg = transform_errors(ransac.transformation, transform_gt)
-    return result

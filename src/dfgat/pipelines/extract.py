@@ -46,14 +46,6 @@ def describe_voxels(
     return result
 
 
-def describe_cloud(
-    backbone: KPConvBackbone, xyz: np.ndarray, device: torch.device | str = "cpu"
-) -> dict[str, np.ndarray]:
-    """One scan (N, 3) -> `describe_voxels` of its voxelised points, with those points (V, 3)."""
-    points = voxel_downsample(xyz, backbone.first_voxel_size)
-    return {**describe_voxels(backbone, points, device), "points": points}
-
-
 def heading_rotation(settings: ExtractionSettings, sequence: int, frame: int, heading: int) -> np.ndarray:
     """(4, 4): identity for heading 0, else a seeded random turn about the sensor."""
     if heading == 0:

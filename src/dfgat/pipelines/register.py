@@ -11,8 +11,8 @@ matches that RANSAC's consensus filters. `pose_matches=0` uses the mutual matche
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import torch
@@ -46,6 +46,11 @@ class MatchSet:
     candidate_confidence: np.ndarray
     log_assignment: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
+
+    @cached_property
+    def probability(self) -> np.ndarray:
+        """(M, N) the assignment's probabilities between real keypoints (dustbins dropped)."""
+        return np.exp(self.log_assignment[:-1, :-1])
 
 
 def resolve_device(name: str | torch.device) -> torch.device:
@@ -176,7 +181,7 @@ class DFGATRegistration:
         )
         start = time.perf_counter()
         src, ref = matches.src_keypoints.astype(np.float64), matches.ref_keypoints.astype(np.float64)
-        probability = np.exp(matches.log_assignment[:-1, :-1])
+        probability = matches.probability
         rows, cols = np.arange(len(src)), np.arange(len(ref))
         both = np.concatenate(
             [np.stack([rows, probability.argmax(axis=1)], 1), np.stack([probability.argmax(axis=0), cols], 1)]
@@ -210,7 +215,3 @@ class DFGATRegistration:
         if refine:
             result = refine_with_icp(result, src_scan, ref_scan, voxel_size=self.backbone.first_voxel_size)
         return result, matches
-
-
-def summed(timings: Mapping[str, float]) -> float:
-    return float(sum(timings.values()))

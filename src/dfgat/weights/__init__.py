@@ -8,7 +8,6 @@ A bundle loads with torch's weights-only unpickler, so a downloaded one cannot r
 from __future__ import annotations
 
 import datetime
-import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +15,7 @@ from typing import Any
 
 import torch
 
+from dfgat.data.keypoint_cache import file_sha1
 from dfgat.models.backbone import CheckpointError, KPConvBackbone, load_backbone, read_weights_file
 from dfgat.models.matcher import DFGATMatcher, build_matcher
 
@@ -45,10 +45,6 @@ def _half(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 def _float(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
-
-
-def _sha1(path: Path) -> str:
-    return hashlib.sha1(path.read_bytes()).hexdigest()
 
 
 def matcher_from_checkpoint(path: str | Path) -> tuple[DFGATMatcher, dict[str, Any]]:
@@ -92,9 +88,9 @@ def export_weights(
         "metadata": {
             "created": datetime.date.today().isoformat(),
             "backbone_checkpoint": backbone_path.name,
-            "backbone_sha1": _sha1(backbone_path),
+            "backbone_sha1": file_sha1(backbone_path),
             "matcher_checkpoint": matcher_path.name,
-            "matcher_sha1": _sha1(matcher_path),
+            "matcher_sha1": file_sha1(matcher_path),
             **dict(metadata or {}),
         },
     }
