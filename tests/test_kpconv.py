@@ -8,7 +8,14 @@ import torch
 
 from dfgat.geometry.neighbors import grid_subsample, radius_neighbors
 from dfgat.models.backbone import KPConvBackbone
-from dfgat.models.kpconv import KERNEL_SHELL_RATIO, KPConv, kernel_points, max_pool, nearest_upsample
+from dfgat.models.kpconv import (
+    KERNEL_SHELL_RATIO,
+    KPConv,
+    kernel_points,
+    max_pool,
+    nearest_upsample,
+    neighbor_reduce,
+)
 
 RADIUS, SIGMA = 0.5, 0.3
 
@@ -95,6 +102,45 @@ def test_shadow_neighbours_contribute_nothing():
     assert torch.equal(
         nearest_upsample(features, torch.tensor([[2], [shadow]])), torch.stack([features[2], torch.zeros(4)])
     )
+
+
+def test_grid_subsample_is_each_voxels_centroid_in_cell_order():
+    rng = np.random.default_rng(5)
+    points = (rng.random((3000, 3)) * [40.0, 30.0, 4.0] - [20.0, 15.0, 2.0]).astype(np.float32)
+    voxel = 0.7
+    cells: dict[tuple[int, int, int], list[np.ndarray]] = {}
+    for point in points.astype(np.float64):
+        cells.setdefault(tuple(np.floor(point / voxel).astype(int)), []).append(point)
+    expected = np.array([np.mean(cells[key], axis=0) for key in sorted(cells)], dtype=np.float32)
+    assert np.allclose(grid_subsample(points, voxel), expected, atol=1e-5)
+    assert grid_subsample(np.zeros((0, 3), np.float32), voxel).shape == (0, 3)
+
+
+def test_neighbor_reduce_is_the_sum_and_max_over_real_neighbours_with_gradients():
+    points = _cloud(4)
+    neighbors = _neighbors(points, points, 24)
+    shadow = len(points)
+    neighbors[5] = shadow  # no neighbour at all
+    values = (torch.randn(len(points), 3, generator=torch.Generator().manual_seed(4)) - 5.0).requires_grad_()
+    summed = neighbor_reduce(values, neighbors, "sum")
+    maxed = neighbor_reduce(values, neighbors, "max")
+    for query in range(len(points)):
+        real = neighbors[query][neighbors[query] < shadow]
+        if len(real) == 0:
+            assert torch.equal(summed[query], torch.zeros(3)) and torch.equal(maxed[query], torch.zeros(3))
+            continue
+        assert torch.allclose(summed[query], values[real].sum(dim=0), atol=1e-5)
+        assert torch.equal(maxed[query], values[real].amax(dim=0))
+    (summed.sum() + maxed.sum()).backward()
+    # d(sum)/dv_j = how often j is somebody's real neighbour; d(max)/dv_j = how often it is the max
+    real_counts = torch.bincount(neighbors[neighbors < shadow], minlength=shadow + 1)[:shadow]
+    winners = torch.zeros(shadow, 3)
+    for query in range(len(points)):
+        real = neighbors[query][neighbors[query] < shadow]
+        if len(real):
+            best = values.detach()[real].argmax(dim=0)
+            winners[real[best], torch.arange(3)] += 1
+    assert torch.allclose(values.grad, real_counts[:, None].float() + winners)
 
 
 def _backbone(seed: int = 0) -> KPConvBackbone:

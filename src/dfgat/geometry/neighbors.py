@@ -15,14 +15,19 @@ from scipy.spatial import cKDTree
 
 
 def grid_subsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
-    """points: (N, 3) -> (V, 3) float32, the centroid of the points in each occupied voxel."""
+    """points: (N, 3) -> (V, 3) float32, the centroid of the points in each occupied voxel, voxels in
+    lexicographic order of their (x, y, z) cell."""
     if len(points) == 0:
         return np.zeros((0, 3), dtype=np.float32)
     cells = np.floor(points / voxel_size).astype(np.int64)
-    _, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    sums = np.zeros((len(counts), 3), dtype=np.float64)
-    np.add.at(sums, inverse, points)
+    cells -= cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    # one int64 key per cell, ordered like the (x, y, z) rows: a 1-D unique sorts far faster
+    keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    sums = np.stack(
+        [np.bincount(inverse, weights=points[:, axis], minlength=len(counts)) for axis in range(3)], axis=1
+    )
     return (sums / counts[:, None]).astype(np.float32)
 
 
@@ -33,15 +38,18 @@ def radius_neighbors(
     support_lengths: np.ndarray,
     radius: float,
     max_neighbors: int,
+    trees: list[cKDTree] | None = None,
 ) -> np.ndarray:
     """Stacked queries (Q, 3) and supports (S, 3) -> (Q, max_neighbors) int64 indices into the
     stacked supports, nearest first, padded with the shadow index S. Each query only sees the
-    supports of its own cloud."""
+    supports of its own cloud. `trees`: the supports' per-cloud KD-trees (`cloud_trees`), when the
+    caller already has them."""
+    if trees is None:
+        trees = cloud_trees(supports, support_lengths)
     neighbors = np.full((len(queries), max_neighbors), len(supports), dtype=np.int64)
     query_start = support_start = 0
-    for num_queries, num_supports in zip(query_lengths.tolist(), support_lengths.tolist()):
+    for num_queries, num_supports, tree in zip(query_lengths.tolist(), support_lengths.tolist(), trees):
         if num_queries and num_supports:
-            tree = cKDTree(supports[support_start : support_start + num_supports])
             k = min(max_neighbors, num_supports)
             # workers=-1: the queries are split over every core (same result, about half the time on 2)
             _, index = tree.query(
@@ -55,6 +63,15 @@ def radius_neighbors(
         query_start += num_queries
         support_start += num_supports
     return neighbors
+
+
+def cloud_trees(points: np.ndarray, lengths: np.ndarray) -> list[cKDTree | None]:
+    """Stacked clouds (N, 3) with lengths (B,) -> one KD-tree per cloud (None for an empty one)."""
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    return [
+        cKDTree(points[start : start + length]) if length else None
+        for start, length in zip(starts.tolist(), lengths.tolist())
+    ]
 
 
 @dataclass
@@ -103,18 +120,23 @@ def build_pyramid(
         level_points.append(np.concatenate(coarse, axis=0))
         level_lengths.append(np.array([len(c) for c in coarse], dtype=np.int64))
 
+    # every level's per-cloud trees serve three searches: its neighbours, the pooling into it from
+    # the next coarser level, and the upsampling to it from the next finer level
+    trees = [cloud_trees(pts, lens) for pts, lens in zip(level_points, level_lengths)]
     pyramid = []
     for level in range(num_levels):
         radius = radius_factor * first_voxel_size * 2**level
         pts, lens = level_points[level], level_lengths[level]
-        neighbors = radius_neighbors(pts, pts, lens, lens, radius, max_neighbors[level])
+        neighbors = radius_neighbors(pts, pts, lens, lens, radius, max_neighbors[level], trees[level])
         pools = upsamples = None
         if level + 1 < num_levels:
             coarse, coarse_lens = level_points[level + 1], level_lengths[level + 1]
             pools = torch.from_numpy(
-                radius_neighbors(coarse, pts, coarse_lens, lens, radius, max_neighbors[level])
+                radius_neighbors(coarse, pts, coarse_lens, lens, radius, max_neighbors[level], trees[level])
             )
-            upsamples = torch.from_numpy(radius_neighbors(pts, coarse, lens, coarse_lens, np.inf, 1))
+            upsamples = torch.from_numpy(
+                radius_neighbors(pts, coarse, lens, coarse_lens, np.inf, 1, trees[level + 1])
+            )
         pyramid.append(
             PyramidLevel(
                 torch.from_numpy(pts), torch.from_numpy(lens), torch.from_numpy(neighbors), pools, upsamples

@@ -19,8 +19,8 @@ from dfgat.models.kpconv import (
     KPConvBlock,
     ResnetBottleneckBlock,
     UnaryBlock,
-    gather_with_shadow,
     nearest_upsample,
+    neighbor_reduce,
     real_neighbor_mask,
 )
 
@@ -80,7 +80,7 @@ def detection_scores(features: Tensor, neighbors: Tensor, lengths: Tensor | None
         scaled = positive / (cloud_max[cloud_index, None] + SCORE_EPS)
 
     real = real_neighbor_mask(neighbors, len(features))
-    neighbor_sum = gather_with_shadow(scaled, neighbors).sum(dim=1)  # shadow rows are zeros
+    neighbor_sum = neighbor_reduce(scaled, neighbors, "sum")
     neighbor_mean = neighbor_sum / real.sum(dim=1, keepdim=True).clamp(min=1).to(scaled.dtype)
     saliency = F.softplus(scaled - neighbor_mean)
     channel_max = scaled / (scaled.amax(dim=1, keepdim=True) + SCORE_EPS)
