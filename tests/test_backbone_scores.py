@@ -110,3 +110,17 @@ def test_select_keypoints_takes_the_top_candidates_then_fills(seed):
     assert len(np.unique(chosen)) == many
 
     assert len(select_keypoints(points, features, scores, radius, 10 * len(points))) == len(points)
+
+
+def test_lazy_selection_over_several_batches_equals_ranking_every_candidate():
+    rng = np.random.default_rng(7)
+    points = (rng.random((6000, 3)) * [30.0, 30.0, 3.0]).astype(np.float32)
+    features = rng.random((6000, 8)).astype(np.float32)
+    scores = rng.random(6000).astype(np.float32)
+    radius = 1.5  # sparse candidates: the first batch of 4 K tested points holds fewer than K
+    candidate = np.flatnonzero(local_max_candidates(points, features, radius))
+    by_score = candidate[np.argsort(-scores[candidate], kind="stable")]
+    num_keypoints = 300
+    assert np.isin(np.argsort(-scores, kind="stable")[: 4 * num_keypoints], candidate).sum() < num_keypoints
+    chosen = select_keypoints(points, features, scores, radius, num_keypoints).numpy()
+    assert np.array_equal(chosen, by_score[:num_keypoints])

@@ -34,7 +34,12 @@ def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
     if cfg.num_keypoints:
         inference["num_keypoints"] = int(cfg.num_keypoints)
     common = dict(device=cfg.device, pose_matches=cfg.pose_matches)
-    dfgat = DFGATRegistration(Weights(backbone, matcher, inference, bundle.metadata, bundle.path), **common)
+    dfgat = DFGATRegistration(
+        Weights(backbone, matcher, inference, bundle.metadata, bundle.path),
+        fine_radius=cfg.fine_radius,
+        fine_distances=tuple(cfg.fine_distances),
+        **common,
+    )
     mdgat = None
     if cfg.mdgat_ckpt:
         mdgat_matcher, _ = matcher_from_checkpoint(cfg.mdgat_ckpt)
@@ -43,7 +48,8 @@ def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
                 f"mdgat_ckpt={cfg.mdgat_ckpt}: its matcher has the {mdgat_matcher.encoder.name!r} encoder; "
                 "train one with model/encoder=mdgat"
             )
-        mdgat = DFGATRegistration(Weights(backbone, mdgat_matcher, inference), **common)
+        # the MDGAT-style row stays keypoints only: its fine stage would borrow DFGAT's dense descriptors
+        mdgat = DFGATRegistration(Weights(backbone, mdgat_matcher, inference), fine_radius=0.0, **common)
     return dfgat, mdgat
 
 
@@ -58,6 +64,8 @@ def _journal_key(cfg: DictConfig) -> dict[str, Any]:
         "split",
         "robustness",
         "pose_matches",
+        "fine_radius",
+        "fine_distances",
         "seed",
     )
     from dfgat.data.keypoint_cache import file_sha1

@@ -67,6 +67,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--weights", default=None, help="a dfgat weights bundle (default: the shipped weights)"
     )
     parser.add_argument("--icp", action="store_true", help="refine the pose with point-to-plane ICP")
+    parser.add_argument(
+        "--fine-radius",
+        type=float,
+        default=2.0,
+        help="patch radius (m) of the dense fine stage around matched keypoints; 0 turns it off",
+    )
     parser.add_argument("--out", default=None, help="write PREFIX.txt, PREFIX.npy and PREFIX.kitti.txt")
     parser.add_argument("--gt", default=None, help="reference transform (4x4 or KITTI row) for RTE/RRE")
     parser.add_argument("--png", default=None, help="bird's-eye picture of the aligned scans and matches")
@@ -93,7 +99,11 @@ def register(args: argparse.Namespace) -> dict:
         scans.append(cloud.xyz.astype(np.float32))
     read_s = time.perf_counter() - start
     transform_gt = read_transform(args.gt) if args.gt else None
-    pipeline = DFGATRegistration(load_weights(args.weights, device=device), device=device)
+    if args.fine_radius < 0:
+        raise ValueError(f"--fine-radius {args.fine_radius}: expected a radius in metres >= 0")
+    pipeline = DFGATRegistration(
+        load_weights(args.weights, device=device), device=device, fine_radius=args.fine_radius
+    )
     result, matches = pipeline.register(scans[0], scans[1], refine=args.icp)
     timings = {"read": read_s, **result.timings}
     out = {

@@ -47,6 +47,8 @@ class CacheEntry:
     xyz: (K, 3) in the rotated scan's frame; scores: (K,); descriptors: (K, D) L2-normalised;
     fpfh: (K, 33); patches: (K, P, 3) neighbours minus their keypoint; global_feature: (G,);
     rotation: (4, 4) the turn applied to the recorded scan (points_rotated = R points).
+    dense_points: (V, 3), dense_descriptors: (V, D): every voxelised point with its descriptor, kept
+    only for registration's dense fine stage (None otherwise; never written to the cache).
     """
 
     sequence: int
@@ -59,6 +61,8 @@ class CacheEntry:
     patches: np.ndarray
     global_feature: np.ndarray
     rotation: np.ndarray
+    dense_points: np.ndarray | None = None
+    dense_descriptors: np.ndarray | None = None
 
 
 class KeypointCache:

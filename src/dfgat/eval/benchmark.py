@@ -170,6 +170,7 @@ class RegistrationBenchmark:
             pipeline.device,
             self.needs,
             stage,
+            keep_dense=any(p.keeps_dense for p in (self.dfgat, self.mdgat) if p is not None),
         )
         for key, value in stage.items():
             timings[key] = timings.get(key, 0.0) + value
@@ -265,7 +266,7 @@ class RegistrationBenchmark:
             if not wanted & set(self.methods) or pipeline is None:
                 continue
             matches = pipeline.match(src_entry, ref_entry)
-            result = pipeline.pose(matches)
+            result = pipeline.pose(matches, src_entry, ref_entry)
             result.timings = {**describe_timings, **matches.timings, **result.timings}
             values = self._matching(
                 matches.src_keypoints, matches.ref_keypoints, matches.mutual, transform_gt

@@ -17,11 +17,12 @@ from torch import Tensor, nn
 from dfgat.geometry.neighbors import PyramidLevel, build_pyramid
 from dfgat.models.kpconv import (
     KPConvBlock,
+    NeighborChunks,
     ResnetBottleneckBlock,
     UnaryBlock,
+    as_chunks,
     nearest_upsample,
     neighbor_reduce,
-    real_neighbor_mask,
 )
 
 SCORE_EPS = 1e-6
@@ -50,9 +51,12 @@ def prepare_batch(
     return torch.ones(len(points), 1), pyramid
 
 
-def detection_scores(features: Tensor, neighbors: Tensor, lengths: Tensor | None = None) -> Tensor:
+def detection_scores(
+    features: Tensor, neighbors: Tensor | NeighborChunks, lengths: Tensor | None = None
+) -> Tensor:
     """D3Feat's detection score (REFERENCE 1.1). features: (N, D) raw, neighbors: (N, H) radius
-    neighbours in the same points (shadow = N), lengths: (B,) cloud sizes or None (one cloud) -> (N,).
+    neighbours in the same points (shadow = N) or their chunks, lengths: (B,) cloud sizes or None
+    (one cloud) -> (N,).
 
     F = relu(features) / (per-cloud max of relu(features)); with the neighbour mean m_i^k of channel k
     over i's real neighbours,
@@ -79,9 +83,8 @@ def detection_scores(features: Tensor, neighbors: Tensor, lengths: Tensor | None
         )
         scaled = positive / (cloud_max[cloud_index, None] + SCORE_EPS)
 
-    real = real_neighbor_mask(neighbors, len(features))
-    neighbor_sum = neighbor_reduce(scaled, neighbors, "sum")
-    neighbor_mean = neighbor_sum / real.sum(dim=1, keepdim=True).clamp(min=1).to(scaled.dtype)
+    chunks = as_chunks(neighbors, len(features), features.shape[1])
+    neighbor_mean = neighbor_reduce(scaled, chunks, "sum") / chunks.counts.clamp(min=1).to(scaled.dtype)
     saliency = F.softplus(scaled - neighbor_mean)
     channel_max = scaled / (scaled.amax(dim=1, keepdim=True) + SCORE_EPS)
     return (saliency * channel_max).amax(dim=1)
@@ -202,7 +205,7 @@ class KPConvBackbone(nn.Module):
             raise ValueError(f"the backbone has {self.num_levels} levels but the pyramid has {len(pyramid)}")
         finest = pyramid[0]
         # the kernel weights depend on geometry only: one (Q, H, K) tensor per level, shared by its blocks
-        influence = self.stem.influence(finest.points, finest.points, finest.neighbors)
+        influence = finest_influence = self.stem.influence(finest.points, finest.points, finest.neighbors)
         x = self.stem(finest.points, finest.points, finest.neighbors, features, influence)
         skips = []
         for level, blocks in enumerate(self.encoder):
@@ -228,7 +231,7 @@ class KPConvBackbone(nn.Module):
         raw = self.head(x)
         return {
             "descriptors": F.normalize(raw, p=2, dim=1),
-            "scores": detection_scores(raw, finest.neighbors, finest.lengths),
+            "scores": detection_scores(raw, finest_influence.chunks, finest.lengths),
             "features": raw,
             "global_feature": global_feature,
         }

@@ -49,8 +49,42 @@ def select_keypoints(
     live on the device of `scores` when it is a tensor.
     """
     points_np, features_np, scores_np = _numpy(points), _numpy(features), _numpy(scores).reshape(-1)
-    candidate = local_max_candidates(points_np, features_np, radius)
     by_score = np.argsort(-scores_np, kind="stable")
-    order = np.concatenate([by_score[candidate[by_score]], by_score[~candidate[by_score]]])
-    indices = torch.from_numpy(order[:num_keypoints].astype(np.int64))
+    # candidates are tested lazily, best scores first: the top K are usually found among the first few
+    # thousand points, so most of the cloud's neighbourhoods are never searched (same result)
+    tree, dominant = cKDTree(points_np), features_np.argmax(axis=1)
+    chosen: list[np.ndarray] = []
+    found = tested = 0
+    batch = max(4 * num_keypoints, 1024)
+    while found < num_keypoints and tested < len(by_score):
+        queries = by_score[tested : tested + batch]
+        keep = queries[_is_local_max(tree, points_np, features_np, dominant, queries, radius)]
+        chosen.append(keep)
+        found, tested = found + len(keep), tested + len(queries)
+    candidates = np.concatenate(chosen) if chosen else np.zeros(0, dtype=np.int64)
+    if found < num_keypoints:  # every point was tested: fill with the best-scoring non-candidates
+        candidates = np.concatenate([candidates, by_score[~np.isin(by_score, candidates)]])
+    indices = torch.from_numpy(candidates[:num_keypoints].astype(np.int64))
     return indices.to(scores.device) if isinstance(scores, Tensor) else indices
+
+
+def _is_local_max(
+    tree: cKDTree,
+    points: np.ndarray,
+    features: np.ndarray,
+    dominant: np.ndarray,
+    queries: np.ndarray,
+    radius: float,
+) -> np.ndarray:
+    """The `local_max_candidates` test for the points `queries` (Q,) only -> (Q,) bool."""
+    neighbours = tree.query_ball_point(points[queries], radius, workers=-1)
+    lengths = np.fromiter((len(n) for n in neighbours), dtype=np.int64, count=len(queries))
+    owner = np.repeat(queries, lengths)
+    other = np.concatenate([np.asarray(n, dtype=np.int64) for n in neighbours]) if lengths.sum() else owner
+    channel = dominant[owner]
+    own_value, other_value = features[owner, channel], features[other, channel]
+    # beaten by a larger value on the own dominant channel, or by an equal one at a lower index
+    beats = (other_value > own_value) | ((other_value == own_value) & (other < owner))
+    beaten = np.zeros(len(queries), dtype=bool)
+    np.logical_or.at(beaten, np.repeat(np.arange(len(queries)), lengths)[beats], True)
+    return ~beaten

@@ -13,7 +13,9 @@ in eval mode every cloud is processed independently.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -52,12 +54,6 @@ def real_neighbor_mask(neighbors: Tensor, num_supports: int) -> Tensor:
 CHUNK_FLOATS = 1 << 18
 
 
-def query_chunks(num_queries: int, floats_per_query: int) -> list[slice]:
-    """Slices covering range(num_queries), each about CHUNK_FLOATS / floats_per_query queries long."""
-    size = max(16, CHUNK_FLOATS // max(floats_per_query, 1))
-    return [slice(start, min(start + size, num_queries)) for start in range(0, num_queries, size)]
-
-
 def with_shadow_row(values: Tensor, shadow_value: float = 0.0) -> Tensor:
     """values: (S, C) -> (S + 1, C), the shadow row last."""
     return torch.cat([values, values.new_full((1, values.shape[1]), shadow_value)], dim=0)
@@ -74,17 +70,76 @@ def gather_with_shadow(values: Tensor, neighbors: Tensor, shadow_value: float = 
     return gather_rows(with_shadow_row(values, shadow_value), neighbors)
 
 
-def neighbor_reduce(values: Tensor, neighbors: Tensor, mode: str) -> Tensor:
-    """values: (S, C), neighbors: (Q, H) with shadow index S -> (Q, C), the 'sum' or 'max' over each
-    query's real neighbours (0 for a query with none). Differentiable with respect to `values`."""
+@dataclass
+class NeighborChunks:
+    """A padded neighbour list (Q, H) cut into chunks for the neighbourhood operations.
+
+    Queries are visited in order of how far into their row the real neighbours reach, and each chunk's
+    lists are cut after the chunk's last real neighbour: exact (shadows weigh nothing) and about half
+    the work, since a LiDAR scan's neighbourhoods hold ~14 real neighbours of a limit of 32 to 40.
+
+    rows: per chunk (q,) query indices; neighbors: per chunk (q, h); restore: (Q,) each query's row in
+    the concatenated chunks; counts: (Q, 1) real-neighbour counts; num_supports: S (the shadow index).
+    """
+
+    rows: list[Tensor]
+    neighbors: list[Tensor]
+    restore: Tensor
+    counts: Tensor
+    num_supports: int
+
+    @classmethod
+    def build(cls, neighbors: Tensor, num_supports: int, floats_per_neighbor: int) -> NeighborChunks:
+        """neighbors: (Q, H) with shadow index num_supports; chunks of about CHUNK_FLOATS /
+        floats_per_neighbor neighbour slots."""
+        real = real_neighbor_mask(neighbors, num_supports)
+        positions = torch.arange(1, neighbors.shape[1] + 1, device=neighbors.device)
+        reach = (real * positions).amax(dim=1) if neighbors.shape[1] else real.sum(dim=1)
+        order = torch.argsort(reach, stable=True)
+        sorted_reach = np.maximum(reach[order].cpu().numpy(), 1)
+        budget = max(CHUNK_FLOATS // max(floats_per_neighbor, 1), 16)
+        rows, lists, start = [], [], 0
+        while start < len(order):
+            # the chunk's last (longest) row sets its width: the most rows whose width x count fits
+            footprint = np.arange(1, len(order) - start + 1) * sorted_reach[start:]
+            end = start + max(int(np.searchsorted(footprint, budget, side="right")), 16)
+            end = min(end, len(order))
+            chunk_rows = order[start:end]
+            rows.append(chunk_rows)
+            lists.append(neighbors.index_select(0, chunk_rows)[:, : int(sorted_reach[end - 1])])
+            start = end
+        restore = torch.empty_like(order)
+        restore[order] = torch.arange(len(order), device=order.device)
+        return cls(rows, lists, restore, real.sum(dim=1, keepdim=True), num_supports)
+
+    def assemble(self, parts: list[Tensor], channels: int, like: Tensor) -> Tensor:
+        """Per-chunk results (q, C) -> (Q, C) in query order."""
+        if not parts:
+            return like.new_zeros(0, channels)
+        return torch.cat(parts).index_select(0, self.restore)
+
+
+def as_chunks(
+    neighbors: Tensor | NeighborChunks, num_supports: int, floats_per_neighbor: int
+) -> NeighborChunks:
+    """A neighbour list as chunks (already-built chunks pass through)."""
+    if isinstance(neighbors, NeighborChunks):
+        return neighbors
+    return NeighborChunks.build(neighbors, num_supports, floats_per_neighbor)
+
+
+def neighbor_reduce(values: Tensor, neighbors: Tensor | NeighborChunks, mode: str) -> Tensor:
+    """values: (S, C), neighbors: (Q, H) with shadow index S (or its chunks) -> (Q, C), the 'sum' or
+    'max' over each query's real neighbours (0 for a query with none). Differentiable in `values`."""
     if mode not in ("sum", "max"):
         raise ValueError(f"neighbor_reduce mode {mode!r}: expected 'sum' or 'max'")
+    chunks = as_chunks(neighbors, len(values), values.shape[1])
     table = with_shadow_row(values, 0.0 if mode == "sum" else -math.inf)
     parts = []
-    for part in query_chunks(len(neighbors), neighbors.shape[1] * values.shape[1]):
-        gathered = gather_rows(table, neighbors[part])
+    for lists in chunks.neighbors:
+        gathered = gather_rows(table, lists)
         parts.append(gathered.sum(dim=1) if mode == "sum" else gathered.amax(dim=1))
-    reduced = torch.cat(parts) if parts else values.new_zeros(0, values.shape[1])
+    reduced = chunks.assemble(parts, values.shape[1], values)
     if mode == "max":  # -inf: a query without real neighbours
         reduced = torch.where(torch.isneginf(reduced), torch.zeros_like(reduced), reduced)
     return reduced
@@ -94,28 +149,39 @@ def neighbor_reduce(values: Tensor, neighbors: Tensor, mode: str) -> Tensor:
 SHADOW_DISTANCE = 1.0e6
 
 
+@dataclass
+class KernelInfluence:
+    """The kernel weights of one (queries, supports, neighbours) triple, shared by every KPConv of a
+    level: chunks: the neighbour chunks; weights: per chunk (q, h, K)."""
+
+    chunks: NeighborChunks
+    weights: list[Tensor]
+
+
 @torch.no_grad()
 def kernel_influence(
     query_points: Tensor, support_points: Tensor, neighbors: Tensor, kernel: Tensor, sigma: float
-) -> Tensor:
+) -> KernelInfluence:
     """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H) (shadow = S), kernel: (K, 3)
-    -> (Q, H, K) linear correlation max(0, 1 - ||(y_j - x_i) - p_k|| / sigma), 0 at shadow neighbours.
+    -> per neighbour chunk (q, h, K), the linear correlation max(0, 1 - ||(y_j - x_i) - p_k|| / sigma),
+    0 at shadow neighbours.
 
     Geometry only (no gradient: a rigid KPConv never differentiates with respect to the points).
     Float32 whatever the autocast: the shadow's squared distance (3e12) overflows float16."""
+    chunks = NeighborChunks.build(neighbors, len(support_points), len(kernel))
     with torch.autocast(device_type=query_points.device.type, enabled=False):
         query_points, kernel = query_points.float(), kernel.float()
         table = with_shadow_row(support_points.float(), SHADOW_DISTANCE)
         kernel_norms, kernel_t = kernel.square().sum(-1), -2.0 * kernel.T
-        influence = query_points.new_empty(*neighbors.shape, len(kernel))
-        for part in query_chunks(len(neighbors), neighbors.shape[1] * len(kernel)):
-            offsets = gather_rows(table, neighbors[part]) - query_points[part, None, :]  # (q, H, 3)
-            # ||o - p||^2 = ||o||^2 + ||p||^2 - 2 o.p: (q, H, K) without a (q, H, K, 3) difference
-            chunk = torch.matmul(offsets, kernel_t, out=influence[part])
+        weights = []
+        for rows, lists in zip(chunks.rows, chunks.neighbors):
+            offsets = gather_rows(table, lists) - query_points.index_select(0, rows)[:, None, :]  # (q, h, 3)
+            # ||o - p||^2 = ||o||^2 + ||p||^2 - 2 o.p: (q, h, K) without a (q, h, K, 3) difference
+            chunk = offsets @ kernel_t
             chunk += offsets.square().sum(-1, keepdim=True)
             chunk += kernel_norms
-            chunk.clamp_(min=0.0).sqrt_().mul_(-1.0 / sigma).add_(1.0).clamp_(min=0.0)
-        return influence
+            weights.append(chunk.clamp_(min=0.0).sqrt_().mul_(-1.0 / sigma).add_(1.0).clamp_(min=0.0))
+    return KernelInfluence(chunks, weights)
 
 
 class KPConv(nn.Module):
@@ -145,8 +211,8 @@ class KPConv(nn.Module):
         bound = 1.0 / math.sqrt(kernel_size * in_channels)
         nn.init.uniform_(self.weights, -bound, bound)
 
-    def influence(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor) -> Tensor:
-        """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H) -> (Q, H, K) kernel weights."""
+    def influence(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor) -> KernelInfluence:
+        """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H) -> the kernel weights."""
         return kernel_influence(query_points, support_points, neighbors, self.kernel, self.sigma)
 
     def forward(
@@ -155,27 +221,23 @@ class KPConv(nn.Module):
         support_points: Tensor,
         neighbors: Tensor,
         features: Tensor,
-        influence: Tensor | None = None,
+        influence: KernelInfluence | None = None,
     ) -> Tensor:
         """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H) into supports (shadow = S),
-        features: (S, C_in), influence: (Q, H, K) from `influence()` (computed here when None) -> (Q, C_out).
+        features: (S, C_in), influence: from `influence()` (computed here when None) -> (Q, C_out).
 
         Every KPConv of a level shares the same geometry, so a network computes `influence` once per
         level and passes it to all of them."""
         if influence is None:
             influence = self.influence(query_points, support_points, neighbors)
-        real = real_neighbor_mask(neighbors, support_points.shape[0])  # (Q, H)
         table, weights = with_shadow_row(features), self.weights.reshape(-1, self.out_channels)
         parts = []
-        for part in query_chunks(
-            len(neighbors), neighbors.shape[1] * max(features.shape[1], len(self.kernel))
-        ):
-            neighbor_features = gather_rows(table, neighbors[part])  # (q, H, C_in)
-            per_kernel = torch.einsum("qhk,qhc->qkc", influence[part], neighbor_features)  # (q, K, C_in)
-            parts.append(per_kernel.reshape(len(neighbor_features), -1) @ weights)
-        out = torch.cat(parts) if parts else features.new_zeros(0, self.out_channels)
-        counts = real.sum(dim=1, keepdim=True).clamp(min=1).to(out.dtype)
-        return out / counts
+        for lists, kernel_weights in zip(influence.chunks.neighbors, influence.weights):
+            neighbor_features = gather_rows(table, lists)  # (q, h, C_in)
+            per_kernel = torch.einsum("qhk,qhc->qkc", kernel_weights.to(table.dtype), neighbor_features)
+            parts.append(per_kernel.reshape(len(lists), -1) @ weights)  # (q, C_out)
+        out = influence.chunks.assemble(parts, self.out_channels, features)
+        return out / influence.chunks.counts.clamp(min=1).to(out.dtype)
 
     def extra_repr(self) -> str:
         k = self.kernel.shape[0]
@@ -215,8 +277,8 @@ class KPConvBlock(nn.Module):
         self.norm = nn.BatchNorm1d(out_channels, momentum=bn_momentum)
         self.activation = nn.LeakyReLU(LEAKY_SLOPE)
 
-    def influence(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor) -> Tensor:
-        """-> (Q, H, K), see `KPConv.influence`."""
+    def influence(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor) -> KernelInfluence:
+        """See `KPConv.influence`."""
         return self.conv.influence(query_points, support_points, neighbors)
 
     def forward(
@@ -225,18 +287,18 @@ class KPConvBlock(nn.Module):
         support_points: Tensor,
         neighbors: Tensor,
         features: Tensor,
-        influence: Tensor | None = None,
+        influence: KernelInfluence | None = None,
     ) -> Tensor:
         """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H), features: (S, C_in),
-        influence: (Q, H, K) | None -> (Q, C_out)."""
+        influence: KernelInfluence | None -> (Q, C_out)."""
         return self.activation(
             self.norm(self.conv(query_points, support_points, neighbors, features, influence))
         )
 
 
-def max_pool(features: Tensor, neighbors: Tensor) -> Tensor:
-    """features: (S, C), neighbors: (Q, H) with shadow index S -> (Q, C), the max over real neighbours
-    (0 for a query with none)."""
+def max_pool(features: Tensor, neighbors: Tensor | NeighborChunks) -> Tensor:
+    """features: (S, C), neighbors: (Q, H) with shadow index S (or its chunks) -> (Q, C), the max over
+    real neighbours (0 for a query with none)."""
     return neighbor_reduce(features, neighbors, "max")
 
 
@@ -276,8 +338,8 @@ class ResnetBottleneckBlock(nn.Module):
         )
         self.activation = nn.LeakyReLU(LEAKY_SLOPE)
 
-    def influence(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor) -> Tensor:
-        """-> (Q, H, K), see `KPConv.influence`."""
+    def influence(self, query_points: Tensor, support_points: Tensor, neighbors: Tensor) -> KernelInfluence:
+        """See `KPConv.influence`."""
         return self.conv.influence(query_points, support_points, neighbors)
 
     def forward(
@@ -286,11 +348,13 @@ class ResnetBottleneckBlock(nn.Module):
         support_points: Tensor,
         neighbors: Tensor,
         features: Tensor,
-        influence: Tensor | None = None,
+        influence: KernelInfluence | None = None,
     ) -> Tensor:
         """query_points: (Q, 3), support_points: (S, 3), neighbors: (Q, H), features: (S, C_in),
-        influence: (Q, H, K) | None -> (Q, C_out). Not strided: queries and supports are the same
+        influence: KernelInfluence | None -> (Q, C_out). Not strided: queries and supports are the same
         points (Q = S)."""
+        if influence is None:
+            influence = self.influence(query_points, support_points, neighbors)
         residual = self.up(self.conv(query_points, support_points, neighbors, self.down(features), influence))
-        shortcut = max_pool(features, neighbors) if self.strided else features
+        shortcut = max_pool(features, influence.chunks) if self.strided else features
         return self.activation(residual + self.shortcut(shortcut))

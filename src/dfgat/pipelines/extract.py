@@ -67,11 +67,13 @@ def entry_from_scan(
     frame: int = -1,
     heading: int = 0,
     rotation: np.ndarray | None = None,
+    keep_dense: bool = False,
 ) -> CacheEntry:
     """One scan (N, 3), as the backbone should see it -> its cache entry (keypoints and what every
     encoder reads). `needs` limits the optional arrays to those an encoder reads ('fpfh',
     'patches'; default both; the others are filled with zeros); `timings` receives seconds per
-    stage (voxelise, backbone, keypoints, fpfh, patches)."""
+    stage (voxelise, backbone, keypoints, fpfh, patches); `keep_dense` keeps every voxelised point
+    and its descriptor in the entry (for registration's fine stage)."""
     timings = {} if timings is None else timings
     start = time.perf_counter()
     points = voxel_downsample(scan_xyz, backbone.first_voxel_size)
@@ -119,6 +121,8 @@ def entry_from_scan(
         patches=patches,
         global_feature=described["global_feature"].astype(np.float32),
         rotation=(np.eye(4) if rotation is None else rotation).astype(np.float64),
+        dense_points=points if keep_dense else None,
+        dense_descriptors=described["descriptors"] if keep_dense else None,
     )
 
 

@@ -1,5 +1,6 @@
-"""From matches to a pose: RANSAC over the matches, a weighted Kabsch refit on its inliers, and an
-optional ICP refinement on the scans, in one result object with per-stage timings."""
+"""From matches to a pose: RANSAC over the matches, a weighted Kabsch refit on its inliers, a dense
+fine stage on the backbone's per-point descriptors, and an optional ICP refinement on the scans, in one
+result object with per-stage timings."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from dfgat.geometry.features import ransac_on_correspondences
 from dfgat.geometry.registration import icp, weighted_kabsch
@@ -69,6 +71,65 @@ def pose_from_matches(
         raise ValueError(f"pose method {method!r}: expected 'ransac' or 'kabsch'")
     _, fitness, rmse = _inlier_statistics(src_xyz, ref_xyz, transform, inlier_distance)
     return RegistrationResult(transform, fitness, rmse, num_matches, {"pose": time.perf_counter() - start})
+
+
+def dense_patch_matches(
+    src_points: np.ndarray,
+    src_descriptors: np.ndarray,
+    ref_points: np.ndarray,
+    ref_descriptors: np.ndarray,
+    src_centres: np.ndarray,
+    ref_centres: np.ndarray,
+    radius: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Dense correspondences inside matched keypoint patches (GeoTransformer's fine matching, with
+    nearest neighbours in descriptor space instead of its optimal transport).
+
+    src_points: (V, 3), src_descriptors: (V, D) L2-normalised, the same for the reference (W, 3),
+    (W, D); src_centres, ref_centres: (P, 3) matched keypoints row by row -> pairs (C, 2) of
+    (src, ref) point indices, each a mutual descriptor nearest neighbour among the points within
+    `radius` of its patch's centres (duplicates across patches kept once), and their similarity (C,).
+    The pose plays no part in choosing them: only the descriptors do."""
+    src_patches = cKDTree(src_points).query_ball_point(src_centres, radius, workers=-1)
+    ref_patches = cKDTree(ref_points).query_ball_point(ref_centres, radius, workers=-1)
+    pairs, similarity = [np.zeros((0, 2), dtype=np.int64)], [np.zeros(0)]
+    for src_patch, ref_patch in zip(src_patches, ref_patches):
+        if not src_patch or not ref_patch:
+            continue
+        src_patch, ref_patch = np.asarray(src_patch), np.asarray(ref_patch)
+        scores = src_descriptors[src_patch] @ ref_descriptors[ref_patch].T  # (a, b)
+        best_ref, best_src = scores.argmax(axis=1), scores.argmax(axis=0)
+        mutual = np.flatnonzero(best_src[best_ref] == np.arange(len(src_patch)))
+        pairs.append(np.stack([src_patch[mutual], ref_patch[best_ref[mutual]]], axis=1))
+        similarity.append(scores[mutual, best_ref[mutual]])
+    pairs_all, similarity_all = np.concatenate(pairs), np.concatenate(similarity)
+    _, first = np.unique(pairs_all, axis=0, return_index=True)
+    return pairs_all[first], similarity_all[first]
+
+
+def refine_with_dense_matches(
+    transform: np.ndarray,
+    src_points: np.ndarray,
+    ref_points: np.ndarray,
+    pairs: np.ndarray,
+    weights: np.ndarray,
+    distances: tuple[float, ...] = (0.3, 0.3),
+) -> tuple[np.ndarray, int]:
+    """A coarse pose (4, 4) and dense correspondences (C, 2) into src_points (V, 3), ref_points
+    (W, 3) with weights (C,) -> the refined pose and how many correspondences made it.
+
+    Each round keeps the correspondences whose residual under the current pose is below its distance
+    and refits a weighted Kabsch on them; the pose stays when fewer than 3 survive."""
+    used = 0
+    src = src_points[pairs[:, 0]].astype(np.float64)
+    ref = ref_points[pairs[:, 1]].astype(np.float64)
+    weights = np.clip(np.asarray(weights, dtype=np.float64), 1e-3, None)
+    for distance in distances:
+        inliers = np.linalg.norm(apply(transform, src) - ref, axis=1) < distance
+        if inliers.sum() < 3:
+            break
+        transform, used = weighted_kabsch(src[inliers], ref[inliers], weights[inliers]), int(inliers.sum())
+    return transform, used
 
 
 def refine_with_icp(

@@ -1,11 +1,21 @@
 """DFGAT end to end on two scans: voxelise, backbone, keypoints, matcher (encoder, graph attention,
-Sinkhorn), matches, pose by RANSAC on the matches, optional ICP; with seconds per stage.
+Sinkhorn), matches, pose by RANSAC on the matches, a dense fine stage, optional ICP; with seconds per
+stage.
 
 Which matches make the pose: Table 1's matches are the mutual argmaxes of the assignment, which a
 well-trained matcher keeps precise but few (a weak one: a handful per pair). RANSAC needs more
 candidates, so the pose uses the `pose_matches` rows of highest confidence, each with its best real
 column (the dustbin excluded) and the assignment probability as its weight: a superset of the mutual
 matches that RANSAC's consensus filters. `pose_matches=0` uses the mutual matches alone.
+
+The fine stage (`fine_radius` > 0) is coarse-to-fine matching in the manner of GeoTransformer: the
+keypoint matches that are inliers of the coarse pose name pairs of patches (every voxelised point
+within `fine_radius` of the two keypoints); inside each pair, mutual nearest neighbours of the dense
+backbone descriptors give point correspondences; weighted Kabsch refits over those within
+`fine_distances` of the current pose, one round per distance. The descriptors choose the
+correspondences, the pose only filters them; it is not ICP (no nearest neighbours in space, no
+iteration to convergence). Chosen on the synthetic val split (38 pairs): mean RRE 0.73 -> 0.33 deg,
+median 0.43 -> 0.15 deg, RTE 12.8 -> 5.9 cm.
 """
 
 from __future__ import annotations
@@ -24,7 +34,13 @@ from dfgat.geometry.se3 import apply
 from dfgat.lit.keypoint_datamodule import entry_tensors, pad_clouds
 from dfgat.losses.matching import extract_matches
 from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan
-from dfgat.pipelines.poses import RegistrationResult, pose_from_matches, refine_with_icp
+from dfgat.pipelines.poses import (
+    RegistrationResult,
+    dense_patch_matches,
+    pose_from_matches,
+    refine_with_dense_matches,
+    refine_with_icp,
+)
 from dfgat.weights import Weights
 
 
@@ -98,6 +114,8 @@ class DFGATRegistration:
         inlier_distance: float = 0.6,
         ransac_iterations: int = 50_000,
         match_threshold: float | None = None,
+        fine_radius: float = 2.0,
+        fine_distances: tuple[float, ...] = (0.3, 0.3),
     ):
         self.weights = weights
         self.device = resolve_device(device)
@@ -116,6 +134,13 @@ class DFGATRegistration:
         self.pose_matches = int(pose_matches)
         self.inlier_distance = float(inlier_distance)
         self.ransac_iterations = int(ransac_iterations)
+        if fine_radius < 0 or any(d <= 0 for d in fine_distances):
+            raise ValueError(
+                f"fine_radius={fine_radius} must be >= 0 (0: no fine stage) and fine_distances="
+                f"{list(fine_distances)} positive"
+            )
+        self.fine_radius = float(fine_radius)
+        self.fine_distances = tuple(float(d) for d in fine_distances)
         self.needs = encoder_needs(self.matcher.encoder)
 
     def describe(self, scan_xyz: np.ndarray, timings: dict[str, float] | None = None) -> CacheEntry:
@@ -127,7 +152,13 @@ class DFGATRegistration:
             self.device,
             self.needs,
             timings,
+            keep_dense=self.keeps_dense,
         )
+
+    @property
+    def keeps_dense(self) -> bool:
+        """Whether `pose` wants the entries' dense points and descriptors (the fine stage is on)."""
+        return self.fine_radius > 0
 
     @torch.no_grad()
     def match(self, src: CacheEntry, ref: CacheEntry) -> MatchSet:
@@ -166,11 +197,15 @@ class DFGATRegistration:
             timings,
         )
 
-    def pose(self, matches: MatchSet) -> RegistrationResult:
+    def pose(
+        self, matches: MatchSet, src: CacheEntry | None = None, ref: CacheEntry | None = None
+    ) -> RegistrationResult:
         """RANSAC over the candidates, then one weighted Kabsch over every row's and every column's
         best real match that is an inlier of RANSAC's pose (weights: the assignment probabilities).
         The second step averages the keypoints' grid noise over up to M + N matches instead of the
-        candidates' inliers alone (chosen on the synthetic val split: 13.6 -> 10.5 cm, 0.47 -> 0.35 deg)."""
+        candidates' inliers alone (chosen on the synthetic val split: 13.6 -> 10.5 cm, 0.47 -> 0.35 deg).
+        Then the fine stage (module docstring), when it is on and `src` and `ref` are the entries
+        `describe` made (they carry the dense points)."""
         pairs = matches.candidates
         result = pose_from_matches(
             matches.src_keypoints[pairs[:, 0]],
@@ -180,20 +215,48 @@ class DFGATRegistration:
             ransac_iterations=self.ransac_iterations,
         )
         start = time.perf_counter()
-        src, ref = matches.src_keypoints.astype(np.float64), matches.ref_keypoints.astype(np.float64)
+        src_kp, ref_kp = matches.src_keypoints.astype(np.float64), matches.ref_keypoints.astype(np.float64)
         probability = matches.probability
-        rows, cols = np.arange(len(src)), np.arange(len(ref))
+        rows, cols = np.arange(len(src_kp)), np.arange(len(ref_kp))
         both = np.concatenate(
             [np.stack([rows, probability.argmax(axis=1)], 1), np.stack([probability.argmax(axis=0), cols], 1)]
         )
         weights = probability[both[:, 0], both[:, 1]]
-        residual = np.linalg.norm(apply(result.transformation, src[both[:, 0]]) - ref[both[:, 1]], axis=1)
+        residual = np.linalg.norm(
+            apply(result.transformation, src_kp[both[:, 0]]) - ref_kp[both[:, 1]], axis=1
+        )
         inliers = residual < self.inlier_distance
         if result.fitness > 0 and inliers.sum() >= 3 and weights[inliers].sum() > 0:
             result.transformation = weighted_kabsch(
-                src[both[inliers, 0]], ref[both[inliers, 1]], weights[inliers]
+                src_kp[both[inliers, 0]], ref_kp[both[inliers, 1]], weights[inliers]
             )
         result.timings["pose"] += time.perf_counter() - start
+        if self.fine_radius > 0 and result.fitness > 0 and inliers.sum() >= 3:
+            if src is None or ref is None or src.dense_points is None or ref.dense_points is None:
+                raise ValueError(
+                    "the fine stage needs the entries `describe` made for this pair (with their dense "
+                    "points): pass pose(matches, src, ref), or build the pipeline with fine_radius=0"
+                )
+            start = time.perf_counter()
+            patches = np.unique(both[inliers], axis=0)
+            dense_pairs, similarity = dense_patch_matches(
+                src.dense_points,
+                src.dense_descriptors,
+                ref.dense_points,
+                ref.dense_descriptors,
+                src_kp[patches[:, 0]],
+                ref_kp[patches[:, 1]],
+                self.fine_radius,
+            )
+            result.transformation, _ = refine_with_dense_matches(
+                result.transformation,
+                src.dense_points,
+                ref.dense_points,
+                dense_pairs,
+                similarity,
+                self.fine_distances,
+            )
+            result.timings["fine"] = time.perf_counter() - start
         result.num_matches = len(matches.mutual)
         return result
 
@@ -210,7 +273,7 @@ class DFGATRegistration:
             for key, value in stage.items():
                 timings[key] = timings.get(key, 0.0) + value
         matches = self.match(*entries)
-        result = self.pose(matches)
+        result = self.pose(matches, *entries)
         result.timings = {**timings, **matches.timings, **result.timings}
         if refine:
             result = refine_with_icp(result, src_scan, ref_scan, voxel_size=self.backbone.first_voxel_size)
