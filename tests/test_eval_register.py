@@ -174,6 +174,8 @@ def test_register_rejects_bad_input_by_name(tmp_path, capsys):
     if not torch.cuda.is_available():
         assert register_main([str(tmp_path / "tiny.npy")] * 2 + ["--device", "cuda"]) == 1
         assert "device='cuda': this torch build sees no CUDA GPU" in capsys.readouterr().err
+    assert register_main([str(tmp_path / "tiny.npy")] * 2 + ["--fine-radius", "-1"]) == 1
+    assert "--fine-radius -1.0: expected a radius in metres >= 0" in capsys.readouterr().err
     (tmp_path / "gt.txt").write_text("1 2 3\n")
     with pytest.raises(ValueError, match="gt.txt: holds"):
         read_transform(tmp_path / "gt.txt")
@@ -299,3 +301,27 @@ def test_eval_prints_the_three_tables_and_resumes(synthetic_mini, tmp_path, caps
         evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=false"))
     with pytest.raises(ValueError, match=r"methods=\['sift'\]: unknown"):
         evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "other", "methods=[sift]"))
+
+
+def test_the_fine_stage_needs_the_dense_entries_and_sane_settings():
+    from dfgat.pipelines.register import DFGATRegistration, MatchSet
+    from dfgat.weights import load_weights
+
+    weights = load_weights()
+    with pytest.raises(ValueError, match="fine_radius=-1.0 must be >= 0"):
+        DFGATRegistration(weights, fine_radius=-1.0)
+    with pytest.raises(ValueError, match="fine_distances"):
+        DFGATRegistration(weights, fine_distances=(0.3, 0.0))
+    rng = np.random.default_rng(0)
+    src = rng.uniform(-20, 20, (64, 3)).astype(np.float32)
+    truth = np.eye(4)
+    truth[:3, 3] = [1.0, 2.0, 0.0]
+    ref = apply(truth, src.astype(np.float64)).astype(np.float32)
+    log_assignment = np.full((65, 65), -20.0)
+    log_assignment[np.arange(64), np.arange(64)] = 0.0  # a confident, correct diagonal
+    pairs = np.stack([np.arange(64), np.arange(64)], axis=1)
+    matches = MatchSet(src, ref, pairs, np.ones(64), pairs, np.ones(64), log_assignment)
+    with pytest.raises(ValueError, match="the fine stage needs the entries"):
+        DFGATRegistration(weights).pose(matches)
+    coarse = DFGATRegistration(weights, fine_radius=0.0).pose(matches)
+    assert np.allclose(coarse.transformation, truth, atol=1e-4) and "fine" not in coarse.timings

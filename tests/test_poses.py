@@ -1,10 +1,15 @@
-"""Poses from matches: RANSAC + weighted refit, Kabsch, and ICP refinement."""
+"""Poses from matches: RANSAC + weighted refit, Kabsch, the dense fine stage, and ICP refinement."""
 
 import numpy as np
 import pytest
 
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes, transform_errors
-from dfgat.pipelines.poses import pose_from_matches, refine_with_icp
+from dfgat.pipelines.poses import (
+    dense_patch_matches,
+    pose_from_matches,
+    refine_with_dense_matches,
+    refine_with_icp,
+)
 
 
 def noisy_matches(seed: int, outlier_fraction: float):
@@ -59,3 +64,54 @@ def test_icp_refinement_tightens_a_rough_pose():
     )
     assert transform_errors(refined.transformation, truth)[0] < 0.02
     assert set(refined.timings) == {"pose", "icp"}
+
+
+def dense_scene(seed: int, count: int = 3000, dim: int = 16):
+    """Source points with unit descriptors; the reference holds the same points moved by `truth`
+    (plus noise) with the same descriptors (slightly perturbed), shuffled, and 20 % extra clutter."""
+    rng = np.random.default_rng(seed)
+    truth = make_transform(rotation_about_axes(0.01, 0.02, rng.uniform(-np.pi, np.pi)), rng.uniform(-5, 5, 3))
+    src = rng.uniform(-20, 20, size=(count, 3)) * [1, 1, 0.1]
+    descriptors = rng.normal(size=(count, dim))
+    descriptors /= np.linalg.norm(descriptors, axis=1, keepdims=True)
+    order = rng.permutation(count)
+    clutter = rng.uniform(-20, 20, size=(count // 5, 3)) * [1, 1, 0.1]
+    ref = np.concatenate([apply(truth, src)[order] + rng.normal(0, 0.02, (count, 3)), apply(truth, clutter)])
+    ref_descriptors = np.concatenate(
+        [descriptors[order] + rng.normal(0, 0.05, (count, dim)), rng.normal(size=(len(clutter), dim))]
+    )
+    ref_descriptors /= np.linalg.norm(ref_descriptors, axis=1, keepdims=True)
+    return src, descriptors, ref, ref_descriptors, order, truth
+
+
+def test_dense_patch_matches_are_descriptor_mutual_neighbours_inside_matched_patches():
+    src, src_desc, ref, ref_desc, order, truth = dense_scene(0)
+    centres = src[[10, 500, 1500]]
+    pairs, similarity = dense_patch_matches(src, src_desc, ref, ref_desc, centres, apply(truth, centres), 2.0)
+    position_in_ref = np.argsort(order)  # src point i sits at reference row position_in_ref[i]
+    assert len(pairs) > 20 and len(np.unique(pairs, axis=0)) == len(pairs)
+    assert np.mean(pairs[:, 1] == position_in_ref[pairs[:, 0]]) > 0.95
+    assert np.all(np.linalg.norm(src[pairs[:, 0]][:, None] - centres[None], axis=-1).min(axis=1) <= 2.0)
+    assert np.all(similarity > 0.9)
+    # patches that do not overlap give (almost) nothing consistent with the truth
+    swapped = apply(truth, centres[[1, 2, 0]])
+    wrong, _ = dense_patch_matches(src, src_desc, ref, ref_desc, centres, swapped, 2.0)
+    assert not np.any(wrong[:, 1] == position_in_ref[wrong[:, 0]])
+
+
+def test_dense_refit_tightens_a_coarse_pose_and_keeps_it_without_support():
+    src, src_desc, ref, ref_desc, order, truth = dense_scene(1)
+    position_in_ref = np.argsort(order)
+    rng = np.random.default_rng(1)
+    pairs = np.stack([np.arange(len(src)), position_in_ref], axis=1)
+    wrong = rng.random(len(pairs)) < 0.4
+    pairs[wrong, 1] = rng.integers(0, len(ref), wrong.sum())  # 40 % wrong matches
+    coarse = make_transform(rotation_about_axes(0.0, 0.0, np.radians(0.5)), [0.1, -0.05, 0.0]) @ truth
+    refined, used = refine_with_dense_matches(coarse, src, ref, pairs, np.ones(len(pairs)), (0.5, 0.3))
+    rte_before, rre_before = transform_errors(coarse, truth)
+    rte, rre = transform_errors(refined, truth)
+    assert rre < 0.05 < rre_before and rte < 0.02 < rte_before, (rte, rre, rte_before, rre_before)
+    assert 0.5 * len(src) < used < 0.7 * len(src)
+    far = make_transform(np.eye(3), [50.0, 0.0, 0.0]) @ truth  # no correspondence within 0.3 m
+    same, none = refine_with_dense_matches(far, src, ref, pairs, np.ones(len(pairs)), (0.3,))
+    assert np.array_equal(same, far) and none == 0

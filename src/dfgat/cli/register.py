@@ -90,6 +90,8 @@ def register(args: argparse.Namespace) -> dict:
     from dfgat.weights import load_weights
 
     device = resolve_device(args.device)  # before any work
+    if args.fine_radius < 0:
+        raise ValueError(f"--fine-radius {args.fine_radius}: expected a radius in metres >= 0 (0: off)")
     if args.threads:
         torch.set_num_threads(args.threads)
     start = time.perf_counter()
@@ -99,8 +101,6 @@ def register(args: argparse.Namespace) -> dict:
         scans.append(cloud.xyz.astype(np.float32))
     read_s = time.perf_counter() - start
     transform_gt = read_transform(args.gt) if args.gt else None
-    if args.fine_radius < 0:
-        raise ValueError(f"--fine-radius {args.fine_radius}: expected a radius in metres >= 0")
     pipeline = DFGATRegistration(
         load_weights(args.weights, device=device), device=device, fine_radius=args.fine_radius
     )
