@@ -112,6 +112,8 @@ def test_dense_refit_tightens_a_coarse_pose_and_keeps_it_without_support():
     rte, rre = transform_errors(refined, truth)
     assert rre < 0.05 < rre_before and rte < 0.02 < rte_before, (rte, rre, rte_before, rre_before)
     assert 0.5 * len(src) < used < 0.7 * len(src)
+    few, used_few = refine_with_dense_matches(coarse, src, ref, pairs[:8], np.ones(8), (0.5, 0.3))
+    assert np.array_equal(few, coarse) and used_few == 0, "8 survivors are under min_correspondences"
     far = make_transform(np.eye(3), [50.0, 0.0, 0.0]) @ truth  # no correspondence within 0.3 m
     same, none = refine_with_dense_matches(far, src, ref, pairs, np.ones(len(pairs)), (0.3,))
     assert np.array_equal(same, far) and none == 0

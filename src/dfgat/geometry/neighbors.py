@@ -134,8 +134,11 @@ def build_pyramid(
             pools = torch.from_numpy(
                 radius_neighbors(coarse, pts, coarse_lens, lens, radius, max_neighbors[level], trees[level])
             )
+            # a point's own coarse voxel holds a centroid at most a voxel diagonal away, which bounds
+            # the nearest-neighbour search exactly (and prunes most of the tree)
+            reach = 1.01 * np.sqrt(3.0) * first_voxel_size * 2 ** (level + 1)
             upsamples = torch.from_numpy(
-                radius_neighbors(pts, coarse, lens, coarse_lens, np.inf, 1, trees[level + 1])
+                radius_neighbors(pts, coarse, lens, coarse_lens, reach, 1, trees[level + 1])
             )
         pyramid.append(
             PyramidLevel(

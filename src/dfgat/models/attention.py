@@ -36,6 +36,8 @@ def topk_attention(
     # finfo.min rather than -inf: a query whose every key is padded (empty cloud) gets finite
     # weights instead of a NaN softmax.
     masked = torch.finfo(logits.dtype).min
+    if key_mask is not None and bool(key_mask.all()):
+        key_mask = None  # no padding: masking would only copy the logits
     if key_mask is not None:
         logits = logits.masked_fill(~key_mask[:, None, None, :], masked)
 
@@ -45,7 +47,8 @@ def topk_attention(
         out = torch.einsum("bhmn,bhnd->bhmd", weights, value)
         return out, (weights if return_weights else None)
 
-    top_logits, top_index = torch.topk(logits, topk, dim=-1)  # (B, H, M, k)
+    # unsorted: the softmax and the weighted sum do not care about order, and sorting costs a third
+    top_logits, top_index = torch.topk(logits, topk, dim=-1, sorted=False)  # (B, H, M, k)
     b, h, m, k = top_index.shape
     if key_mask is not None:
         # Padded keys can still be among the k when a cloud has fewer than k real keys.
