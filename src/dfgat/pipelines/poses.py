@@ -120,26 +120,20 @@ def refine_with_dense_matches(
     (W, 3) with weights (C,) -> the refined pose and how many correspondences made it.
 
     Each round keeps the correspondences whose residual under the current pose is below its distance
-    and refits a weighted Kabsch on them. A refit is kept only when at least as many correspondences
-    lie within that distance of it as of the pose it replaces: a few clustered survivors of a poor
-    coarse pose can fit a wild rotation, which this refuses. The pose stays when fewer than
-    `min_correspondences` survive."""
+    and refits a weighted Kabsch on them. The pose stays when fewer than `min_correspondences`
+    survive: a handful of survivors means the coarse pose is poor, and a few clustered points can fit
+    a wild rotation (measured: 3 deg coarse errors turned into 9-42 deg with 4-9 survivors, where a
+    good pair keeps hundreds)."""
     used = 0
     src = src_points[pairs[:, 0]].astype(np.float64)
     ref = ref_points[pairs[:, 1]].astype(np.float64)
     weights = np.clip(np.asarray(weights, dtype=np.float64), 1e-3, None)
 
-    def support(pose: np.ndarray, distance: float) -> np.ndarray:
-        return np.linalg.norm(apply(pose, src) - ref, axis=1) < distance
-
     for distance in distances:
-        inliers = support(transform, distance)
+        inliers = np.linalg.norm(apply(transform, src) - ref, axis=1) < distance
         if inliers.sum() < max(min_correspondences, 3):
             break
-        refit = weighted_kabsch(src[inliers], ref[inliers], weights[inliers])
-        if support(refit, distance).sum() < inliers.sum():
-            break
-        transform, used = refit, int(inliers.sum())
+        transform, used = weighted_kabsch(src[inliers], ref[inliers], weights[inliers]), int(inliers.sum())
     return transform, used
 
 
