@@ -32,6 +32,7 @@ pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 pose_matches: 128   # DFGAT's pose: the most confident assignment rows (0 = the mutual matches only)
 fine_radius: 2.0    # DFGAT's dense fine stage: patch radius (m) around matched keypoints; 0 = off
 fine_distances: [0.3, 0.3]  # its refit rounds: residual (m) a dense match must stay under, per round
+other_settings: refuse  # the run folder holds an evaluation with other settings: refuse | set_aside (moved to previous-<time>/)
 settings:
   voxel_size: 0.3
   fpfh_iterations: 100000

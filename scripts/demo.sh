@@ -19,7 +19,8 @@ if [ "${1:-}" != "--train" ]; then
   stamp "2/3 test pairs with ICP-refined ground truth"
   $bin/dfgat-pairs data=$data 'splits=[test]' hydra.run.dir=$runs/pairs
   stamp "3/3 evaluate with the shipped weights (keypoints extracted on the fly)"
-  $bin/dfgat-eval data=$data torch_threads=$threads hydra.run.dir=$runs/eval
+  # a run with other settings (say, of an older dfgat) is moved into $runs/eval/previous-<time>/
+  $bin/dfgat-eval data=$data torch_threads=$threads other_settings=set_aside hydra.run.dir=$runs/eval
   stamp "done"
   echo "[demo] report: $runs/eval/report/report.html (also report.md and the per-pair CSV in $runs/eval)"
   exit 0
@@ -43,6 +44,7 @@ matcher=$(ls $train/matcher/checkpoints/epoch_*.ckpt | tail -1)  # the best val/
 $bin/python -m dfgat.weights export --backbone "$backbone" --matcher "$matcher" --out $train/weights.pt --data $data \
   --commands "bash scripts/demo.sh --train"
 stamp "6/6 evaluate the trained weights"
-$bin/dfgat-eval data=$data weights=$train/weights.pt torch_threads=$threads hydra.run.dir=$train/eval
+$bin/dfgat-eval data=$data weights=$train/weights.pt torch_threads=$threads other_settings=set_aside \
+  hydra.run.dir=$train/eval
 stamp "done"
 echo "[demo] report: $train/eval/report/report.html (also report.md and the per-pair CSV in $train/eval)"

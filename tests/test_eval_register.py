@@ -299,6 +299,25 @@ def test_eval_prints_the_three_tables_and_resumes(synthetic_mini, tmp_path, caps
         ValueError, match="records.jsonl: this folder holds an evaluation with other settings"
     ):
         evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=false"))
+    # make demo's fixed folder: the earlier evaluation is moved aside, not lost
+    fresh = evaluate(
+        eval_config(
+            synthetic_mini,
+            pairs_dir,
+            tmp_path / "run",
+            methods,
+            "robustness=false",
+            "other_settings=set_aside",
+        )
+    )
+    (previous,) = (tmp_path / "run").glob("previous-*")
+    assert json.loads((previous / "summary.json").read_text())["robustness"] is True
+    assert (previous / "records.jsonl").is_file() and (previous / "pairs.csv").is_file()
+    assert (
+        fresh["robustness"] is False and json.loads((run / "summary.json").read_text())["robustness"] is False
+    )
+    with pytest.raises(ValueError, match="other_settings='keep': expected 'refuse' or 'set_aside'"):
+        evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "other_settings=keep"))
     with pytest.raises(ValueError, match=r"methods=\['sift'\]: unknown"):
         evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "other", "methods=[sift]"))
 

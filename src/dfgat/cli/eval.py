@@ -15,6 +15,8 @@ from omegaconf import DictConfig, OmegaConf
 from dfgat.cli.common import config_dir, log, print_config, save_run_info
 
 JOURNAL = "records.jsonl"
+# what an evaluation writes into its folder (moved aside together by other_settings=set_aside)
+OUTPUTS = (JOURNAL, "pairs.csv", "summary.json", "thresholds.csv", "report")
 
 
 def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
@@ -94,7 +96,8 @@ def read_journal(
     recorded = json.loads(lines[0]).get("key") if lines else key
     if recorded != key:
         raise ValueError(
-            f"{path}: this folder holds an evaluation with other settings ({recorded}); evaluate into a new folder"
+            f"{path}: this folder holds an evaluation with other settings ({recorded}); evaluate into a "
+            "new folder, or pass other_settings=set_aside to move the earlier one into a subfolder"
         )
     for line in lines[1:]:
         try:
@@ -104,6 +107,19 @@ def read_journal(
         done[tuple(item["pair"])] = item["records"]
         thresholds += item["thresholds"]
     return done, thresholds
+
+
+def set_aside_previous(output_dir: Path) -> Path:
+    """Move an earlier evaluation's files out of the way (into output_dir/previous-<time>/): a fixed
+    folder such as make demo's can then be evaluated again with new settings, and nothing is lost."""
+    import time
+
+    target = output_dir / time.strftime("previous-%Y%m%d-%H%M%S")
+    target.mkdir(parents=True, exist_ok=False)
+    for name in OUTPUTS:
+        if (output_dir / name).exists():
+            (output_dir / name).rename(target / name)
+    return target
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -188,7 +204,19 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
 
     key = _journal_key(cfg)
     journal_path = output_dir / JOURNAL
-    done, threshold_rows = read_journal(journal_path, key)
+    if cfg.other_settings not in ("refuse", "set_aside"):
+        raise ValueError(f"other_settings={cfg.other_settings!r}: expected 'refuse' or 'set_aside'")
+    try:
+        done, threshold_rows = read_journal(journal_path, key)
+    except ValueError:
+        if cfg.other_settings != "set_aside":
+            raise
+        log.info(
+            "the earlier evaluation in %s had other settings: moved to %s",
+            output_dir,
+            set_aside_previous(output_dir),
+        )
+        done, threshold_rows = {}, []
     if done:
         log.info("resuming %s: %d of %d pairs already evaluated", journal_path, len(done), len(pairs))
     records: list[PairRecord] = []
