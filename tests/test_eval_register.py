@@ -329,8 +329,11 @@ def test_the_fine_stage_needs_the_dense_entries_and_sane_settings():
     weights = load_weights()
     with pytest.raises(ValueError, match="fine_radius=-1.0 must be >= 0"):
         DFGATRegistration(weights, fine_radius=-1.0)
-    with pytest.raises(ValueError, match="fine_distances"):
-        DFGATRegistration(weights, fine_distances=(0.3, 0.0))
+    for distances in ((0.3, 0.0), (), 0.3, (float("nan"),)):
+        with pytest.raises(ValueError, match="fine_distances"):
+            DFGATRegistration(weights, fine_distances=distances)
+    with pytest.raises(ValueError, match="fine_radius=nan"):
+        DFGATRegistration(weights, fine_radius=float("nan"))
     rng = np.random.default_rng(0)
     src = rng.uniform(-20, 20, (64, 3)).astype(np.float32)
     truth = np.eye(4)
@@ -342,5 +345,8 @@ def test_the_fine_stage_needs_the_dense_entries_and_sane_settings():
     matches = MatchSet(src, ref, pairs, np.ones(64), pairs, np.ones(64), log_assignment)
     with pytest.raises(ValueError, match="the fine stage needs the entries"):
         DFGATRegistration(weights).pose(matches)
+    hopeless = MatchSet(src, ref[::-1].copy(), pairs[:2], np.ones(2), pairs[:2], np.ones(2), log_assignment)
+    with pytest.raises(ValueError, match="the fine stage needs the entries"):
+        DFGATRegistration(weights).pose(hopeless)  # refused whatever the pair, not only when it registers
     coarse = DFGATRegistration(weights, fine_radius=0.0).pose(matches)
     assert np.allclose(coarse.transformation, truth, atol=1e-4) and "fine" not in coarse.timings

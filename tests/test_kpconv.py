@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from dfgat.geometry.neighbors import grid_subsample, radius_neighbors
+from dfgat.models import kpconv
 from dfgat.models.backbone import KPConvBackbone
 from dfgat.models.kpconv import (
     KERNEL_SHELL_RATIO,
@@ -47,9 +48,15 @@ def test_kernel_points_are_fixed_and_spread():
     assert gaps.min() > 0.3
 
 
-def test_kpconv_matches_the_formula():
+@pytest.mark.parametrize("chunked", [False, True])
+def test_kpconv_matches_the_formula(chunked, monkeypatch):
     points = _cloud(1, count=40)
     neighbors = _neighbors(points, points, 64)
+    if chunked:  # many small chunks, and shadows before real neighbours in every row
+        monkeypatch.setattr(kpconv, "CHUNK_FLOATS", 64)
+        generator = torch.Generator().manual_seed(1)
+        neighbors = torch.stack([row[torch.randperm(len(row), generator=generator)] for row in neighbors])
+        assert len(kpconv.NeighborChunks.build(neighbors, len(points), 15).rows) >= 3
     features = torch.randn(len(points), 4, generator=torch.Generator().manual_seed(1))
     conv = _conv()
     out = conv(torch.from_numpy(points), torch.from_numpy(points), neighbors, features)
@@ -116,11 +123,16 @@ def test_grid_subsample_is_each_voxels_centroid_in_cell_order():
     assert grid_subsample(np.zeros((0, 3), np.float32), voxel).shape == (0, 3)
 
 
-def test_neighbor_reduce_is_the_sum_and_max_over_real_neighbours_with_gradients():
+@pytest.mark.parametrize("chunked", [False, True])
+def test_neighbor_reduce_is_the_sum_and_max_over_real_neighbours_with_gradients(chunked, monkeypatch):
     points = _cloud(4)
     neighbors = _neighbors(points, points, 24)
     shadow = len(points)
     neighbors[5] = shadow  # no neighbour at all
+    if chunked:  # many small chunks, and shadows before real neighbours in every row
+        monkeypatch.setattr(kpconv, "CHUNK_FLOATS", 64)
+        generator = torch.Generator().manual_seed(4)
+        neighbors = torch.stack([row[torch.randperm(len(row), generator=generator)] for row in neighbors])
     values = (torch.randn(len(points), 3, generator=torch.Generator().manual_seed(4)) - 5.0).requires_grad_()
     summed = neighbor_reduce(values, neighbors, "sum")
     maxed = neighbor_reduce(values, neighbors, "max")

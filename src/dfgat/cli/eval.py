@@ -16,7 +16,19 @@ from dfgat.cli.common import config_dir, log, print_config, save_run_info
 
 JOURNAL = "records.jsonl"
 # what an evaluation writes into its folder (moved aside together by other_settings=set_aside)
-OUTPUTS = (JOURNAL, "pairs.csv", "summary.json", "thresholds.csv", "report")
+OUTPUTS = (
+    JOURNAL,
+    "pairs.csv",
+    "summary.json",
+    "thresholds.csv",
+    "report",
+    "config.yaml",
+    "git_revision.txt",
+)
+
+
+class JournalSettingsError(ValueError):
+    """The run folder's journal was written with other settings."""
 
 
 def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
@@ -38,8 +50,10 @@ def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
     common = dict(device=cfg.device, pose_matches=cfg.pose_matches)
     dfgat = DFGATRegistration(
         Weights(backbone, matcher, inference, bundle.metadata, bundle.path),
-        fine_radius=cfg.fine_radius,
-        fine_distances=tuple(cfg.fine_distances),
+        fine_radius=float(cfg.fine_radius),
+        fine_distances=(
+            tuple(cfg.fine_distances) if OmegaConf.is_list(cfg.fine_distances) else cfg.fine_distances
+        ),
         **common,
     )
     mdgat = None
@@ -95,7 +109,7 @@ def read_journal(
     lines = path.read_text().splitlines()
     recorded = json.loads(lines[0]).get("key") if lines else key
     if recorded != key:
-        raise ValueError(
+        raise JournalSettingsError(
             f"{path}: this folder holds an evaluation with other settings ({recorded}); evaluate into a "
             "new folder, or pass other_settings=set_aside to move the earlier one into a subfolder"
         )
@@ -114,8 +128,11 @@ def set_aside_previous(output_dir: Path) -> Path:
     folder such as make demo's can then be evaluated again with new settings, and nothing is lost."""
     import time
 
-    target = output_dir / time.strftime("previous-%Y%m%d-%H%M%S")
-    target.mkdir(parents=True, exist_ok=False)
+    stamp, suffix = time.strftime("previous-%Y%m%d-%H%M%S"), 0
+    while (output_dir / f"{stamp}{f'-{suffix}' if suffix else ''}").exists():
+        suffix += 1
+    target = output_dir / f"{stamp}{f'-{suffix}' if suffix else ''}"
+    target.mkdir(parents=True)
     for name in OUTPUTS:
         if (output_dir / name).exists():
             (output_dir / name).rename(target / name)
@@ -178,6 +195,23 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         cfg, ("data", "protocol", "weights", "matcher_ckpt", "mdgat_ckpt", "methods", "split", "robustness")
     )
     output_dir = Path(HydraConfig.get().runtime.output_dir)
+    # the journal first: an earlier run with other settings is refused or moved aside before this
+    # run writes anything into the folder
+    key = _journal_key(cfg)
+    journal_path = output_dir / JOURNAL
+    if cfg.other_settings not in ("refuse", "set_aside"):
+        raise ValueError(f"other_settings={cfg.other_settings!r}: expected 'refuse' or 'set_aside'")
+    try:
+        done, threshold_rows = read_journal(journal_path, key)
+    except JournalSettingsError:
+        if cfg.other_settings != "set_aside":
+            raise
+        log.info(
+            "the earlier evaluation in %s had other settings: moved to %s",
+            output_dir,
+            set_aside_previous(output_dir),
+        )
+        done, threshold_rows = {}, []
     save_run_info(cfg, output_dir)
     if cfg.torch_threads:
         torch.set_num_threads(int(cfg.torch_threads))
@@ -202,21 +236,6 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     settings = BenchmarkSettings(**OmegaConf.to_container(cfg.settings, resolve=True), seed=int(cfg.seed))
     benchmark = RegistrationBenchmark(methods, dfgat, mdgat, settings)
 
-    key = _journal_key(cfg)
-    journal_path = output_dir / JOURNAL
-    if cfg.other_settings not in ("refuse", "set_aside"):
-        raise ValueError(f"other_settings={cfg.other_settings!r}: expected 'refuse' or 'set_aside'")
-    try:
-        done, threshold_rows = read_journal(journal_path, key)
-    except ValueError:
-        if cfg.other_settings != "set_aside":
-            raise
-        log.info(
-            "the earlier evaluation in %s had other settings: moved to %s",
-            output_dir,
-            set_aside_previous(output_dir),
-        )
-        done, threshold_rows = {}, []
     if done:
         log.info("resuming %s: %d of %d pairs already evaluated", journal_path, len(done), len(pairs))
     records: list[PairRecord] = []

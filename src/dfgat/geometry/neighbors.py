@@ -22,9 +22,13 @@ def grid_subsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
     cells = np.floor(points / voxel_size).astype(np.int64)
     cells -= cells.min(axis=0)
     extent = cells.max(axis=0) + 1
-    # one int64 key per cell, ordered like the (x, y, z) rows: a 1-D unique sorts far faster
-    keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    if np.prod(extent.astype(np.float64)) < 2.0**62:
+        # one int64 key per cell, ordered like the (x, y, z) rows: a 1-D unique sorts far faster
+        keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
+        _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    else:  # a grid too large for one int64 key per cell
+        _, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
     sums = np.stack(
         [np.bincount(inverse, weights=points[:, axis], minlength=len(counts)) for axis in range(3)], axis=1
     )
@@ -137,9 +141,12 @@ def build_pyramid(
             # a point's own coarse voxel holds a centroid at most a voxel diagonal away, which bounds
             # the nearest-neighbour search exactly (and prunes most of the tree)
             reach = 1.01 * np.sqrt(3.0) * first_voxel_size * 2 ** (level + 1)
-            upsamples = torch.from_numpy(
-                radius_neighbors(pts, coarse, lens, coarse_lens, reach, 1, trees[level + 1])
-            )
+            nearest = radius_neighbors(pts, coarse, lens, coarse_lens, reach, 1, trees[level + 1])
+            missed = np.flatnonzero(nearest[:, 0] == len(coarse))
+            if len(missed):  # float32 rounding far from the origin: search those without the bound
+                retry = radius_neighbors(pts, coarse, lens, coarse_lens, np.inf, 1, trees[level + 1])
+                nearest[missed] = retry[missed]
+            upsamples = torch.from_numpy(nearest)
         pyramid.append(
             PyramidLevel(
                 torch.from_numpy(pts), torch.from_numpy(lens), torch.from_numpy(neighbors), pools, upsamples

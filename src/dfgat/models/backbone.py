@@ -204,7 +204,7 @@ class KPConvBackbone(nn.Module):
         if len(pyramid) != self.num_levels:
             raise ValueError(f"the backbone has {self.num_levels} levels but the pyramid has {len(pyramid)}")
         finest = pyramid[0]
-        # the kernel weights depend on geometry only: one (Q, H, K) tensor per level, shared by its blocks
+        # the kernel weights depend on geometry only: computed once per level, shared by its blocks
         influence = finest_influence = self.stem.influence(finest.points, finest.points, finest.neighbors)
         x = self.stem(finest.points, finest.points, finest.neighbors, features, influence)
         skips = []

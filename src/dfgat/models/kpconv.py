@@ -49,8 +49,9 @@ def real_neighbor_mask(neighbors: Tensor, num_supports: int) -> Tensor:
 
 
 # Neighbourhood operations run over chunks of queries whose gathered (chunk, H, C) tensor holds about
-# this many floats (1 MiB): it stays in the CPU cache, which makes a LiDAR scan's gathers and
-# reductions 5-10x faster than one whole-cloud (Q, H, C) tensor, and bounds GPU memory too.
+# this many floats (1 MiB) for the C it was sized for (the kernel influence's K for a convolution's
+# chunks, which also carry its C_in channels): it stays in the CPU cache, which makes a LiDAR scan's
+# gathers and reductions 5-10x faster than one whole-cloud (Q, H, C) tensor, and bounds GPU memory.
 CHUNK_FLOATS = 1 << 18
 
 
@@ -167,11 +168,12 @@ def kernel_influence(
     0 at shadow neighbours.
 
     Geometry only (no gradient: a rigid KPConv never differentiates with respect to the points).
-    Float32 whatever the autocast: the shadow's squared distance (3e12) overflows float16."""
+    At least float32 whatever the autocast: the shadow's squared distance (3e12) overflows float16."""
     chunks = NeighborChunks.build(neighbors, len(support_points), len(kernel))
+    dtype = torch.promote_types(query_points.dtype, torch.float32)
     with torch.autocast(device_type=query_points.device.type, enabled=False):
-        query_points, kernel = query_points.float(), kernel.float()
-        table = with_shadow_row(support_points.float(), SHADOW_DISTANCE)
+        query_points, kernel = query_points.to(dtype), kernel.to(dtype)
+        table = with_shadow_row(support_points.to(dtype), SHADOW_DISTANCE)
         kernel_norms, kernel_t = kernel.square().sum(-1), -2.0 * kernel.T
         weights = []
         for rows, lists in zip(chunks.rows, chunks.neighbors):

@@ -134,11 +134,12 @@ class DFGATRegistration:
         self.pose_matches = int(pose_matches)
         self.inlier_distance = float(inlier_distance)
         self.ransac_iterations = int(ransac_iterations)
-        if fine_radius < 0 or any(d <= 0 for d in fine_distances):
-            raise ValueError(
-                f"fine_radius={fine_radius} must be >= 0 (0: no fine stage) and fine_distances="
-                f"{list(fine_distances)} positive"
-            )
+        if isinstance(fine_distances, (int, float)) or not fine_distances:
+            raise ValueError(f"fine_distances={fine_distances!r}: expected a non-empty list of distances (m)")
+        if not np.isfinite(fine_radius) or fine_radius < 0:
+            raise ValueError(f"fine_radius={fine_radius} must be >= 0 (0: no fine stage)")
+        if not all(np.isfinite(d) and d > 0 for d in fine_distances):
+            raise ValueError(f"fine_distances={list(fine_distances)}: every distance must be positive (m)")
         self.fine_radius = float(fine_radius)
         self.fine_distances = tuple(float(d) for d in fine_distances)
         self.needs = encoder_needs(self.matcher.encoder)
@@ -204,8 +205,14 @@ class DFGATRegistration:
         best real match that is an inlier of RANSAC's pose (weights: the assignment probabilities).
         The second step averages the keypoints' grid noise over up to M + N matches instead of the
         candidates' inliers alone (chosen on the synthetic val split: 13.6 -> 10.5 cm, 0.47 -> 0.35 deg).
-        Then the fine stage (module docstring), when it is on and `src` and `ref` are the entries
-        `describe` made (they carry the dense points)."""
+        Then the fine stage (module docstring) when it is on: `src` and `ref` must then be the entries
+        `describe` made for this pair (they carry the dense points), else ValueError. The result's
+        fitness and inlier RMSE are RANSAC's, over the candidates."""
+        if self.keeps_dense and any(e is None or e.dense_points is None for e in (src, ref)):
+            raise ValueError(
+                "the fine stage needs the entries `describe` made for this pair (with their dense "
+                "points): pass pose(matches, src, ref), or build the pipeline with fine_radius=0"
+            )
         pairs = matches.candidates
         result = pose_from_matches(
             matches.src_keypoints[pairs[:, 0]],
@@ -231,12 +238,8 @@ class DFGATRegistration:
                 src_kp[both[inliers, 0]], ref_kp[both[inliers, 1]], weights[inliers]
             )
         result.timings["pose"] += time.perf_counter() - start
-        if self.fine_radius > 0 and result.fitness > 0 and inliers.sum() >= 3:
-            if src is None or ref is None or src.dense_points is None or ref.dense_points is None:
-                raise ValueError(
-                    "the fine stage needs the entries `describe` made for this pair (with their dense "
-                    "points): pass pose(matches, src, ref), or build the pipeline with fine_radius=0"
-                )
+        if self.keeps_dense and result.fitness > 0 and inliers.sum() >= 3:
+            assert src is not None and ref is not None  # checked above
             start = time.perf_counter()
             patches = np.unique(both[inliers], axis=0)
             dense_pairs, similarity = dense_patch_matches(
