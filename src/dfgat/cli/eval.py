@@ -128,10 +128,11 @@ def set_aside_previous(output_dir: Path) -> Path:
     folder such as make demo's can then be evaluated again with new settings, and nothing is lost."""
     import time
 
-    stamp, suffix = time.strftime("previous-%Y%m%d-%H%M%S"), 0
-    while (output_dir / f"{stamp}{f'-{suffix}' if suffix else ''}").exists():
+    stamp = time.strftime("previous-%Y%m%d-%H%M%S")
+    target, suffix = output_dir / stamp, 0
+    while target.exists():
         suffix += 1
-    target = output_dir / f"{stamp}{f'-{suffix}' if suffix else ''}"
+        target = output_dir / f"{stamp}-{suffix}"
     target.mkdir(parents=True)
     for name in OUTPUTS:
         if (output_dir / name).exists():

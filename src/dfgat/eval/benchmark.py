@@ -28,13 +28,13 @@ import torch
 
 from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.data.transforms import PairAugmentation
-from dfgat.eval.keypoint_registration import descriptor_matches, match_and_register
+from dfgat.eval.keypoint_registration import descriptor_matches, match_and_register, matched_inlier_ratio
 from dfgat.geometry.features import fpfh_features, ransac_on_features
 from dfgat.geometry.registration import voxel_downsample
 from dfgat.geometry.se3 import invert, transform_errors
 from dfgat.losses.matching import extract_matches, ground_truth_assignment
 from dfgat.metrics.matching import f1_score, matching_scores
-from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M, inlier_ratio
+from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M
 from dfgat.pipelines.extract import entry_from_scan
 from dfgat.pipelines.poses import RegistrationResult, refine_with_icp
 from dfgat.pipelines.register import DFGATRegistration, MatchSet
@@ -122,17 +122,6 @@ def matching_values(
     return float(precision[0]), float(accuracy[0]), float(recall[0])
 
 
-def _inlier_ratio(
-    src: np.ndarray, ref: np.ndarray, matches: np.ndarray, transform_gt: np.ndarray, radius: float
-) -> float:
-    """Points (N, 3), (M, 3), matches (P, 2) -> `dfgat.metrics.registration.inlier_ratio` of them."""
-    pick = [
-        torch.from_numpy(np.asarray(points[matches[:, side]], dtype=np.float64))
-        for side, points in enumerate((src, ref))
-    ]
-    return float(inlier_ratio(*pick, torch.from_numpy(transform_gt), radius))
-
-
 class RegistrationBenchmark:
     """Runs `methods` on pairs. `dfgat`: the DFGAT pipeline (its backbone also serves the keypoint
     rows); `mdgat`: a pipeline whose matcher has the mdgat encoder (same backbone keypoints)."""
@@ -155,6 +144,7 @@ class RegistrationBenchmark:
             raise ValueError("method 'mdgat' needs a matcher trained with model/encoder=mdgat (mdgat_ckpt)")
         self.dfgat, self.mdgat = dfgat, mdgat
         self.needs = set().union(*(p.needs for p in (dfgat, mdgat) if p is not None))
+        self.keep_dense = any(p.keeps_dense for p in (dfgat, mdgat) if p is not None)
         self.settings = settings or BenchmarkSettings()
         self.threshold_records: list[ThresholdRecord] = []
 
@@ -170,7 +160,7 @@ class RegistrationBenchmark:
             pipeline.device,
             self.needs,
             stage,
-            keep_dense=any(p.keeps_dense for p in (self.dfgat, self.mdgat) if p is not None),
+            keep_dense=self.keep_dense,
         )
         for key, value in stage.items():
             timings[key] = timings.get(key, 0.0) + value
@@ -230,7 +220,7 @@ class RegistrationBenchmark:
             )
             # Table 2's inlier ratio: the mutual FPFH matches RANSAC chooses from (not timed)
             mutual, _ = descriptor_matches(*features)
-            ratio = _inlier_ratio(*downs, mutual, transform_gt, cfg.inlier_radius)
+            ratio = matched_inlier_ratio(*downs, mutual, transform_gt, cfg.inlier_radius)
             if "fpfh_ransac" in self.methods:
                 record("fpfh_ransac", result, inlier_ratio=ratio)
             if "fpfh_ransac_icp" in self.methods:
@@ -289,7 +279,9 @@ class RegistrationBenchmark:
             "accuracy": accuracy,
             "recall": recall,
             "f1": float(f1_score(torch.tensor(precision), torch.tensor(recall))),
-            "inlier_ratio": _inlier_ratio(src_kp, ref_kp, matches, transform_gt, self.settings.inlier_radius),
+            "inlier_ratio": matched_inlier_ratio(
+                src_kp, ref_kp, matches, transform_gt, self.settings.inlier_radius
+            ),
         }
 
     def _thresholds(self, method: str, matches: MatchSet, transform_gt: np.ndarray) -> None:

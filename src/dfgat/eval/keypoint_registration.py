@@ -34,6 +34,21 @@ def descriptor_matches(
     return mutual.astype(np.int64), both_ways.astype(np.int64)
 
 
+def matched_inlier_ratio(
+    src: np.ndarray, ref: np.ndarray, matches: np.ndarray, transform_gt: np.ndarray, radius: float
+) -> float:
+    """Points (N, 3), (M, 3), index pairs (P, 2) -> `dfgat.metrics.registration.inlier_ratio` of the
+    matched points under the ground truth (4, 4)."""
+    return float(
+        inlier_ratio(
+            torch.from_numpy(np.asarray(src[matches[:, 0]])),
+            torch.from_numpy(np.asarray(ref[matches[:, 1]])),
+            torch.from_numpy(np.asarray(transform_gt)),
+            radius,
+        )
+    )
+
+
 @dataclass
 class KeypointRegistration:
     transform: np.ndarray  # (4, 4) src -> ref
@@ -62,14 +77,7 @@ def match_and_register(
     mutual, both_ways = descriptor_matches(src_desc, ref_desc)
     ratio = float("nan")
     if transform_gt is not None:
-        ratio = float(
-            inlier_ratio(
-                torch.from_numpy(src_kp[mutual[:, 0]]),
-                torch.from_numpy(ref_kp[mutual[:, 1]]),
-                torch.from_numpy(transform_gt),
-                inlier_radius,
-            )
-        )
+        ratio = matched_inlier_ratio(src_kp, ref_kp, mutual, transform_gt, inlier_radius)
     ransac = ransac_on_correspondences(
         src_kp, ref_kp, both_ways, distance=ransac_distance, max_iteration=ransac_iterations, seed=seed
     )

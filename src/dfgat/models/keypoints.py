@@ -17,18 +17,9 @@ def local_max_candidates(points: np.ndarray, features: np.ndarray, radius: float
     k = argmax_t F_i^t, it beats every other point within `radius` (distance <= radius), whatever that
     point's own dominant channel. Ties on F^k go to the lower index, so two candidates with the same
     dominant channel are never within `radius` of each other."""
-    dominant = features.argmax(axis=1)
-    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")  # (P, 2), first < second
-    first, second = pairs[:, 0], pairs[:, 1]
-    first_value = features[first, dominant[first]]
-    second_on_first = features[second, dominant[first]]
-    second_value = features[second, dominant[second]]
-    first_on_second = features[first, dominant[second]]
-    beaten = np.zeros(len(points), dtype=bool)
-    # `second` has the larger index, so it loses ties and `first` wins them
-    beaten[first[second_on_first > first_value]] = True
-    beaten[second[first_on_second >= second_value]] = True
-    return ~beaten
+    return _is_local_max(
+        cKDTree(points), points, features, features.argmax(axis=1), np.arange(len(points)), radius
+    )
 
 
 def select_keypoints(
@@ -76,7 +67,9 @@ def _is_local_max(
     queries: np.ndarray,
     radius: float,
 ) -> np.ndarray:
-    """The `local_max_candidates` test for the points `queries` (Q,) only -> (Q,) bool."""
+    """The candidate rule of `local_max_candidates` for the points `queries` (Q,) only -> (Q,) bool:
+    a query is beaten by a neighbour within `radius` with a larger value on the query's dominant
+    channel, or an equal value at a lower index."""
     neighbours = tree.query_ball_point(points[queries], radius, workers=-1)
     lengths = np.fromiter((len(n) for n in neighbours), dtype=np.int64, count=len(queries))
     owner = np.repeat(queries, lengths)

@@ -80,14 +80,13 @@ class NeighborChunks:
     the work, since a LiDAR scan's neighbourhoods hold ~14 real neighbours of a limit of 32 to 40.
 
     rows: per chunk (q,) query indices; neighbors: per chunk (q, h); restore: (Q,) each query's row in
-    the concatenated chunks; counts: (Q, 1) real-neighbour counts; num_supports: S (the shadow index).
+    the concatenated chunks; counts: (Q, 1) real-neighbour counts.
     """
 
     rows: list[Tensor]
     neighbors: list[Tensor]
     restore: Tensor
     counts: Tensor
-    num_supports: int
 
     @classmethod
     def build(cls, neighbors: Tensor, num_supports: int, floats_per_neighbor: int) -> NeighborChunks:
@@ -111,7 +110,7 @@ class NeighborChunks:
             start = end
         restore = torch.empty_like(order)
         restore[order] = torch.arange(len(order), device=order.device)
-        return cls(rows, lists, restore, real.sum(dim=1, keepdim=True), num_supports)
+        return cls(rows, lists, restore, real.sum(dim=1, keepdim=True))
 
     def assemble(self, parts: list[Tensor], channels: int, like: Tensor) -> Tensor:
         """Per-chunk results (q, C) -> (Q, C) in query order."""

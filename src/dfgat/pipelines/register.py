@@ -177,26 +177,23 @@ class DFGATRegistration:
         matches, confidence = matches[0].cpu().numpy(), confidence[0].cpu().numpy()
         rows = np.flatnonzero(matches >= 0)
         mutual = np.stack([rows, matches[rows]], axis=1).astype(np.int64)
-        if self.pose_matches > 0:
-            probability = np.exp(z[:-1, :-1])
-            best_col, best_p = probability.argmax(axis=1), probability.max(axis=1)
-            top = np.argsort(-best_p, kind="stable")[: self.pose_matches]
-            candidates, candidate_confidence = (
-                np.stack([top, best_col[top]], axis=1).astype(np.int64),
-                best_p[top],
-            )
-        else:
-            candidates, candidate_confidence = mutual, confidence[rows]
-        return MatchSet(
+        found = MatchSet(
             q["xyz"][0].cpu().numpy(),
             s["xyz"][0].cpu().numpy(),
             mutual,
             confidence[rows],
-            candidates,
-            candidate_confidence,
+            mutual,
+            confidence[rows],
             z,
             timings,
         )
+        if self.pose_matches > 0:
+            probability = found.probability
+            best_col, best_p = probability.argmax(axis=1), probability.max(axis=1)
+            top = np.argsort(-best_p, kind="stable")[: self.pose_matches]
+            found.candidates = np.stack([top, best_col[top]], axis=1).astype(np.int64)
+            found.candidate_confidence = best_p[top]
+        return found
 
     def pose(
         self, matches: MatchSet, src: CacheEntry | None = None, ref: CacheEntry | None = None
@@ -233,12 +230,13 @@ class DFGATRegistration:
             apply(result.transformation, src_kp[both[:, 0]]) - ref_kp[both[:, 1]], axis=1
         )
         inliers = residual < self.inlier_distance
-        if result.fitness > 0 and inliers.sum() >= 3 and weights[inliers].sum() > 0:
+        registered = result.fitness > 0 and inliers.sum() >= 3
+        if registered and weights[inliers].sum() > 0:
             result.transformation = weighted_kabsch(
                 src_kp[both[inliers, 0]], ref_kp[both[inliers, 1]], weights[inliers]
             )
         result.timings["pose"] += time.perf_counter() - start
-        if self.keeps_dense and result.fitness > 0 and inliers.sum() >= 3:
+        if self.keeps_dense and registered:
             assert src is not None and ref is not None  # checked above
             start = time.perf_counter()
             patches = np.unique(both[inliers], axis=0)
