@@ -24,7 +24,7 @@ torch_threads: null  # threads for the network's CPU maths; null = torch's defau
 train: true
 test: true
 ckpt_path: null
-monitor: val/success
+monitor: val/inlier_ratio  # model selection: success ties at 100 % on the synthetic val split within epochs
 optimized_metric: val/success_best
 pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 

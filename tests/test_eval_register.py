@@ -299,6 +299,13 @@ def test_eval_prints_the_three_tables_and_resumes(synthetic_mini, tmp_path, caps
         ValueError, match="records.jsonl: this folder holds an evaluation with other settings"
     ):
         evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=false"))
+    # other methods never resume a journal: its tables would show methods on different pair sets
+    with pytest.raises(ValueError, match="other settings"):
+        evaluate(
+            eval_config(
+                synthetic_mini, pairs_dir, tmp_path / "run", "methods=[icp_identity]", "robustness=true"
+            )
+        )
     # make demo's fixed folder: the earlier evaluation is moved aside, not lost
     fresh = evaluate(
         eval_config(

@@ -4,9 +4,12 @@ model_checkpoint:
   filename: "epoch_{epoch:03d}"
   monitor: ${oc.select:monitor,null}
   mode: max
-  save_last: true
+  save_last: false  # last.ckpt comes from last_checkpoint (Lightning's save_last follows top-k only)
   save_top_k: 1
   auto_insert_metric_name: false
+last_checkpoint:  # the true last state, every epoch, at the end and on an interrupt: resume from it
+  _target_: dfgat.lit.callbacks.LastCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
 learning_rate_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch

@@ -69,8 +69,9 @@ def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
     return dfgat, mdgat
 
 
-def _journal_key(cfg: DictConfig) -> dict[str, Any]:
-    """What must agree for a journal to be resumed."""
+def _journal_key(cfg: DictConfig, pairs_fingerprint: str) -> dict[str, Any]:
+    """What must agree for a journal to be resumed: weights, data (its root and the full pair list
+    before num_pairs, by content), methods and every setting that changes a result."""
     keys = (
         "weights",
         "backbone_ckpt",
@@ -92,7 +93,10 @@ def _journal_key(cfg: DictConfig) -> dict[str, Any]:
     return {
         "weights_sha1": file_sha1(weights) if weights.is_file() else None,
         "data": cfg.data.name,
+        "data_root": str(Path(cfg.data.root).expanduser().resolve()),
         "protocol": cfg.protocol.name,
+        "methods": list(plain["methods"]),
+        "pairs": pairs_fingerprint,
         **{key: plain[key] for key in keys},
         "settings": plain["settings"],
     }
@@ -169,14 +173,69 @@ def print_report(output_dir: Path, title: str) -> None:
     console.print(f"report: {result['paths']['markdown']}, {result['paths']['html']}", highlight=False)
 
 
+def read_eval_pairs(cfg: DictConfig) -> tuple[Any, list[Any]]:
+    """The dataset the scans come from and the full pair list to evaluate (before num_pairs):
+    a KITTI-layout root with the protocol's pair lists, or (data.type=folder) scan folders with
+    their own pairs files (`dfgat.data.pair_folder`)."""
+    from dfgat.data.kitti import KittiOdometry
+    from dfgat.data.pair_folder import PairFolderDataset
+    from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
+
+    if cfg.data.get("type", "kitti") == "folder":
+        dataset = PairFolderDataset(
+            cfg.data.root, float(cfg.data.min_fitness), cfg.data.get("max_pairs_per_set")
+        )
+        pairs = dataset.pairs()
+        where = f"data.root={cfg.data.root} (min_fitness {cfg.data.min_fitness})"
+    else:
+        protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
+        pairs = read_pair_list(pair_list_path(cfg.pairs_dir, cfg.split), protocol=protocol, split=cfg.split)
+        dataset = KittiOdometry(cfg.data.root)
+        where = f"the {cfg.split!r} pair list in {cfg.pairs_dir}"
+    if not pairs:
+        raise ValueError(f"{where}: no pairs to evaluate")
+    return dataset, pairs
+
+
+def pairs_fingerprint(pairs: list[Any]) -> str:
+    """SHA-1 of a pair list's frames and ground-truth transforms (what a resumed journal must share)."""
+    import hashlib
+
+    digest = hashlib.sha1()
+    for pair in pairs:
+        digest.update(repr(pair.key).encode())
+        digest.update(pair.transform.round(9).tobytes())
+    return digest.hexdigest()[:16]
+
+
+def print_set_summary(sets: dict[str, dict[str, Any]]) -> None:
+    """Success, and the median RTE / RRE of the successful pairs, per set and method."""
+    from rich.console import Console
+    from rich.table import Table
+
+    methods = list(dict.fromkeys(m for entry in sets.values() for m in entry))
+    table = Table(title="per set: success % (pairs), median RTE cm / RRE deg of the successful pairs")
+    table.add_column("set")
+    for method in methods:
+        table.add_column(method, justify="right")
+    for name, entry in sets.items():
+        cells = [
+            f"{entry[m]['success']:.1f} ({entry[m]['pairs']}) "
+            f"{entry[m]['rte_cm_median']:.1f} / {entry[m]['rre_deg_median']:.2f}"
+            if m in entry
+            else ""
+            for m in methods
+        ]
+        table.add_row(name, *cells)
+    Console(width=160).print(table)
+
+
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     import numpy as np
     import torch
     from hydra.core.hydra_config import HydraConfig
     from tqdm import tqdm
 
-    from dfgat.data.kitti import KittiOdometry
-    from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
     from dfgat.eval.benchmark import (
         MATCHER_METHODS,
         METHODS,
@@ -190,15 +249,17 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         summarise,
         threshold_summary,
     )
+    from dfgat.geometry.kiss_matcher import kiss_matcher_available
     from dfgat.geometry.se3 import apply
 
     print_config(
         cfg, ("data", "protocol", "weights", "matcher_ckpt", "mdgat_ckpt", "methods", "split", "robustness")
     )
     output_dir = Path(HydraConfig.get().runtime.output_dir)
+    dataset, pairs = read_eval_pairs(cfg)
     # the journal first: an earlier run with other settings is refused or moved aside before this
     # run writes anything into the folder
-    key = _journal_key(cfg)
+    key = _journal_key(cfg, pairs_fingerprint(pairs))
     journal_path = output_dir / JOURNAL
     if cfg.other_settings not in ("refuse", "set_aside"):
         raise ValueError(f"other_settings={cfg.other_settings!r}: expected 'refuse' or 'set_aside'")
@@ -225,13 +286,11 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             "method mdgat skipped: pass mdgat_ckpt=<a dfgat-train checkpoint with model/encoder=mdgat>"
         )
         methods.remove("mdgat")
-    protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
-    pairs = read_pair_list(pair_list_path(cfg.pairs_dir, cfg.split), protocol=protocol, split=cfg.split)
+    if "kiss_matcher" in methods and not kiss_matcher_available():
+        log.warning("method kiss_matcher skipped: not installed (pip install kiss-matcher)")
+        methods.remove("kiss_matcher")
     if cfg.num_pairs:
         pairs = pairs[: int(cfg.num_pairs)]
-    if not pairs:
-        raise ValueError(f"the {cfg.split!r} pair list in {cfg.pairs_dir} is empty")
-    dataset = KittiOdometry(cfg.data.root)
     needs_weights = set(methods) & {"keypoints_ransac", *MATCHER_METHODS}
     dfgat, mdgat = load_pipelines(cfg) if needs_weights else (None, None)
     settings = BenchmarkSettings(**OmegaConf.to_container(cfg.settings, resolve=True), seed=int(cfg.seed))
@@ -273,21 +332,28 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             )
             journal.flush()
 
+    set_names = getattr(dataset, "set_names", None)
     summary = {
         "dataset": cfg.data.name,
-        "protocol": cfg.protocol.name,
-        "split": cfg.split,
+        "protocol": "own pairs" if set_names else cfg.protocol.name,
+        "split": "all" if set_names else cfg.split,
         "robustness": bool(cfg.robustness),
         "num_pairs": len(pairs),
         "weights": str(dfgat.weights.path) if dfgat is not None else None,
         "methods": summarise(records),
     }
+    if set_names:  # a folder of sets: one summary per set beside the overall one
+        summary["sets"] = {
+            name: summarise([r for r in records if r.sequence == index]) for index, name in set_names.items()
+        }
     write_csv(output_dir / "pairs.csv", record_rows(records))
     thresholds = threshold_summary([ThresholdRecord(**row) for row in threshold_rows])
     if thresholds:
         write_csv(output_dir / "thresholds.csv", thresholds)
     (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
-    print_report(output_dir, f"dfgat-eval {cfg.data.name} / {cfg.protocol.name} / {cfg.split}")
+    print_report(output_dir, f"dfgat-eval {cfg.data.name} / {summary['protocol']} / {summary['split']}")
+    if set_names:
+        print_set_summary(summary["sets"])
     log.info("outputs in %s", output_dir)
     return summary
 

@@ -5,6 +5,7 @@ Methods (keys of METHODS):
 - icp_identity: point-to-plane ICP started from the identity (a sanity row: it fails at 10 m).
 - fpfh_ransac, fpfh_ransac_icp: Open3D FPFH (normals oriented towards the sensor) + RANSAC
   (REFERENCE 6), then ICP.
+- kiss_matcher: KISS-Matcher (the optional kiss-matcher package; faster-PFH, ROBIN, GNC-TLS).
 - keypoints_ransac: the backbone's top keypoints, mutual nearest descriptors, RANSAC (D3Feat).
 - mdgat: FPFH of the same keypoints through a matcher trained with the `mdgat` encoder.
 - dfgat, dfgat_icp: the DFGAT matcher, then ICP.
@@ -30,6 +31,7 @@ from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.data.transforms import PairAugmentation
 from dfgat.eval.keypoint_registration import descriptor_matches, match_and_register, matched_inlier_ratio
 from dfgat.geometry.features import fpfh_features, ransac_on_features
+from dfgat.geometry.kiss_matcher import kiss_matcher_register
 from dfgat.geometry.registration import voxel_downsample
 from dfgat.geometry.se3 import invert, transform_errors
 from dfgat.losses.matching import extract_matches, ground_truth_assignment
@@ -43,6 +45,7 @@ METHODS = {
     "icp_identity": "ICP from identity",
     "fpfh_ransac": "FPFH + RANSAC",
     "fpfh_ransac_icp": "FPFH + RANSAC + ICP",
+    "kiss_matcher": "KISS-Matcher",
     "keypoints_ransac": "Backbone keypoints + RANSAC",
     "mdgat": "MDGAT-style (FPFH + GAT)",
     "dfgat": "DFGAT",
@@ -226,6 +229,12 @@ class RegistrationBenchmark:
             if "fpfh_ransac_icp" in self.methods:
                 record("fpfh_ransac_icp", refine(result), inlier_ratio=ratio)
 
+        if "kiss_matcher" in self.methods:
+            start = time.perf_counter()
+            transform, inliers = kiss_matcher_register(src_scan, ref_scan, cfg.voxel_size)
+            timings = {"kiss_matcher": time.perf_counter() - start}
+            record("kiss_matcher", RegistrationResult(transform, 0.0, 0.0, inliers, timings))
+
         keypoint_methods = {"keypoints_ransac", "mdgat", "dfgat", "dfgat_icp"} & set(self.methods)
         if not keypoint_methods:
             return records
@@ -328,6 +337,8 @@ def summarise(records: Sequence[PairRecord]) -> dict[str, dict[str, Any]]:
         ):
             mean, std = _mean_std([getattr(r, name) for r in subset])
             entry[f"{name}_mean{suffix}"], entry[f"{name}_std{suffix}"] = mean, std
+            values = [getattr(r, name) for r in subset if not math.isnan(getattr(r, name))]
+            entry[f"{name}_median{suffix}"] = float(np.median(values)) if values else math.nan
         if not math.isnan(rows[0].precision):
             p, a, r = (
                 float(np.mean([getattr(x, key) for x in rows])) for key in ("precision", "accuracy", "recall")

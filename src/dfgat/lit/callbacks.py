@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,44 @@ from dfgat.viz.matches import draw_matches, write_png
 
 # the loggers that keep pictures (see _log_image)
 _IMAGE_LOGGERS = (TensorBoardLogger, WandbLogger, CSVLogger)
+
+
+class LastCheckpoint(L.Callback):
+    """Writes `<dirpath>/<filename>` with the true last state of training: after every training epoch
+    (validation included), when training ends (max_epochs, max_time, early stop) and when it is
+    interrupted (Ctrl-C, SIGTERM, an exception), so a resumed run loses at most the epoch in progress.
+
+    Why not ModelCheckpoint(save_last=True): Lightning 2.6 writes `last.ckpt` only when it also writes a
+    top-k checkpoint, i.e. only when the monitored metric improves; a saturated metric then freezes
+    `last.ckpt` at an early epoch and a resume silently restarts there. Written to a temporary file and
+    renamed, so a kill during the write leaves the previous `last.ckpt` intact.
+    """
+
+    def __init__(self, dirpath: str | Path, filename: str = "last.ckpt"):
+        self.path = Path(dirpath) / filename
+        self._saved_step: int | None = None
+
+    def save(self, trainer: L.Trainer) -> None:
+        if trainer.sanity_checking or self._saved_step == trainer.global_step:
+            return
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        trainer.save_checkpoint(tmp)  # collective under DDP: every rank calls it, rank 0 writes
+        if trainer.is_global_zero:
+            os.replace(tmp, self.path)
+        self._saved_step = trainer.global_step
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.save(trainer)
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.save(trainer)
+
+    def on_exception(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, exception: BaseException
+    ) -> None:
+        # a collective save could wait forever on ranks that died; one process can always write
+        if trainer.world_size == 1 and trainer.global_step > 0:
+            self.save(trainer)
 
 
 class MatchPictureLogger(L.Callback):

@@ -21,12 +21,20 @@ def main(argv: list[str] | None = None) -> int:
     export.add_argument("--out", default=str(DEFAULT_WEIGHTS))
     export.add_argument("--data", default=None, help="the dataset both were trained on (recorded)")
     export.add_argument("--commands", default=None, help="how they were trained (recorded)")
+    export.add_argument(
+        "--keypoint-radius",
+        type=float,
+        default=None,
+        help="non-maximum suppression radius of the keypoints the matcher was trained on "
+        "(dfgat-extract settings.keypoint_radius; default 0.9 m, 3 voxels of 0.3 m)",
+    )
     show = commands.add_parser("show", help="print a bundle's settings and metadata")
     show.add_argument("path", nargs="?", default=str(DEFAULT_WEIGHTS))
     args = parser.parse_args(argv)
     if args.command == "export":
         metadata = {key: value for key, value in (("data", args.data), ("commands", args.commands)) if value}
-        path = export_weights(args.backbone, args.matcher, args.out, metadata=metadata)
+        inference = {} if args.keypoint_radius is None else {"keypoint_radius": args.keypoint_radius}
+        path = export_weights(args.backbone, args.matcher, args.out, inference=inference, metadata=metadata)
         print(f"wrote {path} ({path.stat().st_size / 2**20:.1f} MiB)")
     else:
         weights = load_weights(args.path)
