@@ -16,9 +16,8 @@ stamp() { echo "[transfer] $1 ($(( $(date +%s) - start )) s)"; }
 
 stamp "1/6 synthesise the mixed-sensor drives"
 $bin/dfgat-synth data=$data sensor=mixed hydra.run.dir=$runs/synth
-stamp "2/6 pairs: transfer protocol (train, val) and the standard test split"
+stamp "2/6 pairs: transfer protocol (train, val)"
 $bin/dfgat-pairs data=$data protocol=transfer 'splits=[train,val]' hydra.run.dir=$runs/pairs_transfer
-$bin/dfgat-pairs data=$data hydra.run.dir=$runs/pairs_standard
 stamp "3/6 backbone (max_time $max_time)"
 train_once $runs/backbone $bin/dfgat-train-backbone experiment=backbone_transfer data=$data \
   protocol=transfer +trainer.max_time=$max_time test=false

@@ -357,3 +357,26 @@ def test_the_fine_stage_needs_the_dense_entries_and_sane_settings():
         DFGATRegistration(weights).pose(hopeless)  # refused whatever the pair, not only when it registers
     coarse = DFGATRegistration(weights, fine_radius=0.0).pose(matches)
     assert np.allclose(coarse.transformation, truth, atol=1e-4) and "fine" not in coarse.timings
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data/real/hdl64 is not present")
+def test_registration_is_identical_on_repeat_and_across_thread_counts(tmp_path):
+    import torch
+
+    from dfgat.data.io import read_points
+    from dfgat.pipelines.register import DFGATRegistration
+    from dfgat.weights import load_weights
+
+    source, target, _ = turned_real_pair(tmp_path)
+    src, ref = np.load(source), read_points(target).xyz
+    pipeline = DFGATRegistration(load_weights())
+    threads = torch.get_num_threads()
+    try:
+        poses = {}
+        for count in (1, 2, 1):
+            torch.set_num_threads(count)
+            poses.setdefault(count, []).append(pipeline.register(src, ref)[0].transformation)
+    finally:
+        torch.set_num_threads(threads)
+    assert np.array_equal(poses[1][0], poses[1][1])  # bit-identical on repeat
+    assert np.abs(poses[1][0] - poses[2][0]).max() < 1e-6

@@ -13,3 +13,7 @@ hop: false
 frame_stride: 3
 exclude: []
 min_overlap: 0.1
+icp:
+  # the synthetic generator's poses are exact; ICP refinement (4-6 s a pair at 30 m on 2 cores) would
+  # only add its own error. Real data with raw poses: dfgat-pairs protocol=transfer icp.enabled=true
+  enabled: false

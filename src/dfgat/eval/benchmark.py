@@ -35,6 +35,7 @@ from dfgat.geometry.kiss_matcher import kiss_matcher_register
 from dfgat.geometry.registration import voxel_downsample
 from dfgat.geometry.se3 import invert, transform_errors
 from dfgat.losses.matching import extract_matches, ground_truth_assignment
+from dfgat.metrics.keypoints import RANGE_BINS_M, keypoint_repeatability, repeatability_by_range
 from dfgat.metrics.matching import f1_score, matching_scores
 from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M
 from dfgat.pipelines.extract import entry_from_scan
@@ -86,6 +87,12 @@ class PairRecord:
     accuracy: float = math.nan
     recall: float = math.nan
     f1: float = math.nan
+    # keypoint repeatability (one-way at 0.5 m, mutual, and one-way per range bin of RANGE_BINS_M)
+    repeatability: float = math.nan
+    repeatability_mutual: float = math.nan
+    repeatability_0_10m: float = math.nan
+    repeatability_10_20m: float = math.nan
+    repeatability_20m: float = math.nan
     time_s: float = 0.0
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -123,6 +130,27 @@ def matching_values(
         predicted[0, torch.from_numpy(matches[:, 0])] = torch.from_numpy(matches[:, 1])
     precision, accuracy, recall = matching_scores(predicted, gt_rows, len(ref_keypoints))
     return float(precision[0]), float(accuracy[0]), float(recall[0])
+
+
+REPEATABILITY_FIELDS = (
+    "repeatability",
+    "repeatability_mutual",
+    "repeatability_0_10m",
+    "repeatability_10_20m",
+    "repeatability_20m",
+)
+
+
+def repeatability_values(
+    src_kp: np.ndarray, ref_kp: np.ndarray, transform_gt: np.ndarray
+) -> dict[str, float]:
+    """The repeatability fields of a PairRecord for keypoints (M, 3), (N, 3) and the src -> ref truth."""
+    values = [
+        keypoint_repeatability(src_kp, ref_kp, transform_gt),
+        keypoint_repeatability(src_kp, ref_kp, transform_gt, mutual=True),
+        *repeatability_by_range(src_kp, ref_kp, transform_gt, bins=RANGE_BINS_M),
+    ]
+    return dict(zip(REPEATABILITY_FIELDS, values))
 
 
 class RegistrationBenchmark:
@@ -291,6 +319,7 @@ class RegistrationBenchmark:
             "inlier_ratio": matched_inlier_ratio(
                 src_kp, ref_kp, matches, transform_gt, self.settings.inlier_radius
             ),
+            **repeatability_values(src_kp, ref_kp, transform_gt),
         }
 
     def _thresholds(self, method: str, matches: MatchSet, transform_gt: np.ndarray) -> None:
@@ -347,6 +376,9 @@ def summarise(records: Sequence[PairRecord]) -> dict[str, dict[str, Any]]:
             entry["matching"] = {"precision": 100 * p, "accuracy": 100 * a, "recall": 100 * r, "f1": 100 * f1}
         else:
             entry["matching"] = None
+        for key in REPEATABILITY_FIELDS:
+            values = [getattr(r, key) for r in rows if not math.isnan(getattr(r, key))]
+            entry[key] = 100.0 * float(np.mean(values)) if values else math.nan
         entry["matches_mean"] = float(np.mean([r.num_matches for r in rows]))
         entry["time_s_mean"] = float(np.mean([r.time_s for r in rows]))
         summary[method] = entry

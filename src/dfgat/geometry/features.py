@@ -1,4 +1,5 @@
-"""FPFH descriptors and the RANSAC registrations built on Open3D (REFERENCE section 6).
+"""FPFH descriptors and the FPFH + RANSAC baseline on Open3D (REFERENCE section 6). RANSAC over given
+correspondences (the learned methods' pose) is dfgat's own, deterministic one: `geometry.ransac`.
 
 Normals are oriented towards the sensor (a LiDAR scan's origin) before FPFH: Open3D leaves their
 signs arbitrary, FPFH depends on them, and on a scan turned to a new heading unoriented signs stop
@@ -7,11 +8,10 @@ agreeing. Every Open3D call uses keyword arguments: its positional API changed a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import open3d as o3d
 
+from dfgat.geometry.ransac import RansacResult
 from dfgat.geometry.registration import to_open3d, voxel_downsample
 
 registration = o3d.pipelines.registration
@@ -49,16 +49,8 @@ def fpfh_features(
     return np.asarray(feature.data, dtype=np.float32).T
 
 
-@dataclass
-class RansacResult:
-    transformation: np.ndarray  # (4, 4) src -> ref
-    fitness: float
-    inlier_rmse: float
-    num_correspondences: int
-
-
 def _ransac_settings(distance: float, max_iteration: int, confidence: float, seed: int | None) -> dict:
-    """The keyword arguments both RANSAC variants share: point-to-point estimation from 3 samples,
+    """Open3D's RANSAC keyword arguments: point-to-point estimation from 3 samples,
     edge-length (0.9) and distance checkers, the convergence criteria. Seeds Open3D's generator."""
     if seed is not None:
         o3d.utility.random.seed(seed)
@@ -129,27 +121,3 @@ def ransac_on_features(
         **_ransac_settings(1.5 * voxel_size, max_iteration, confidence, seed),
     )
     return _result(result, len(result.correspondence_set))
-
-
-def ransac_on_correspondences(
-    src_xyz: np.ndarray,
-    ref_xyz: np.ndarray,
-    correspondences: np.ndarray,
-    distance: float = 0.6,
-    max_iteration: int = 50_000,
-    confidence: float = 0.999,
-    seed: int | None = 0,
-) -> RansacResult:
-    """RANSAC over given matches (keypoints' mutual nearest neighbours, or a matcher's output).
-
-    src_xyz: (N, 3), ref_xyz: (M, 3), correspondences: (K, 2) int (src index, ref index).
-    """
-    if len(correspondences) < 3:
-        return RansacResult(np.eye(4), 0.0, 0.0, len(correspondences))
-    result = registration.registration_ransac_based_on_correspondence(
-        source=to_open3d(src_xyz),
-        target=to_open3d(ref_xyz),
-        corres=o3d.utility.Vector2iVector(np.asarray(correspondences, dtype=np.int32)),
-        **_ransac_settings(distance, max_iteration, confidence, seed),
-    )
-    return _result(result, len(correspondences))

@@ -221,6 +221,8 @@ def failure_table(jobs: list[Job]) -> Table:
             "failure rate (%)": _value(method, "failure_rate"),
             "inlier ratio (%)": _value(method, "inlier_ratio"),
             "FMR (%)": _value(method, "feature_match_recall"),
+            "repeatability (%)": _value(method, "repeatability"),
+            "mutual rep. (%)": _value(method, "repeatability_mutual"),
         }
         for label, method in _evaluation_rows(jobs)
     ]
@@ -229,8 +231,13 @@ def failure_table(jobs: list[Job]) -> Table:
         Column("failure rate (%)", 1, "min"),
         Column("inlier ratio (%)", 1, "max"),
         Column("FMR (%)", 1, "max"),
+        Column("repeatability (%)", 1, "max"),
+        Column("mutual rep. (%)", 1, "max"),
     ]
-    caption = f"Failure rate, inlier ratio and feature-match recall, {evaluation_caption(jobs)}; the best per column in bold."
+    caption = (
+        f"Failure rate, inlier ratio, feature-match recall and keypoint repeatability (one-way and mutual, "
+        f"0.5 m), {evaluation_caption(jobs)}; the best per column in bold."
+    )
     return Table("table2_failure", "Table 2: failure", caption, columns, rows)
 
 

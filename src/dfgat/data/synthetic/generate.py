@@ -27,13 +27,15 @@ from tqdm import tqdm
 
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import build_scene
-from dfgat.data.synthetic.sensors import sensor_for_sequence
+from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 
 GENERATOR_VERSION = 1
 DEFAULT_EXTENT_M = 300.0
 SWEEP_S = 0.1
+# the sensor randomisation's stream: four seed words, never equal to a frame's [seed, sequence, frame]
+RANDOMIZE_STREAM = (0, 1)
 MANIFEST_NAME = "dataset.json"
 
 # KITTI's cameras look along the LiDAR's x axis: x_cam = -y_velo, y_cam = -z_velo, z_cam = x_velo.
@@ -255,6 +257,10 @@ def _generate_sequence(
     # Every sequence-level draw comes from this one stream, in a fixed order.
     sequence_rng = np.random.default_rng([seed, sequence])
     sensor = sensor_for_sequence(sensor_cfg, sequence_rng)
+    # its own stream, so a dataset without randomisation keeps every other draw (and its bytes)
+    sensor = randomize_sensor(
+        sensor, sensor_cfg.get("randomize"), np.random.default_rng([seed, sequence, *RANDOMIZE_STREAM])
+    )
     scene_seed = int(sequence_rng.integers(2**63))
     tr = velodyne_to_camera(sequence_rng)
     cameras = camera_matrices(sequence_rng)
@@ -263,8 +269,10 @@ def _generate_sequence(
     scene = build_scene(scene_seed, **scene_kwargs)
     timestamps = frame_timestamps(frames, drive_rng, period_s=SWEEP_S)
     trajectory = plan_trajectory(scene, float(timestamps[-1]) + SWEEP_S, sensor.mount_height, drive_rng)
-    poses = trajectory.poses_at(timestamps)
-    sweep_end_poses = trajectory.poses_at(timestamps + SWEEP_S) if motion_skew else None
+    # a tilted head: the sensor frame turns on its mount, so the written poses are the tilted ones
+    tilt = mount_rotation(sensor)
+    poses = trajectory.poses_at(timestamps) @ tilt
+    sweep_end_poses = trajectory.poses_at(timestamps + SWEEP_S) @ tilt if motion_skew else None
 
     manifest["sequences"][name] = {
         "sensor": asdict(sensor),

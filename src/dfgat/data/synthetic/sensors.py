@@ -9,7 +9,7 @@ sensor is one more YAML file. Elevations may be listed per laser or given as eve
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import Any
 
@@ -28,6 +28,8 @@ class SensorModel:
     range_noise_std: float
     dropout: float  # probability that a return is lost
     mount_height: float = 1.73
+    mount_roll_deg: float = 0.0  # the head tilted on its mount (about the vehicle's x, then y axis)
+    mount_pitch_deg: float = 0.0
 
     @property
     def num_lasers(self) -> int:
@@ -152,6 +154,8 @@ def sensor_from_config(config: Mapping[str, Any]) -> SensorModel:
         range_noise_std=float(config["range_noise_std"]),
         dropout=float(config["dropout"]),
         mount_height=float(config.get("mount_height", 1.73)),
+        mount_roll_deg=float(config.get("mount_roll_deg", 0.0)),
+        mount_pitch_deg=float(config.get("mount_pitch_deg", 0.0)),
     )
     if not 0.0 <= sensor.dropout < 1.0:
         raise ValueError(f"dropout must be in [0, 1), got {sensor.dropout}")
@@ -178,6 +182,73 @@ def sensor_for_sequence(config: Mapping[str, Any], rng: np.random.Generator) -> 
     if chosen in SENSOR_PRESETS:
         return sensor_from_config(SENSOR_PRESETS[chosen])
     raise KeyError(f"sensor choice '{chosen}' is neither in the config's presets nor a known preset")
+
+
+# Domain randomisation: each knob of a sensor config's `randomize` mapping and what a sequence draws.
+RANDOMIZE_KNOBS = {
+    "mount_height": "[low, high] m, uniform",
+    "tilt_deg": "t: mount roll and pitch uniform in [-t, t] degrees",
+    "beam_stride": "[choices]: keep every k-th laser (64 -> 32 with 2)",
+    "fov_scale": "[low, high]: the elevations scaled about their middle",
+    "azimuth_step_scale": "[low, high]: the azimuth step (columns per turn) scaled",
+    "range_noise_std": "[low, high] m, uniform",
+    "dropout": "[low, high]: share of returns lost (ray drop), uniform",
+    "max_range": "[low, high] m, uniform",
+}
+
+
+def randomize_sensor(
+    sensor: SensorModel, spec: Mapping[str, Any] | None, rng: np.random.Generator
+) -> SensorModel:
+    """A sensor with the knobs of `spec` (see RANDOMIZE_KNOBS) drawn from `rng`; `spec` None or empty
+    returns `sensor` unchanged. Every knob draws in a fixed order whether set or not, so one knob's
+    presence does not change another's draw."""
+    if not spec:
+        return sensor
+    unknown = sorted(set(spec) - set(RANDOMIZE_KNOBS))
+    if unknown:
+        raise ValueError(
+            f"sensor randomize: unknown knobs {unknown}; expected some of {sorted(RANDOMIZE_KNOBS)}"
+        )
+    draws = rng.random(len(RANDOMIZE_KNOBS) + 1)
+
+    def uniform(knob: str, index: int, default: float) -> float:
+        if knob not in spec:
+            return default
+        low, high = (float(v) for v in spec[knob])
+        if high < low:
+            raise ValueError(f"sensor randomize.{knob}: [{low}, {high}] needs low <= high")
+        return low + (high - low) * float(draws[index])
+
+    changes: dict[str, Any] = {"name": f"{sensor.name}~"}
+    changes["mount_height"] = uniform("mount_height", 0, sensor.mount_height)
+    if "tilt_deg" in spec:
+        tilt = float(spec["tilt_deg"])
+        changes["mount_roll_deg"] = tilt * (2.0 * float(draws[1]) - 1.0)
+        changes["mount_pitch_deg"] = tilt * (2.0 * float(draws[8]) - 1.0)
+    elevations = np.asarray(sensor.elevations_deg)
+    if "beam_stride" in spec:
+        choices = [int(v) for v in spec["beam_stride"]]
+        stride = choices[min(int(draws[2] * len(choices)), len(choices) - 1)]
+        elevations = elevations[::stride]
+    scale = uniform("fov_scale", 3, 1.0)
+    middle = 0.5 * (elevations.max() + elevations.min())
+    changes["elevations_deg"] = tuple(round(float(v), 6) for v in middle + scale * (elevations - middle))
+    changes["azimuth_step_deg"] = sensor.azimuth_step_deg * uniform("azimuth_step_scale", 4, 1.0)
+    changes["range_noise_std"] = uniform("range_noise_std", 5, sensor.range_noise_std)
+    changes["dropout"] = uniform("dropout", 6, sensor.dropout)
+    changes["max_range"] = max(uniform("max_range", 7, sensor.max_range), sensor.min_range + 1.0)
+    return replace(sensor, **changes)
+
+
+def mount_rotation(sensor: SensorModel) -> np.ndarray:
+    """(4, 4): the head's tilt on its mount, right-multiplied onto an untilted sensor pose."""
+    roll, pitch = np.radians(sensor.mount_roll_deg), np.radians(sensor.mount_pitch_deg)
+    rx = np.array([[1, 0, 0], [0, np.cos(roll), -np.sin(roll)], [0, np.sin(roll), np.cos(roll)]])
+    ry = np.array([[np.cos(pitch), 0, np.sin(pitch)], [0, 1, 0], [-np.sin(pitch), 0, np.cos(pitch)]])
+    rotation = np.eye(4)
+    rotation[:3, :3] = ry @ rx
+    return rotation
 
 
 @lru_cache(maxsize=16)
