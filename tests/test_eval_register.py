@@ -13,7 +13,7 @@ from omegaconf import OmegaConf, open_dict
 
 from conftest import compose_config
 from dfgat.cli.register import main as register_main
-from dfgat.cli.register import read_transform
+from dfgat.cli.register import read_transform, transform_paths, write_transform
 from dfgat.eval.benchmark import (
     PairRecord,
     ground_truth_after_turn,
@@ -21,7 +21,7 @@ from dfgat.eval.benchmark import (
     random_heading,
     summarise,
 )
-from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes, transform_errors
+from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes, transform_errors
 from dfgat.models.backbone import CheckpointError, KPConvBackbone
 from dfgat.models.matcher import DFGATMatcher
 from dfgat.weights import DEFAULT_WEIGHTS, MODEL_CARD, export_weights, load_weights
@@ -181,6 +181,44 @@ def test_register_rejects_bad_input_by_name(tmp_path, capsys):
         read_transform(tmp_path / "gt.txt")
 
 
+def test_register_outputs_never_destroy_and_are_checked_before_any_work(tmp_path, capsys):
+    scan = tmp_path / "scan.npy"
+    np.save(scan, np.zeros((10, 3), np.float32))  # would be refused later for its size: outputs first
+    (tmp_path / "pose.txt").write_text("earlier result\n")
+    cases = [
+        (["--out", str(tmp_path / "pose")], "pose.txt: exists; pass --force"),
+        (["--out", str(tmp_path / "scan.npy")], "scan.npy: is one of the inputs"),
+        (["--png", str(tmp_path / "m.jpg")], "expected a file name ending in .png"),
+        (["--png", str(scan.with_suffix(".png")), "--out", str(tmp_path / "scan")], "is one of the inputs"),
+        (["--threads", "-1"], "--threads -1: expected a whole number >= 1"),
+    ]
+    for extra, message in cases:
+        assert register_main([str(scan), str(scan), *extra]) == 1
+        assert message in capsys.readouterr().err
+    assert (tmp_path / "pose.txt").read_text() == "earlier result\n"
+    assert np.load(scan).shape == (10, 3)
+    # a folder (existing, or named with a trailing slash) gets transform.* inside it
+    assert transform_paths(str(tmp_path) + "/")[0] == tmp_path / "transform.txt"
+    written = write_transform(transform_paths(f"{tmp_path}/results/"), np.eye(4))
+    assert [p.name for p in written] == ["transform.txt", "transform.npy", "transform.kitti.txt"]
+    assert not list((tmp_path / "results").glob(".*.tmp"))
+
+
+def test_register_says_when_a_pose_cannot_be_trusted(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    np.save(tmp_path / "one_point.npy", np.tile([[3.0, 4.0, 0.5]], (5000, 1)).astype(np.float32))
+    # two unrelated sparse clouds: nothing to register, whatever pose comes out
+    for name in ("sparse.npy", "other.npy"):
+        np.save(tmp_path / name, rng.uniform(-25, 25, size=(1500, 3)).astype(np.float32))
+    for name in ("one_point.npy", "sparse.npy"):
+        out = tmp_path / name.replace(".npy", "_pose")
+        code = register_main([str(tmp_path / name), str(tmp_path / "other.npy"), "--out", str(out)])
+        error = capsys.readouterr().err
+        assert code == 2, error
+        assert "registered: false" in error and ("voxels" in error or "inlier matches" in error)
+        assert not out.with_suffix(".txt").exists()
+
+
 def turned_real_pair(tmp_path, seed=0):
     """Frames 000000 (target) and 000002 (source, turned about its origin); the ICP-refined reference."""
     from dfgat.data.io import read_points
@@ -230,6 +268,23 @@ def test_register_real_scans_at_a_new_heading(tmp_path, capsys):
     assert np.allclose(np.load(out.with_suffix(".npy")), estimate)
     assert np.loadtxt(out.with_name("pose.kitti.txt")).shape == (12,)
     assert "RTE" in printed and "time:" in printed
+    # the same scans in map coordinates 1e7 m from the origin (float64 files): the same pose
+    offset = np.array([1.0e7, -2.0e7, 30.0])
+    np.save(tmp_path / "far_src.npy", np.load(source).astype(np.float64) + offset)
+    from dfgat.data.io import read_points
+
+    np.save(tmp_path / "far_tgt.npy", read_points(target).xyz.astype(np.float64) + offset)
+    far = tmp_path / "far"
+    assert (
+        register_main([str(tmp_path / "far_src.npy"), str(tmp_path / "far_tgt.npy"), "--out", f"{far}/"]) == 0
+    )
+    shift = np.eye(4)
+    shift[:3, 3] = offset
+    local = invert(shift) @ np.loadtxt(far / "transform.txt") @ shift
+    # centred on the target instead of the sensor, the keypoint encoder sees other coordinates: a
+    # pose as good, not the same bits (a float32 cast of 1e7 m coordinates would quantise to 1 m)
+    rte, rre = transform_errors(local, truth)
+    assert rte < 0.2 and rre < 0.5, (rte, rre)
     from PIL import Image
 
     image = np.asarray(Image.open(tmp_path / "m.png").convert("RGB"))

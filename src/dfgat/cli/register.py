@@ -2,8 +2,11 @@
 
 Prints the 4x4 transform mapping SRC into TGT's frame, the fitness, the number of matches and the
 time per stage. --out writes it as PREFIX.txt (4x4), PREFIX.npy and PREFIX.kitti.txt (one KITTI
-12-value row); --gt adds RTE/RRE against a reference transform; --png draws the aligned clouds from
-above with the matches (green correct, red wrong under --gt, grey without).
+12-value row; --out DIR/ writes DIR/transform.*); --gt adds RTE/RRE against a reference transform;
+--png draws the aligned clouds from above with the matches (green correct, red wrong under --gt,
+grey without). Existing files are kept unless --force, inputs are never written over, and all
+outputs are checked before any work. Exit 0: registered; 1: bad input; 2: a pose that cannot be
+trusted (too few voxels or inlier matches: the reason is printed and no file is written).
 """
 
 from __future__ import annotations
@@ -44,16 +47,52 @@ def read_transform(path: str | Path) -> np.ndarray:
     return values
 
 
-def write_transform(prefix: str | Path, transform: np.ndarray) -> list[Path]:
-    """-> PREFIX.txt (4x4), PREFIX.npy, PREFIX.kitti.txt (the top 3x4 as one row)."""
-    prefix = Path(prefix)
-    base = prefix.with_suffix("") if prefix.suffix in (".txt", ".npy") else prefix
-    base.parent.mkdir(parents=True, exist_ok=True)
-    paths = [base.with_suffix(".txt"), base.with_suffix(".npy"), base.with_name(base.name + ".kitti.txt")]
-    np.savetxt(paths[0], transform, fmt="%.9f")
-    np.save(paths[1], transform)
-    np.savetxt(paths[2], transform[:3, :4].reshape(1, 12), fmt="%.9e")
-    return paths
+# the name of the files --out DIR writes inside DIR
+DEFAULT_OUT_NAME = "transform"
+
+
+def transform_paths(prefix: str | Path) -> list[Path]:
+    """--out PREFIX -> [PREFIX.txt (4x4), PREFIX.npy, PREFIX.kitti.txt]; a directory (existing, or
+    written with a trailing slash) gets DIR/transform.*"""
+    text = str(prefix)
+    base = Path(prefix)
+    if text.endswith(("/", "\\")) or base.is_dir():
+        base = base / DEFAULT_OUT_NAME
+    elif base.suffix in (".txt", ".npy"):
+        base = base.with_suffix("")
+    return [base.with_suffix(".txt"), base.with_suffix(".npy"), base.with_name(base.name + ".kitti.txt")]
+
+
+def check_outputs(paths: Sequence[Path], inputs: Sequence[str | Path], force: bool) -> None:
+    """Before any work: refuse to write onto an input, or over an existing file without --force."""
+    sources = {Path(p).expanduser().resolve() for p in inputs if p}
+    for path in paths:
+        if path.expanduser().resolve() in sources:
+            raise ValueError(f"{path}: is one of the inputs; choose another --out / --png")
+        if path.exists() and not force:
+            raise ValueError(f"{path}: exists; pass --force to overwrite it")
+        if path.is_dir():
+            raise ValueError(f"{path}: is a directory, expected a file name")
+
+
+def write_transform(paths: Sequence[Path], transform: np.ndarray) -> list[Path]:
+    """The transform as 4x4 text, .npy and one KITTI row, each written to a temporary file first and
+    all renamed at the end: an interrupted or full-disk write leaves the earlier files as they were."""
+    paths[0].parent.mkdir(parents=True, exist_ok=True)
+    temporary = [p.with_name(f".{p.name}.tmp") for p in paths]
+    try:
+        np.savetxt(temporary[0], transform, fmt="%.9f")
+        with open(temporary[1], "wb") as handle:
+            np.save(handle, transform)
+        np.savetxt(temporary[2], transform[:3, :4].reshape(1, 12), fmt="%.9e")
+        for tmp, path in zip(temporary, paths):
+            tmp.replace(path)
+    except OSError as error:
+        raise OSError(error.errno, f"could not write {paths[0].parent}/ ({error.strerror})") from error
+    finally:
+        for tmp in temporary:
+            tmp.unlink(missing_ok=True)
+    return list(paths)
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -78,6 +117,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--png", default=None, help="bird's-eye picture of the aligned scans and matches")
     parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch")
+    parser.add_argument("--force", action="store_true", help="overwrite existing --out / --png files")
     return parser.parse_args(argv)
 
 
@@ -86,25 +126,33 @@ def register(args: argparse.Namespace) -> dict:
 
     from dfgat.data.io import read_points
     from dfgat.geometry.se3 import transform_errors
-    from dfgat.pipelines.register import DFGATRegistration, resolve_device
+    from dfgat.pipelines.register import DFGATRegistration, resolve_device, untrusted_reasons
     from dfgat.weights import load_weights
 
     device = resolve_device(args.device)  # before any work
     if args.fine_radius < 0:
         raise ValueError(f"--fine-radius {args.fine_radius}: expected a radius in metres >= 0 (0: off)")
+    if args.threads is not None and args.threads < 1:
+        raise ValueError(f"--threads {args.threads}: expected a whole number >= 1")
+    out_paths = transform_paths(args.out) if args.out else []
+    png_paths = [Path(args.png)] if args.png else []
+    if png_paths and png_paths[0].suffix.lower() != ".png":
+        raise ValueError(f"--png {args.png}: expected a file name ending in .png")
+    check_outputs(out_paths + png_paths, (args.src, args.tgt, args.gt, args.weights), args.force)
     if args.threads:
         torch.set_num_threads(args.threads)
     start = time.perf_counter()
     scans = []
     for path in (args.src, args.tgt):
-        cloud = read_points(path, min_points=MIN_POINTS)
-        scans.append(cloud.xyz.astype(np.float32))
+        # float64: map coordinates far from the origin stay exact until the pipeline centres them
+        scans.append(read_points(path, min_points=MIN_POINTS, dtype=np.float64).xyz)
     read_s = time.perf_counter() - start
     transform_gt = read_transform(args.gt) if args.gt else None
     pipeline = DFGATRegistration(
         load_weights(args.weights, device=device), device=device, fine_radius=args.fine_radius
     )
     result, matches = pipeline.register(scans[0], scans[1], refine=args.icp)
+    reasons = untrusted_reasons(result, matches, scans[0], scans[1], pipeline.backbone.first_voxel_size)
     timings = {"read": read_s, **result.timings}
     out = {
         "transform": result.transformation,
@@ -112,6 +160,8 @@ def register(args: argparse.Namespace) -> dict:
         "matches": result.num_matches,
         "inlier_rmse": result.inlier_rmse,
         "timings": timings,
+        "registered": not reasons,
+        "reasons": reasons,
     }
 
     np.set_printoptions(precision=6, suppress=True)
@@ -133,8 +183,12 @@ def register(args: argparse.Namespace) -> dict:
             f"against --gt: RTE {100 * rte_m:.1f} cm, RRE {rre_deg:.3f} deg, "
             f"{'success' if rte_m < 2.0 and rre_deg < 5.0 else 'failure'} (RTE < 2 m and RRE < 5 deg)"
         )
-    if args.out:
-        paths = write_transform(args.out, result.transformation)
+    if reasons:
+        print("registered: false, the pose cannot be trusted: " + "; ".join(reasons), file=sys.stderr)
+        print("(no files written)", file=sys.stderr)
+        return out
+    if out_paths:
+        paths = write_transform(out_paths, result.transformation)
         print("wrote " + ", ".join(str(p) for p in paths))
     if args.png:
         from dfgat.viz.matches import draw_matches, match_correctness
@@ -164,11 +218,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     args = parse_args(argv)
     try:
-        register(args)
-    except (PointCloudError, CheckpointError, ValueError, FileNotFoundError) as error:
+        out = register(args)
+    except (PointCloudError, CheckpointError, ValueError, OSError) as error:
+        # OSError: a missing, unreadable (permission) or unwritable (full disk) file, named in it
         print(f"dfgat-register: {error}", file=sys.stderr)
         return 1
-    return 0
+    return 0 if out["registered"] else 2
 
 
 if __name__ == "__main__":

@@ -122,11 +122,12 @@ def drop_non_finite(
     return xyz, intensity
 
 
-def read_points(path: str | Path, min_points: int = 1) -> PointCloud:
+def read_points(path: str | Path, min_points: int = 1, dtype: type = np.float32) -> PointCloud:
     """Read a point cloud by extension: .bin (KITTI float32 x, y, z, reflectance), .pcd, .ply,
     .npy / .npz ((N, 3) or (N, 4) arrays), .xyz / .txt (N rows of 3 or 4 numbers).
 
-    Returns float32 xyz (and intensity when the file has it). Points with NaN or infinite
+    Returns xyz as `dtype` (float32 by default; float64 keeps map coordinates far from the origin
+    exact) and float32 intensity when the file has it. Points with NaN or infinite
     coordinates are dropped with a warning; a cloud with fewer than `min_points` points raises.
     """
     path = Path(path)
@@ -145,6 +146,6 @@ def read_points(path: str | Path, min_points: int = 1) -> PointCloud:
             + (" (the file is empty)" if len(xyz) == 0 else "")
         )
     return PointCloud(
-        xyz=np.ascontiguousarray(xyz, dtype=np.float32),
+        xyz=np.ascontiguousarray(xyz, dtype=dtype),
         intensity=None if intensity is None else np.ascontiguousarray(intensity, dtype=np.float32),
     )

@@ -43,6 +43,37 @@ from dfgat.pipelines.poses import (
 )
 from dfgat.weights import Weights
 
+# coordinates beyond this (metres) are map coordinates, not a sensor frame: see register()
+LARGE_COORDINATE_M = 1.0e4
+# a pose resting on fewer inlier matches, or scans with fewer occupied voxels, is not to be trusted:
+# random poses of unrelated scans reach a few chance inliers among the 128 candidates, real pairs 30+
+MIN_POSE_INLIERS = 10
+MIN_VOXELS = 200
+
+
+def untrusted_reasons(
+    result: RegistrationResult,
+    matches: MatchSet,
+    src_scan: np.ndarray,
+    ref_scan: np.ndarray,
+    voxel_size: float,
+) -> list[str]:
+    """Why a registration cannot be trusted (empty when it can): too few occupied voxels at the
+    backbone's voxel size, or too few inlier matches behind the pose."""
+    reasons = []
+    for name, scan in (("source", src_scan), ("target", ref_scan)):
+        voxels = len(
+            np.unique(np.floor(np.asarray(scan, dtype=np.float64) / voxel_size).astype(np.int64), axis=0)
+        )
+        if voxels < MIN_VOXELS:
+            reasons.append(
+                f"the {name} scan fills {voxels} voxels of {voxel_size:g} m, at least {MIN_VOXELS} expected"
+            )
+    inliers = int(round(result.fitness * len(matches.candidates)))
+    if inliers < MIN_POSE_INLIERS:
+        reasons.append(f"the pose rests on {inliers} inlier matches, at least {MIN_POSE_INLIERS} expected")
+    return reasons
+
 
 @dataclass
 class MatchSet:
@@ -265,7 +296,27 @@ class DFGATRegistration:
         self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool = False
     ) -> tuple[RegistrationResult, MatchSet]:
         """Two scans (N, 3), (M, 3) -> the src -> ref pose (ICP-refined when `refine`) and the matches;
-        result.timings holds seconds per stage, both scans' describing stages summed."""
+        result.timings holds seconds per stage, both scans' describing stages summed.
+
+        Scans in map coordinates far from the origin (over LARGE_COORDINATE_M) are moved by one common
+        offset in float64 before the networks' float32 maths (1e7 m in float32 is 1 m coarse) and the
+        pose is moved back; scans in their sensor frames are used as they are (the keypoint encoder and
+        the normals' orientation read sensor-frame coordinates)."""
+        src_scan = np.asarray(src_scan, dtype=np.float64)
+        ref_scan = np.asarray(ref_scan, dtype=np.float64)
+        offset = ref_scan.mean(axis=0) if len(ref_scan) else np.zeros(3)
+        if np.abs(offset).max() <= LARGE_COORDINATE_M:
+            offset = np.zeros(3)
+        result, matches = self._register(src_scan - offset, ref_scan - offset, refine)
+        if offset.any():
+            shift, unshift = np.eye(4), np.eye(4)
+            shift[:3, 3], unshift[:3, 3] = -offset, offset
+            result.transformation = unshift @ result.transformation @ shift
+        return result, matches
+
+    def _register(
+        self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool
+    ) -> tuple[RegistrationResult, MatchSet]:
         timings: dict[str, float] = {}
         entries = []
         for scan in (src_scan, ref_scan):
