@@ -81,7 +81,9 @@ def write_fake_cache(root: Path, protocol: PairProtocol) -> tuple[Path, Path]:
         for ref_frame, src_frame in frame_pairs:
             transform = invert(frame_pose(sequence, ref_frame)) @ frame_pose(sequence, src_frame)
             rows.append("\t".join(Pair(sequence, ref_frame, src_frame, 2.0, transform).to_row()))
-        pair_list_path(pairs_dir, split).write_text("\n".join(_header(protocol, split) + rows) + "\n")
+        pair_list_path(pairs_dir, split).write_text(
+            "\n".join(_header(protocol, split, "hand-made") + rows) + "\n"
+        )
         for frame in sorted({f for pair in frame_pairs for f in pair}):
             count = SHORT_FRAME[2] if (sequence, frame) == SHORT_FRAME[:2] else K
             recorded = apply(invert(frame_pose(sequence, frame)), world[:count])

@@ -1,6 +1,7 @@
 """Pair protocols: the distance rules, ICP-refined ground truth, reuse, resume and foreign lists."""
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -203,3 +204,24 @@ def test_killed_run_resumes_with_every_pair_once(synthetic_mini, tmp_path):
     assert sorted(keys) == sorted(expected)
     assert not journal.exists()
     assert f"{done_before} pairs already refined" in resumed.stdout + resumed.stderr
+
+
+def test_list_built_from_other_scans_or_poses_is_refused(synthetic_mini, tmp_path):
+    """A dataset regenerated with another seed (other poses) must not reuse the old pair list."""
+    data = tmp_path / "data"
+    shutil.copytree(synthetic_mini, data)
+    mdgat = protocol_config("mdgat", splits={"test": [10]})
+    build_pair_lists(data, mdgat, tmp_path / "pairs", num_workers=1, progress=False)
+    from dfgat.data.kitti import KittiOdometry
+
+    assert read_pair_list(pair_list_path(tmp_path / "pairs", "test"), mdgat, "test", KittiOdometry(data))
+    poses = data / "poses" / "10.txt"
+    rows = np.loadtxt(poses)
+    rows[:, 3] += 0.5  # every pose moved: the old ground truth no longer holds
+    np.savetxt(poses, rows)
+    with pytest.raises(PairListError, match=r"test\.tsv: built from other data"):
+        build_pair_lists(data, mdgat, tmp_path / "pairs", num_workers=1, progress=False)
+    with pytest.raises(PairListError, match="scans or poses changed"):
+        read_pair_list(pair_list_path(tmp_path / "pairs", "test"), mdgat, "test", KittiOdometry(data))
+    rebuilt = build_pair_lists(data, mdgat, tmp_path / "pairs", num_workers=1, progress=False, overwrite=True)
+    assert rebuilt["test"]["reused"] is False

@@ -189,8 +189,9 @@ def read_eval_pairs(cfg: DictConfig) -> tuple[Any, list[Any]]:
         where = f"data.root={cfg.data.root} (min_fitness {cfg.data.min_fitness})"
     else:
         protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
-        pairs = read_pair_list(pair_list_path(cfg.pairs_dir, cfg.split), protocol=protocol, split=cfg.split)
         dataset = KittiOdometry(cfg.data.root)
+        path = pair_list_path(cfg.pairs_dir, cfg.split)
+        pairs = read_pair_list(path, protocol=protocol, split=cfg.split, dataset=dataset)
         where = f"the {cfg.split!r} pair list in {cfg.pairs_dir}"
     if not pairs:
         raise ValueError(f"{where}: no pairs to evaluate")

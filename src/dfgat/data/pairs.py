@@ -237,11 +237,26 @@ def pair_list_path(directory: Path, split: str) -> Path:
     return Path(directory) / f"{split}.tsv"
 
 
-def _header(protocol: PairProtocol, split: str) -> list[str]:
+def data_fingerprint(dataset: KittiOdometry, sequences: Iterable[int]) -> str:
+    """What a pair list was built from, cheaply: each sequence's poses and calibration files (bytes) and
+    its scans' names and sizes. Regenerated or replaced data (another seed, other poses) changes it."""
+    digest = hashlib.sha1()
+    for number in sorted(set(sequences)):
+        sequence = dataset[number]
+        digest.update(f"sequence {number}\n".encode())
+        for path in (sequence.poses_path, sequence.directory / "calib.txt"):
+            digest.update(path.read_bytes() if path is not None and path.is_file() else b"-")
+        for scan in sequence.scan_paths:
+            digest.update(f"{scan.name}:{scan.stat().st_size}\n".encode())
+    return digest.hexdigest()[:12]
+
+
+def _header(protocol: PairProtocol, split: str, data: str) -> list[str]:
     return [
         f"# dfgat pair list, format {FORMAT_VERSION}",
         f"# protocol: {protocol.name}",
         f"# fingerprint: {protocol.fingerprint}",
+        f"# data: {data}",
         f"# split: {split}",
         f"# settings: {json.dumps(protocol.to_dict(), sort_keys=True)}",
         "# transform T (3x4 row-major) maps src_frame points into the ref_frame LiDAR frame",
@@ -260,7 +275,7 @@ def _read_header(path: Path) -> dict[str, str]:
     return header
 
 
-def _check_header(path: Path, protocol: PairProtocol, split: str) -> None:
+def _check_header(path: Path, protocol: PairProtocol, split: str, data: str | None = None) -> None:
     header = _read_header(path)
     if header.get("protocol") != protocol.name or header.get("fingerprint") != protocol.fingerprint:
         raise PairListError(
@@ -270,17 +285,29 @@ def _check_header(path: Path, protocol: PairProtocol, split: str) -> None:
         )
     if header.get("split") != split:
         raise PairListError(f"{path}: holds split {header.get('split')!r}, expected {split!r}")
+    if data is not None and header.get("data") != data:
+        raise PairListError(
+            f"{path}: built from other data (fingerprint {header.get('data') or 'none: an older dfgat'} "
+            f"of its scans and poses, the dataset's now {data}): the scans or poses changed since. "
+            "Rebuild it with `dfgat-pairs overwrite=true` (or remove the file)."
+        )
 
 
 def read_pair_list(
-    path: str | Path, protocol: PairProtocol | None = None, split: str | None = None
+    path: str | Path,
+    protocol: PairProtocol | None = None,
+    split: str | None = None,
+    dataset: KittiOdometry | None = None,
 ) -> list[Pair]:
-    """Read a pair list; with `protocol` (and `split`), refuse one written under other settings."""
+    """Read a pair list; with `protocol` (and `split`), refuse one written under other settings, and
+    with `dataset` too, one built from other scans or poses than the dataset holds now."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: pair list not found; build it with `dfgat-pairs`")
     if protocol is not None:
-        _check_header(path, protocol, split or path.stem)
+        split = split or path.stem
+        data = data_fingerprint(dataset, protocol.splits[split]) if dataset is not None else None
+        _check_header(path, protocol, split, data)
     pairs = []
     with open(path) as handle:
         for line_number, line in enumerate(handle, start=1):
@@ -306,18 +333,20 @@ def _write_atomic(path: Path, lines: Iterable[str]) -> None:
 class _Journal:
     """Append-only record of refined pairs, so a killed run resumes where it stopped."""
 
-    def __init__(self, path: Path, protocol: PairProtocol):
+    def __init__(self, path: Path, protocol: PairProtocol, data: str):
         self.path = path
         self.protocol = protocol
+        self.key = {"fingerprint": protocol.fingerprint, "data": data}
 
     def load(self) -> dict[tuple[int, int, int], tuple[Pair, bool]]:
         done: dict[tuple[int, int, int], tuple[Pair, bool]] = {}
         if not self.path.is_file():
             return done
         with open(self.path) as handle:
-            first = handle.readline()
-            if json.loads(first or "{}").get("fingerprint") != self.protocol.fingerprint:
-                return done  # a journal of other settings: start over
+            first = json.loads(handle.readline() or "{}")
+            if {k: first.get(k) for k in self.key} != self.key:
+                log.warning("%s: written under other settings or data; refining every pair again", self.path)
+                return done
             for line in handle:
                 try:
                     record = json.loads(line)
@@ -330,7 +359,7 @@ class _Journal:
     def open(self, resume: bool):
         handle = open(self.path, "a" if resume else "w")
         if not resume:
-            handle.write(json.dumps({"fingerprint": self.protocol.fingerprint}) + "\n")
+            handle.write(json.dumps(self.key) + "\n")
             handle.flush()
         return handle
 
@@ -403,10 +432,14 @@ def build_pair_lists(
             f"splits={unknown}: protocol {protocol.name!r} has splits {sorted(protocol.splits)}"
         )
     pending_splits = []
+    data = {split: data_fingerprint(dataset, protocol.splits[split]) for split in splits or protocol.splits}
     for split in splits or protocol.splits:
         path = pair_list_path(output_dir, split)
-        if path.is_file() and not overwrite:
-            _check_header(path, protocol, split)
+        older = path.is_file() and "data" not in _read_header(path)
+        if older and not overwrite:
+            log.warning("%s: written by an older dfgat without a data fingerprint; building it again", path)
+        if path.is_file() and not overwrite and not older:
+            _check_header(path, protocol, split, data[split])
             summary[split] = {"path": str(path), "pairs": len(read_pair_list(path)), "reused": True}
         else:
             pending_splits.append(split)
@@ -414,7 +447,9 @@ def build_pair_lists(
         return summary
 
     all_jobs = _candidate_jobs(dataset, protocol, pending_splits)
-    journal = _Journal(output_dir / f".{protocol.name}.journal.jsonl", protocol)
+    journal = _Journal(
+        output_dir / f".{protocol.name}.journal.jsonl", protocol, "+".join(data[s] for s in pending_splits)
+    )
     done = {} if overwrite else journal.load()
     todo = [
         job
@@ -445,7 +480,9 @@ def build_pair_lists(
         results = [done[(job.sequence, job.ref_frame, job.src_frame)] for job in all_jobs[split]]
         kept = [pair for pair, keep in results if keep]
         path = pair_list_path(output_dir, split)
-        _write_atomic(path, _header(protocol, split) + ["\t".join(pair.to_row()) for pair in kept])
+        _write_atomic(
+            path, _header(protocol, split, data[split]) + ["\t".join(pair.to_row()) for pair in kept]
+        )
         summary[split] = {
             "path": str(path),
             "pairs": len(kept),
