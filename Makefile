@@ -37,9 +37,10 @@ demo-train: install ## the demo with the backbone and the matcher trained from s
 bench: install ## DFGAT vs FPFH + RANSAC latency side by side (needs dfgat-synth and dfgat-pairs first)
 	$(PY) bench/registration_speed.py
 
-lint: install ## ruff checks
+lint: install ## ruff checks, and the layers of pyproject.toml's [tool.importlinter] contracts
 	$(VENV)/bin/ruff check src tests bench
 	$(VENV)/bin/ruff format --check src tests bench
+	$(VENV)/bin/lint-imports --no-cache --no-logo
 
 format: install ## ruff fixes and formatting
 	$(VENV)/bin/ruff check --fix src tests bench
