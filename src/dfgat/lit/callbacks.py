@@ -79,7 +79,7 @@ class MatchPictureLogger(L.Callback):
     def render(
         pl_module: L.LightningModule, matcher: torch.nn.Module, batch: Mapping[str, Any]
     ) -> np.ndarray:
-        """A padded batch (see `dfgat.lit.keypoint_datamodule.PadCollate`) of B pairs
+        """A padded batch (see `dfgat.data.keypoint_dataset.PadCollate`) of B pairs
         -> (H, B * W, 3) uint8: one `draw_matches` picture per pair, side by side."""
         hparams = pl_module.hparams
         q, s = batch["q"], batch["s"]

@@ -52,7 +52,7 @@ class _StageMetrics(nn.Module):
 class MatcherModule(L.LightningModule):
     """Wires the matcher, its loss, the optimiser and the matching metrics.
 
-    A batch (see `dfgat.lit.keypoint_datamodule.PadCollate`) holds q (source) and s (reference)
+    A batch (see `dfgat.data.keypoint_dataset.PadCollate`) holds q (source) and s (reference)
     padded keypoint tensors with masks and `transform` (B, 4, 4) mapping q into s. The ground-truth
     assignment is computed in the step (mutual nearest neighbours within `match_radius` metres).
     Matches are mutual argmaxes with confidence above `match_threshold`; validation and test also
