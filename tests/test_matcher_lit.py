@@ -19,7 +19,8 @@ from dfgat.data.pairs import Pair, PairProtocol, _header, pair_list_path
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
 from dfgat.lit.keypoint_datamodule import KeypointPairDataModule
 from dfgat.lit.matcher_module import MatcherModule
-from dfgat.losses.matching import GapLoss, SuperGlueLoss, TripletLoss, ground_truth_assignment
+from dfgat.losses.matching import GapLoss, SuperGlueLoss, TripletLoss
+from dfgat.models.assignment import ground_truth_assignment
 from dfgat.models.encoders import (
     DescriptorEncoder,
     FPFHEncoder,

@@ -7,8 +7,9 @@ import math
 import torch
 from torch import Tensor, nn
 
-from dfgat.losses.matching import GapLoss, extract_matches, ground_truth_assignment
+from dfgat.losses.matching import GapLoss
 from dfgat.metrics.matching import f1_score, matching_scores
+from dfgat.models.assignment import extract_matches, ground_truth_assignment
 from dfgat.models.attention import DynamicGraphAttentionNetwork
 from dfgat.models.sinkhorn import Sinkhorn
 

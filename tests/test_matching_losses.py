@@ -8,13 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from dfgat.losses.matching import (
-    GapLoss,
-    SuperGlueLoss,
-    TripletLoss,
-    extract_matches,
-    ground_truth_assignment,
-)
+from dfgat.losses.matching import GapLoss, SuperGlueLoss, TripletLoss
+from dfgat.models.assignment import extract_matches, ground_truth_assignment
 
 
 def _reference_gap(

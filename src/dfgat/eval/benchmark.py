@@ -32,9 +32,9 @@ from dfgat.eval.keypoint_registration import descriptor_matches, match_and_regis
 from dfgat.geometry.features import fpfh_features, ransac_on_features
 from dfgat.geometry.registration import voxel_downsample
 from dfgat.geometry.se3 import invert, transform_errors
-from dfgat.losses.matching import extract_matches, ground_truth_assignment
 from dfgat.metrics.matching import f1_score, matching_scores
 from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M
+from dfgat.models.assignment import extract_matches, ground_truth_assignment
 from dfgat.pipelines.extract import entry_from_scan
 from dfgat.pipelines.poses import RegistrationResult, refine_with_icp
 from dfgat.pipelines.register import DFGATRegistration, MatchSet

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from lightning.pytorch.loggers import CSVLogger, Logger, TensorBoardLogger, WandbLogger
 
-from dfgat.losses.matching import extract_matches, ground_truth_assignment
+from dfgat.models.assignment import extract_matches, ground_truth_assignment
 from dfgat.viz.matches import draw_matches, write_png
 
 # the loggers that keep pictures (see _log_image)

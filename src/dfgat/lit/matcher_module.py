@@ -11,8 +11,8 @@ from torch import Tensor, nn
 from torchmetrics import MaxMetric, MeanMetric
 
 from dfgat.lit.optim import optimizer_config
-from dfgat.losses.matching import extract_matches, ground_truth_assignment
 from dfgat.metrics.matching import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
+from dfgat.models.assignment import extract_matches, ground_truth_assignment
 from dfgat.models.encoders import plain_config
 from dfgat.models.matcher import DFGATMatcher
 

@@ -5,17 +5,12 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from dfgat.models.assignment import default_mask
+
 # Log-assignment given to padded rows/columns, and used inside the iterations to switch them off.
 # Finite (not -inf) so that no `inf - inf` can appear in the forward pass or the gradients; exp() of it
 # is exactly 0 in float32 and float64.
 MASKED_LOG_VALUE = -1e9
-
-
-def _default_mask(mask: Tensor | None, batch: int, size: int, device: torch.device) -> Tensor:
-    """mask: (B, K) bool | None -> (B, K) bool, all True when None."""
-    if mask is None:
-        return torch.ones(batch, size, dtype=torch.bool, device=device)
-    return mask.to(device=device, dtype=torch.bool)
 
 
 def log_optimal_transport(
@@ -39,8 +34,8 @@ def log_optimal_transport(
     batch, m, n = scores.shape
     device = scores.device
     dtype = torch.promote_types(scores.dtype, torch.float32)
-    q_mask = _default_mask(q_mask, batch, m, device)
-    s_mask = _default_mask(s_mask, batch, n, device)
+    q_mask = default_mask(q_mask, batch, m, device)
+    s_mask = default_mask(s_mask, batch, n, device)
 
     with torch.autocast(device_type=device.type, enabled=False):
         scores = scores.to(dtype)

@@ -32,7 +32,7 @@ from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.data.keypoint_dataset import entry_tensors, pad_clouds
 from dfgat.geometry.registration import weighted_kabsch
 from dfgat.geometry.se3 import apply
-from dfgat.losses.matching import extract_matches
+from dfgat.models.assignment import extract_matches
 from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan
 from dfgat.pipelines.poses import (
     RegistrationResult,
