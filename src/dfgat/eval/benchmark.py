@@ -28,7 +28,6 @@ import torch
 
 from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.data.transforms import PairAugmentation
-from dfgat.eval.keypoint_registration import descriptor_matches, match_and_register, matched_inlier_ratio
 from dfgat.geometry.features import fpfh_features, ransac_on_features
 from dfgat.geometry.registration import voxel_downsample
 from dfgat.geometry.se3 import invert, transform_errors
@@ -36,6 +35,7 @@ from dfgat.metrics.matching import f1_score, matching_scores
 from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M
 from dfgat.models.assignment import extract_matches, ground_truth_assignment
 from dfgat.pipelines.extract import entry_from_scan
+from dfgat.pipelines.keypoint_registration import descriptor_matches, match_and_register, matched_inlier_ratio
 from dfgat.pipelines.poses import RegistrationResult, refine_with_icp
 from dfgat.pipelines.register import DFGATRegistration, MatchSet
 

@@ -11,12 +11,12 @@ import torch
 from torch import Tensor
 from torchmetrics import MaxMetric, MeanMetric
 
-from dfgat.eval.keypoint_registration import register_with_keypoints
 from dfgat.geometry.neighbors import PyramidLevel
 from dfgat.lit.optim import optimizer_config
 from dfgat.losses.descriptor import DescriptorDetectionLoss, correspondences
 from dfgat.metrics.registration import RegistrationMetrics
 from dfgat.models.backbone import KPConvBackbone
+from dfgat.pipelines.keypoint_registration import register_with_keypoints
 
 
 def numpy(tensor: Tensor) -> np.ndarray:
