@@ -12,6 +12,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf, open_dict
 
 from conftest import compose_config
+from dfgat.checkpoints import CheckpointError
 from dfgat.cli.register import main as register_main
 from dfgat.cli.register import read_transform
 from dfgat.eval.benchmark import (
@@ -22,7 +23,7 @@ from dfgat.eval.benchmark import (
     summarise,
 )
 from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes, transform_errors
-from dfgat.models.backbone import CheckpointError, KPConvBackbone
+from dfgat.models.backbone import KPConvBackbone
 from dfgat.models.matcher import DFGATMatcher
 from dfgat.weights import DEFAULT_WEIGHTS, MODEL_CARD, export_weights, load_weights
 

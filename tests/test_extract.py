@@ -11,11 +11,12 @@ import pytest
 import torch
 
 from conftest import CONFIG_DIR
+from dfgat.checkpoints import CheckpointError
 from dfgat.data.keypoint_cache import KeypointCache, KeypointCacheError
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import Pair, read_pair_list
 from dfgat.geometry.se3 import apply, invert
-from dfgat.models.backbone import CheckpointError, KPConvBackbone, load_backbone
+from dfgat.models.backbone import KPConvBackbone, load_backbone
 from dfgat.pipelines.extract import ExtractionSettings, build_cache
 
 TINY = {"base_channels": 8, "num_levels": 3, "descriptor_dim": 16, "max_neighbors": 24}
@@ -207,10 +208,8 @@ def test_training_refuses_a_corrupt_checkpoint_before_any_work(tmp_path):
     from dfgat.cli.training import check_checkpoint
 
     (tmp_path / "last.ckpt").write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(
-        ValueError, match=r"ckpt_path=.*last\.ckpt: not a readable weights-only PyTorch checkpoint"
-    ):
+    with pytest.raises(CheckpointError, match=r"ckpt_path=.*last\.ckpt: not a readable checkpoint"):
         check_checkpoint(str(tmp_path / "last.ckpt"))
-    with pytest.raises(FileNotFoundError, match=r"ckpt_path=.*gone\.ckpt: no such checkpoint"):
+    with pytest.raises(CheckpointError, match=r"ckpt_path=.*gone\.ckpt: no such checkpoint"):
         check_checkpoint(str(tmp_path / "gone.ckpt"))
     assert check_checkpoint(None) is None

@@ -84,7 +84,7 @@ def _journal_key(cfg: DictConfig) -> dict[str, Any]:
         "fine_distances",
         "seed",
     )
-    from dfgat.data.keypoint_cache import file_sha1
+    from dfgat.checkpoints import file_sha1
     from dfgat.weights import DEFAULT_WEIGHTS
 
     plain = OmegaConf.to_container(cfg, resolve=True)

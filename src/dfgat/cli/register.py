@@ -159,8 +159,8 @@ def register(args: argparse.Namespace) -> dict:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from dfgat.checkpoints import CheckpointError
     from dfgat.data.io import PointCloudError
-    from dfgat.models.backbone import CheckpointError
 
     args = parse_args(argv)
     try:

@@ -11,7 +11,7 @@ import hydra
 from omegaconf import DictConfig
 
 from dfgat.cli.common import config_dir, log, print_config, save_run_info
-from dfgat.cli.training import instantiate_list, read_checkpoint
+from dfgat.cli.training import instantiate_list, read_ckpt_path
 
 # DFGAT paper, Table 1 (KITTI), in percent
 PAPER_MATCHING = {"precision": 80.4, "accuracy": 90.2, "recall": 76.1, "f1": 78.2}
@@ -63,7 +63,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     from hydra.core.hydra_config import HydraConfig
     from hydra.utils import instantiate
 
-    checkpoint = read_checkpoint(cfg.ckpt_path)  # first: a missing ckpt_path fails before any output
+    checkpoint = read_ckpt_path(cfg.ckpt_path)  # first: a missing ckpt_path fails before any output
     print_config(cfg, ("data", "protocol", "datamodule", "model", "ckpt_path"))
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     save_run_info(cfg, output_dir)

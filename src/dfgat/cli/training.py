@@ -19,30 +19,25 @@ def instantiate_list(section: DictConfig | None) -> list[Any]:
     return [instantiate(entry) for entry in section.values() if entry is not None and "_target_" in entry]
 
 
-def read_checkpoint(path: str | Path) -> dict[str, Any]:
-    """A Lightning checkpoint, read with torch's safe (weights-only) unpickler; a missing, truncated
-    or foreign file raises with a message that names it."""
-    import torch
+def read_ckpt_path(path: str | Path) -> dict[str, Any]:
+    """The Lightning checkpoint a config's `ckpt_path` names; a missing, truncated or foreign file
+    raises CheckpointError with a message that names the key and the file."""
+    from dfgat.checkpoints import CheckpointError, read_checkpoint
 
-    checkpoint = Path(path).expanduser()
-    if not checkpoint.is_file():
-        raise FileNotFoundError(f"ckpt_path={checkpoint}: no such checkpoint")
     try:
-        state = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    except Exception as error:  # torch raises several types for a truncated or foreign file
-        raise ValueError(
-            f"ckpt_path={checkpoint}: not a readable weights-only PyTorch checkpoint ({error})"
-        ) from error
-    if not isinstance(state, dict) or "state_dict" not in state:
-        raise ValueError(f"ckpt_path={checkpoint}: not a Lightning checkpoint (no 'state_dict')")
-    return state
+        checkpoint = read_checkpoint(path)
+    except CheckpointError as error:
+        raise CheckpointError(f"ckpt_path={error}") from error
+    if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
+        raise CheckpointError(f"ckpt_path={path}: not a Lightning checkpoint (no 'state_dict')")
+    return checkpoint
 
 
 def check_checkpoint(path: str | None) -> str | None:
     """Refuse an unusable checkpoint before any work; returns the path."""
     if path is None:
         return None
-    read_checkpoint(path)
+    read_ckpt_path(path)
     return str(Path(path).expanduser())
 
 

@@ -15,7 +15,6 @@ the checkpoint too, so entries of two checkpoints are never mixed.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -30,14 +29,6 @@ ARRAYS = ("xyz", "scores", "descriptors", "fpfh", "patches", "global_feature", "
 
 class KeypointCacheError(ValueError):
     """A cache that belongs to another checkpoint or other settings, or a damaged entry."""
-
-
-def file_sha1(path: str | Path) -> str:
-    digest = hashlib.sha1()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 @dataclass

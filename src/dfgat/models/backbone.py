@@ -14,6 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from dfgat.checkpoints import CheckpointError, read_checkpoint
 from dfgat.geometry.neighbors import PyramidLevel, build_pyramid
 from dfgat.models.kpconv import (
     KPConvBlock,
@@ -237,30 +238,12 @@ class KPConvBackbone(nn.Module):
         }
 
 
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used, with the path and what was expected."""
-
-
-def read_weights_file(
-    path: str | Path, what: str = "PyTorch checkpoint", map_location: str = "cpu"
-) -> object:
-    """torch.load with the weights-only unpickler; a missing, truncated or foreign file raises
-    CheckpointError naming the path and `what` was expected."""
-    path = Path(path).expanduser()
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such {what}")
-    try:
-        return torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as error:  # a truncated or foreign file raises any of several types
-        raise CheckpointError(f"{path}: not a readable {what} ({error})") from error
-
-
 def load_backbone(path: str | Path, config: dict | None = None, map_location: str = "cpu") -> KPConvBackbone:
     """A trained backbone from a Lightning checkpoint of `BackboneModule` or a weights file holding
     {"backbone_config", "state_dict"}. `config` (KPConvBackbone's arguments) is needed only when the
     file does not record its own."""
     path = Path(path).expanduser()
-    checkpoint = read_weights_file(path, "checkpoint", map_location)
+    checkpoint = read_checkpoint(path, "checkpoint", map_location)
     if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
         raise CheckpointError(f"{path}: no 'state_dict' inside; expected a dfgat backbone checkpoint")
     config = checkpoint.get("backbone_config") or config

@@ -12,7 +12,8 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from dfgat.data.keypoint_cache import CacheEntry, KeypointCache, file_sha1
+from dfgat.checkpoints import file_sha1
+from dfgat.data.keypoint_cache import CacheEntry, KeypointCache
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import Pair
 from dfgat.data.transforms import PairAugmentation

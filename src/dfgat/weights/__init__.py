@@ -15,8 +15,8 @@ from typing import Any
 
 import torch
 
-from dfgat.data.keypoint_cache import file_sha1
-from dfgat.models.backbone import CheckpointError, KPConvBackbone, load_backbone, read_weights_file
+from dfgat.checkpoints import CheckpointError, file_sha1, read_checkpoint
+from dfgat.models.backbone import KPConvBackbone, load_backbone
 from dfgat.models.matcher import DFGATMatcher, build_matcher
 
 FORMAT = "dfgat-weights/1"
@@ -50,7 +50,7 @@ def _float(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 def matcher_from_checkpoint(path: str | Path) -> tuple[DFGATMatcher, dict[str, Any]]:
     """A MatcherModule checkpoint (dfgat-train) -> (matcher in eval mode, its hyper-parameters)."""
     path = Path(path).expanduser()
-    checkpoint = read_weights_file(path, "matcher checkpoint")
+    checkpoint = read_checkpoint(path, "matcher checkpoint")
     if not isinstance(checkpoint, dict) or "matcher_config" not in checkpoint:
         raise CheckpointError(
             f"{path}: records no matcher_config; expected a checkpoint written by dfgat-train (MatcherModule)"
@@ -108,7 +108,7 @@ def load_weights(path: str | Path | None = None, device: torch.device | str = "c
         raise CheckpointError(
             f"{path}: no such weights file (the shipped weights are missing: reinstall dfgat)"
         )
-    bundle = read_weights_file(path, "dfgat weights file")
+    bundle = read_checkpoint(path, "dfgat weights file")
     if not isinstance(bundle, dict) or bundle.get("format") != FORMAT:
         found = bundle.get("format") if isinstance(bundle, dict) else type(bundle).__name__
         raise CheckpointError(
