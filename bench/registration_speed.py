@@ -101,8 +101,8 @@ def main() -> int:
 
     from dfgat.data.kitti import KittiOdometry
     from dfgat.data.pairs import pair_list_path, read_pair_list
-    from dfgat.geometry.features import fpfh_features, ransac_on_features
-    from dfgat.geometry.registration import voxel_downsample
+    from dfgat.geometry.features import fpfh_features
+    from dfgat.geometry.registration import ransac_on_features, voxel_downsample
     from dfgat.geometry.se3 import transform_errors
     from dfgat.models.backbone import KPConvBackbone
     from dfgat.pipelines.register import DFGATRegistration

@@ -1,4 +1,4 @@
-"""Kabsch, ICP and overlap on real computations."""
+"""Kabsch, ICP, overlap and RANSAC on real computations."""
 
 import numpy as np
 import pytest
@@ -62,14 +62,17 @@ def test_icp_and_overlap_on_a_structured_cloud():
 
 def test_fpfh_ransac_registers_a_synthetic_pair_turned_to_a_new_heading(synthetic_mini):
     from dfgat.data.kitti import KittiOdometry
-    from dfgat.geometry.features import fpfh_ransac
+    from dfgat.geometry.features import fpfh_features
+    from dfgat.geometry.registration import ransac_on_features, voxel_downsample
 
     sequence = KittiOdometry(synthetic_mini)[1]
     ref, src = sequence.read_scan(0).xyz, sequence.read_scan(6).xyz
     truth = sequence.relative_transform(0, 6)
     # turn the source about its sensor: oriented normals keep FPFH consistent across headings
     turn = make_transform(rotation_about_axes(0.0, 0.0, np.radians(137.0)), np.zeros(3))
-    result = fpfh_ransac(apply(turn, src), ref, voxel_size=0.3, max_iteration=50_000)
+    downs = [voxel_downsample(xyz, 0.3) for xyz in (apply(turn, src), ref)]
+    features = [fpfh_features(down, 0.3) for down in downs]
+    result = ransac_on_features(*downs, *features, voxel_size=0.3, max_iteration=50_000)
     rte, rre = transform_errors(result.transformation, truth @ invert(turn))
     assert rte < 0.5 and rre < 1.0, (rte, rre)
     assert result.num_correspondences > 100

@@ -28,8 +28,8 @@ import torch
 
 from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.data.transforms import PairAugmentation
-from dfgat.geometry.features import fpfh_features, ransac_on_features
-from dfgat.geometry.registration import voxel_downsample
+from dfgat.geometry.features import fpfh_features
+from dfgat.geometry.registration import ransac_on_features, voxel_downsample
 from dfgat.geometry.se3 import invert, transform_errors
 from dfgat.metrics.matching import f1_score, matching_scores
 from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M

@@ -1,4 +1,6 @@
-"""ICP refinement and overlap, through Open3D called with keyword arguments only."""
+"""Poses from two clouds: ICP refinement, overlap, weighted Kabsch and RANSAC (over feature matches or
+given correspondences), through Open3D called with keyword arguments only (its positional API
+changed across releases)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,8 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from dfgat.geometry.se3 import apply
+
+registration = o3d.pipelines.registration
 
 
 def to_open3d(xyz: np.ndarray) -> o3d.geometry.PointCloud:
@@ -50,7 +54,6 @@ def icp(
     """
     source = to_open3d(voxel_downsample(source_xyz, voxel_size))
     target = to_open3d(voxel_downsample(target_xyz, voxel_size))
-    registration = o3d.pipelines.registration
     if method == "point_to_point":
         estimation = registration.TransformationEstimationPointToPoint(with_scaling=False)
     elif method == "point_to_plane":
@@ -127,3 +130,92 @@ def weighted_kabsch(
     transform[:3, :3] = rotation
     transform[:3, 3] = ref_centre - rotation @ src_centre
     return transform
+
+
+@dataclass
+class RansacResult:
+    transformation: np.ndarray  # (4, 4) src -> ref
+    fitness: float
+    inlier_rmse: float
+    num_correspondences: int
+
+
+def _ransac_settings(distance: float, max_iteration: int, confidence: float, seed: int | None) -> dict:
+    """The keyword arguments both RANSAC variants share: point-to-point estimation from 3 samples,
+    edge-length (0.9) and distance checkers, the convergence criteria. Seeds Open3D's generator."""
+    if seed is not None:
+        o3d.utility.random.seed(seed)
+    return {
+        "max_correspondence_distance": distance,
+        "estimation_method": registration.TransformationEstimationPointToPoint(with_scaling=False),
+        "ransac_n": 3,
+        "checkers": [
+            registration.CorrespondenceCheckerBasedOnEdgeLength(similarity_threshold=0.9),
+            registration.CorrespondenceCheckerBasedOnDistance(distance_threshold=distance),
+        ],
+        "criteria": registration.RANSACConvergenceCriteria(
+            max_iteration=max_iteration, confidence=confidence
+        ),
+    }
+
+
+def _result(result, num_correspondences: int) -> RansacResult:
+    return RansacResult(
+        np.asarray(result.transformation).copy(),
+        float(result.fitness),
+        float(result.inlier_rmse),
+        num_correspondences,
+    )
+
+
+def ransac_on_features(
+    src_xyz: np.ndarray,
+    ref_xyz: np.ndarray,
+    src_features: np.ndarray,
+    ref_features: np.ndarray,
+    voxel_size: float = 0.3,
+    max_iteration: int = 100_000,
+    confidence: float = 0.999,
+    seed: int | None = 0,
+) -> RansacResult:
+    """Open3D's feature-matching RANSAC with REFERENCE 6's settings (mutual filter, 1.5 voxels).
+
+    src_xyz: (N, 3), ref_xyz: (M, 3) voxelised, src_features: (N, F), ref_features: (M, F)."""
+    wrapped = []
+    for feature_rows in (src_features, ref_features):
+        feature = registration.Feature()
+        feature.data = np.asarray(feature_rows, dtype=np.float64).T
+        wrapped.append(feature)
+    result = registration.registration_ransac_based_on_feature_matching(
+        source=to_open3d(src_xyz),
+        target=to_open3d(ref_xyz),
+        source_feature=wrapped[0],
+        target_feature=wrapped[1],
+        mutual_filter=True,
+        **_ransac_settings(1.5 * voxel_size, max_iteration, confidence, seed),
+    )
+    return _result(result, len(result.correspondence_set))
+
+
+def ransac_on_correspondences(
+    src_xyz: np.ndarray,
+    ref_xyz: np.ndarray,
+    correspondences: np.ndarray,
+    distance: float = 0.6,
+    max_iteration: int = 50_000,
+    confidence: float = 0.999,
+    seed: int | None = 0,
+) -> RansacResult:
+    """RANSAC over given matches (keypoints' mutual nearest neighbours, or a matcher's output).
+
+    src_xyz: (N, 3), ref_xyz: (M, 3), correspondences: (K, 2) int (src index, ref index).
+    """
+    if len(correspondences) < 3:
+        return RansacResult(np.eye(4), 0.0, 0.0, len(correspondences))
+    result = registration.registration_ransac_based_on_correspondence(
+        source=to_open3d(src_xyz),
+        target=to_open3d(ref_xyz),
+        corres=o3d.utility.Vector2iVector(np.asarray(correspondences, dtype=np.int32)),
+        **_ransac_settings(distance, max_iteration, confidence, seed),
+    )
+    return _result(result, len(correspondences))

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from dfgat.geometry.features import ransac_on_correspondences
+from dfgat.geometry.registration import ransac_on_correspondences
 from dfgat.geometry.se3 import transform_errors
 from dfgat.metrics.registration import inlier_ratio
 from dfgat.models.keypoints import select_keypoints

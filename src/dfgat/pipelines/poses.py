@@ -10,8 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from dfgat.geometry.features import ransac_on_correspondences
-from dfgat.geometry.registration import icp, weighted_kabsch
+from dfgat.geometry.registration import icp, ransac_on_correspondences, weighted_kabsch
 from dfgat.geometry.se3 import apply
 
 
