@@ -103,7 +103,7 @@ def main() -> int:
     from dfgat.data.pairs import pair_list_path, read_pair_list
     from dfgat.geometry.features import fpfh_features
     from dfgat.geometry.registration import ransac_on_features, voxel_downsample
-    from dfgat.geometry.se3 import transform_errors
+    from dfgat.metrics.registration import transform_errors
     from dfgat.models.backbone import KPConvBackbone
     from dfgat.pipelines.register import DFGATRegistration
     from dfgat.weights import load_weights

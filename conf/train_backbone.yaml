@@ -44,7 +44,6 @@ model:
   num_keypoints: 250        # D3Feat's registration protocol
   keypoint_radius: 0.9
   inlier_radius: 1.0        # GeoTransformer's KITTI setting
-  inlier_ratio_threshold: 0.05
   ransac_distance: 0.6
   ransac_iterations: 50000
 

@@ -14,11 +14,13 @@ import numpy as np
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.geometry.registration import icp
-from dfgat.geometry.se3 import transform_errors
+from dfgat.metrics.registration import transform_errors
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("root")
     parser.add_argument("--pairs", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
@@ -32,14 +34,23 @@ def main() -> None:
         i = int(rng.integers(0, len(sequence) - 1))
         target, source = sequence.read_scan(i).xyz, sequence.read_scan(i + 1).xyz
         truth = sequence.relative_transform(i, i + 1)
-        result = icp(source, target, init=truth, max_correspondence_distance=0.4, max_iteration=50,
-                     voxel_size=0.1, method="point_to_plane")
+        result = icp(
+            source,
+            target,
+            init=truth,
+            max_correspondence_distance=0.4,
+            max_iteration=50,
+            voxel_size=0.1,
+            method="point_to_plane",
+        )
         movements.append(transform_errors(result.transformation, truth))
         counts += [len(source), len(target)]
     movements = np.array(movements)
     median_cm, median_deg = np.median(movements[:, 0]) * 100, np.median(movements[:, 1])
-    print(f"{args.pairs} consecutive pairs: ICP moved the ground truth by a median {median_cm:.3f} cm and "
-          f"{median_deg:.4f} deg (worst {movements[:, 0].max() * 100:.3f} cm, {movements[:, 1].max():.4f} deg)")
+    print(
+        f"{args.pairs} consecutive pairs: ICP moved the ground truth by a median {median_cm:.3f} cm and "
+        f"{median_deg:.4f} deg (worst {movements[:, 0].max() * 100:.3f} cm, {movements[:, 1].max():.4f} deg)"
+    )
     print(f"points per scan: min {min(counts)}, median {int(np.median(counts))}, max {max(counts)}")
 
 

@@ -17,14 +17,19 @@ from dfgat.cli.register import main as register_main
 from dfgat.cli.register import read_transform
 from dfgat.eval.benchmark import (
     PairRecord,
+    ThresholdRecord,
     ground_truth_after_turn,
     matching_values,
+    pair_record,
     random_heading,
     summarise,
+    threshold_summary,
 )
-from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes, transform_errors
+from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes
+from dfgat.metrics.registration import CM_PER_M, is_success, transform_errors
 from dfgat.models.backbone import KPConvBackbone
 from dfgat.models.matcher import DFGATMatcher
+from dfgat.pipelines.poses import RegistrationResult
 from dfgat.weights import DEFAULT_WEIGHTS, MODEL_CARD, export_weights, load_weights
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "hdl64" / "velodyne"
@@ -35,7 +40,7 @@ REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "hdl64
 
 
 def record(method, rte_cm, rre_deg, ratio=math.nan, p=math.nan, a=math.nan, r=math.nan):
-    success = rte_cm < 200 and rre_deg < 5
+    success = bool(is_success(rte_cm / CM_PER_M, rre_deg))
     return PairRecord(method, 8, 1, 0, rte_cm, rre_deg, success, 10, ratio, p, a, r, math.nan, 1.0)
 
 
@@ -60,6 +65,32 @@ def test_summary_on_hand_made_records():
     assert dfgat["matching"]["f1"] == pytest.approx(100 * 2 * 0.5 * 0.25 / 0.75)
     assert summary["fpfh_ransac"]["matching"] is None and summary["fpfh_ransac"]["success"] == 100.0
     assert list(summary) == ["fpfh_ransac", "dfgat"]  # the table's order, not the records'
+
+
+def test_pair_records_take_the_metrics_units_and_success_rule():
+    def result(yaw_deg, translation):
+        pose = make_transform(rotation_about_axes(0, 0, np.radians(yaw_deg)), np.array(translation))
+        return RegistrationResult(pose, 0.5, 0.1, 7, {"pose": 0.25, "icp": 0.5})
+
+    inside = pair_record("dfgat", (8, 1, 0), result(4.0, [1.5, 0.0, 0.0]), np.eye(4), inlier_ratio=0.3)
+    assert (inside.method, inside.sequence, inside.src_frame, inside.ref_frame) == ("dfgat", 8, 1, 0)
+    assert inside.rte_cm == pytest.approx(150.0) and inside.rre_deg == pytest.approx(4.0)
+    assert inside.success is True  # 1.5 m < 2 m and 4 deg < 5 deg (swapped thresholds would fail it)
+    assert (inside.num_matches, inside.time_s, inside.inlier_ratio) == (7, 0.75, 0.3)
+    assert pair_record("dfgat", (8, 1, 0), result(0.0, [2.0, 0.0, 0.0]), np.eye(4)).success is False
+    assert pair_record("dfgat", (8, 1, 0), result(6.0, [0.1, 0.0, 0.0]), np.eye(4)).success is False
+
+
+def test_threshold_table_f1_comes_from_the_averaged_precision_and_recall():
+    rows = threshold_summary(
+        [ThresholdRecord("dfgat", 0.1, 1.0, 0.0), ThresholdRecord("dfgat", 0.1, 0.0, 1.0)]
+        + [ThresholdRecord("mdgat", 0.0, 0.5, 0.5)]
+    )
+    assert [(row["method"], row["threshold"]) for row in rows] == [("mdgat", 0.0), ("dfgat", 0.1)]
+    dfgat = rows[1]
+    assert dfgat["precision"] == pytest.approx(50.0) and dfgat["recall"] == pytest.approx(50.0)
+    # from the averaged P = R = 0.5, not the mean of the two pairs' F1 (both 0)
+    assert dfgat["f1"] == pytest.approx(50.0)
 
 
 def test_matching_values_on_hand_made_keypoints():

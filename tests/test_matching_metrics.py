@@ -5,14 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dfgat.metrics.matching import (
-    MatchingAccuracy,
-    MatchingF1,
-    MatchingPrecision,
-    MatchingRecall,
-    f1_score,
-    matching_scores,
-)
+from dfgat.metrics.matching import f1_score, matching_scores
+from dfgat.metrics.torch_metrics import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
 
 N = 5  # support keypoints; gt value 5 = dustbin
 

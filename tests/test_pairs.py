@@ -22,7 +22,8 @@ from dfgat.data.pairs import (
     select_frame_pairs,
 )
 from dfgat.geometry.registration import icp
-from dfgat.geometry.se3 import make_transform, rotation_about_axes, transform_errors
+from dfgat.geometry.se3 import make_transform, rotation_about_axes
+from dfgat.metrics.registration import transform_errors
 
 
 def protocol_config(name: str, **overrides) -> PairProtocol:

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes, transform_errors
+from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
+from dfgat.metrics.registration import transform_errors
 from dfgat.pipelines.poses import (
     dense_patch_matches,
     pose_from_matches,

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from dfgat.geometry.registration import icp, voxel_overlap, weighted_kabsch
-from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes, transform_errors
+from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
+from dfgat.metrics.registration import transform_errors
 
 
 def random_transform(rng) -> np.ndarray:

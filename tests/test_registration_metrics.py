@@ -1,4 +1,5 @@
-"""Registration metrics: units, thresholds and values on hand-made poses."""
+"""Registration metrics: units, thresholds and values on hand-made poses; the NumPy and torch faces
+of each rule agree."""
 
 import math
 
@@ -7,7 +8,20 @@ import pytest
 import torch
 
 from dfgat.geometry.se3 import make_transform, rotation_about_axes
-from dfgat.metrics.registration import RegistrationMetrics, inlier_ratio, is_success, registration_errors
+from dfgat.metrics.registration import (
+    MIN_INLIER_RATIO,
+    SUCCESS_RRE_DEG,
+    SUCCESS_RTE_M,
+    feature_match_recall,
+    inlier_ratio,
+    is_success,
+    matched_inlier_ratio,
+    mean_std,
+    pose_error,
+    registration_errors,
+    transform_errors,
+)
+from dfgat.metrics.torch_metrics import RegistrationMetrics
 
 
 def pose(yaw_deg: float, translation) -> torch.Tensor:
@@ -29,10 +43,54 @@ def test_rte_is_euclidean_in_metres():
     assert rte.item() == pytest.approx(5.0)
 
 
+def test_the_numpy_rotation_error_reads_degrees():
+    rte, rre = transform_errors(pose(90, [0, 0, 0]).numpy(), np.eye(4))
+    assert rre == pytest.approx(90.0, abs=1e-9) and rte == 0.0
+    assert transform_errors(pose(0, [3.0, 4.0, 0.0]).numpy(), np.eye(4))[0] == pytest.approx(5.0)
+
+
+def test_the_numpy_and_torch_faces_agree():
+    rng = np.random.default_rng(0)
+    estimates = [
+        make_transform(rotation_about_axes(*rng.uniform(-np.pi, np.pi, 3)), rng.uniform(-5, 5, 3))
+        for _ in range(20)
+    ]
+    truth = make_transform(rotation_about_axes(0.1, -0.2, 2.0), np.array([1.0, 2.0, 0.5]))
+    rte, rre = registration_errors(torch.from_numpy(np.stack(estimates)), torch.from_numpy(truth)[None])
+    for b, estimate in enumerate(estimates):
+        assert transform_errors(estimate, truth) == pytest.approx((rte[b].item(), rre[b].item()), abs=1e-9)
+    # one success rule for floats, arrays and tensors
+    assert [bool(is_success(float(t), float(r))) for t, r in zip(rte, rre)] == is_success(rte, rre).tolist()
+    assert is_success(rte.numpy(), rre.numpy()).tolist() == is_success(rte, rre).tolist()
+    # mean and std: the benchmark's (values) and the torchmetrics class's (sums)
+    metric = RegistrationMetrics()
+    metric.update(torch.from_numpy(np.stack(estimates)), torch.from_numpy(truth)[None].expand(20, 4, 4))
+    result = metric.compute()
+    mean, std = mean_std([100 * float(x) for x in rte])
+    assert (result["rte_cm_all"].item(), result["rte_cm_all_std"].item()) == pytest.approx((mean, std))
+    assert mean_std([1.0, math.nan, 3.0]) == (2.0, 1.0)
+    assert all(math.isnan(x) for x in mean_std([math.nan]))
+
+
 def test_success_thresholds_are_strict():
     rte = torch.tensor([1.99, 2.0, 0.1, 0.1])
     rre = torch.tensor([0.1, 0.1, 4.99, 5.0])
     assert is_success(rte, rre).tolist() == [True, False, True, False]
+    assert (SUCCESS_RTE_M, SUCCESS_RRE_DEG) == (2.0, 5.0)
+
+
+def test_pose_error_in_the_tables_units():
+    error = pose_error(pose(4.0, [1.5, 0, 0]).numpy(), np.eye(4))
+    assert error.rte_cm == pytest.approx(150.0) and error.rre_deg == pytest.approx(4.0)
+    assert error.success  # 1.5 m and 4 deg: inside both thresholds (swapped ones would fail it)
+    assert not pose_error(pose(0.0, [2.0, 0, 0]).numpy(), np.eye(4)).success  # 2 m is not < 2 m
+    assert not pose_error(pose(6.0, [0.1, 0, 0]).numpy(), np.eye(4)).success
+
+
+def test_feature_match_recall_counts_pairs_from_5_percent():
+    assert MIN_INLIER_RATIO == 0.05
+    assert feature_match_recall([0.5, 0.05, 0.049, 0.0]) == pytest.approx(0.5)
+    assert math.isnan(feature_match_recall([]))
 
 
 def test_metric_values_on_hand_made_poses():
@@ -69,3 +127,10 @@ def test_inlier_ratio():
     ref[3] += torch.tensor([0, 1.5, 0])  # one wrong match
     assert inlier_ratio(src, ref, truth, inlier_radius=1.0).item() == pytest.approx(0.75)
     assert inlier_ratio(src[:0], ref[:0], truth).item() == 0.0
+    matches = np.array([[0, 0], [3, 3], [1, 1]])
+    assert matched_inlier_ratio(src.numpy(), ref.numpy(), matches, truth.numpy(), 1.0) == pytest.approx(2 / 3)
+
+
+def test_registration_metrics_declare_no_single_direction():
+    # errors fall and success rises: a sweeper must read one key, never the dict's "direction"
+    assert RegistrationMetrics.higher_is_better is None

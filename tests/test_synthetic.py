@@ -24,7 +24,8 @@ from dfgat.data.synthetic.sensors import (
 )
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.geometry.registration import icp
-from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes, transform_errors
+from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
+from dfgat.metrics.registration import transform_errors
 from dfgat.viz.birdseye import render_birds_eye
 
 SENSOR_CONF = Path(__file__).resolve().parents[1] / "conf" / "sensor"

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import csv
 import json
-import math
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -140,19 +138,6 @@ def set_aside_previous(output_dir: Path) -> Path:
     return target
 
 
-def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    columns: list[str] = []
-    for row in rows:
-        columns += [key for key in row if key not in columns]
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow(
-                {k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
-            )
-
-
 def print_report(output_dir: Path, title: str) -> None:
     """Tables 1-3 from the files just written (dfgat-report's layouts), printed and saved in report/."""
     import sys
@@ -191,6 +176,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         threshold_summary,
     )
     from dfgat.geometry.se3 import apply
+    from dfgat.report.tables import write_rows
 
     print_config(
         cfg, ("data", "protocol", "weights", "matcher_ckpt", "mdgat_ckpt", "methods", "split", "robustness")
@@ -282,10 +268,10 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         "weights": str(dfgat.weights.path) if dfgat is not None else None,
         "methods": summarise(records),
     }
-    write_csv(output_dir / "pairs.csv", record_rows(records))
+    write_rows(output_dir / "pairs.csv", record_rows(records))
     thresholds = threshold_summary([ThresholdRecord(**row) for row in threshold_rows])
     if thresholds:
-        write_csv(output_dir / "thresholds.csv", thresholds)
+        write_rows(output_dir / "thresholds.csv", thresholds)
     (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
     print_report(output_dir, f"dfgat-eval {cfg.data.name} / {cfg.protocol.name} / {cfg.split}")
     log.info("outputs in %s", output_dir)

@@ -85,7 +85,7 @@ def register(args: argparse.Namespace) -> dict:
     import torch
 
     from dfgat.data.io import read_points
-    from dfgat.geometry.se3 import transform_errors
+    from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M, pose_error
     from dfgat.pipelines.register import DFGATRegistration, resolve_device
     from dfgat.weights import load_weights
 
@@ -127,11 +127,12 @@ def register(args: argparse.Namespace) -> dict:
         + f"; total {sum(timings.values()):.2f} s"
     )
     if transform_gt is not None:
-        rte_m, rre_deg = transform_errors(result.transformation, transform_gt)
-        out.update(rte_cm=100 * rte_m, rre_deg=rre_deg)
+        error = pose_error(result.transformation, transform_gt)
+        out.update(rte_cm=error.rte_cm, rre_deg=error.rre_deg)
         print(
-            f"against --gt: RTE {100 * rte_m:.1f} cm, RRE {rre_deg:.3f} deg, "
-            f"{'success' if rte_m < 2.0 and rre_deg < 5.0 else 'failure'} (RTE < 2 m and RRE < 5 deg)"
+            f"against --gt: RTE {error.rte_cm:.1f} cm, RRE {error.rre_deg:.3f} deg, "
+            f"{'success' if error.success else 'failure'} "
+            f"(RTE < {SUCCESS_RTE_M:g} m and RRE < {SUCCESS_RRE_DEG:g} deg)"
         )
     if args.out:
         paths = write_transform(args.out, result.transformation)

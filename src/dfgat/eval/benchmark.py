@@ -30,12 +30,12 @@ from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.data.transforms import PairAugmentation
 from dfgat.geometry.features import fpfh_features
 from dfgat.geometry.registration import ransac_on_features, voxel_downsample
-from dfgat.geometry.se3 import invert, transform_errors
+from dfgat.geometry.se3 import invert
 from dfgat.metrics.matching import f1_score, matching_scores
-from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M
+from dfgat.metrics.registration import feature_match_recall, matched_inlier_ratio, mean_std, pose_error
 from dfgat.models.assignment import extract_matches, ground_truth_assignment
 from dfgat.pipelines.extract import entry_from_scan
-from dfgat.pipelines.keypoint_registration import descriptor_matches, match_and_register, matched_inlier_ratio
+from dfgat.pipelines.keypoint_registration import descriptor_matches, match_and_register
 from dfgat.pipelines.poses import RegistrationResult, refine_with_icp
 from dfgat.pipelines.register import DFGATRegistration, MatchSet
 
@@ -100,6 +100,29 @@ def random_heading(seed: int, sequence: int, frame: int, roll_pitch_deg: float =
     `roll_pitch_deg` (the robustness setting: loop closures, not only consecutive driving)."""
     turn = PairAugmentation(yaw_range_deg=180.0, roll_pitch_range_deg=roll_pitch_deg)
     return turn.random_rotation(np.random.default_rng([seed, 7919, sequence, frame]))
+
+
+def pair_record(
+    method: str,
+    ids: tuple[int, int, int],
+    result: RegistrationResult,
+    transform_gt: np.ndarray,
+    **values: Any,
+) -> PairRecord:
+    """One method's result on the pair `ids` (sequence, src_frame, ref_frame) against the src -> ref
+    ground truth (4, 4): errors, success and unit by `dfgat.metrics.registration.pose_error`."""
+    error = pose_error(result.transformation, transform_gt)
+    return PairRecord(
+        method,
+        *ids,
+        rte_cm=error.rte_cm,
+        rre_deg=error.rre_deg,
+        success=error.success,
+        num_matches=int(result.num_matches),
+        time_s=float(sum(result.timings.values())),
+        timings=dict(result.timings),
+        **values,
+    )
 
 
 def matching_values(
@@ -181,20 +204,7 @@ class RegistrationBenchmark:
         records: list[PairRecord] = []
 
         def record(method: str, result: RegistrationResult, **values: Any) -> None:
-            rte_m, rre_deg = transform_errors(result.transformation, transform_gt)
-            records.append(
-                PairRecord(
-                    method,
-                    *ids,
-                    rte_cm=100.0 * rte_m,
-                    rre_deg=rre_deg,
-                    success=bool(rte_m < SUCCESS_RTE_M and rre_deg < SUCCESS_RRE_DEG),
-                    num_matches=int(result.num_matches),
-                    time_s=float(sum(result.timings.values())),
-                    timings=dict(result.timings),
-                    **values,
-                )
-            )
+            records.append(pair_record(method, ids, result, transform_gt, **values))
 
         def refine(result: RegistrationResult) -> RegistrationResult:
             return refine_with_icp(
@@ -297,13 +307,6 @@ class RegistrationBenchmark:
             self.threshold_records.append(ThresholdRecord(method, float(threshold), precision, recall))
 
 
-def _mean_std(values: Sequence[float]) -> tuple[float, float]:
-    array = np.asarray([v for v in values if not math.isnan(v)], dtype=np.float64)
-    if len(array) == 0:
-        return math.nan, math.nan
-    return float(array.mean()), float(array.std())
-
-
 def summarise(records: Sequence[PairRecord]) -> dict[str, dict[str, Any]]:
     """Per method, in percent where a rate: Table 1 (matching P/A/R/F1 from pair-averaged P and R),
     Table 2 (failure rate, inlier ratio, feature-match recall = pairs with inlier ratio >= 5 %),
@@ -317,16 +320,14 @@ def summarise(records: Sequence[PairRecord]) -> dict[str, dict[str, Any]]:
         entry["failure_rate"] = 100.0 - success
         ratios = [r.inlier_ratio for r in rows if not math.isnan(r.inlier_ratio)]
         entry["inlier_ratio"] = 100.0 * float(np.mean(ratios)) if ratios else math.nan
-        entry["feature_match_recall"] = (
-            100.0 * float(np.mean([x >= 0.05 for x in ratios])) if ratios else math.nan
-        )
+        entry["feature_match_recall"] = 100.0 * feature_match_recall(ratios) if ratios else math.nan
         for name, subset, suffix in (
             ("rte_cm", ok, ""),
             ("rre_deg", ok, ""),
             ("rte_cm", rows, "_all"),
             ("rre_deg", rows, "_all"),
         ):
-            mean, std = _mean_std([getattr(r, name) for r in subset])
+            mean, std = mean_std([getattr(r, name) for r in subset])
             entry[f"{name}_mean{suffix}"], entry[f"{name}_std{suffix}"] = mean, std
         if not math.isnan(rows[0].precision):
             p, a, r = (

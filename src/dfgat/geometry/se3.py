@@ -1,4 +1,4 @@
-"""Rigid transforms as 4x4 NumPy matrices, and the two error measures every table reports."""
+"""Rigid transforms as 4x4 NumPy matrices (their errors against a ground truth: `dfgat.metrics.registration`)."""
 
 from __future__ import annotations
 
@@ -38,22 +38,3 @@ def rotation_about_axes(roll: float, pitch: float, yaw: float) -> np.ndarray:
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     return rz @ ry @ rx
-
-
-def rotation_error_deg(rotation: np.ndarray, rotation_gt: np.ndarray) -> float:
-    """Relative rotation error RRE = arccos((trace(R^T R*) - 1) / 2), in degrees."""
-    cos_angle = (np.trace(rotation.T @ rotation_gt) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0))))
-
-
-def translation_error(translation: np.ndarray, translation_gt: np.ndarray) -> float:
-    """Relative translation error RTE = ||t - t*||, in the units of the inputs (metres here)."""
-    return float(np.linalg.norm(np.asarray(translation) - np.asarray(translation_gt)))
-
-
-def transform_errors(transform: np.ndarray, transform_gt: np.ndarray) -> tuple[float, float]:
-    """(4, 4), (4, 4) -> (RTE in metres, RRE in degrees)."""
-    return (
-        translation_error(transform[:3, 3], transform_gt[:3, 3]),
-        rotation_error_deg(transform[:3, :3], transform_gt[:3, :3]),
-    )

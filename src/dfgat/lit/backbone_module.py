@@ -14,7 +14,8 @@ from torchmetrics import MaxMetric, MeanMetric
 from dfgat.geometry.neighbors import PyramidLevel
 from dfgat.lit.optim import optimizer_config
 from dfgat.losses.descriptor import DescriptorDetectionLoss, correspondences
-from dfgat.metrics.registration import RegistrationMetrics
+from dfgat.metrics.registration import MIN_INLIER_RATIO, is_feature_match
+from dfgat.metrics.torch_metrics import RegistrationMetrics
 from dfgat.models.backbone import KPConvBackbone
 from dfgat.pipelines.keypoint_registration import register_with_keypoints
 
@@ -48,7 +49,7 @@ class BackboneModule(L.LightningModule):
         num_keypoints: int = 250,
         keypoint_radius: float = 0.9,
         inlier_radius: float = 1.0,
-        inlier_ratio_threshold: float = 0.05,
+        inlier_ratio_threshold: float = MIN_INLIER_RATIO,
         ransac_distance: float = 0.6,
         ransac_iterations: int = 50_000,
     ):
@@ -151,7 +152,9 @@ class BackboneModule(L.LightningModule):
             )
             estimates.append(torch.from_numpy(result.transform))
             self.inlier_ratio(result.inlier_ratio)
-            self.feature_match_recall(float(result.inlier_ratio >= self.hparams.inlier_ratio_threshold))
+            self.feature_match_recall(
+                float(is_feature_match(result.inlier_ratio, self.hparams.inlier_ratio_threshold))
+            )
         self.registration.update(torch.stack(estimates).to(self.device), batch["transform"].double())
 
     def _log_evaluation(self, stage: str) -> None:

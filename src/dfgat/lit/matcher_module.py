@@ -11,7 +11,7 @@ from torch import Tensor, nn
 from torchmetrics import MaxMetric, MeanMetric
 
 from dfgat.lit.optim import optimizer_config
-from dfgat.metrics.matching import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
+from dfgat.metrics.torch_metrics import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
 from dfgat.models.assignment import extract_matches, ground_truth_assignment
 from dfgat.models.encoders import plain_config
 from dfgat.models.matcher import DFGATMatcher
@@ -61,7 +61,7 @@ class MatcherModule(L.LightningModule):
     Logs train/loss; {val,test}/{loss,precision,accuracy,recall,f1}, {val,test}/f1@<t>,
     {val,test}/best_threshold, {val,test}/f1_at_best_threshold; val/f1_best (the best val/f1 of
     all epochs so far, kept in the checkpoint so a resumed run continues it). Metrics are averaged
-    over pairs (see `dfgat.metrics.matching`).
+    over pairs (see `dfgat.metrics.torch_metrics`).
 
     `schedule` is the decay schedule as configured ({name, self_k, cross_k}, `conf/model/schedule`),
     kept with the hyper-parameters so a checkpoint names it; the graph network is built from it by

@@ -12,15 +12,14 @@ Zero denominators: a ratio whose denominator is 0 is 0, and the pair still count
 So a pair with no predicted match has precision 0, a pair without ground-truth matches has recall 0,
 and an empty pair scores 0 everywhere. This is the conservative choice: a matcher cannot raise its
 average by abstaining. F1 = 2PR / (P + R) is 0 when P + R = 0.
+
+Plain functions; their torchmetrics classes are in `dfgat.metrics.torch_metrics`.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import torch
 from torch import Tensor
-from torchmetrics import Metric
 
 
 def _ratio(numerator: Tensor, denominator: Tensor) -> Tensor:
@@ -55,61 +54,3 @@ def f1_score(precision: Tensor, recall: Tensor) -> Tensor:
     """precision, recall: (...) -> F1 = 2PR / (P + R), 0 where P + R = 0."""
     total = precision + recall
     return torch.where(total > 0, 2 * precision * recall / total.clamp(min=1e-12), torch.zeros_like(total))
-
-
-class _MatchingMetric(Metric):
-    """Accumulates per-pair precision, accuracy and recall; subclasses report their average over pairs.
-
-    update(matches_q: (B, M), gt_rows: (B, M), num_s: int, q_mask: (B, M) | None); every pair weighs
-    the same (macro average over pairs, as the papers report). 0 before any update.
-    """
-
-    higher_is_better = True
-    is_differentiable = False
-    full_state_update = False
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.add_state("precision_sum", default=torch.tensor(0.0), dist_reduce_fx="sum")
-        self.add_state("accuracy_sum", default=torch.tensor(0.0), dist_reduce_fx="sum")
-        self.add_state("recall_sum", default=torch.tensor(0.0), dist_reduce_fx="sum")
-        self.add_state("pairs", default=torch.tensor(0), dist_reduce_fx="sum")
-
-    def update(self, matches_q: Tensor, gt_rows: Tensor, num_s: int, q_mask: Tensor | None = None) -> None:
-        precision, accuracy, recall = matching_scores(matches_q, gt_rows, num_s, q_mask)
-        self.precision_sum += precision.sum()
-        self.accuracy_sum += accuracy.sum()
-        self.recall_sum += recall.sum()
-        self.pairs += precision.numel()
-
-    def _mean(self, total: Tensor) -> Tensor:
-        """total: () sum over pairs -> () average over pairs."""
-        return total / self.pairs.clamp(min=1)
-
-
-class MatchingPrecision(_MatchingMetric):
-    """Matching precision averaged over pairs."""
-
-    def compute(self) -> Tensor:
-        return self._mean(self.precision_sum)
-
-
-class MatchingAccuracy(_MatchingMetric):
-    """Matching accuracy averaged over pairs."""
-
-    def compute(self) -> Tensor:
-        return self._mean(self.accuracy_sum)
-
-
-class MatchingRecall(_MatchingMetric):
-    """Matching recall averaged over pairs."""
-
-    def compute(self) -> Tensor:
-        return self._mean(self.recall_sum)
-
-
-class MatchingF1(_MatchingMetric):
-    """F1 = 2PR / (P + R) from the pair-averaged precision P and recall R (not an average of F1s)."""
-
-    def compute(self) -> Tensor:
-        return f1_score(self._mean(self.precision_sum), self._mean(self.recall_sum))

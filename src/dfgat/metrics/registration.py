@@ -3,25 +3,55 @@
 Success (registration recall) = RTE < 2 m and RRE < 5 degrees (REFERENCE section 5). Errors are
 reported both over the successful pairs (as the papers do) and over all pairs. Units are part of the
 contract: RRE is never in radians, RTE is stored in metres and reported in centimetres.
+
+Each rule is written once and has two faces where both are needed: NumPy for one pose at a time
+(the benchmark, dfgat-register, keypoint registration) and torch for batches (the torchmetrics classes
+of `dfgat.metrics.torch_metrics`); tests check that the faces agree. This module does not import
+torchmetrics, so inference never loads it.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import TypeVar
 
+import numpy as np
 import torch
 from torch import Tensor
-from torchmetrics import Metric
 
 SUCCESS_RTE_M = 2.0
 SUCCESS_RRE_DEG = 5.0
+CM_PER_M = 100.0
+# feature-match recall: the fraction of pairs whose matches hold at least 5 % inliers (REFERENCE 5)
+MIN_INLIER_RATIO = 0.05
+
+Values = TypeVar("Values", float, np.ndarray, Tensor)
+
+
+def rotation_error_deg(rotation: np.ndarray, rotation_gt: np.ndarray) -> float:
+    """(3, 3), (3, 3) -> RRE = arccos(clip((trace(R^T R*) - 1) / 2, -1, 1)), in degrees."""
+    cos_angle = (np.trace(rotation.T @ rotation_gt) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0))))
+
+
+def translation_error(translation: np.ndarray, translation_gt: np.ndarray) -> float:
+    """(3,), (3,) -> RTE = ||t - t*||, in the units of the inputs (metres here)."""
+    return float(np.linalg.norm(np.asarray(translation) - np.asarray(translation_gt)))
+
+
+def transform_errors(transform: np.ndarray, transform_gt: np.ndarray) -> tuple[float, float]:
+    """(4, 4), (4, 4) -> (RTE in metres, RRE in degrees); the NumPy face of `registration_errors`."""
+    return (
+        translation_error(transform[:3, 3], transform_gt[:3, 3]),
+        rotation_error_deg(transform[:3, :3], transform_gt[:3, :3]),
+    )
 
 
 def registration_errors(transform: Tensor, transform_gt: Tensor) -> tuple[Tensor, Tensor]:
-    """transform, transform_gt: (B, 4, 4) -> (rte_m: (B,), rre_deg: (B,)).
-
-    RRE = arccos(clip((trace(R^T R*) - 1) / 2, -1, 1)) in degrees; RTE = ||t - t*|| in metres.
-    """
+    """transform, transform_gt: (B, 4, 4) -> (rte_m: (B,), rre_deg: (B,)) in float64; the batched
+    torch face of `transform_errors` (the same formulas)."""
     transform, transform_gt = transform.double(), transform_gt.double()
     rte = torch.linalg.norm(transform[:, :3, 3] - transform_gt[:, :3, 3], dim=1)
     trace = torch.einsum("bij,bij->b", transform[:, :3, :3], transform_gt[:, :3, :3])  # trace(R^T R*)
@@ -30,10 +60,32 @@ def registration_errors(transform: Tensor, transform_gt: Tensor) -> tuple[Tensor
 
 
 def is_success(
-    rte_m: Tensor, rre_deg: Tensor, max_rte_m: float = SUCCESS_RTE_M, max_rre_deg: float = SUCCESS_RRE_DEG
-) -> Tensor:
-    """(B,), (B,) -> (B,) bool: RTE < 2 m and RRE < 5 degrees by default."""
+    rte_m: Values, rre_deg: Values, max_rte_m: float = SUCCESS_RTE_M, max_rre_deg: float = SUCCESS_RRE_DEG
+) -> Values:
+    """RTE < 2 m and RRE < 5 degrees by default, elementwise: floats -> bool, (B,) arrays or tensors
+    -> (B,) bool."""
     return (rte_m < max_rte_m) & (rre_deg < max_rre_deg)
+
+
+@dataclass(frozen=True)
+class PoseError:
+    """One estimated pose against its ground truth, in the tables' units."""
+
+    rte_m: float
+    rre_deg: float
+
+    @property
+    def rte_cm(self) -> float:
+        return CM_PER_M * self.rte_m
+
+    @property
+    def success(self) -> bool:
+        return bool(is_success(self.rte_m, self.rre_deg))
+
+
+def pose_error(transform: np.ndarray, transform_gt: np.ndarray) -> PoseError:
+    """(4, 4) estimate, (4, 4) ground truth -> its RTE, RRE and success."""
+    return PoseError(*transform_errors(transform, transform_gt))
 
 
 def inlier_ratio(
@@ -47,68 +99,45 @@ def inlier_ratio(
     return (torch.linalg.norm(mapped - ref_matched.double(), dim=1) < inlier_radius).double().mean()
 
 
-class RegistrationMetrics(Metric):
-    """Accumulates RTE, RRE and success over pairs; `compute()` returns a dict of the table's columns.
+def matched_inlier_ratio(
+    src: np.ndarray, ref: np.ndarray, matches: np.ndarray, transform_gt: np.ndarray, radius: float
+) -> float:
+    """Points (N, 3), (M, 3), index pairs (P, 2) -> `inlier_ratio` of the matched points under the
+    ground truth (4, 4)."""
+    return float(
+        inlier_ratio(
+            torch.from_numpy(np.asarray(src[matches[:, 0]])),
+            torch.from_numpy(np.asarray(ref[matches[:, 1]])),
+            torch.from_numpy(np.asarray(transform_gt)),
+            radius,
+        )
+    )
 
-    update(transform: (B, 4, 4), transform_gt: (B, 4, 4)). Keys: rte_cm, rte_cm_std, rre_deg,
-    rre_deg_std (over successful pairs), rte_cm_all, rte_cm_all_std, rre_deg_all, rre_deg_all_std
-    (over all pairs), success (fraction), failure_rate (fraction), pairs.
-    """
 
-    higher_is_better = True
-    is_differentiable = False
-    full_state_update = False
+def is_feature_match(inlier_ratio: float, min_ratio: float = MIN_INLIER_RATIO) -> bool:
+    """Does a pair's inlier ratio count towards feature-match recall (>= 5 % by default)?"""
+    return inlier_ratio >= min_ratio
 
-    def __init__(self, max_rte_m: float = SUCCESS_RTE_M, max_rre_deg: float = SUCCESS_RRE_DEG, **kwargs: Any):
-        super().__init__(**kwargs)
-        self.max_rte_m = max_rte_m
-        self.max_rre_deg = max_rre_deg
-        for name in ("rte", "rre"):
-            for subset in ("all", "ok"):
-                self.add_state(
-                    f"{name}_{subset}_sum",
-                    default=torch.tensor(0.0, dtype=torch.float64),
-                    dist_reduce_fx="sum",
-                )
-                self.add_state(
-                    f"{name}_{subset}_sq",
-                    default=torch.tensor(0.0, dtype=torch.float64),
-                    dist_reduce_fx="sum",
-                )
-        self.add_state("pairs", default=torch.tensor(0), dist_reduce_fx="sum")
-        self.add_state("successes", default=torch.tensor(0), dist_reduce_fx="sum")
 
-    def update(self, transform: Tensor, transform_gt: Tensor) -> None:
-        rte, rre = registration_errors(transform, transform_gt)
-        success = is_success(rte, rre, self.max_rte_m, self.max_rre_deg)
-        for name, values in (("rte", rte * 100.0), ("rre", rre)):
-            for subset, selected in (("all", values), ("ok", values[success])):
-                setattr(self, f"{name}_{subset}_sum", getattr(self, f"{name}_{subset}_sum") + selected.sum())
-                setattr(
-                    self, f"{name}_{subset}_sq", getattr(self, f"{name}_{subset}_sq") + (selected**2).sum()
-                )
-        self.pairs += len(rte)
-        self.successes += int(success.sum())
+def feature_match_recall(inlier_ratios: Iterable[float], min_ratio: float = MIN_INLIER_RATIO) -> float:
+    """Per-pair inlier ratios -> the fraction of pairs that reach `min_ratio` (nan without pairs)."""
+    ratios = list(inlier_ratios)
+    return float(np.mean([is_feature_match(x, min_ratio) for x in ratios])) if ratios else math.nan
 
-    def _mean_std(self, name: str, subset: str, count: Tensor) -> tuple[Tensor, Tensor]:
-        if count == 0:
-            nan = torch.tensor(float("nan"), dtype=torch.float64)
-            return nan, nan
-        mean = getattr(self, f"{name}_{subset}_sum") / count
-        variance = getattr(self, f"{name}_{subset}_sq") / count - mean**2
-        return mean, variance.clamp(min=0).sqrt()
 
-    def compute(self) -> dict[str, Tensor]:
-        result: dict[str, Tensor] = {}
-        for name, unit in (("rte", "cm"), ("rre", "deg")):
-            result[f"{name}_{unit}"], result[f"{name}_{unit}_std"] = self._mean_std(
-                name, "ok", self.successes
-            )
-            result[f"{name}_{unit}_all"], result[f"{name}_{unit}_all_std"] = self._mean_std(
-                name, "all", self.pairs
-            )
-        success = self.successes.double() / self.pairs.clamp(min=1)
-        result["success"] = success
-        result["failure_rate"] = 1.0 - success
-        result["pairs"] = self.pairs
-        return result
+def mean_std(values: Iterable[float]) -> tuple[float, float]:
+    """Values (NaN ones skipped) -> (mean, population standard deviation), (nan, nan) when none is left;
+    `mean_std_from_sums` is the same rule on accumulated sums."""
+    array = np.asarray([v for v in values if not math.isnan(v)], dtype=np.float64)
+    if len(array) == 0:
+        return math.nan, math.nan
+    return float(array.mean()), float(array.std())
+
+
+def mean_std_from_sums(total: Tensor, total_sq: Tensor, count: Tensor) -> tuple[Tensor, Tensor]:
+    """() sum, () sum of squares, () count -> (mean, population standard deviation), nan when count = 0."""
+    if count == 0:
+        nan = torch.tensor(float("nan"), dtype=torch.float64)
+        return nan, nan
+    mean = total / count
+    return mean, (total_sq / count - mean**2).clamp(min=0).sqrt()

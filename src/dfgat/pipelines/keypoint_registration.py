@@ -6,12 +6,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 from scipy.spatial import cKDTree
 
 from dfgat.geometry.registration import ransac_on_correspondences
-from dfgat.geometry.se3 import transform_errors
-from dfgat.metrics.registration import inlier_ratio
+from dfgat.metrics.registration import matched_inlier_ratio, transform_errors
 from dfgat.models.keypoints import select_keypoints
 
 
@@ -32,21 +30,6 @@ def descriptor_matches(
     backward = np.stack([ref_to_src, np.arange(len(ref_descriptors))], axis=1)
     both_ways = np.unique(np.concatenate([forward, backward]), axis=0)
     return mutual.astype(np.int64), both_ways.astype(np.int64)
-
-
-def matched_inlier_ratio(
-    src: np.ndarray, ref: np.ndarray, matches: np.ndarray, transform_gt: np.ndarray, radius: float
-) -> float:
-    """Points (N, 3), (M, 3), index pairs (P, 2) -> `dfgat.metrics.registration.inlier_ratio` of the
-    matched points under the ground truth (4, 4)."""
-    return float(
-        inlier_ratio(
-            torch.from_numpy(np.asarray(src[matches[:, 0]])),
-            torch.from_numpy(np.asarray(ref[matches[:, 1]])),
-            torch.from_numpy(np.asarray(transform_gt)),
-            radius,
-        )
-    )
 
 
 @dataclass

@@ -293,6 +293,21 @@ def to_markdown(table: Table) -> str:
     )
 
 
+def write_rows(path: Path, rows: list[dict[str, Any]], columns: list[str] | None = None) -> Path:
+    """Dict rows -> a CSV file, NaN cells empty; columns: the header (default: every key of the
+    rows, in the order they first appear)."""
+    if columns is None:
+        columns = list(dict.fromkeys(key for row in rows for key in row))
+    with Path(path).open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow(
+                {k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
+            )
+    return Path(path)
+
+
 def write_csv(table: Table, path: Path) -> Path:
     """The table's numbers at full precision (rounded to 4 decimals against float noise), empty
     where not applicable."""
@@ -303,11 +318,9 @@ def write_csv(table: Table, path: Path) -> Path:
             return cell
         return round(cell, 4) if _finite(cell) else ""
 
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow([column.header for column in table.columns])
-        writer.writerows([value(row, column) for column in table.columns] for row in table.rows)
-    return path
+    headers = [column.header for column in table.columns]
+    rows = [{column.header: value(row, column) for column in table.columns} for row in table.rows]
+    return write_rows(path, rows, headers)
 
 
 def to_rich(table: Table):
