@@ -7,7 +7,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "conf")
+CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "src" / "dfgat" / "conf")
 
 # keep the two cores for the test processes themselves
 os.environ.setdefault("OMP_NUM_THREADS", "2")

@@ -8,9 +8,10 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from conftest import CONFIG_DIR
 from dfgat.models.attention import AttentionalPropagation, DynamicGraphAttentionNetwork, topk_attention
 
-SCHEDULE_DIR = Path(__file__).resolve().parents[1] / "conf" / "model" / "schedule"
+SCHEDULE_DIR = Path(CONFIG_DIR) / "model" / "schedule"
 FULL = None
 EXPECTED_SCHEDULES = {
     "dfgat": ([FULL] * 5 + [128, 128, 64, 64], [FULL] * 9),

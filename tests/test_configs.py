@@ -37,6 +37,27 @@ def test_root_config_composes(root):
     assert container["paths"]["data_dir"].endswith("data")
 
 
+@pytest.mark.parametrize("root", ROOTS)
+def test_help_prints_the_usage_comments_of_the_root_config(root):
+    from dfgat.cli.common import usage
+
+    text = usage(root)
+    assert (
+        text.startswith(f"dfgat-{root.replace('_', '-')}: ") and f"  dfgat-{root.replace('_', '-')}" in text
+    )
+    assert compose_config(root).hydra.help.header == text
+
+
+def test_the_configs_are_found_inside_the_package(monkeypatch, tmp_path):
+    from dfgat.cli.common import PACKAGE_CONFIG_DIR, config_dir
+
+    monkeypatch.delenv("DFGAT_CONFIG_DIR", raising=False)
+    assert config_dir() == str(PACKAGE_CONFIG_DIR) and PACKAGE_CONFIG_DIR == Path(CONFIG_DIR)
+    (tmp_path / "synth.yaml").write_text("task_name: synth\n")
+    monkeypatch.setenv("DFGAT_CONFIG_DIR", str(tmp_path))
+    assert config_dir() == str(tmp_path.resolve())
+
+
 # group -> (the root config that uses it, how an option of it is selected there)
 _GROUP_USES = {
     "sensor": ("synth", "sensor={}"),
@@ -131,7 +152,7 @@ def test_trainer_logger_callbacks_and_datamodule_configs_run(tmp_path):
             "data=kitti",
             f"data.root={tmp_path / 'kitti'}",
             "protocol=mdgat",
-            f"pairs_dir={tmp_path / 'pairs'}",
+            f"paths.pairs_dir={tmp_path / 'pairs'}",
             "+trainer=cpu",
             "+logger=many",
             "+callbacks=default",
@@ -148,7 +169,7 @@ def test_trainer_logger_callbacks_and_datamodule_configs_run(tmp_path):
     build_pair_lists(
         cfg.data.root,
         PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True)),
-        cfg.pairs_dir,
+        cfg.paths.pairs_dir,
         num_workers=1,
         progress=False,
     )

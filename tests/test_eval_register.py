@@ -278,7 +278,7 @@ def eval_config(root, pairs_dir, output_dir, *extra):
         [
             f"data.root={root}",
             "data=synthetic_mini",
-            f"pairs_dir={pairs_dir}",
+            f"paths.pairs_dir={pairs_dir}",
             "protocol.splits={train:[0],val:[6],test:[10]}",
             "num_pairs=2",
             *extra,

@@ -157,7 +157,7 @@ def test_killed_extraction_resumes(synthetic_mini, checkpoints, tmp_path):
     data = [
         f"data.root={synthetic_mini}",
         "protocol=mdgat",
-        f"pairs_dir={tmp_path / 'pairs'}",
+        f"paths.pairs_dir={tmp_path / 'pairs'}",
         f"hydra.run.dir={tmp_path / 'run'}",
     ]
     env = {**os.environ, "DFGAT_CONFIG_DIR": CONFIG_DIR}

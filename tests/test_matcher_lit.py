@@ -121,7 +121,7 @@ def tiny_overrides(fake_cache: tuple[Path, Path]) -> list[str]:
     cache_dir, pairs_dir = fake_cache
     return [
         f"cache_dir={cache_dir}",
-        f"pairs_dir={pairs_dir}",
+        f"paths.pairs_dir={pairs_dir}",
         f"cache_features.global_dim={G}",
         f"datamodule.num_keypoints={K}",
         "datamodule.batch_size=2",

@@ -157,7 +157,7 @@ def _pairs_command(root: Path, out: Path) -> list[str]:
         "-m",
         "dfgat.cli.pairs",
         f"data.root={root}",
-        f"pairs_dir={out}",
+        f"paths.pairs_dir={out}",
         "num_workers=1",
         "protocol.icp.voxel_size=0.0",
         f"hydra.run.dir={out}/run",

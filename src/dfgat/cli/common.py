@@ -1,4 +1,5 @@
-"""What every entry point shares: where the configs are, and printing the resolved config."""
+"""What every entry point shares: where the configs are, the usage `--help` prints, and printing the
+resolved config."""
 
 from __future__ import annotations
 
@@ -9,18 +10,34 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 log = logging.getLogger("dfgat")
+# the configs ship inside the package (package data), so any install finds them
+PACKAGE_CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 
 def config_dir() -> str:
-    """The Hydra config folder: $DFGAT_CONFIG_DIR, else the repository's conf/ (editable install)."""
-    candidates = [os.environ.get("DFGAT_CONFIG_DIR"), Path(__file__).resolve().parents[3] / "conf"]
+    """The Hydra config folder: $DFGAT_CONFIG_DIR when set, else the configs installed with dfgat."""
+    candidates = [os.environ.get("DFGAT_CONFIG_DIR"), PACKAGE_CONFIG_DIR]
     for candidate in candidates:
         if candidate and (Path(candidate) / "synth.yaml").is_file():
             return str(Path(candidate).resolve())
     raise FileNotFoundError(
-        "dfgat's Hydra configs were not found: install the repository in editable mode "
-        "(`make install`, i.e. pip install -e .) or set DFGAT_CONFIG_DIR to its conf/ folder"
+        f"dfgat's Hydra configs were not found in {PACKAGE_CONFIG_DIR}: reinstall dfgat, or set "
+        "DFGAT_CONFIG_DIR to a folder of dfgat configs"
     )
+
+
+def usage(config_name: str) -> str:
+    """The comment lines at the top of a root config, unprefixed: the usage that `--help` prints
+    (hydra/default.yaml puts it in `hydra.help.header`)."""
+    lines = []
+    for line in (Path(config_dir()) / f"{config_name}.yaml").read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line[2:] if line.startswith("# ") else line[1:])
+    return "\n".join(lines) + "\n"
+
+
+OmegaConf.register_new_resolver("dfgat_usage", usage, replace=True)
 
 
 def print_config(cfg: DictConfig, keys: tuple[str, ...] | None = None) -> None:

@@ -212,11 +212,11 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         )
         methods.remove("mdgat")
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
-    pairs = read_pair_list(pair_list_path(cfg.pairs_dir, cfg.split), protocol=protocol, split=cfg.split)
+    pairs = read_pair_list(pair_list_path(cfg.paths.pairs_dir, cfg.split), protocol=protocol, split=cfg.split)
     if cfg.num_pairs:
         pairs = pairs[: int(cfg.num_pairs)]
     if not pairs:
-        raise ValueError(f"the {cfg.split!r} pair list in {cfg.pairs_dir} is empty")
+        raise ValueError(f"the {cfg.split!r} pair list in {cfg.paths.pairs_dir} is empty")
     dataset = KittiOdometry(cfg.data.root)
     needs_weights = set(methods) & {"keypoints_ransac", *MATCHER_METHODS}
     dfgat, mdgat = load_pipelines(cfg) if needs_weights else (None, None)

@@ -22,7 +22,7 @@ def extract(cfg: DictConfig) -> dict:
         torch.set_num_threads(int(cfg.torch_threads))
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
     pair_lists = {
-        split: read_pair_list(pair_list_path(cfg.pairs_dir, split), protocol=protocol, split=split)
+        split: read_pair_list(pair_list_path(cfg.paths.pairs_dir, split), protocol=protocol, split=split)
         for split in cfg.splits
     }
     backbone_config = OmegaConf.to_container(cfg.backbone, resolve=True) if cfg.backbone else None

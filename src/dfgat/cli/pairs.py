@@ -17,7 +17,7 @@ def build_pairs(cfg: DictConfig) -> dict:
     summary = build_pair_lists(
         dataset_root=Path(cfg.data.root).resolve(),
         protocol=protocol,
-        output_dir=Path(cfg.pairs_dir).resolve(),
+        output_dir=Path(cfg.paths.pairs_dir).resolve(),
         num_workers=int(cfg.num_workers),
         overwrite=bool(cfg.overwrite),
         splits=list(cfg.splits) if cfg.get("splits") else None,
@@ -30,7 +30,7 @@ def build_pairs(cfg: DictConfig) -> dict:
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="pairs")
 def main(cfg: DictConfig) -> None:
-    print_config(cfg, ("data", "protocol", "pairs_dir"))
+    print_config(cfg, ("data", "protocol", "paths"))
     build_pairs(cfg)
 
 

@@ -28,7 +28,6 @@ methods: [icp_identity, fpfh_ransac, fpfh_ransac_icp, keypoints_ransac, mdgat, d
 split: test
 num_pairs: null     # the first N pairs of the split; null = all
 robustness: false   # every source scan turned about its sensor: yaw over the full circle, roll/pitch 2 deg
-pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 pose_matches: 128   # DFGAT's pose: the most confident assignment rows (0 = the mutual matches only)
 fine_radius: 2.0    # DFGAT's dense fine stage: patch radius (m) around matched keypoints; 0 = off
 fine_distances: [0.3, 0.3]  # its refit rounds: residual (m) a dense match must stay under, per round

@@ -11,7 +11,6 @@ defaults:
 task_name: extract
 ckpt_path: ???          # a BackboneModule checkpoint or a shipped weights file
 backbone: null          # the backbone's config, only for checkpoints that do not record it
-pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 cache_dir: ${paths.data_dir}/cache/${data.name}/${protocol.name}/${cache_name}
 cache_name: default
 splits: [train, val, test]

@@ -9,7 +9,6 @@ defaults:
   - protocol: standard
   - _self_
 task_name: pairs
-pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 num_workers: 2  # ICP processes; both cores of a small machine
 overwrite: false
 splits: null    # null = every split of the protocol

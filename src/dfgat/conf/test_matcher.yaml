@@ -24,7 +24,6 @@ seed: 0
 torch_threads: null
 ckpt_path: ???
 monitor: val/f1  # the checkpoint callback of the training run, so its state matches
-pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 cache_dir: ${paths.data_dir}/cache/${data.name}/${protocol.name}/${cache_name}
 cache_name: default
 cache_features:  # see train.yaml

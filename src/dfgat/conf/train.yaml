@@ -26,7 +26,6 @@ test: true
 ckpt_path: null
 monitor: val/f1
 optimized_metric: val/f1_best
-pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 cache_dir: ${paths.data_dir}/cache/${data.name}/${protocol.name}/${cache_name}
 cache_name: default
 # widths of what the cache holds, set by the backbone that extracted it (checked when training

@@ -26,7 +26,6 @@ test: true
 ckpt_path: null
 monitor: val/success
 optimized_metric: val/success_best
-pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 
 model:
   _target_: dfgat.lit.backbone_module.BackboneModule

@@ -3,7 +3,7 @@
 _target_: dfgat.lit.keypoint_datamodule.KeypointPairDataModule
 _convert_: all
 cache_dir: ${cache_dir}
-pairs_dir: ${pairs_dir}
+pairs_dir: ${paths.pairs_dir}
 protocol: ${protocol}
 splits: {train: train, val: val, test: test}  # role -> pair-list split
 batch_size: 8

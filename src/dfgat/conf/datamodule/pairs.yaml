@@ -1,7 +1,7 @@
 _target_: dfgat.lit.datamodules.KittiPairDataModule
 _convert_: all
 root: ${data.root}
-pairs_dir: ${pairs_dir}
+pairs_dir: ${paths.pairs_dir}
 protocol: ${protocol}
 voxel_size: 0.3
 batch_size: 1

@@ -1,8 +1,6 @@
 # @package _global_
 # Base of the debug configs: one CPU process, no multi-worker loading, verbose Hydra.
 task_name: debug
-extras:
-  print_config: true
 hydra:
   job_logging:
     root:

@@ -6,6 +6,9 @@ sweep:
   subdir: ${hydra.job.num}
 job:
   chdir: false
+# --help: the usage comments at the top of the root config, then its groups and the composed config
+help:
+  header: ${dfgat_usage:${hydra.job.config_name}}
 job_logging:
   handlers:
     file:
