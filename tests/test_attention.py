@@ -123,6 +123,34 @@ def test_network_with_padding_matches_unpadded_and_backpropagates() -> None:
         assert param.grad is not None and torch.isfinite(param.grad).all(), name
 
 
+def test_propagation_attends_to_its_topk_only() -> None:
+    # the layer's own top-k reaches the attention: with k = 2 of 20 keys the update differs from full
+    # attention, and moving a key outside every query's top 2 changes nothing
+    torch.manual_seed(3)
+    layer = AttentionalPropagation(width=16, heads=2, topk=2)
+    x, source = torch.randn(1, 3, 16), torch.randn(1, 20, 16)
+    sparse = layer(x, source)
+    full = AttentionalPropagation(width=16, heads=2, topk=None)
+    full.load_state_dict(layer.state_dict())
+    assert not torch.allclose(sparse, full(x, source), atol=1e-4)
+    _, weights = layer.attention(x, source, topk=2, return_weights=True)
+    unused = int(torch.nonzero(weights.sum(dim=(0, 1, 2)) == 0)[0])
+    moved = source.clone()
+    moved[0, unused] *= 0.999  # small enough to stay outside every top 2
+    _, moved_weights = layer.attention(x, moved, topk=2, return_weights=True)
+    assert torch.equal(moved_weights > 0, weights > 0)
+    torch.testing.assert_close(layer(x, moved), sparse)
+
+
+def test_network_schedule_reaches_every_layer() -> None:
+    torch.manual_seed(4)
+    sparse = DynamicGraphAttentionNetwork(width=16, heads=2, self_k=[3, 3], cross_k=[2, 2])
+    full = DynamicGraphAttentionNetwork(width=16, heads=2, self_k=[None, None], cross_k=[None, None])
+    full.load_state_dict(sparse.state_dict())
+    q_desc, s_desc = torch.randn(1, 8, 16), torch.randn(1, 9, 16)
+    assert not torch.allclose(sparse(q_desc, s_desc)[0], full(q_desc, s_desc)[0], atol=1e-4)
+
+
 def test_network_rejects_mismatched_schedules() -> None:
     with pytest.raises(ValueError):
         DynamicGraphAttentionNetwork(width=16, heads=4, self_k=[None], cross_k=[None, None])

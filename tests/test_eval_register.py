@@ -148,19 +148,25 @@ def tiny_networks():
     return backbone, module
 
 
-def test_weights_round_trip_and_bad_files(tmp_path):
+def write_tiny_checkpoints(folder: Path, match_threshold: float = 0.2):
+    """folder/backbone.pt and folder/matcher.ckpt (trained with `match_threshold`) of tiny networks."""
     backbone, module = tiny_networks()
     torch.save(
-        {"backbone_config": backbone.config, "state_dict": backbone.state_dict()}, tmp_path / "backbone.pt"
+        {"backbone_config": backbone.config, "state_dict": backbone.state_dict()}, folder / "backbone.pt"
     )
     torch.save(
         {
             "state_dict": {f"matcher.{k}": v for k, v in module.matcher.state_dict().items()},
             "matcher_config": module.matcher.config,
-            "hyper_parameters": {"match_threshold": 0.2},
+            "hyper_parameters": {"match_threshold": match_threshold},
         },
-        tmp_path / "matcher.ckpt",
+        folder / "matcher.ckpt",
     )
+    return backbone
+
+
+def test_weights_round_trip_and_bad_files(tmp_path):
+    backbone = write_tiny_checkpoints(tmp_path, match_threshold=0.2)
     path = export_weights(
         tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", tmp_path / "bundle.pt", metadata={"data": "x"}
     )
@@ -180,6 +186,25 @@ def test_weights_round_trip_and_bad_files(tmp_path):
         load_weights(tmp_path / "missing.pt")
     with pytest.raises(CheckpointError, match="records no matcher_config"):
         export_weights(tmp_path / "backbone.pt", tmp_path / "backbone.pt", tmp_path / "x.pt")
+
+
+def test_an_exported_bundle_keeps_the_inference_settings_it_was_given(tmp_path):
+    write_tiny_checkpoints(tmp_path, match_threshold=0.2)
+    given = export_weights(
+        tmp_path / "backbone.pt",
+        tmp_path / "matcher.ckpt",
+        tmp_path / "given.pt",
+        inference={"match_threshold": 0.4, "num_keypoints": 128},
+    )
+    assert load_weights(given).inference == {
+        "num_keypoints": 128,
+        "keypoint_radius": 0.9,
+        "patch_size": 32,
+        "match_threshold": 0.4,
+    }
+    # without a setting of its own, the bundle takes the one the matcher was trained with
+    trained = export_weights(tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", tmp_path / "trained.pt")
+    assert load_weights(trained).inference["match_threshold"] == 0.2
 
 
 def test_shipped_weights_load_and_have_a_model_card():

@@ -107,6 +107,41 @@ def test_icp_recovers_a_perturbed_ground_truth(synthetic_mini):
     assert rte < 0.05 and rre < 0.1, (rte, rre)
 
 
+def test_pair_lists_refine_perturbed_poses_back_to_the_truth(synthetic_mini, tmp_path):
+    # the synthetic poses are exact, so ICP from them would barely move: give the pair lists
+    # perturbed poses (10 cm and 0.4 degrees per frame) and check that ICP brings them back
+    from dfgat.data.kitti import read_poses
+
+    root = tmp_path / "perturbed"
+    (root / "poses").mkdir(parents=True)
+    (root / "sequences").symlink_to(synthetic_mini / "sequences")
+    exact = read_poses(synthetic_mini / "poses" / "08.txt")
+    rng = np.random.default_rng(0)
+    moved = []
+    for pose in exact:
+        axis, direction = rng.normal(size=3), rng.normal(size=3)
+        angles = np.radians(0.4) * axis / np.linalg.norm(axis)
+        moved.append(
+            pose @ make_transform(rotation_about_axes(*angles), 0.1 * direction / np.linalg.norm(direction))
+        )
+    np.savetxt(root / "poses" / "08.txt", np.stack(moved)[:, :3, :4].reshape(len(moved), 12))
+    protocol = protocol_config("standard", splits={"test": [8]})
+    build_pair_lists(root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    pairs = read_pair_list(pair_list_path(tmp_path / "pairs", "test"), protocol=protocol, split="test")
+    truth = KittiOdometry(synthetic_mini)[8]
+    start = KittiOdometry(root)[8]
+    assert pairs
+    before = []
+    for pair in pairs:
+        exact_transform = truth.relative_transform(pair.ref_frame, pair.src_frame)
+        before.append(
+            transform_errors(start.relative_transform(pair.ref_frame, pair.src_frame), exact_transform)
+        )
+        rte, rre = transform_errors(pair.transform, exact_transform)
+        assert rte < 0.05 and rre < 0.1, (pair, rte, rre)
+    assert max(rte for rte, _ in before) > 0.1 and max(rre for _, rre in before) > 0.3
+
+
 def test_build_standard_lists_then_reuse(synthetic_mini, tmp_path):
     protocol = protocol_config("standard")
     summary = build_pair_lists(synthetic_mini, protocol, tmp_path, num_workers=2, progress=False)

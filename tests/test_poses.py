@@ -85,6 +85,15 @@ def dense_scene(seed: int, count: int = 3000, dim: int = 16):
     return src, descriptors, ref, ref_descriptors, order, truth
 
 
+def test_pose_candidates_are_the_most_confident_rows():
+    from dfgat.pipelines.register import confident_rows
+
+    probability = np.array([[0.1, 0.2, 0.05], [0.0, 0.1, 0.9], [0.6, 0.1, 0.1], [0.3, 0.0, 0.1]])
+    pairs, confidence = confident_rows(probability, 2)
+    assert pairs.tolist() == [[1, 2], [2, 0]] and confidence.tolist() == [0.9, 0.6]
+    assert confident_rows(probability, 10)[0][:, 0].tolist() == [1, 2, 3, 0]
+
+
 def test_dense_patch_matches_are_descriptor_mutual_neighbours_inside_matched_patches():
     src, src_desc, ref, ref_desc, order, truth = dense_scene(0)
     centres = src[[10, 500, 1500]]
@@ -98,6 +107,29 @@ def test_dense_patch_matches_are_descriptor_mutual_neighbours_inside_matched_pat
     swapped = apply(truth, centres[[1, 2, 0]])
     wrong, _ = dense_patch_matches(src, src_desc, ref, ref_desc, centres, swapped, 2.0)
     assert not np.any(wrong[:, 1] == position_in_ref[wrong[:, 0]])
+
+
+def test_dense_patch_matches_keep_only_mutual_neighbours():
+    # src 0 and 1 both see ref 0 as their best, but ref 0 sees src 0 as its best: (1, 0) is dropped
+    points = np.array([[0.0, 0, 0], [0.5, 0, 0]])
+    src_desc = np.array([[1.0, 0.0], [0.8, 0.6]])
+    ref_desc = np.array([[1.0, 0.0], [-0.6, 0.8]])
+    centre = points[:1]
+    pairs, similarity = dense_patch_matches(points, src_desc, points, ref_desc, centre, centre, 1.0)
+    assert pairs.tolist() == [[0, 0]] and similarity.tolist() == [1.0]
+
+
+def test_dense_refit_follows_the_weights():
+    # two groups of correspondences that agree with two poses 10 cm apart: the heavy group wins
+    rng = np.random.default_rng(2)
+    src = rng.uniform(-20, 20, size=(400, 3)) * [1, 1, 0.1]
+    heavy = make_transform(rotation_about_axes(0.0, 0.0, 0.3), [2.0, 1.0, 0.0])
+    light = make_transform(np.eye(3), [0.1, 0.0, 0.0]) @ heavy
+    ref = np.concatenate([apply(heavy, src[:200]), apply(light, src[200:])])
+    pairs = np.stack([np.arange(400), np.arange(400)], axis=1)
+    weights = np.r_[np.ones(200), np.full(200, 1e-3)]
+    refined, used = refine_with_dense_matches(light, src, ref, pairs, weights, (0.3,))
+    assert used == 400 and transform_errors(refined, heavy)[0] < 0.005
 
 
 def test_dense_refit_tightens_a_coarse_pose_and_keeps_it_without_support():

@@ -94,6 +94,14 @@ def encoder_needs(encoder: torch.nn.Module) -> set[str]:
     return needs
 
 
+def confident_rows(probability: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(M, N) assignment probabilities -> the `count` rows of highest confidence, each with its best
+    real column: pairs (Q, 2) of (row, column) and their probabilities (Q,), most confident first."""
+    best_col, best_p = probability.argmax(axis=1), probability.max(axis=1)
+    top = np.argsort(-best_p, kind="stable")[:count]
+    return np.stack([top, best_col[top]], axis=1).astype(np.int64), best_p[top]
+
+
 def _batch(entry: CacheEntry, num_keypoints: int, device: torch.device) -> dict[str, Tensor]:
     count = min(len(entry.xyz), num_keypoints)
     return {k: v.to(device) for k, v in pad_clouds([entry_tensors(entry, num_keypoints)], count).items()}
@@ -188,11 +196,9 @@ class DFGATRegistration:
             timings,
         )
         if self.pose_matches > 0:
-            probability = found.probability
-            best_col, best_p = probability.argmax(axis=1), probability.max(axis=1)
-            top = np.argsort(-best_p, kind="stable")[: self.pose_matches]
-            found.candidates = np.stack([top, best_col[top]], axis=1).astype(np.int64)
-            found.candidate_confidence = best_p[top]
+            found.candidates, found.candidate_confidence = confident_rows(
+                found.probability, self.pose_matches
+            )
         return found
 
     def pose(
