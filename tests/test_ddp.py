@@ -14,7 +14,7 @@ from omegaconf import OmegaConf
 
 from conftest import compose_config
 from dfgat.data.pairs import PairProtocol
-from test_matcher_lit import PAIRS, tiny_overrides, write_fake_cache
+from matcher_helpers import PAIRS, tiny_overrides, write_fake_cache
 
 DFGAT_TRAIN = str(Path(sys.executable).with_name("dfgat-train"))
 

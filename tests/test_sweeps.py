@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 from conftest import CONFIG_DIR, compose_config
 from dfgat.data.pairs import PairProtocol
 from dfgat.lit.matcher_module import MatcherModule
-from test_matcher_lit import ENCODERS, LOSSES, tiny_overrides, write_fake_cache
+from matcher_helpers import ENCODERS, LOSSES, tiny_overrides, write_fake_cache
 
 CONF = Path(CONFIG_DIR)
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))

@@ -26,7 +26,7 @@ from dfgat.viz.matches import (
     draw_matches,
     match_correctness,
 )
-from test_matcher_lit import K, compose, tiny_overrides, tiny_trainer, write_fake_cache
+from matcher_helpers import K, compose, tiny_overrides, tiny_trainer, write_fake_cache
 
 # source -> reference: a quarter turn and a shift
 TRANSFORM = make_transform(rotation_about_axes(0.0, 0.0, np.pi / 2), np.array([2.0, -1.0, 0.0]))

@@ -249,6 +249,13 @@ def _header(protocol: PairProtocol, split: str) -> list[str]:
     ]
 
 
+def write_pair_list(directory: Path, protocol: PairProtocol, split: str, pairs: Iterable[Pair]) -> Path:
+    """The pairs of one split -> directory/<split>.tsv with the protocol's header (written atomically)."""
+    path = pair_list_path(directory, split)
+    _write_atomic(path, _header(protocol, split) + ["\t".join(pair.to_row()) for pair in pairs])
+    return path
+
+
 def _read_header(path: Path) -> dict[str, str]:
     header: dict[str, str] = {}
     with open(path) as handle:
@@ -444,8 +451,7 @@ def build_pair_lists(
     for split in pending_splits:
         results = [done[(job.sequence, job.ref_frame, job.src_frame)] for job in all_jobs[split]]
         kept = [pair for pair, keep in results if keep]
-        path = pair_list_path(output_dir, split)
-        _write_atomic(path, _header(protocol, split) + ["\t".join(pair.to_row()) for pair in kept])
+        path = write_pair_list(output_dir, protocol, split, kept)
         summary[split] = {
             "path": str(path),
             "pairs": len(kept),
