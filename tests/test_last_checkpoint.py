@@ -26,7 +26,7 @@ class _NeverImproves(L.LightningModule):
         return torch.nn.functional.mse_loss(self.layer(x), y)
 
     def validation_step(self, batch, batch_idx):
-        self.log("val/success", 1.0)
+        self.log("val/inlier_ratio", 0.5)  # the backbone config's monitor
 
     def configure_optimizers(self):
         return torch.optim.SGD(self.parameters(), lr=0.1)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from dfgat.geometry.ransac import batched_kabsch, ransac_on_correspondences
-from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes, transform_errors
+from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes
+from dfgat.metrics.registration import transform_errors
 
 
 def _matches(num=200, outlier_share=0.7, noise=0.0, seed=0):

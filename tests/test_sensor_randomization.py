@@ -24,7 +24,7 @@ from dfgat.data.synthetic.sensors import (
 )
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.geometry.registration import icp
-from dfgat.geometry.se3 import transform_errors
+from dfgat.metrics.registration import transform_errors
 
 RANDOMIZED = OmegaConf.to_container(compose_config("synth", ["sensor=randomized"]).sensor, resolve=True)
 

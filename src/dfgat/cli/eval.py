@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import csv
 import json
-import math
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -85,7 +83,7 @@ def _journal_key(cfg: DictConfig, pairs_fingerprint: str) -> dict[str, Any]:
         "fine_distances",
         "seed",
     )
-    from dfgat.data.keypoint_cache import file_sha1
+    from dfgat.checkpoints import file_sha1
     from dfgat.weights import DEFAULT_WEIGHTS
 
     plain = OmegaConf.to_container(cfg, resolve=True)
@@ -144,19 +142,6 @@ def set_aside_previous(output_dir: Path) -> Path:
     return target
 
 
-def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    columns: list[str] = []
-    for row in rows:
-        columns += [key for key in row if key not in columns]
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow(
-                {k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
-            )
-
-
 def print_report(output_dir: Path, title: str) -> None:
     """Tables 1-3 from the files just written (dfgat-report's layouts), printed and saved in report/."""
     import sys
@@ -190,9 +175,9 @@ def read_eval_pairs(cfg: DictConfig) -> tuple[Any, list[Any]]:
     else:
         protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
         dataset = KittiOdometry(cfg.data.root)
-        path = pair_list_path(cfg.pairs_dir, cfg.split)
+        path = pair_list_path(cfg.paths.pairs_dir, cfg.split)
         pairs = read_pair_list(path, protocol=protocol, split=cfg.split, dataset=dataset)
-        where = f"the {cfg.split!r} pair list in {cfg.pairs_dir}"
+        where = f"the {cfg.split!r} pair list in {cfg.paths.pairs_dir}"
     if not pairs:
         raise ValueError(f"{where}: no pairs to evaluate")
     return dataset, pairs
@@ -252,6 +237,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     )
     from dfgat.geometry.kiss_matcher import kiss_matcher_available
     from dfgat.geometry.se3 import apply
+    from dfgat.report.tables import write_rows
 
     print_config(
         cfg, ("data", "protocol", "weights", "matcher_ckpt", "mdgat_ckpt", "methods", "split", "robustness")
@@ -347,10 +333,10 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         summary["sets"] = {
             name: summarise([r for r in records if r.sequence == index]) for index, name in set_names.items()
         }
-    write_csv(output_dir / "pairs.csv", record_rows(records))
+    write_rows(output_dir / "pairs.csv", record_rows(records))
     thresholds = threshold_summary([ThresholdRecord(**row) for row in threshold_rows])
     if thresholds:
-        write_csv(output_dir / "thresholds.csv", thresholds)
+        write_rows(output_dir / "thresholds.csv", thresholds)
     (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
     print_report(output_dir, f"dfgat-eval {cfg.data.name} / {summary['protocol']} / {summary['split']}")
     if set_names:

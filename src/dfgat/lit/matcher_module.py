@@ -11,8 +11,8 @@ from torch import Tensor, nn
 from torchmetrics import MaxMetric, MeanMetric
 
 from dfgat.lit.optim import optimizer_config
-from dfgat.losses.matching import extract_matches, ground_truth_assignment
-from dfgat.metrics.matching import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
+from dfgat.metrics.torch_metrics import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
+from dfgat.models.assignment import extract_matches, ground_truth_assignment
 from dfgat.models.encoders import plain_config
 from dfgat.models.matcher import DFGATMatcher
 
@@ -52,7 +52,7 @@ class _StageMetrics(nn.Module):
 class MatcherModule(L.LightningModule):
     """Wires the matcher, its loss, the optimiser and the matching metrics.
 
-    A batch (see `dfgat.lit.keypoint_datamodule.PadCollate`) holds q (source) and s (reference)
+    A batch (see `dfgat.data.keypoint_dataset.PadCollate`) holds q (source) and s (reference)
     padded keypoint tensors with masks and `transform` (B, 4, 4) mapping q into s. The ground-truth
     assignment is computed in the step (mutual nearest neighbours within `match_radius` metres).
     Matches are mutual argmaxes with confidence above `match_threshold`; validation and test also
@@ -61,7 +61,7 @@ class MatcherModule(L.LightningModule):
     Logs train/loss; {val,test}/{loss,precision,accuracy,recall,f1}, {val,test}/f1@<t>,
     {val,test}/best_threshold, {val,test}/f1_at_best_threshold; val/f1_best (the best val/f1 of
     all epochs so far, kept in the checkpoint so a resumed run continues it). Metrics are averaged
-    over pairs (see `dfgat.metrics.matching`).
+    over pairs (see `dfgat.metrics.torch_metrics`).
 
     `schedule` is the decay schedule as configured ({name, self_k, cross_k}, `conf/model/schedule`),
     kept with the hyper-parameters so a checkpoint names it; the graph network is built from it by

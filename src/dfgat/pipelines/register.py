@@ -29,10 +29,10 @@ import torch
 from torch import Tensor
 
 from dfgat.data.keypoint_cache import CacheEntry
+from dfgat.data.keypoint_dataset import entry_tensors, pad_clouds
 from dfgat.geometry.registration import weighted_kabsch
 from dfgat.geometry.se3 import apply
-from dfgat.lit.keypoint_datamodule import entry_tensors, pad_clouds
-from dfgat.losses.matching import extract_matches
+from dfgat.models.assignment import extract_matches
 from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan
 from dfgat.pipelines.poses import (
     RegistrationResult,
@@ -123,6 +123,14 @@ def encoder_needs(encoder: torch.nn.Module) -> set[str]:
     if getattr(encoder, "name", "") == "pointnet":
         needs.add("patches")
     return needs
+
+
+def confident_rows(probability: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(M, N) assignment probabilities -> the `count` rows of highest confidence, each with its best
+    real column: pairs (Q, 2) of (row, column) and their probabilities (Q,), most confident first."""
+    best_col, best_p = probability.argmax(axis=1), probability.max(axis=1)
+    top = np.argsort(-best_p, kind="stable")[:count]
+    return np.stack([top, best_col[top]], axis=1).astype(np.int64), best_p[top]
 
 
 def _batch(entry: CacheEntry, num_keypoints: int, device: torch.device) -> dict[str, Tensor]:
@@ -219,11 +227,9 @@ class DFGATRegistration:
             timings,
         )
         if self.pose_matches > 0:
-            probability = found.probability
-            best_col, best_p = probability.argmax(axis=1), probability.max(axis=1)
-            top = np.argsort(-best_p, kind="stable")[: self.pose_matches]
-            found.candidates = np.stack([top, best_col[top]], axis=1).astype(np.int64)
-            found.candidate_confidence = best_p[top]
+            found.candidates, found.candidate_confidence = confident_rows(
+                found.probability, self.pose_matches
+            )
         return found
 
     def pose(

@@ -26,7 +26,6 @@ test: true
 ckpt_path: null
 monitor: val/inlier_ratio  # model selection: success ties at 100 % on the synthetic val split within epochs
 optimized_metric: val/success_best
-pairs_dir: ${paths.data_dir}/pairs/${data.name}/${protocol.name}
 
 model:
   _target_: dfgat.lit.backbone_module.BackboneModule
@@ -44,7 +43,6 @@ model:
   num_keypoints: 250        # D3Feat's registration protocol
   keypoint_radius: 0.9
   inlier_radius: 1.0        # GeoTransformer's KITTI setting
-  inlier_ratio_threshold: 0.05
   ransac_distance: 0.6
   ransac_iterations: 50000
 
