@@ -159,6 +159,8 @@ def write_tiny_checkpoints(folder: Path, match_threshold: float = 0.2):
             "state_dict": {f"matcher.{k}": v for k, v in module.matcher.state_dict().items()},
             "matcher_config": module.matcher.config,
             "hyper_parameters": {"match_threshold": match_threshold},
+            "epoch": 11,
+            "global_step": 204,
         },
         folder / "matcher.ckpt",
     )
@@ -173,6 +175,9 @@ def test_weights_round_trip_and_bad_files(tmp_path):
     weights = load_weights(path)
     assert isinstance(weights.matcher, DFGATMatcher) and weights.inference["match_threshold"] == 0.2
     assert weights.metadata["data"] == "x" and len(weights.metadata["matcher_sha1"]) == 40
+    # how far each network trained: the matcher's Lightning checkpoint records it, the bare backbone not
+    assert weights.metadata["matcher_epoch"] == 11 and weights.metadata["matcher_global_step"] == 204
+    assert "backbone_epoch" not in weights.metadata
     for name, original in backbone.state_dict().items():
         restored = weights.backbone.state_dict()[name]
         assert restored.dtype == original.dtype

@@ -64,6 +64,15 @@ def matcher_from_checkpoint(path: str | Path) -> tuple[DFGATMatcher, dict[str, A
     return matcher.eval(), dict(checkpoint.get("hyper_parameters", {}))
 
 
+def training_progress(path: str | Path) -> dict[str, int]:
+    """A Lightning checkpoint -> {"epoch": last epoch index, "global_step": optimiser steps}; {} for
+    a weights file that records neither."""
+    checkpoint = read_checkpoint(Path(path).expanduser(), "checkpoint")
+    if not isinstance(checkpoint, dict):
+        return {}
+    return {key: int(checkpoint[key]) for key in ("epoch", "global_step") if key in checkpoint}
+
+
 def export_weights(
     backbone_path: str | Path,
     matcher_path: str | Path,
@@ -91,6 +100,16 @@ def export_weights(
             "backbone_sha1": file_sha1(backbone_path),
             "matcher_checkpoint": matcher_path.name,
             "matcher_sha1": file_sha1(matcher_path),
+            # how far each network was trained: Lightning checkpoints record both
+            **{
+                f"{name}_{key}": int(progress[key])
+                for name, progress in (
+                    ("backbone", training_progress(backbone_path)),
+                    ("matcher", training_progress(matcher_path)),
+                )
+                for key in ("epoch", "global_step")
+                if key in progress
+            },
             **dict(metadata or {}),
         },
     }
