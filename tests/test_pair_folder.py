@@ -173,6 +173,10 @@ def test_eval_on_a_folder_of_drives_reports_each_drive(tmp_path, capsys):
         cfg.hydra.runtime.output_dir = str(tmp_path / "run")
         cfg.hydra.job.num = 0
     HydraConfig.instance().set_config(cfg)
+    from dfgat.data.folder_lock import FolderInUseError, folder_lock
+
+    with folder_lock(tmp_path / "run", "dfgat-eval"), pytest.raises(FolderInUseError, match="in use by"):
+        evaluate(cfg)  # a second evaluation into a folder in use
     summary = evaluate(cfg)
     assert summary["num_pairs"] == 4 and summary["split"] == "all"
     assert set(summary["sets"]) == {"drive_a", "drive_b"}

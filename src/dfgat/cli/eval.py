@@ -217,6 +217,16 @@ def print_set_summary(sets: dict[str, dict[str, Any]]) -> None:
 
 
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
+    """The benchmark into the run folder, which no other run may write meanwhile (folder_lock)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from dfgat.data.folder_lock import folder_lock
+
+    with folder_lock(Path(HydraConfig.get().runtime.output_dir), "dfgat-eval"):
+        return _evaluate(cfg)
+
+
+def _evaluate(cfg: DictConfig) -> dict[str, Any]:
     import numpy as np
     import torch
     from hydra.core.hydra_config import HydraConfig

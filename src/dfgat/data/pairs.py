@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from dfgat.data.folder_lock import folder_lock
 from dfgat.data.kitti import KittiOdometry
 from dfgat.geometry.registration import icp, voxel_overlap
 
@@ -426,8 +427,23 @@ def build_pair_lists(
     `splits` limits the work to some of the protocol's splits (e.g. only `test` for an evaluation
     on a dataset that holds only the test sequences); the lists keep the whole protocol's fingerprint.
 
+    Holds the output folder's lock meanwhile (a second writer fails fast by name).
     Returns per split: path, number of pairs kept and dropped, and whether the list was reused.
     """
+    with folder_lock(output_dir, "dfgat-pairs"):
+        return _build_pair_lists(dataset_root, protocol, output_dir, num_workers, overwrite, progress, splits)
+
+
+def _build_pair_lists(
+    dataset_root: str | Path,
+    protocol: PairProtocol,
+    output_dir: str | Path,
+    num_workers: int | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+    splits: Sequence[str] | None = None,
+) -> dict[str, dict[str, Any]]:
+
     from tqdm import tqdm
 
     dataset = KittiOdometry(dataset_root)

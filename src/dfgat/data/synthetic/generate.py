@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from dfgat.data.folder_lock import folder_lock
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import build_scene
 from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence
@@ -163,8 +164,35 @@ def generate_dataset(
     scene_cfg: keyword arguments of `build_scene` (`extent_m` included, default 300 m).
     overwrite: regenerate the requested sequences from scratch; needed when `root` holds a dataset made
     with other settings (its sequences are then removed).
+    Holds the root's folder lock meanwhile (a second writer fails fast by name).
     Returns a summary: scans written, seconds, scans per second, points per scan, sequences done/skipped.
     """
+    with folder_lock(root, "dfgat-synth"):
+        return _write_dataset(
+            Path(root),
+            sequences,
+            frames_per_sequence,
+            seed,
+            sensor_cfg,
+            scene_cfg,
+            motion_skew,
+            overwrite,
+            progress,
+        )
+
+
+def _write_dataset(
+    root: Path,
+    sequences: list[int],
+    frames_per_sequence: int,
+    seed: int,
+    sensor_cfg: Mapping[str, Any],
+    scene_cfg: Mapping[str, Any] | None = None,
+    motion_skew: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+
     root = Path(root)
     scene_kwargs = {"extent_m": DEFAULT_EXTENT_M, **_plain(scene_cfg or {})}
     settings = {
