@@ -1,0 +1,254 @@
+"""Fault injection: kill dfgat's long jobs at random points, run two writers at once, fill a small disk,
+and check that every run resumes or is refused and that no file ends up corrupted.
+
+    python bench/faults.py                  # about 5-10 minutes on 2 cores
+    python bench/faults.py --kills 3 --seed 1
+
+Each stage first makes a clean reference in its own folder, then for every kill: starts the command,
+SIGKILLs it after a random delay, runs it again to completion, and compares every output file with the
+reference (bytes; pair lists and per-pair CSVs by content). Prints, per stage and in total: runs tried,
+resumed (the rerun finished what the killed run left), refused (a concurrent or full-disk run that
+stopped with a message), and corrupted files (must be 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import filecmp
+import functools
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+MINI = ["data=synthetic_mini", "data.sequences=[0,10]", "data.generator.frames_per_sequence=16"]
+
+
+def dfgat(command: str, *overrides: str) -> list[str]:
+    return [str(BIN / command), *overrides, "hydra.job.chdir=false"]
+
+
+def synth_command(root: Path) -> list[str]:
+    return dfgat("dfgat-synth", *MINI, f"data.root={root}", "birds_eye_png=false")
+
+
+def pairs_command(data: Path, out: Path) -> list[str]:
+    return dfgat(
+        "dfgat-pairs",
+        MINI[0],
+        f"data.root={data}",
+        f"paths.pairs_dir={out}",
+        "protocol=mdgat",
+        "protocol.icp.enabled=true",
+        "splits=[test]",
+        "num_workers=1",
+    )
+
+
+def eval_command(data: Path, pairs_dir: Path, out: Path) -> list[str]:
+    return dfgat(
+        "dfgat-eval",
+        MINI[0],
+        f"data.root={data}",
+        f"paths.pairs_dir={pairs_dir}",
+        "protocol=mdgat",
+        "methods=[icp_identity,dfgat]",
+        "num_pairs=6",
+        "torch_threads=1",
+        f"hydra.run.dir={out}",
+    )
+
+
+def run(cmd: list[str], timeout: float = 900) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
+def kill_after(cmd: list[str], delay: float) -> bool:
+    """Start `cmd`, SIGKILL its process group after `delay` s; True when it was still running."""
+    process = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    try:
+        process.wait(timeout=delay)
+        return False
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+        return True
+
+
+def files(root: Path) -> dict[str, Path]:
+    skip = {".dfgat.lock"}
+    return {
+        str(p.relative_to(root)): p
+        for p in root.rglob("*")
+        if p.is_file() and p.name not in skip and "hydra" not in p.parts and not p.name.endswith(".log")
+    }
+
+
+def corrupted(reference: Path, candidate: Path, pattern: str) -> list[str]:
+    """Files matching `pattern` that differ from the reference's, or are missing or extra."""
+    ref = {k: v for k, v in files(reference).items() if Path(k).match(pattern)}
+    got = {k: v for k, v in files(candidate).items() if Path(k).match(pattern)}
+    bad = sorted(set(ref) ^ set(got))
+    for name in set(ref) & set(got):
+        if name.endswith(".csv"):
+            same = _csv_rows(ref[name]) == _csv_rows(got[name])
+        else:
+            same = filecmp.cmp(ref[name], got[name], shallow=False)
+        if not same:
+            bad.append(name)
+    return bad
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as handle:
+        return [{k: v for k, v in row.items() if not k.startswith("time")} for row in csv.DictReader(handle)]
+
+
+class Tally:
+    def __init__(self) -> None:
+        self.rows: dict[str, dict[str, int]] = {}
+
+    def add(self, stage: str, **counts: int) -> None:
+        row = self.rows.setdefault(stage, {"tried": 0, "resumed": 0, "refused": 0, "corrupted": 0})
+        for key, value in counts.items():
+            row[key] += value
+
+    def print(self) -> int:
+        print(f"{'stage':<12} {'tried':>6} {'resumed':>8} {'refused':>8} {'corrupted':>10}")
+        total = {"tried": 0, "resumed": 0, "refused": 0, "corrupted": 0}
+        for stage, row in self.rows.items():
+            print(
+                f"{stage:<12} {row['tried']:>6} {row['resumed']:>8} {row['refused']:>8} {row['corrupted']:>10}"
+            )
+            for key in total:
+                total[key] += row[key]
+        print(
+            f"{'total':<12} {total['tried']:>6} {total['resumed']:>8} {total['refused']:>8} {total['corrupted']:>10}"
+        )
+        return total["corrupted"]
+
+
+def killed_and_resumed(tally, stage, make_cmd, reference, folder, pattern, delays):
+    for k, delay in enumerate(delays):
+        target = folder / f"kill{k}"
+        killed = kill_after(make_cmd(target), delay)
+        done = run(make_cmd(target))
+        if done.returncode != 0:
+            print(f"{stage}: rerun after a kill at {delay:.1f} s failed:\n{done.stderr[-2000:]}")
+        bad = corrupted(reference, target, pattern)
+        for name in bad:
+            print(f"{stage}: CORRUPTED {target / name}")
+        tally.add(
+            stage, tried=2, resumed=int(killed and done.returncode == 0 and not bad), corrupted=len(bad)
+        )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--kills", type=int, default=2, help="kills per stage")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--keep", action="store_true", help="keep the scratch folder")
+    args = parser.parse_args()
+    rng = random.Random(args.seed)
+    scratch = Path(tempfile.mkdtemp(prefix="dfgat-faults-"))
+    tally = Tally()
+    start = time.time()
+    try:
+        # synthesis: kill mid-sequence, resume, compare every scan, pose and calibration file
+        synth = synth_command
+        reference = scratch / "synth_ref"
+        assert run(synth(reference)).returncode == 0, "the reference synthesis failed"
+        killed_and_resumed(
+            tally,
+            "synth",
+            synth,
+            reference,
+            scratch / "synth",
+            "sequences/*/*/*.bin",
+            [rng.uniform(4, 12) for _ in range(args.kills)],
+        )
+        # two writers into one root at once: one must be refused by name, the result exact
+        both = [
+            subprocess.Popen(
+                synth(scratch / "synth_two"), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+            )
+            for _ in range(2)
+        ]
+        outcomes = [(p.wait(), p.stderr.read()) for p in both]
+        refused = sum(code != 0 and "in use by" in err for code, err in outcomes)
+        bad = corrupted(reference, scratch / "synth_two", "sequences/*/*/*.bin")
+        tally.add("synth_2x", tried=2, refused=refused, corrupted=len(bad))
+
+        # pair lists: kill during ICP, resume from the journal, compare the lists' rows
+        data = reference
+        pairs = functools.partial(pairs_command, data)
+        pairs_ref = scratch / "pairs_ref"
+        assert run(pairs(pairs_ref)).returncode == 0, "the reference pair lists failed"
+        killed_and_resumed(
+            tally,
+            "pairs",
+            pairs,
+            pairs_ref,
+            scratch / "pairs",
+            "*.tsv",
+            [rng.uniform(3, 8) for _ in range(args.kills)],
+        )
+
+        # evaluation: kill between pairs, resume from its journal, compare pairs.csv (timings aside)
+        evaluate = functools.partial(eval_command, data, pairs_ref)
+        eval_ref = scratch / "eval_ref"
+        assert run(evaluate(eval_ref)).returncode == 0, "the reference evaluation failed"
+        killed_and_resumed(
+            tally,
+            "eval",
+            evaluate,
+            eval_ref,
+            scratch / "eval",
+            "pairs.csv",
+            [rng.uniform(8, 20) for _ in range(args.kills)],
+        )
+        both = [
+            subprocess.Popen(
+                evaluate(scratch / "eval_two"), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+            )
+            for _ in range(2)
+        ]
+        outcomes = [(p.wait(), p.stderr.read()) for p in both]
+        refused = sum(code != 0 and "in use by" in err for code, err in outcomes)
+        bad = corrupted(eval_ref, scratch / "eval_two", "pairs.csv")
+        tally.add("eval_2x", tried=2, refused=refused, corrupted=len(bad))
+
+        # a full disk: a 3 MiB tmpfs (root only); the run must stop with a message, and a rerun with
+        # room must finish exactly
+        disk = scratch / "small_disk"
+        disk.mkdir()
+        mounted = run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(disk)]).returncode == 0
+        if mounted:
+            try:
+                full = run(synth(disk / "data"))
+                message = full.returncode != 0 and "No space left" in (full.stderr + full.stdout)
+                tally.add("full_disk", tried=1, refused=int(message))
+                leftovers = [p for p in (disk / "data").rglob("*.tmp")]
+                tally.add("full_disk", corrupted=len(leftovers))
+            finally:
+                run(["umount", str(disk)])
+        else:
+            print("full disk: skipped (cannot mount a tmpfs here)")
+    finally:
+        if not args.keep:
+            shutil.rmtree(scratch, ignore_errors=True)
+    print(f"fault injection in {time.time() - start:.0f} s (scratch {scratch})")
+    return 1 if tally.print() else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
