@@ -152,6 +152,20 @@ def killed_and_resumed(tally, stage, make_cmd, reference, folder, pattern, delay
         )
 
 
+def concurrent_writers(tally, stage, make_cmd, reference, target, pattern):
+    """The same command twice at once into one folder: one must be refused by name, the result exact."""
+    both = [
+        subprocess.Popen(make_cmd(target), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
+    outcomes = [(p.wait(), p.stderr.read()) for p in both]
+    refused = sum(code != 0 and "in use by" in err for code, err in outcomes)
+    bad = corrupted(reference, target, pattern)
+    for name in bad:
+        print(f"{stage}: CORRUPTED {target / name}")
+    tally.add(stage, tried=2, refused=refused, corrupted=len(bad))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--kills", type=int, default=2, help="kills per stage")
@@ -177,16 +191,7 @@ def main() -> int:
             [rng.uniform(4, 12) for _ in range(args.kills)],
         )
         # two writers into one root at once: one must be refused by name, the result exact
-        both = [
-            subprocess.Popen(
-                synth(scratch / "synth_two"), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-            )
-            for _ in range(2)
-        ]
-        outcomes = [(p.wait(), p.stderr.read()) for p in both]
-        refused = sum(code != 0 and "in use by" in err for code, err in outcomes)
-        bad = corrupted(reference, scratch / "synth_two", "sequences/*/*/*.bin")
-        tally.add("synth_2x", tried=2, refused=refused, corrupted=len(bad))
+        concurrent_writers(tally, "synth_2x", synth, reference, scratch / "synth_two", "sequences/*/*/*.bin")
 
         # pair lists: kill during ICP, resume from the journal, compare the lists' rows
         data = reference
@@ -216,16 +221,7 @@ def main() -> int:
             "pairs.csv",
             [rng.uniform(8, 20) for _ in range(args.kills)],
         )
-        both = [
-            subprocess.Popen(
-                evaluate(scratch / "eval_two"), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-            )
-            for _ in range(2)
-        ]
-        outcomes = [(p.wait(), p.stderr.read()) for p in both]
-        refused = sum(code != 0 and "in use by" in err for code, err in outcomes)
-        bad = corrupted(eval_ref, scratch / "eval_two", "pairs.csv")
-        tally.add("eval_2x", tried=2, refused=refused, corrupted=len(bad))
+        concurrent_writers(tally, "eval_2x", evaluate, eval_ref, scratch / "eval_two", "pairs.csv")
 
         # a full disk: a 3 MiB tmpfs (root only); the run must stop with a message, and a rerun with
         # room must finish exactly

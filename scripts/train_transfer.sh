@@ -23,8 +23,10 @@ train_once $runs/backbone $bin/dfgat-train-backbone experiment=backbone_transfer
   protocol=transfer +trainer.max_time=$max_time test=false
 backbone=$runs/backbone/checkpoints/last.ckpt  # the true last step (LastCheckpoint)
 stamp "4/6 keypoint cache"
+# two headings per train frame (not four): 2,100 entries instead of 4,300, about 15 minutes here
 $bin/dfgat-extract data=$data protocol=transfer 'splits=[train,val]' ckpt_path="$backbone" \
-  cache_name=transfer settings.keypoint_radius=1.5 torch_threads=$threads hydra.run.dir=$runs/extract
+  cache_name=transfer 'headings={train:2,val:1,test:1}' settings.keypoint_radius=1.5 \
+  torch_threads=$threads hydra.run.dir=$runs/extract
 stamp "5/6 matcher"
 train_once $runs/matcher $bin/dfgat-train experiment=demo data=$data protocol=transfer \
   cache_name=transfer model/loss=superglue datamodule.num_keypoints=256 trainer.max_epochs=12 test=false

@@ -16,9 +16,9 @@ def test_a_second_writer_is_refused_with_the_holder_named_and_the_lock_goes_with
             with folder_lock(tmp_path / "run", "dfgat-eval"):
                 pass
     # released at the end of the block, also after an error inside it
-    with pytest.raises(ZeroDivisionError):
+    with pytest.raises(RuntimeError, match="the run failed"):
         with folder_lock(tmp_path / "run", "first"):
-            1 / 0
+            raise RuntimeError("the run failed")
     with folder_lock(tmp_path / "run", "second"):
         pass
 

@@ -10,9 +10,11 @@ process ends, however it ends (a killed run leaves no stale lock behind). Where 
 from __future__ import annotations
 
 import datetime
+import functools
+import inspect
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -53,3 +55,20 @@ def folder_lock(folder: str | Path, what: str) -> Iterator[Path]:
         yield folder
     finally:
         handle.close()  # closing releases the lock
+
+
+def holds_folder_lock(argument: str, what: str) -> Callable[[Callable], Callable]:
+    """Decorator: the function runs holding the lock of the folder passed as its `argument`."""
+
+    def decorate(function: Callable) -> Callable:
+        signature = inspect.signature(function)
+
+        @functools.wraps(function)
+        def locked(*args, **kwargs):
+            folder = signature.bind(*args, **kwargs).arguments[argument]
+            with folder_lock(folder, what):
+                return function(*args, **kwargs)
+
+        return locked
+
+    return decorate

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from dfgat.data.folder_lock import folder_lock
+from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.kitti import KittiOdometry
 from dfgat.geometry.registration import icp, voxel_overlap
 
@@ -414,6 +414,7 @@ def _run_jobs(jobs: list[_Job], num_workers: int) -> Iterator[tuple[Pair, bool]]
         yield from pool.imap_unordered(_refine, jobs, chunksize=1)
 
 
+@holds_folder_lock("output_dir", "dfgat-pairs")
 def build_pair_lists(
     dataset_root: str | Path,
     protocol: PairProtocol,
@@ -430,20 +431,6 @@ def build_pair_lists(
     Holds the output folder's lock meanwhile (a second writer fails fast by name).
     Returns per split: path, number of pairs kept and dropped, and whether the list was reused.
     """
-    with folder_lock(output_dir, "dfgat-pairs"):
-        return _build_pair_lists(dataset_root, protocol, output_dir, num_workers, overwrite, progress, splits)
-
-
-def _build_pair_lists(
-    dataset_root: str | Path,
-    protocol: PairProtocol,
-    output_dir: str | Path,
-    num_workers: int | None = None,
-    overwrite: bool = False,
-    progress: bool = True,
-    splits: Sequence[str] | None = None,
-) -> dict[str, dict[str, Any]]:
-
     from tqdm import tqdm
 
     dataset = KittiOdometry(dataset_root)

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from dfgat.data.folder_lock import folder_lock
+from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import build_scene
 from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence
@@ -147,6 +147,7 @@ def _is_complete(root: Path, name: str, entry: dict[str, Any] | None, frames: in
     return scans == frames and all(path.exists() for path in files)
 
 
+@holds_folder_lock("root", "dfgat-synth")
 def generate_dataset(
     root: Path,
     sequences: list[int],
@@ -167,32 +168,6 @@ def generate_dataset(
     Holds the root's folder lock meanwhile (a second writer fails fast by name).
     Returns a summary: scans written, seconds, scans per second, points per scan, sequences done/skipped.
     """
-    with folder_lock(root, "dfgat-synth"):
-        return _write_dataset(
-            Path(root),
-            sequences,
-            frames_per_sequence,
-            seed,
-            sensor_cfg,
-            scene_cfg,
-            motion_skew,
-            overwrite,
-            progress,
-        )
-
-
-def _write_dataset(
-    root: Path,
-    sequences: list[int],
-    frames_per_sequence: int,
-    seed: int,
-    sensor_cfg: Mapping[str, Any],
-    scene_cfg: Mapping[str, Any] | None = None,
-    motion_skew: bool = False,
-    overwrite: bool = False,
-    progress: bool = True,
-) -> dict[str, Any]:
-
     root = Path(root)
     scene_kwargs = {"extent_m": DEFAULT_EXTENT_M, **_plain(scene_cfg or {})}
     settings = {
