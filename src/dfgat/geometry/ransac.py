@@ -3,8 +3,12 @@ thread count (Open3D's parallel RANSAC is not: its threads race for the best hyp
 
 Hypotheses are drawn in fixed-size batches from one numpy generator, so the same seed draws the same
 hypotheses whatever the machine; each is checked as Open3D's checkers do (edge-length similarity 0.9,
-every sampled match within `distance` after the fit), scored by its inliers among all matches, and the
-best (most inliers, then lowest RMSE, then first drawn) is refitted on its inliers. The loop stops at
+every sampled match within `distance` after the fit) and counted by its inliers among all matches.
+Like Open3D, the winner is then chosen by geometric overlap: the share of all source points with a
+reference point within `distance` (a wrong pose can gather a few chance match inliers, it rarely
+overlaps the clouds); only the few hypotheses of a batch with the most match inliers are scored that
+way, which keeps the cost of a batch at a handful of KD-tree queries. The best (largest overlap, then
+lowest RMSE, then first drawn) is refitted on its match inliers when that does not lose overlap. The loop stops at
 `max_iteration` hypotheses or when the best inlier share w makes more draws pointless at `confidence`
 (k >= log(1 - confidence) / log(1 - w^3), Open3D's rule). Arithmetic is float64 elementwise numpy (no
 BLAS reductions), which is what keeps results independent of the thread count.
@@ -16,9 +20,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 SAMPLE_SIZE = 3
 EDGE_SIMILARITY = 0.9  # Open3D's CorrespondenceCheckerBasedOnEdgeLength(0.9)
+OVERLAP_CANDIDATES = 8  # hypotheses per batch scored by overlap, the ones with the most match inliers
 
 
 @dataclass
@@ -83,10 +89,20 @@ def ransac_on_correspondences(
     identity = RansacResult(np.eye(4), 0.0, 0.0, count)
     if count < SAMPLE_SIZE:
         return identity
-    src = np.asarray(src_xyz, dtype=np.float64)[correspondences[:, 0]]
-    ref = np.asarray(ref_xyz, dtype=np.float64)[correspondences[:, 1]]
+    src_points = np.asarray(src_xyz, dtype=np.float64).reshape(-1, 3)
+    ref_points = np.asarray(ref_xyz, dtype=np.float64).reshape(-1, 3)
+    src, ref = src_points[correspondences[:, 0]], ref_points[correspondences[:, 1]]
+    ref_tree = cKDTree(ref_points)
+
+    def overlap(transform: np.ndarray) -> tuple[int, float]:
+        """(source points within `distance` of a reference point, their RMSE) under `transform`."""
+        moved = (transform[:3, :3] * src_points[:, None, :]).sum(axis=2) + transform[:3, 3]
+        gaps, _ = ref_tree.query(moved, distance_upper_bound=distance)
+        close = gaps[np.isfinite(gaps)]
+        return len(close), float(np.sqrt((close**2).mean())) if len(close) else 0.0
+
     rng = np.random.default_rng(0 if seed is None else seed)
-    best: tuple[int, float, np.ndarray] | None = None  # (inliers, rmse, transform)
+    best: tuple[int, float, float, np.ndarray] | None = None  # (overlap, -rmse, inlier share, transform)
     drawn, needed = 0, max_iteration
     while drawn < min(max_iteration, needed):
         size = min(batch_size, max_iteration - drawn)
@@ -108,26 +124,26 @@ def ransac_on_correspondences(
         residuals = _residuals(transforms, src, ref)
         sampled_ok = (np.take_along_axis(residuals, samples[keep], axis=1) < distance).all(axis=1)
         inliers = np.where(sampled_ok, (residuals < distance).sum(axis=1), 0)
-        squared = np.where(residuals < distance, residuals**2, 0.0).sum(axis=1)
-        rmse = np.sqrt(squared / np.maximum(inliers, 1))
-        # most inliers, then lowest RMSE, then first drawn (lexsort keys: last is primary)
-        top = np.lexsort((np.arange(len(keep)), rmse, -inliers))[0]
-        if inliers[top] and (best is None or (inliers[top], -rmse[top]) > (best[0], -best[1])):
-            best = (int(inliers[top]), float(rmse[top]), transforms[top])
-            share = best[0] / count
-            needed = (
-                0
-                if share >= 1.0
-                else math.ceil(math.log(1.0 - confidence) / math.log(1.0 - share**SAMPLE_SIZE))
-            )
+        # the batch's hypotheses with the most match inliers (ties: first drawn), scored by overlap
+        order = np.lexsort((np.arange(len(keep)), -inliers))[:OVERLAP_CANDIDATES]
+        for index in order[inliers[order] > 0]:
+            covered, rmse = overlap(transforms[index])
+            candidate = (covered, -rmse, inliers[index] / count, transforms[index])
+            if best is None or candidate[:2] > best[:2]:
+                best = candidate
+                share = best[2]
+                needed = (
+                    0
+                    if share >= 1.0
+                    else math.ceil(math.log(1.0 - confidence) / math.log(1.0 - share**SAMPLE_SIZE))
+                )
     if best is None:
         return identity
-    # refit on the best hypothesis' inliers, kept only when it does not lose inliers
-    transform = best[2]
+    transform = best[3]
+    # refit on the best hypothesis' match inliers, kept only when it does not lose overlap
     inlier = _residuals(transform[None], src, ref)[0] < distance
     refit = batched_kabsch(src[inlier][None], ref[inlier][None])[0]
-    refit_residuals = _residuals(refit[None], src, ref)[0]
-    if (refit_residuals < distance).sum() >= inlier.sum():
+    if overlap(refit)[0] >= best[0]:
         transform = refit
     residuals = _residuals(transform[None], src, ref)[0]
     inlier = residuals < distance
