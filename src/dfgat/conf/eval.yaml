@@ -35,7 +35,7 @@ other_settings: refuse  # the run folder holds an evaluation with other settings
 settings:
   voxel_size: 0.3
   fpfh_iterations: 100000
-  keypoint_ransac_distance: 0.6
+  keypoint_ransac_distance: null  # null: 2 voxels of the backbone's first grid (0.6 m at 0.3 m)
   keypoint_ransac_iterations: 50000
   icp_distance: 0.6
   icp_iterations: 50

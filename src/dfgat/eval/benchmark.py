@@ -59,7 +59,7 @@ MATCHER_METHODS = ("mdgat", "dfgat", "dfgat_icp")
 class BenchmarkSettings:
     voxel_size: float = 0.3
     fpfh_iterations: int = 100_000
-    keypoint_ransac_distance: float = 0.6
+    keypoint_ransac_distance: float | None = None  # None: 2 voxels of the backbone's grid (0.6 m at 0.3 m)
     keypoint_ransac_iterations: int = 50_000
     icp_distance: float = 0.6
     icp_iterations: int = 50
@@ -287,7 +287,7 @@ class RegistrationBenchmark:
                 src_entry.descriptors,
                 ref_entry.xyz,
                 ref_entry.descriptors,
-                ransac_distance=cfg.keypoint_ransac_distance,
+                ransac_distance=cfg.keypoint_ransac_distance or 2.0 * self.dfgat.backbone.first_voxel_size,
                 ransac_iterations=cfg.keypoint_ransac_iterations,
                 seed=cfg.seed,
             )

@@ -150,7 +150,7 @@ class DFGATRegistration:
         weights: Weights,
         device: torch.device | str = "cpu",
         pose_matches: int = 128,
-        inlier_distance: float = 0.6,
+        inlier_distance: float | None = None,
         ransac_iterations: int = 50_000,
         match_threshold: float | None = None,
         fine_radius: float = 2.0,
@@ -171,7 +171,11 @@ class DFGATRegistration:
             inference["match_threshold"] if match_threshold is None else match_threshold
         )
         self.pose_matches = int(pose_matches)
-        self.inlier_distance = float(inlier_distance)
+        # a match is an inlier of a pose within 2 voxels of the backbone's grid (0.6 m at 0.3 m):
+        # keypoints sit on that grid, so their noise scales with it
+        self.inlier_distance = float(
+            2.0 * self.backbone.first_voxel_size if inlier_distance is None else inlier_distance
+        )
         self.ransac_iterations = int(ransac_iterations)
         if isinstance(fine_distances, (int, float)) or not fine_distances:
             raise ValueError(f"fine_distances={fine_distances!r}: expected a non-empty list of distances (m)")
