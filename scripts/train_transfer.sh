@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Candidate recipe for the shipped weights (issue 12, real transfer): the backbone on a 0.5 m first
+# The recipe of the shipped weights (scripts/train_weights.sh calls it; issue 12, real transfer): the backbone on a 0.5 m first
 # voxel, trained on the many 3-30 m pairs of `protocol=transfer` of the mixed-sensor synthetic data;
 # keypoint cache; matcher; one bundle. Every stage resumes or is skipped when its output exists.
 #   bash scripts/train_transfer.sh [OUT] [BACKBONE_MAX_TIME]     # e.g. 00:01:10:00 (DD:HH:MM:SS)
