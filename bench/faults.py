@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
-MINI = ["data=synthetic_mini", "data.sequences=[0,10]", "data.generator.frames_per_sequence=16"]
+MINI = ["data=synthetic_mini", "data.sequences=[0,10]", "data.generator.frames_per_sequence=40"]
 
 
 def dfgat(command: str, *overrides: str) -> list[str]:
@@ -59,8 +59,9 @@ def eval_command(data: Path, pairs_dir: Path, out: Path) -> list[str]:
         f"data.root={data}",
         f"paths.pairs_dir={pairs_dir}",
         "protocol=mdgat",
+        "protocol.icp.enabled=true",  # the pair lists' settings, or the lists are refused
         "methods=[icp_identity,dfgat]",
-        "num_pairs=6",
+        "num_pairs=12",
         "torch_threads=1",
         f"hydra.run.dir={out}",
     )
@@ -109,8 +110,20 @@ def corrupted(reference: Path, candidate: Path, pattern: str) -> list[str]:
 
 
 def _csv_rows(path: Path) -> list[dict[str, str]]:
+    """The rows without timings, numbers rounded to 6 significant digits (Open3D's ICP, in the
+    icp_identity row, sums in parallel: its last bits vary run to run)."""
+
+    def value(text: str) -> str:
+        try:
+            return f"{float(text):.6g}"
+        except ValueError:
+            return text
+
     with open(path) as handle:
-        return [{k: v for k, v in row.items() if not k.startswith("time")} for row in csv.DictReader(handle)]
+        return [
+            {k: value(v) for k, v in row.items() if not k.startswith("time")}
+            for row in csv.DictReader(handle)
+        ]
 
 
 class Tally:
@@ -188,7 +201,7 @@ def main() -> int:
             reference,
             scratch / "synth",
             "sequences/*/*/*.bin",
-            [rng.uniform(4, 12) for _ in range(args.kills)],
+            [rng.uniform(3, 7) for _ in range(args.kills)],
         )
         # two writers into one root at once: one must be refused by name, the result exact
         concurrent_writers(tally, "synth_2x", synth, reference, scratch / "synth_two", "sequences/*/*/*.bin")
@@ -211,7 +224,10 @@ def main() -> int:
         # evaluation: kill between pairs, resume from its journal, compare pairs.csv (timings aside)
         evaluate = functools.partial(eval_command, data, pairs_ref)
         eval_ref = scratch / "eval_ref"
-        assert run(evaluate(eval_ref)).returncode == 0, "the reference evaluation failed"
+        reference_run = run(evaluate(eval_ref))
+        assert reference_run.returncode == 0, (
+            f"the reference evaluation failed:\n{reference_run.stderr[-3000:]}"
+        )
         killed_and_resumed(
             tally,
             "eval",
@@ -219,7 +235,7 @@ def main() -> int:
             eval_ref,
             scratch / "eval",
             "pairs.csv",
-            [rng.uniform(8, 20) for _ in range(args.kills)],
+            [rng.uniform(6, 12) for _ in range(args.kills)],
         )
         concurrent_writers(tally, "eval_2x", evaluate, eval_ref, scratch / "eval_two", "pairs.csv")
 

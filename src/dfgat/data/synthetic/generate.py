@@ -80,9 +80,13 @@ def lidar_poses_to_camera_poses(lidar_poses: np.ndarray, tr: np.ndarray) -> np.n
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
     temporary = path.with_name(f".{path.name}.tmp")
-    with open(temporary, "wb") as handle:
-        handle.write(data)
-    os.replace(temporary, path)
+    try:
+        with open(temporary, "wb") as handle:
+            handle.write(data)
+        os.replace(temporary, path)
+    except OSError as error:  # a full disk, say: leave no half-written temporary behind
+        temporary.unlink(missing_ok=True)
+        raise OSError(error.errno, f"could not write {path} ({error.strerror})") from error
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
