@@ -279,6 +279,8 @@ class RegistrationBenchmark:
         describe_timings: dict[str, float] = {}
         src_entry = self._describe(src_scan, describe_timings)
         ref_entry = self._describe(ref_scan, describe_timings)
+        # every keypoint method shares these keypoints, so their repeatability once per pair
+        repeatability = repeatability_values(src_entry.xyz, ref_entry.xyz, transform_gt)
 
         if "keypoints_ransac" in self.methods:
             start = time.perf_counter()
@@ -296,7 +298,7 @@ class RegistrationBenchmark:
                 keypoints.transform, keypoints.fitness, keypoints.inlier_rmse, keypoints.num_matches, timings
             )
             matching = self._matching(src_entry.xyz, ref_entry.xyz, keypoints.mutual, transform_gt)
-            record("keypoints_ransac", result, **matching)
+            record("keypoints_ransac", result, **matching, **repeatability)
 
         for method, pipeline in (("mdgat", self.mdgat), ("dfgat", self.dfgat)):
             wanted = {method} | ({"dfgat_icp"} if method == "dfgat" else set())
@@ -310,9 +312,9 @@ class RegistrationBenchmark:
             )
             self._thresholds(method, matches, transform_gt)
             if method in self.methods:
-                record(method, result, **values)
+                record(method, result, **values, **repeatability)
             if method == "dfgat" and "dfgat_icp" in self.methods:
-                record("dfgat_icp", refine(result), **values)
+                record("dfgat_icp", refine(result), **values, **repeatability)
         return records
 
     def _matching(
@@ -329,7 +331,6 @@ class RegistrationBenchmark:
             "inlier_ratio": matched_inlier_ratio(
                 src_kp, ref_kp, matches, transform_gt, self.settings.inlier_radius
             ),
-            **repeatability_values(src_kp, ref_kp, transform_gt),
         }
 
     def _thresholds(self, method: str, matches: MatchSet, transform_gt: np.ndarray) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
-from dfgat.geometry.ransac import RansacResult
+from dfgat.geometry.ransac import RansacResult, batched_kabsch
 from dfgat.geometry.se3 import apply
 
 registration = o3d.pipelines.registration
@@ -120,17 +120,8 @@ def weighted_kabsch(
     weights = np.ones(len(src_xyz)) if weights is None else np.asarray(weights, dtype=np.float64)
     if weights.sum() <= 0:
         raise ValueError("Kabsch weights sum to zero")
-    weights = weights / weights.sum()
-    src_centre = weights @ src_xyz
-    ref_centre = weights @ ref_xyz
-    covariance = (src_xyz - src_centre).T @ ((ref_xyz - ref_centre) * weights[:, None])
-    u, _, vt = np.linalg.svd(covariance)
-    reflection = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
-    rotation = vt.T @ reflection @ u.T
-    transform = np.eye(4)
-    transform[:3, :3] = rotation
-    transform[:3, 3] = ref_centre - rotation @ src_centre
-    return transform
+    # one Kabsch in the project: the batched one (elementwise float64, the same bits for any thread count)
+    return batched_kabsch(src_xyz[None], ref_xyz[None], weights[None])[0]
 
 
 def _ransac_settings(distance: float, max_iteration: int, confidence: float, seed: int | None) -> dict:

@@ -16,12 +16,10 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dfgat.geometry.se3 import apply
+
 REPEATABILITY_RADIUS_M = 0.5
 RANGE_BINS_M = (0.0, 10.0, 20.0, math.inf)  # 0-10, 10-20, 20+ m
-
-
-def _apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
-    return points @ transform[:3, :3].T + transform[:3, 3]
 
 
 def repeated_keypoints(
@@ -40,7 +38,7 @@ def repeated_keypoints(
     ref = np.asarray(ref_keypoints, dtype=np.float64).reshape(-1, 3)
     if len(src) == 0 or len(ref) == 0:
         return np.zeros(len(src), bool), np.zeros(len(ref), bool)
-    src_in_ref = _apply(np.asarray(transform, dtype=np.float64), src)
+    src_in_ref = apply(np.asarray(transform, dtype=np.float64), src)
     src_distance, src_nearest = cKDTree(ref).query(src_in_ref)
     ref_distance, ref_nearest = cKDTree(src_in_ref).query(ref)
     src_repeated, ref_repeated = src_distance <= radius, ref_distance <= radius
