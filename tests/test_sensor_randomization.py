@@ -23,8 +23,7 @@ from dfgat.data.synthetic.sensors import (
     sensor_from_config,
 )
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
-from dfgat.geometry.registration import icp
-from dfgat.metrics.registration import transform_errors
+from synthetic_helpers import median_icp_movement
 
 RANDOMIZED = OmegaConf.to_container(compose_config("synth", ["sensor=randomized"]).sensor, resolve=True)
 
@@ -134,20 +133,6 @@ def test_randomized_drives_keep_exact_poses(tmp_path):
     tilts = [abs(entry["sensor"]["mount_pitch_deg"]) for entry in manifest["sequences"].values()]
     assert max(tilts) > 0.5  # the heads are really tilted
     kitti = KittiOdometry(tmp_path)
-    movements = []
-    for sequence in (0, 1):
-        drive = kitti[sequence]
-        for i in range(5):
-            truth = drive.relative_transform(i, i + 1)
-            result = icp(
-                drive.read_scan(i + 1).xyz,
-                drive.read_scan(i).xyz,
-                init=truth,
-                max_correspondence_distance=0.4,
-                max_iteration=50,
-                voxel_size=0.1,
-                method="point_to_plane",
-            )
-            movements.append(transform_errors(result.transformation, truth))
-    translation, rotation = np.median(np.array(movements), axis=0)
+    movements = np.array([median_icp_movement(kitti[sequence], 5, 0.4) for sequence in (0, 1)])
+    translation, rotation = movements.max(axis=0)
     assert translation < 0.01 and rotation < 0.15, (translation, rotation)

@@ -25,6 +25,8 @@ def synthesise(cfg: DictConfig) -> dict:
         scene_cfg=OmegaConf.to_container(generator.scene, resolve=True),
         motion_skew=bool(generator.motion_skew),
         overwrite=bool(cfg.overwrite),
+        indoor_sequences=list(generator.indoor_sequences),
+        indoor_scene_cfg=OmegaConf.to_container(generator.indoor_scene, resolve=True),
     )
     if cfg.birds_eye_png:
         sequence = int(cfg.data.sequences[0])

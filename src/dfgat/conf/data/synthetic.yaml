@@ -8,3 +8,5 @@ generator:
   frames_per_sequence: 300
   motion_skew: false  # true: smear each scan by the vehicle's motion during the 0.1 s sweep
   scene: {}
+  indoor_sequences: []  # sequences built as indoor storeys (dfgat.data.synthetic.indoor), not streets
+  indoor_scene: {}

@@ -26,8 +26,9 @@ import numpy as np
 from tqdm import tqdm
 
 from dfgat.data.folder_lock import holds_folder_lock
+from dfgat.data.synthetic.indoor import build_indoor_scene
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
-from dfgat.data.synthetic.scene import build_scene
+from dfgat.data.synthetic.scene import Scene, build_scene
 from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
@@ -162,11 +163,15 @@ def generate_dataset(
     motion_skew: bool = False,
     overwrite: bool = False,
     progress: bool = True,
+    indoor_sequences: Sequence[int] = (),
+    indoor_scene_cfg: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Generate (or finish) the sequences under `root`; complete sequences are left untouched.
 
     sensor_cfg: a sensor mapping (`conf/sensor/*.yaml`); one with `choices` draws a sensor per sequence.
     scene_cfg: keyword arguments of `build_scene` (`extent_m` included, default 300 m).
+    indoor_sequences: sequences whose scene is an indoor storey (`indoor.build_indoor_scene`, keyword
+    arguments `indoor_scene_cfg`), scanned by a sensor of the sensor config's `indoor_choices` if any.
     overwrite: regenerate the requested sequences from scratch; needed when `root` holds a dataset made
     with other settings (its sequences are then removed).
     Holds the root's folder lock meanwhile (a second writer fails fast by name).
@@ -183,6 +188,9 @@ def generate_dataset(
         "scene": scene_kwargs,
         "motion_skew": bool(motion_skew),
     }
+    indoor = sorted(int(sequence) for sequence in indoor_sequences)
+    if indoor:  # only then, so that the manifests of street-only datasets keep their settings
+        settings["indoor"] = {"sequences": indoor, "scene": _plain(indoor_scene_cfg or {})}
     manifest_path = root / MANIFEST_NAME
     manifest = _load_manifest(manifest_path)
     if manifest is not None and manifest.get("settings") != settings:
@@ -217,10 +225,11 @@ def generate_dataset(
             frames_per_sequence,
             seed,
             sensor_cfg,
-            scene_kwargs,
+            settings["indoor"]["scene"] if sequence in indoor else scene_kwargs,
             motion_skew,
             manifest,
             progress,
+            layout="indoor" if sequence in indoor else "street",
         )
         _save_manifest(manifest_path, manifest)
         generated.append(sequence)
@@ -251,6 +260,7 @@ def _generate_sequence(
     motion_skew: bool,
     manifest: dict[str, Any],
     progress: bool,
+    layout: str = "street",
 ) -> list[int]:
     """Write one sequence, keeping scans already on disk (they are byte-identical to what would be
     written). Marks it complete in `manifest`. Returns the point counts of the scans written."""
@@ -263,7 +273,7 @@ def _generate_sequence(
 
     # Every sequence-level draw comes from this one stream, in a fixed order.
     sequence_rng = np.random.default_rng([seed, sequence])
-    sensor = sensor_for_sequence(sensor_cfg, sequence_rng)
+    sensor = sensor_for_sequence(sensor_cfg, sequence_rng, layout=layout)
     # its own stream, so a dataset without randomisation keeps every other draw (and its bytes)
     sensor = randomize_sensor(
         sensor, sensor_cfg.get("randomize"), np.random.default_rng([seed, sequence, *RANDOMIZE_STREAM])
@@ -273,7 +283,7 @@ def _generate_sequence(
     cameras = camera_matrices(sequence_rng)
     drive_rng = np.random.default_rng(sequence_rng.integers(2**63))
 
-    scene = build_scene(scene_seed, **scene_kwargs)
+    scene: Scene = (build_indoor_scene if layout == "indoor" else build_scene)(scene_seed, **scene_kwargs)
     timestamps = frame_timestamps(frames, drive_rng, period_s=SWEEP_S)
     trajectory = plan_trajectory(scene, float(timestamps[-1]) + SWEEP_S, sensor.mount_height, drive_rng)
     # a tilted head: the sensor frame turns on its mount, so the written poses are the tilted ones
@@ -283,6 +293,7 @@ def _generate_sequence(
 
     manifest["sequences"][name] = {
         "sensor": asdict(sensor),
+        "layout": layout,
         "scene_seed": scene_seed,
         "scene_triangles": scene.num_triangles,
         "frames": frames,

@@ -120,7 +120,9 @@ class Scene:
     extent_m: float
     meshes: tuple[MaterialMesh, ...]  # one per material present
     terrain: Terrain
-    roads: RoadGraph
+    roads: RoadGraph  # streets, or the corridors of an indoor storey (dfgat.data.synthetic.indoor)
+    layout: str = "street"
+    speed_scale: float = 1.0  # the drive's cruise speeds are scaled by this (indoor: walking pace)
 
     def height_at(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """Terrain (and road) height, without curbs: x, y: (...) -> z: (...)."""
@@ -357,7 +359,7 @@ def sweep_profile(
 # --------------------------------------------------------------------------------------------------
 
 
-class _MeshBuilder:
+class MeshBuilder:
     """Collects triangle soups and box specifications per material, then concatenates them once."""
 
     def __init__(self) -> None:
@@ -396,7 +398,7 @@ class _MeshBuilder:
         return tuple(result)
 
 
-class _Occupancy:
+class Occupancy:
     """A 1 m grid over the detail square: what is taken, and how far each cell is from the street
     space (road plus sidewalks), negative inside it."""
 
@@ -621,7 +623,7 @@ def _graph_is_sound(edges: list[tuple[int, int]], node_count: int) -> bool:
     return len(seen) == node_count
 
 
-def _end_clearances(roads: RoadGraph, edge: RoadEdge) -> tuple[float, float]:
+def end_clearances(roads: RoadGraph, edge: RoadEdge) -> tuple[float, float]:
     """How far the cross streets reach into this edge at its start and end junctions (their half width),
     counting only streets that actually cross rather than continue it."""
     result = []
@@ -655,10 +657,10 @@ def _junction_reach(roads: RoadGraph, node: int) -> float:
     )
 
 
-def _add_streets(builder: _MeshBuilder, terrain: Terrain, roads: RoadGraph, rng: np.random.Generator) -> None:
+def _add_streets(builder: MeshBuilder, terrain: Terrain, roads: RoadGraph, rng: np.random.Generator) -> None:
     """Road ribbons (prolonged through the junctions), lane markings, curbs with raised sidewalks."""
     for edge in roads.edges:
-        reach_start, reach_end = _end_clearances(roads, edge)
+        reach_start, reach_end = end_clearances(roads, edge)
         half = 0.5 * edge.width
         ribbon = resample_polyline(extend_polyline(edge.polyline, reach_start, reach_end), POLYLINE_STEP_M)
         builder.add(
@@ -698,7 +700,7 @@ def _add_streets(builder: _MeshBuilder, terrain: Terrain, roads: RoadGraph, rng:
             builder.add("concrete", sweep_profile(terrain, walk, offsets, heights))
 
 
-def _add_terrain(builder: _MeshBuilder, terrain: Terrain, extent_m: float) -> None:
+def _add_terrain(builder: MeshBuilder, terrain: Terrain, extent_m: float) -> None:
     half = extent_m / 2.0 + TERRAIN_MARGIN_M
     ticks = np.linspace(-half, half, int(round(2.0 * half / TERRAIN_GRID_STEP_M)) + 1)
     grid_x, grid_y = np.meshgrid(ticks, ticks, indexing="ij")
@@ -772,7 +774,7 @@ def _building_parts(
 
 
 def _add_building(
-    builder: _MeshBuilder,
+    builder: MeshBuilder,
     terrain: Terrain,
     rng: np.random.Generator,
     origin: np.ndarray,
@@ -895,9 +897,9 @@ def _add_building(
 
 
 def _add_buildings(
-    builder: _MeshBuilder,
+    builder: MeshBuilder,
     terrain: Terrain,
-    occupancy: _Occupancy,
+    occupancy: Occupancy,
     frontages: list[_Frontage],
     rng: np.random.Generator,
     building_height_m: Sequence[float],
@@ -942,7 +944,7 @@ def _add_buildings(
 
 
 def _add_cars(
-    builder: _MeshBuilder,
+    builder: MeshBuilder,
     terrain: Terrain,
     frontages: list[_Frontage],
     rng: np.random.Generator,
@@ -1016,7 +1018,7 @@ def _add_cars(
 
 
 def _add_street_furniture(
-    builder: _MeshBuilder,
+    builder: MeshBuilder,
     terrain: Terrain,
     frontages: list[_Frontage],
     rng: np.random.Generator,
@@ -1094,9 +1096,9 @@ def _add_street_furniture(
 
 
 def _add_walls_and_fences(
-    builder: _MeshBuilder,
+    builder: MeshBuilder,
     terrain: Terrain,
-    occupancy: _Occupancy,
+    occupancy: Occupancy,
     frontages: list[_Frontage],
     rng: np.random.Generator,
 ) -> None:
@@ -1152,7 +1154,7 @@ def _add_walls_and_fences(
         )
 
 
-def _add_trees(builder: _MeshBuilder, rng: np.random.Generator, bases: np.ndarray) -> None:
+def _add_trees(builder: MeshBuilder, rng: np.random.Generator, bases: np.ndarray) -> None:
     """Trees at bases (T, 3): tapered trunk, crown of 3-6 lumpy lobes."""
     if len(bases) == 0:
         return
@@ -1176,8 +1178,8 @@ def _add_trees(builder: _MeshBuilder, rng: np.random.Generator, bases: np.ndarra
     builder.add("vegetation", lumpy_blob_mesh(centers, radii, rng, subdivisions=2, lumpiness=0.3))
 
 
-def _yard_points(
-    occupancy: _Occupancy,
+def yard_points(
+    occupancy: Occupancy,
     rng: np.random.Generator,
     density_per_ha: float,
     max_clearance: float,
@@ -1236,21 +1238,21 @@ def build_scene(
         curved_street_probability,
         removed_street_probability,
     )
-    builder = _MeshBuilder()
+    builder = MeshBuilder()
     _add_terrain(builder, terrain, extent_m)
     _add_streets(builder, terrain, roads, rng)
-    occupancy = _Occupancy(extent_m, roads)
+    occupancy = Occupancy(extent_m, roads)
     frontages = _frontages(roads)
     _add_buildings(builder, terrain, occupancy, frontages, rng, building_height_m)
     _add_walls_and_fences(builder, terrain, occupancy, frontages, rng)
     _add_cars(builder, terrain, frontages, rng, parked_car_probability)
     street_trees = _add_street_furniture(builder, terrain, frontages, rng, street_tree_probability)
-    yard_trees = _yard_points(occupancy, rng, yard_tree_density_per_ha, max_clearance=30.0, keep_free=2.0)
+    yard_trees = yard_points(occupancy, rng, yard_tree_density_per_ha, max_clearance=30.0, keep_free=2.0)
     yard_tree_bases = np.concatenate(
         [yard_trees, terrain.height_at(yard_trees[:, 0], yard_trees[:, 1])[:, None]], axis=1
     )
     _add_trees(builder, rng, np.concatenate([np.array(street_trees).reshape(-1, 3), yard_tree_bases]))
-    bushes = _yard_points(occupancy, rng, bush_density_per_ha, max_clearance=20.0, keep_free=0.8)
+    bushes = yard_points(occupancy, rng, bush_density_per_ha, max_clearance=20.0, keep_free=0.8)
     if len(bushes):
         radius = rng.uniform(0.5, 1.4, len(bushes))
         ground = terrain.height_at(bushes[:, 0], bushes[:, 1])

@@ -108,9 +108,22 @@ PANDAR128_CONFIG: dict[str, Any] = {
     "mount_height": 1.73,
 }
 
+# Ouster OS0-64: the ultra-wide 90-degree field of view of indoor and handheld mapping (the shared
+# balm_os0_indoor drive's class of sensor); short range.
+OS0_64_CONFIG: dict[str, Any] = {
+    "name": "os0_64",
+    "blocks": [{"top": 45.0, "bottom": -45.0, "count": 64}],  # about 1.43 degrees apart
+    "azimuth_step_deg": 0.3515625,
+    "max_range": 50.0,
+    "min_range": 0.3,
+    "range_noise_std": 0.03,
+    "dropout": 0.02,
+    "mount_height": 1.73,
+}
+
 SENSOR_PRESETS: dict[str, dict[str, Any]] = {
     config["name"]: config
-    for config in (HDL64_CONFIG, HDL32_CONFIG, VLP16_CONFIG, OS1_64_CONFIG, PANDAR128_CONFIG)
+    for config in (HDL64_CONFIG, HDL32_CONFIG, VLP16_CONFIG, OS1_64_CONFIG, PANDAR128_CONFIG, OS0_64_CONFIG)
 }
 
 
@@ -164,17 +177,21 @@ def sensor_from_config(config: Mapping[str, Any]) -> SensorModel:
     return sensor
 
 
-def sensor_for_sequence(config: Mapping[str, Any], rng: np.random.Generator) -> SensorModel:
+def sensor_for_sequence(
+    config: Mapping[str, Any], rng: np.random.Generator, layout: str = "street"
+) -> SensorModel:
     """One sensor for a sequence: the config itself, or for a `choices` config one drawn with `rng`.
 
     A `choices` config may carry the parameters of each choice under `presets`; names it does not
-    carry come from SENSOR_PRESETS. The draw happens for every config, so a sequence's later random
-    streams do not depend on whether the sensor was mixed.
+    carry come from SENSOR_PRESETS. An indoor sequence (`layout="indoor"`) draws from the config's
+    `indoor_choices` when it has them (wide-field sensors carried through buildings). The draw happens
+    for every config, so a sequence's later random streams do not depend on whether the sensor was mixed.
     """
     draw = rng.random()
-    if "choices" not in config:
+    key = "indoor_choices" if layout == "indoor" and config.get("indoor_choices") else "choices"
+    if key not in config:
         return sensor_from_config(config)
-    choices = list(config["choices"])
+    choices = list(config[key])
     chosen = choices[min(int(draw * len(choices)), len(choices) - 1)]
     presets = config.get("presets") or {}
     if chosen in presets:

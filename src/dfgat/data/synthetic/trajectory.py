@@ -11,7 +11,7 @@ Poses map sensor coordinates (x forward, y left, z up) into the scene frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -241,11 +241,12 @@ def plan_trajectory(
     scene: Scene, duration_s: float, mount_height: float, rng: np.random.Generator
 ) -> Trajectory:
     """A drive of at least `duration_s` seconds through `scene`, deterministic given `rng`."""
-    length_needed = duration_s * MAX_SPEED_MPS + 100.0
+    length_needed = duration_s * MAX_SPEED_MPS * scene.speed_scale + 100.0
     route = _random_route(scene.roads, rng, length_needed)
     # Start a little into the first street, moving, so even a short sequence travels some metres.
     path = _route_path(scene.roads, route, rng, start_offset=rng.uniform(5.0, 15.0))
-    speed, dwell = _speed_profile(path, rng, initial_speed=rng.uniform(5.0, 12.0))
+    path = replace(path, cruise_speed=path.cruise_speed * scene.speed_scale)
+    speed, dwell = _speed_profile(path, rng, initial_speed=rng.uniform(5.0, 12.0) * scene.speed_scale)
 
     # Constant acceleration between path samples: each segment takes 2 ds / (v_i + v_i+1) and is
     # covered quadratically in time; a stop adds its dwell before the vehicle departs again.

@@ -1,0 +1,14 @@
+# The training data of the shipped weights (scripts/train_transfer.sh): 22 street drives with domain
+# randomisation (as data=synthetic_random) and 8 indoor storeys (corridors, halls, rooms under a
+# ceiling: dfgat.data.synthetic.indoor), a sensor drawn per sequence. Splits: protocol=transfer_indoor_mix.
+#   dfgat-synth data=synthetic_indoor_mix sensor=randomized_indoor
+defaults:
+  - synthetic
+  - _self_
+name: synthetic_indoor_mix
+root: ${paths.data_dir}/synthetic_indoor_mix
+sequences: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21,
+            22, 23, 24, 25, 26, 27, 28, 29]
+generator:
+  indoor_sequences: [22, 23, 24, 25, 26, 27, 28, 29]
+  indoor_scene: {}  # keyword arguments of dfgat.data.synthetic.indoor.build_indoor_scene

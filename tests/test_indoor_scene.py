@@ -1,0 +1,133 @@
+"""The indoor layout of the synthetic generator: storeys that look like real indoor scans (a ceiling
+above, walls close by, a flat floor), walked at a walking pace, with poses as exact as the streets'."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from conftest import compose_config
+from dfgat.data.kitti import KittiOdometry
+from dfgat.data.synthetic.generate import generate_dataset
+from dfgat.data.synthetic.indoor import INDOOR_SPEED_SCALE, build_indoor_scene
+from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
+from dfgat.data.synthetic.scene import build_scene
+from dfgat.data.synthetic.sensors import SENSOR_PRESETS, sensor_for_sequence, sensor_from_config
+from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
+from dfgat.geometry.se3 import make_transform
+from synthetic_helpers import icp_movement, median_icp_movement
+
+OS0 = sensor_from_config(SENSOR_PRESETS["os0_64"])
+
+
+def _drive(scene, frames: int = 40, seed: int = 1):
+    rng = np.random.default_rng(seed)
+    timestamps = frame_timestamps(frames, rng)
+    trajectory = plan_trajectory(scene, float(timestamps[-1]) + 0.1, OS0.mount_height, rng)
+    return timestamps, trajectory, trajectory.poses_at(timestamps)
+
+
+def test_indoor_storey_is_deterministic_and_varies_with_the_seed():
+    first, again, other = build_indoor_scene(3), build_indoor_scene(3), build_indoor_scene(4)
+    assert first.layout == "indoor" and first.speed_scale == INDOOR_SPEED_SCALE
+    assert first.num_triangles == again.num_triangles
+    for mesh, same in zip(first.meshes, again.meshes):
+        np.testing.assert_array_equal(mesh.vertices, same.vertices)
+    assert first.num_triangles != other.num_triangles
+    # a flat floor: every height query is 0
+    assert np.all(first.height_at(np.linspace(-50, 50, 7), np.linspace(50, -50, 7)) == 0.0)
+    # a street scene keeps its defaults
+    street = build_scene(3, extent_m=150.0)
+    assert street.layout == "street" and street.speed_scale == 1.0
+
+
+def test_indoor_scan_sees_a_ceiling_close_walls_and_the_floor():
+    scene = build_indoor_scene(0)
+    _, _, poses = _drive(scene, frames=3)
+    raycasting_scene, albedo = build_raycasting_scene(scene.meshes)
+    points = simulate_scan(raycasting_scene, albedo, OS0, poses[0], np.random.default_rng(0))
+    street = build_scene(0, extent_m=150.0)
+    _, _, street_poses = _drive(street, frames=3)
+    street_scene, street_albedo = build_raycasting_scene(street.meshes)
+    street_points = simulate_scan(street_scene, street_albedo, OS0, street_poses[0], np.random.default_rng(0))
+
+    ranges = np.linalg.norm(points[:, :3], axis=1)
+    up = points[:, 2] > 0.3 * ranges  # rays more than 17 degrees above the horizon
+    # indoors every upward ray returns (the ceiling), outdoors most go to the sky
+    assert up.sum() > 0.2 * len(points)
+    assert (street_points[:, 2] > 0.3 * np.linalg.norm(street_points[:, :3], axis=1)).sum() < 0.5 * up.sum()
+    ceiling = points[up & (np.linalg.norm(points[:, :2], axis=1) < 2.0), 2]
+    assert len(ceiling) and np.ptp(np.percentile(ceiling, [25, 75])) < 0.8  # one flat ceiling
+    assert 0.9 < np.median(ceiling) < 7.0 - OS0.mount_height + 0.1
+    floor = points[(points[:, 2] < -1.0) & (np.linalg.norm(points[:, :2], axis=1) < 4.0), 2]
+    assert np.median(floor) == pytest.approx(-OS0.mount_height, abs=0.1)
+
+    # walls close by: a quarter of the rays near the horizon return within 4 m (the side walls); on a
+    # street the first quarter reaches beyond the sidewalk to the building fronts
+    def horizontal_quartile(cloud: np.ndarray) -> float:
+        distance = np.linalg.norm(cloud[:, :3], axis=1)
+        return float(np.percentile(distance[np.abs(cloud[:, 2]) < 0.1 * distance], 25))
+
+    assert (
+        horizontal_quartile(points)
+        < 4.0
+        < 2.0 * horizontal_quartile(points)
+        < horizontal_quartile(street_points)
+    )
+
+
+def test_indoor_drive_walks_and_never_leaves_the_corridors():
+    scene = build_indoor_scene(2)
+    timestamps, trajectory, poses = _drive(scene, frames=300)
+    speeds = np.linalg.norm(np.diff(poses[:, :2, 3], axis=0), axis=1) / np.diff(timestamps)
+    assert 0.3 < np.median(speeds) < 4.0  # a walking or robot pace, not a car's
+    assert np.all(np.abs(poses[:, 2, 3] - OS0.mount_height) < 0.05)  # on the flat floor
+    # every position lies inside some corridor (within its half width of the centreline)
+    inside = np.zeros(len(poses), dtype=bool)
+    for edge in scene.roads.edges:
+        dense = edge.polyline
+        distance = np.linalg.norm(poses[:, None, :2, 3] - dense[None], axis=2).min(axis=1)
+        inside |= distance < 0.5 * edge.width + 0.3
+    assert inside.mean() > 0.97
+
+
+def test_indoor_sequences_draw_indoor_sensors_and_keep_street_draws():
+    mixed = OmegaConf.to_container(compose_config("synth", ["sensor=randomized_indoor"]).sensor, resolve=True)
+    street = [sensor_for_sequence(mixed, np.random.default_rng([0, s])).name for s in range(12)]
+    without = {key: value for key, value in mixed.items() if key != "indoor_choices"}
+    assert street == [sensor_for_sequence(without, np.random.default_rng([0, s])).name for s in range(12)]
+    indoor = [
+        sensor_for_sequence(mixed, np.random.default_rng([0, s]), layout="indoor").name for s in range(12)
+    ]
+    assert set(indoor) <= set(mixed["indoor_choices"]) and "os0_64" in indoor
+
+
+def test_indoor_sequences_of_a_dataset_keep_exact_poses(tmp_path):
+    """A dataset with one street and one indoor sequence: the manifest names each layout, the indoor
+    drive moves at a walking pace, and point-to-plane ICP from the written ground truth barely moves.
+    (With a 0.1 m correspondence distance: at 0.4 m the sensor-fixed ring pattern on the floor and the
+    ceiling pulls ICP 5 cm back along a corridor, towards no motion, whatever the poses.)"""
+    sensor_cfg = {**SENSOR_PRESETS["os0_64"], "randomize": {"tilt_deg": 4.0}}
+    generate_dataset(
+        tmp_path,
+        [0, 1],
+        8,
+        seed=2,
+        sensor_cfg=sensor_cfg,
+        scene_cfg={"extent_m": 150.0},
+        indoor_sequences=[1],
+        progress=False,
+    )
+    manifest = json.loads((tmp_path / "dataset.json").read_text())
+    assert manifest["settings"]["indoor"] == {"sequences": [1], "scene": {}}
+    assert [manifest["sequences"][name]["layout"] for name in ("00", "01")] == ["street", "indoor"]
+    assert manifest["sequences"]["01"]["path_length_m"] < 0.3 * manifest["sequences"]["00"]["path_length_m"]
+    drive = KittiOdometry(tmp_path)[1]
+    translation, rotation = median_icp_movement(drive, 7, max_correspondence_distance=0.1)
+    assert translation < 0.01 and rotation < 0.15, (translation, rotation)
+    # and the check can see a wrong pose: 5 cm across the corridor and 3 cm up are undone
+    wrong = drive.relative_transform(0, 1) @ make_transform(np.eye(3), np.array([0.0, 0.05, 0.03]))
+    assert icp_movement(drive, 0, 1, wrong, max_correspondence_distance=0.1)[0] > 0.04
