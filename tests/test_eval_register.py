@@ -193,6 +193,39 @@ def test_weights_round_trip_and_bad_files(tmp_path):
         export_weights(tmp_path / "backbone.pt", tmp_path / "backbone.pt", tmp_path / "x.pt")
 
 
+def test_a_bundle_missing_an_entry_or_with_a_bad_config_is_refused_by_name(tmp_path, capsys):
+    """Before: a KeyError or TypeError traceback from deep inside the model constructors."""
+    write_tiny_checkpoints(tmp_path, match_threshold=0.2)
+    bundle = torch.load(
+        export_weights(tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", tmp_path / "b.pt"),
+        weights_only=True,
+    )
+    torch.save({k: v for k, v in bundle.items() if k != "matcher_state"}, tmp_path / "lacking.pt")
+    with pytest.raises(
+        CheckpointError, match=r"lacking.pt: this dfgat weights bundle lacks \['matcher_state'\]"
+    ):
+        load_weights(tmp_path / "lacking.pt")
+    typo = {**bundle, "backbone_config": {**bundle["backbone_config"], "first_voxel_siz": 0.5}}
+    torch.save(typo, tmp_path / "typo.pt")
+    with pytest.raises(CheckpointError, match="typo.pt: its backbone_config is not valid .*first_voxel_siz"):
+        load_weights(tmp_path / "typo.pt")
+    bad = {**bundle, "matcher_config": {k: v for k, v in bundle["matcher_config"].items() if k != "heads"}}
+    torch.save(bad, tmp_path / "bad.pt")
+    with pytest.raises(CheckpointError, match="bad.pt: its matcher_config is not valid"):
+        load_weights(tmp_path / "bad.pt")
+    # the command line says it in one line
+    scan = tmp_path / "scan.npy"
+    np.save(scan, np.random.default_rng(0).normal(size=(5000, 3)).astype(np.float32))
+    assert (
+        register_main(
+            [str(scan), str(scan), "--weights", str(tmp_path / "typo.pt"), "--out", str(tmp_path / "o/")]
+        )
+        == 1
+    )
+    error = capsys.readouterr().err
+    assert "typo.pt: its backbone_config is not valid" in error and "Traceback" not in error
+
+
 def test_an_exported_bundle_keeps_the_inference_settings_it_was_given(tmp_path):
     write_tiny_checkpoints(tmp_path, match_threshold=0.2)
     given = export_weights(

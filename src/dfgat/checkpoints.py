@@ -9,10 +9,13 @@ reader, which raises the same CheckpointError.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
+
+T = TypeVar("T")
 
 
 class CheckpointError(ValueError):
@@ -29,6 +32,28 @@ def read_checkpoint(path: str | Path, what: str = "checkpoint", map_location: st
         return torch.load(path, map_location=map_location, weights_only=True)
     except Exception as error:  # a truncated or foreign file raises any of several types
         raise CheckpointError(f"{path}: not a readable {what} ({error})") from error
+
+
+def require_keys(path: str | Path, record: Any, keys: Sequence[str], what: str) -> None:
+    """CheckpointError naming the file and the missing entries unless `record` is a dict holding `keys`."""
+    if not isinstance(record, dict):
+        raise CheckpointError(f"{path}: holds a {type(record).__name__}, not a {what}")
+    missing = [key for key in keys if key not in record]
+    if missing:
+        raise CheckpointError(f"{path}: this {what} lacks {missing} (it holds {sorted(record)})")
+
+
+def build_recorded(path: str | Path, factory: Callable[..., T], config: Any, what: str) -> T:
+    """`factory(**config)` for a config read from a file; a config the factory refuses (an unknown or
+    missing argument, a bad value) raises CheckpointError naming the file and the entry."""
+    if not isinstance(config, Mapping):
+        raise CheckpointError(f"{path}: its {what} is a {type(config).__name__}, expected a mapping")
+    try:
+        return factory(**config)
+    except (TypeError, ValueError, KeyError) as error:
+        raise CheckpointError(
+            f"{path}: its {what} is not valid ({error}); it records {dict(config)}"
+        ) from error
 
 
 def file_sha1(path: str | Path) -> str:

@@ -3,9 +3,13 @@ resolved config."""
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
+import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -71,3 +75,65 @@ def save_run_info(cfg: DictConfig, output_dir: str | Path) -> None:
     except (OSError, subprocess.SubprocessError):
         revision = ""
     (output_dir / "git_revision.txt").write_text((revision or "unknown") + "\n")
+
+
+def user_error_types() -> tuple[type[BaseException], ...]:
+    """What a bad input raises (a value, a file, a config entry, a busy folder), as opposed to a bug:
+    these reach the user as one line, bugs keep their traceback."""
+    from hydra.errors import InstantiationException
+    from omegaconf.errors import MissingMandatoryValue
+
+    from dfgat.data.folder_lock import FolderInUseError
+
+    # ValueError covers CheckpointError, KittiFormatError, PairFileError, KeypointCacheError, ...;
+    # OSError a missing, unreadable or unwritable file and a full disk
+    return (ValueError, OSError, MissingMandatoryValue, InstantiationException, FolderInUseError)
+
+
+def reports_user_errors(command: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Decorator for an entry point's task function: a user error ends the run with exit status 2 and
+    one line `<command>: error: <message>` on stderr (Hydra would print a traceback)."""
+
+    def decorate(function: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(function)
+        def task(cfg: DictConfig) -> Any:
+            try:
+                return function(cfg)
+            except user_error_types() as error:
+                if os.environ.get("HYDRA_FULL_ERROR") == "1":
+                    raise
+                print(
+                    f"{command}: error: {one_line(error)} (HYDRA_FULL_ERROR=1 shows where)", file=sys.stderr
+                )
+                raise SystemExit(2) from error
+
+        return task
+
+    return decorate
+
+
+def one_line(error: BaseException) -> str:
+    """The message of an error on one line; an OSError without a file name says which call failed."""
+    message = " ".join(str(error).split())
+    if isinstance(error, OSError) and error.filename is None and error.strerror:
+        message = f"{error.strerror} (errno {error.errno}) while writing or reading; {message}"
+    return message or type(error).__name__
+
+
+def optional_count(cfg: DictConfig, key: str) -> int | None:
+    """cfg[key] as a positive whole number, or None when it is null or 0; anything else is refused by
+    name before any work is done (e.g. `num_pairs=abc`)."""
+    value = OmegaConf.select(cfg, key, throw_on_missing=True)
+    if value is None or value == 0:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{key}={value!r}: expected a positive whole number or null")
+    return int(value)
+
+
+def required_value(cfg: DictConfig, key: str, hint: str) -> Any:
+    """cfg[key], or a ValueError saying how to give it when it is unset (`???` or null)."""
+    value = OmegaConf.select(cfg, key, default=None, throw_on_missing=False)
+    if value is None or OmegaConf.is_missing(cfg, key):
+        raise ValueError(f"{key} is not set: {hint}")
+    return value

@@ -10,7 +10,14 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from dfgat.cli.common import config_dir, log, print_config, save_run_info
+from dfgat.cli.common import (
+    config_dir,
+    log,
+    optional_count,
+    print_config,
+    reports_user_errors,
+    save_run_info,
+)
 
 JOURNAL = "records.jsonl"
 # what an evaluation writes into its folder (moved aside together by other_settings=set_aside)
@@ -252,14 +259,20 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
     print_config(
         cfg, ("data", "protocol", "weights", "matcher_ckpt", "mdgat_ckpt", "methods", "split", "robustness")
     )
+    # the arguments first, before anything is read or written
+    num_pairs = optional_count(cfg, "num_pairs")
+    torch_threads = optional_count(cfg, "torch_threads")
+    if cfg.other_settings not in ("refuse", "set_aside"):
+        raise ValueError(f"other_settings={cfg.other_settings!r}: expected 'refuse' or 'set_aside'")
+    unknown = [m for m in cfg.methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"methods={unknown}: unknown; expected some of {list(METHODS)}")
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     dataset, pairs = read_eval_pairs(cfg)
     # the journal first: an earlier run with other settings is refused or moved aside before this
     # run writes anything into the folder
     key = _journal_key(cfg, pairs_fingerprint(pairs))
     journal_path = output_dir / JOURNAL
-    if cfg.other_settings not in ("refuse", "set_aside"):
-        raise ValueError(f"other_settings={cfg.other_settings!r}: expected 'refuse' or 'set_aside'")
     try:
         done, threshold_rows = read_journal(journal_path, key)
     except JournalSettingsError:
@@ -272,12 +285,9 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
         )
         done, threshold_rows = {}, []
     save_run_info(cfg, output_dir)
-    if cfg.torch_threads:
-        torch.set_num_threads(int(cfg.torch_threads))
+    if torch_threads:
+        torch.set_num_threads(torch_threads)
     methods = list(cfg.methods)
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise ValueError(f"methods={unknown}: unknown; expected some of {list(METHODS)}")
     if "mdgat" in methods and not cfg.mdgat_ckpt:
         log.warning(
             "method mdgat skipped: pass mdgat_ckpt=<a dfgat-train checkpoint with model/encoder=mdgat>"
@@ -286,8 +296,8 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
     if "kiss_matcher" in methods and not kiss_matcher_available():
         log.warning("method kiss_matcher skipped: not installed (pip install kiss-matcher)")
         methods.remove("kiss_matcher")
-    if cfg.num_pairs:
-        pairs = pairs[: int(cfg.num_pairs)]
+    if num_pairs:
+        pairs = pairs[:num_pairs]
     needs_weights = set(methods) & {"keypoints_ransac", *MATCHER_METHODS}
     dfgat, mdgat = load_pipelines(cfg) if needs_weights else (None, None)
     settings = BenchmarkSettings(**OmegaConf.to_container(cfg.settings, resolve=True), seed=int(cfg.seed))
@@ -356,6 +366,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
 
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="eval")
+@reports_user_errors("dfgat-eval")
 def main(cfg: DictConfig) -> dict[str, Any]:
     return evaluate(cfg)
 

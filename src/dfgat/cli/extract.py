@@ -7,7 +7,15 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from dfgat.cli.common import config_dir, log, print_config, save_run_info
+from dfgat.cli.common import (
+    config_dir,
+    log,
+    optional_count,
+    print_config,
+    reports_user_errors,
+    required_value,
+    save_run_info,
+)
 
 
 def extract(cfg: DictConfig) -> dict:
@@ -18,8 +26,12 @@ def extract(cfg: DictConfig) -> dict:
     from dfgat.models.backbone import load_backbone
     from dfgat.pipelines.extract import ExtractionSettings, build_cache
 
-    if cfg.torch_threads:
-        torch.set_num_threads(int(cfg.torch_threads))
+    checkpoint = required_value(
+        cfg, "ckpt_path", "pass ckpt_path=<a dfgat-train-backbone checkpoint or a weights file>"
+    )
+    torch_threads = optional_count(cfg, "torch_threads")
+    if torch_threads:
+        torch.set_num_threads(torch_threads)
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
     pair_lists = {
         split: read_pair_list(pair_list_path(cfg.paths.pairs_dir, split), protocol=protocol, split=split)
@@ -28,13 +40,13 @@ def extract(cfg: DictConfig) -> dict:
     backbone_config = OmegaConf.to_container(cfg.backbone, resolve=True) if cfg.backbone else None
     if backbone_config:
         backbone_config.pop("_target_", None)
-    backbone = load_backbone(cfg.ckpt_path, config=backbone_config)
+    backbone = load_backbone(checkpoint, config=backbone_config)
     save_run_info(cfg, HydraConfig.get().runtime.output_dir)
     summary = build_cache(
         dataset_root=Path(cfg.data.root).resolve(),
         pair_lists=pair_lists,
         backbone=backbone,
-        checkpoint_path=cfg.ckpt_path,
+        checkpoint_path=checkpoint,
         cache_dir=Path(cfg.cache_dir).resolve(),
         settings=ExtractionSettings(**OmegaConf.to_container(cfg.settings, resolve=True)),
         headings=OmegaConf.to_container(cfg.headings, resolve=True),
@@ -47,6 +59,7 @@ def extract(cfg: DictConfig) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="extract")
+@reports_user_errors("dfgat-extract")
 def main(cfg: DictConfig) -> None:
     print_config(cfg, ("data", "protocol", "ckpt_path", "cache_dir", "headings", "settings"))
     extract(cfg)

@@ -7,7 +7,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from dfgat.cli.common import config_dir, log, print_config
+from dfgat.cli.common import config_dir, log, print_config, reports_user_errors
 
 
 def build_pairs(cfg: DictConfig) -> dict:
@@ -29,6 +29,7 @@ def build_pairs(cfg: DictConfig) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="pairs")
+@reports_user_errors("dfgat-pairs")
 def main(cfg: DictConfig) -> None:
     print_config(cfg, ("data", "protocol", "paths"))
     build_pairs(cfg)

@@ -7,7 +7,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from dfgat.cli.common import config_dir, log, print_config
+from dfgat.cli.common import config_dir, log, print_config, reports_user_errors
 
 
 def synthesise(cfg: DictConfig) -> dict:
@@ -38,6 +38,7 @@ def synthesise(cfg: DictConfig) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="synth")
+@reports_user_errors("dfgat-synth")
 def main(cfg: DictConfig) -> None:
     print_config(cfg, ("data", "sensor"))
     synthesise(cfg)

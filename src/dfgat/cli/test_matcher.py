@@ -10,7 +10,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from dfgat.cli.common import config_dir, log, print_config, save_run_info
+from dfgat.cli.common import config_dir, log, print_config, reports_user_errors, save_run_info
 from dfgat.cli.training import instantiate_list, read_ckpt_path
 
 # DFGAT paper, Table 1 (KITTI), in percent
@@ -103,6 +103,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
 
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="test_matcher")
+@reports_user_errors("dfgat-test-matcher")
 def main(cfg: DictConfig) -> dict[str, float]:
     return evaluate(cfg)
 

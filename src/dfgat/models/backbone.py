@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dfgat.checkpoints import CheckpointError, read_checkpoint
+from dfgat.checkpoints import CheckpointError, build_recorded, read_checkpoint
 from dfgat.geometry.neighbors import PyramidLevel, build_pyramid
 from dfgat.models.kpconv import (
     KPConvBlock,
@@ -256,7 +256,7 @@ def load_backbone(path: str | Path, config: dict | None = None, map_location: st
         state = {
             key[len("backbone.") :]: value for key, value in state.items() if key.startswith("backbone.")
         }
-    backbone = KPConvBackbone(**config)
+    backbone = build_recorded(path, KPConvBackbone, config, "backbone_config")
     try:
         backbone.load_state_dict(state)
     except RuntimeError as error:

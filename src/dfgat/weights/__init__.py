@@ -15,11 +15,12 @@ from typing import Any
 
 import torch
 
-from dfgat.checkpoints import CheckpointError, file_sha1, read_checkpoint
+from dfgat.checkpoints import CheckpointError, build_recorded, file_sha1, read_checkpoint, require_keys
 from dfgat.models.backbone import KPConvBackbone, load_backbone
 from dfgat.models.matcher import DFGATMatcher, build_matcher
 
 FORMAT = "dfgat-weights/1"
+BUNDLE_KEYS = ("backbone_config", "matcher_config", "backbone_state", "matcher_state")
 WEIGHTS_DIR = Path(__file__).resolve().parent
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "dfgat_synthetic.pt"
 MODEL_CARD = WEIGHTS_DIR / "MODEL_CARD.md"
@@ -55,7 +56,10 @@ def matcher_from_checkpoint(path: str | Path) -> tuple[DFGATMatcher, dict[str, A
         raise CheckpointError(
             f"{path}: records no matcher_config; expected a checkpoint written by dfgat-train (MatcherModule)"
         )
-    matcher = build_matcher(checkpoint["matcher_config"])
+    require_keys(path, checkpoint, ("matcher_config", "state_dict"), "matcher checkpoint")
+    matcher = build_recorded(
+        path, lambda **config: build_matcher(config), checkpoint["matcher_config"], "matcher_config"
+    )
     state = {k[len("matcher.") :]: v for k, v in checkpoint["state_dict"].items() if k.startswith("matcher.")}
     try:
         matcher.load_state_dict(state)
@@ -134,8 +138,11 @@ def load_weights(path: str | Path | None = None, device: torch.device | str = "c
             f"{path}: not a dfgat weights bundle (format {found!r}, expected {FORMAT!r}); "
             "build one with `python -m dfgat.weights export --backbone CKPT --matcher CKPT --out FILE`"
         )
-    backbone = KPConvBackbone(**bundle["backbone_config"])
-    matcher = build_matcher(bundle["matcher_config"])
+    require_keys(path, bundle, BUNDLE_KEYS, "dfgat weights bundle")
+    backbone = build_recorded(path, KPConvBackbone, bundle["backbone_config"], "backbone_config")
+    matcher = build_recorded(
+        path, lambda **config: build_matcher(config), bundle["matcher_config"], "matcher_config"
+    )
     try:
         backbone.load_state_dict(_float(bundle["backbone_state"]))
         matcher.load_state_dict(_float(bundle["matcher_state"]))
