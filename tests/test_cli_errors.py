@@ -29,8 +29,14 @@ def run(command: str, *overrides: str, cwd: Path) -> subprocess.CompletedProcess
     ("error", "expected"),
     [
         (ValueError("num_pairs='abc': expected a positive whole number or null"), "num_pairs='abc'"),
-        (PermissionError(errno.EACCES, "Permission denied", "/data/x.bin"), "Permission denied: '/data/x.bin'"),
-        (OSError(errno.ENOSPC, "No space left on device"), "No space left on device (errno 28) while writing"),
+        (
+            PermissionError(errno.EACCES, "Permission denied", "/data/x.bin"),
+            "Permission denied: '/data/x.bin'",
+        ),
+        (
+            OSError(errno.ENOSPC, "No space left on device"),
+            "No space left on device (errno 28) while writing",
+        ),
         (FolderInUseError("run: in use by dfgat-eval (pid 7)"), "run: in use by dfgat-eval"),
     ],
 )
