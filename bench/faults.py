@@ -1,4 +1,4 @@
-"""Fault injection: kill dfgat's long jobs at random points, run two writers at once, fill a small disk,
+"""Fault injection: kill dfgat's long jobs (synth, pairs, extract, eval) at random points, run two writers at once, fill a small disk,
 and check that every run resumes or is refused and that no file ends up corrupted.
 
     python bench/faults.py                  # about 5-10 minutes on 2 cores
@@ -67,6 +67,27 @@ def eval_command(data: Path, pairs_dir: Path, out: Path) -> list[str]:
     )
 
 
+def extract_command(data: Path, pairs_dir: Path, out: Path) -> list[str]:
+    """The shipped weights' backbone over the test split's frames, two headings each."""
+    from dfgat.weights import DEFAULT_WEIGHTS
+
+    return dfgat(
+        "dfgat-extract",
+        MINI[0],
+        f"data.root={data}",
+        f"paths.pairs_dir={pairs_dir}",
+        "protocol=mdgat",
+        "protocol.icp.enabled=true",
+        "splits=[test]",
+        f"ckpt_path={DEFAULT_WEIGHTS}",
+        f"cache_dir={out}",
+        "headings={train:1,val:1,test:2}",
+        "settings.keypoint_radius=1.5",
+        "torch_threads=1",
+        f"hydra.run.dir={out}_run",
+    )
+
+
 def run(cmd: list[str], timeout: float = 900) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
@@ -102,11 +123,23 @@ def corrupted(reference: Path, candidate: Path, pattern: str) -> list[str]:
     for name in set(ref) & set(got):
         if name.endswith(".csv"):
             same = _csv_rows(ref[name]) == _csv_rows(got[name])
+        elif name.endswith(".npz"):  # the zip members carry their write time: compare the arrays
+            same = _npz_equal(ref[name], got[name])
         else:
             same = filecmp.cmp(ref[name], got[name], shallow=False)
         if not same:
             bad.append(name)
     return bad
+
+
+def _npz_equal(first: Path, second: Path) -> bool:
+    import numpy as np
+
+    try:
+        with np.load(first) as a, np.load(second) as b:
+            return sorted(a.files) == sorted(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)
+    except (OSError, ValueError):  # unreadable: a torn file
+        return False
 
 
 def _csv_rows(path: Path) -> list[dict[str, str]]:
@@ -220,6 +253,24 @@ def main() -> int:
             "*.tsv",
             [rng.uniform(3, 8) for _ in range(args.kills)],
         )
+
+        # keypoint cache: kill mid-extraction, resume (finished entries kept), compare every entry
+        extract = functools.partial(extract_command, data, pairs_ref)
+        extract_ref = scratch / "extract_ref"
+        reference_run = run(extract(extract_ref))
+        assert reference_run.returncode == 0, (
+            f"the reference extraction failed:\n{reference_run.stderr[-3000:]}"
+        )
+        killed_and_resumed(
+            tally,
+            "extract",
+            extract,
+            extract_ref,
+            scratch / "extract",
+            "*.npz",
+            [rng.uniform(8, 16) for _ in range(args.kills)],
+        )
+        concurrent_writers(tally, "extract_2x", extract, extract_ref, scratch / "extract_two", "*.npz")
 
         # evaluation: kill between pairs, resume from its journal, compare pairs.csv (timings aside)
         evaluate = functools.partial(eval_command, data, pairs_ref)

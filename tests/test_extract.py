@@ -213,3 +213,14 @@ def test_training_refuses_a_corrupt_checkpoint_before_any_work(tmp_path):
     with pytest.raises(CheckpointError, match=r"ckpt_path=.*gone\.ckpt: no such checkpoint"):
         check_checkpoint(str(tmp_path / "gone.ckpt"))
     assert check_checkpoint(None) is None
+
+
+def test_the_shipped_weights_file_gives_its_backbone():
+    """extract.yaml's ckpt_path takes a weights bundle too: its backbone, in float32."""
+    from dfgat.models.backbone import load_backbone
+    from dfgat.weights import DEFAULT_WEIGHTS, load_weights
+
+    backbone, shipped = load_backbone(DEFAULT_WEIGHTS), load_weights().backbone
+    assert backbone.config == shipped.config
+    for name, tensor in shipped.state_dict().items():
+        assert torch.equal(backbone.state_dict()[name], tensor)

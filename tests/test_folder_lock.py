@@ -32,3 +32,25 @@ def test_synth_and_pairs_refuse_a_folder_another_run_writes(tmp_path):
     with folder_lock(tmp_path / "pairs", "dfgat-pairs"):
         with pytest.raises(FolderInUseError, match="pairs: in use by dfgat-pairs"):
             build_pair_lists(tmp_path / "data", protocol, tmp_path / "pairs", progress=False)
+
+
+def test_extract_refuses_a_cache_folder_another_extraction_writes(tmp_path):
+    from dfgat.models.backbone import KPConvBackbone
+    from dfgat.pipelines.extract import ExtractionSettings, build_cache
+
+    checkpoint = tmp_path / "backbone.pt"
+    checkpoint.write_bytes(b"not read: the lock is taken first")
+    with folder_lock(tmp_path / "cache", "dfgat-extract"):
+        with pytest.raises(FolderInUseError, match="cache: in use by dfgat-extract"):
+            build_cache(
+                dataset_root=tmp_path / "data",
+                pair_lists={},
+                backbone=KPConvBackbone(num_levels=2),
+                checkpoint_path=checkpoint,
+                cache_dir=tmp_path / "cache",
+                settings=ExtractionSettings(),
+                headings={"train": 1},
+                protocol_fingerprint="x",
+                progress=False,
+            )
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == [".dfgat.lock"]  # nothing written

@@ -239,11 +239,14 @@ class KPConvBackbone(nn.Module):
 
 
 def load_backbone(path: str | Path, config: dict | None = None, map_location: str = "cpu") -> KPConvBackbone:
-    """A trained backbone from a Lightning checkpoint of `BackboneModule` or a weights file holding
-    {"backbone_config", "state_dict"}. `config` (KPConvBackbone's arguments) is needed only when the
+    """A trained backbone from a Lightning checkpoint of `BackboneModule`, a weights file holding
+    {"backbone_config", "state_dict"}, or a dfgat weights bundle (its backbone). `config` (KPConvBackbone's arguments) is needed only when the
     file does not record its own."""
     path = Path(path).expanduser()
     checkpoint = read_checkpoint(path, "checkpoint", map_location)
+    if isinstance(checkpoint, dict) and "backbone_state" in checkpoint:  # a dfgat weights bundle
+        state = {k: v.float() if v.is_floating_point() else v for k, v in checkpoint["backbone_state"].items()}
+        checkpoint = {"backbone_config": checkpoint.get("backbone_config"), "state_dict": state}
     if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
         raise CheckpointError(f"{path}: no 'state_dict' inside; expected a dfgat backbone checkpoint")
     config = checkpoint.get("backbone_config") or config

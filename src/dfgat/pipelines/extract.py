@@ -13,6 +13,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from dfgat.checkpoints import file_sha1
+from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.keypoint_cache import CacheEntry, KeypointCache
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import Pair
@@ -165,6 +166,7 @@ def frames_to_extract(
     return sorted((s, f, h) for (s, f), count in wanted.items() for h in range(count))
 
 
+@holds_folder_lock("cache_dir", "dfgat-extract")
 def build_cache(
     dataset_root: str | Path,
     pair_lists: Mapping[str, list[Pair]],
@@ -178,7 +180,8 @@ def build_cache(
     progress: bool = True,
     device: torch.device | str = "cpu",
 ) -> dict[str, int | str]:
-    """Write every missing entry (a killed run resumes: finished entries are kept)."""
+    """Write every missing entry (a killed run resumes: finished entries are kept). Holds the cache
+    folder's lock meanwhile: a second extraction into it fails fast by name."""
     from tqdm import tqdm
 
     manifest = {
