@@ -16,12 +16,13 @@ the checkpoint too, so entries of two checkpoints are never mixed.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from dfgat.files import atomic_output, atomic_write_text
 
 MANIFEST = "manifest.json"
 ARRAYS = ("xyz", "scores", "descriptors", "fpfh", "patches", "global_feature", "rotation")
@@ -93,9 +94,7 @@ class KeypointCache:
             for old in directory.glob("*.npz"):
                 old.unlink()
         directory.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True))
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps(manifest, indent=2, sort_keys=True))
         return cls(directory, manifest)
 
     @classmethod
@@ -117,9 +116,8 @@ class KeypointCache:
     def write(self, entry: CacheEntry) -> None:
         """Atomic: a kill leaves either the whole entry or none of it."""
         path = self.entry_path(entry.sequence, entry.frame, entry.heading)
-        tmp = path.with_name(path.stem + ".tmp.npz")
-        np.savez(tmp, source=np.array(self.source), **{name: getattr(entry, name) for name in ARRAYS})
-        os.replace(tmp, path)
+        with atomic_output(path, "wb") as handle:
+            np.savez(handle, source=np.array(self.source), **{name: getattr(entry, name) for name in ARRAYS})
 
     def read(self, sequence: int, frame: int, heading: int) -> CacheEntry:
         path = self.entry_path(sequence, frame, heading)

@@ -23,6 +23,7 @@ import numpy as np
 
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.kitti import KittiOdometry
+from dfgat.files import atomic_output
 from dfgat.geometry.registration import icp, voxel_overlap
 
 log = logging.getLogger(__name__)
@@ -332,13 +333,9 @@ def read_pair_list(
 
 
 def _write_atomic(path: Path, lines: Iterable[str]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as handle:
+    with atomic_output(path) as handle:
         for line in lines:
             handle.write(line + "\n")
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
 
 
 class _Journal:

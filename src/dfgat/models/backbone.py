@@ -245,7 +245,9 @@ def load_backbone(path: str | Path, config: dict | None = None, map_location: st
     path = Path(path).expanduser()
     checkpoint = read_checkpoint(path, "checkpoint", map_location)
     if isinstance(checkpoint, dict) and "backbone_state" in checkpoint:  # a dfgat weights bundle
-        state = {k: v.float() if v.is_floating_point() else v for k, v in checkpoint["backbone_state"].items()}
+        state = {
+            k: v.float() if v.is_floating_point() else v for k, v in checkpoint["backbone_state"].items()
+        }
         checkpoint = {"backbone_config": checkpoint.get("backbone_config"), "state_dict": state}
     if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
         raise CheckpointError(f"{path}: no 'state_dict' inside; expected a dfgat backbone checkpoint")

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dfgat.files import atomic_output
 from dfgat.report.collect import Job
 
 MISSING = "–"
@@ -305,7 +306,7 @@ def write_rows(path: Path, rows: list[dict[str, Any]], columns: list[str] | None
     rows, in the order they first appear)."""
     if columns is None:
         columns = list(dict.fromkeys(key for row in rows for key in row))
-    with Path(path).open("w", newline="") as handle:
+    with atomic_output(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns)
         writer.writeheader()
         for row in rows:

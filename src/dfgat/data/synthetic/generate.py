@@ -14,7 +14,6 @@ where it stopped: every file is written to a temporary name and renamed, so none
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -31,6 +30,7 @@ from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import Scene, build_scene
 from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
+from dfgat.files import atomic_write_bytes, atomic_write_text
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 
 GENERATOR_VERSION = 1
@@ -79,36 +79,21 @@ def lidar_poses_to_camera_poses(lidar_poses: np.ndarray, tr: np.ndarray) -> np.n
     return camera_poses
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    temporary = path.with_name(f".{path.name}.tmp")
-    try:
-        with open(temporary, "wb") as handle:
-            handle.write(data)
-        os.replace(temporary, path)
-    except OSError as error:  # a full disk, say: leave no half-written temporary behind
-        temporary.unlink(missing_ok=True)
-        raise OSError(error.errno, f"could not write {path} ({error.strerror})") from error
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    _atomic_write_bytes(path, text.encode("utf-8"))
-
-
 def _rows(matrices: Iterable[np.ndarray], fmt: str) -> str:
     return "".join(" ".join(fmt % value for value in matrix[:3, :4].ravel()) + "\n" for matrix in matrices)
 
 
 def write_calib(path: Path, cameras: list[np.ndarray], tr: np.ndarray) -> None:
     lines = [f"P{index}: " + _rows([matrix], "%.12e") for index, matrix in enumerate(cameras)]
-    _atomic_write_text(path, "".join(lines) + "Tr: " + _rows([tr], "%.12e"))
+    atomic_write_text(path, "".join(lines) + "Tr: " + _rows([tr], "%.12e"))
 
 
 def write_poses(path: Path, poses: np.ndarray) -> None:
-    _atomic_write_text(path, _rows(poses, "%.12e"))
+    atomic_write_text(path, _rows(poses, "%.12e"))
 
 
 def write_times(path: Path, timestamps: np.ndarray) -> None:
-    _atomic_write_text(path, "".join(f"{value:e}\n" for value in timestamps))
+    atomic_write_text(path, "".join(f"{value:e}\n" for value in timestamps))
 
 
 def _plain(value: Any) -> Any:
@@ -131,7 +116,7 @@ def _load_manifest(path: Path) -> dict[str, Any] | None:
 
 
 def _save_manifest(path: Path, manifest: dict[str, Any]) -> None:
-    _atomic_write_text(path, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    atomic_write_text(path, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
 
 
 def _sequence_name(sequence: int) -> str:
@@ -322,7 +307,7 @@ def _generate_sequence(
             np.random.default_rng([seed, sequence, frame]),
             next_pose=None if sweep_end_poses is None else sweep_end_poses[frame],
         )
-        _atomic_write_bytes(path, points.astype("<f4").tobytes())
+        atomic_write_bytes(path, points.astype("<f4").tobytes())
         counts.append(len(points))
     manifest["sequences"][name]["complete"] = True
     return counts

@@ -1,0 +1,88 @@
+"""Output files are written whole or not at all, and a full disk names the file it could not write."""
+
+from __future__ import annotations
+
+import builtins
+import errno
+
+import numpy as np
+import pytest
+
+from dfgat.data.keypoint_cache import CacheEntry, KeypointCache
+from dfgat.data.pairs import Pair, PairProtocol, write_pair_list
+from dfgat.files import atomic_output, atomic_write_text
+from dfgat.report.tables import write_rows
+
+
+@pytest.fixture
+def full_disk(monkeypatch):
+    """Every file opened for writing from now on fails on write with ENOSPC (no file name)."""
+    real_open = builtins.open
+
+    class FullFile:
+        def __init__(self, handle):
+            self.handle = handle
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def __getattr__(self, name):
+            return getattr(self.handle, name)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.handle.close()
+            return False
+
+    def fake_open(file, mode="r", *args, **kwargs):
+        handle = real_open(file, mode, *args, **kwargs)
+        return FullFile(handle) if any(m in mode for m in "wa") else handle
+
+    monkeypatch.setattr(builtins, "open", fake_open)
+
+
+def test_an_interrupted_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):
+    target = tmp_path / "table.csv"
+    target.write_text("old\n")
+    with pytest.raises(RuntimeError, match="stopped"):
+        with atomic_output(target) as handle:
+            handle.write("half of the new")
+            raise RuntimeError("stopped")
+    assert target.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["table.csv"]
+    atomic_write_text(target, "new\n")
+    assert target.read_text() == "new\n" and sorted(p.name for p in tmp_path.iterdir()) == ["table.csv"]
+
+
+def test_a_full_disk_names_the_file_and_loses_nothing(tmp_path, full_disk):
+    """Before: `[Errno 28] No space left on device` naming no file, and CSVs cut in half."""
+    csv_path = tmp_path / "pairs.csv"
+    csv_path.write_text("a\n1\n")
+    with pytest.raises(OSError, match=r"could not write .*pairs\.csv \(No space left on device\)") as raised:
+        write_rows(csv_path, [{"a": 2}])
+    assert raised.value.errno == errno.ENOSPC and raised.value.filename == str(csv_path)
+    assert csv_path.read_text() == "a\n1\n"
+
+    protocol = PairProtocol(name="standard", splits={"test": [0]})
+    with pytest.raises(OSError, match=r"could not write .*test\.tsv"):
+        write_pair_list(tmp_path, protocol, "test", [Pair(0, 0, 1, 10.0, np.eye(4))], data="x")
+
+    cache = KeypointCache(tmp_path / "cache", {"checkpoint_sha1": "x"})
+    (tmp_path / "cache").mkdir()
+    entry = CacheEntry(
+        sequence=0,
+        frame=1,
+        heading=0,
+        xyz=np.zeros((4, 3), np.float32),
+        scores=np.zeros(4, np.float32),
+        descriptors=np.zeros((4, 8), np.float32),
+        fpfh=np.zeros((4, 33), np.float32),
+        patches=np.zeros((4, 2, 3), np.float32),
+        global_feature=np.zeros(8, np.float32),
+        rotation=np.eye(4, dtype=np.float32),
+    )
+    with pytest.raises(OSError, match=r"could not write .*00_000001_h0\.npz"):
+        cache.write(entry)
+    assert not cache.has(0, 1, 0)
+    assert [p.name for p in tmp_path.rglob("*tmp*")] == []
