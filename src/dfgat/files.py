@@ -1,11 +1,13 @@
-"""Writing output files so that nothing is lost: a temporary beside the target renamed onto it at the
-end (a kill or a full disk leaves the old file or none, never half of one), and errors that name the
-file (a full disk's OSError names none by itself)."""
+"""Files that lose nothing: outputs written to a temporary beside the target and renamed onto it at
+the end (a kill or a full disk leaves the old file or none, never half of one), errors that name the
+file (a full disk's OSError names none by itself), and the one journal class every resumable job
+uses, with an explicit policy when it finds another run's settings."""
 
 from __future__ import annotations
 
+import json
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -51,3 +53,126 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 def atomic_write_text(path: str | Path, text: str) -> None:
     with atomic_output(path, "w", encoding="utf-8") as handle:
         handle.write(text)
+
+
+class SettingsMismatchError(ValueError):
+    """A resumable store (a journal, a manifest) was written with other settings than this run's."""
+
+
+def settings_differences(stored: dict[str, Any], requested: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+    """The entries on which two settings mappings disagree -> {key: (stored, requested)}."""
+    return {
+        key: (stored.get(key), requested.get(key))
+        for key in sorted(set(stored) | set(requested))
+        if stored.get(key) != requested.get(key)
+    }
+
+
+def describe_differences(differences: dict[str, tuple[Any, Any]], limit: int = 300) -> str:
+    """'key: stored X, now Y; ...' with each value cut to `limit` characters."""
+
+    def short(value: Any) -> str:
+        text = repr(value)
+        return text if len(text) <= limit else text[:limit] + "..."
+
+    return "; ".join(f"{key}: stored {short(a)}, now {short(b)}" for key, (a, b) in differences.items())
+
+
+# What a resumable store does when it finds another run's settings:
+#   refuse     stop with SettingsMismatchError naming the entries that differ (the default);
+#   restart    drop what was stored and start again (for work that is cheap to redo);
+#   set_aside  the caller moves the earlier outputs away first, then starts again.
+MISMATCH_POLICIES = ("refuse", "restart", "set_aside")
+
+
+class Journal:
+    """An append-only JSON-lines file that lets a killed run resume where it stopped: a header line
+    holding the run's key (everything that changes the records: settings, inputs, data fingerprints),
+    then one line per finished unit of work. A line a kill cut short is dropped (that unit is done
+    again); a header with another key is handled by an explicit policy (MISMATCH_POLICIES).
+
+        journal = Journal(folder / "records.jsonl", key, what="evaluation")
+        done = journal.resume(on_mismatch="refuse")   # the records of finished units
+        with journal.appending() as append:
+            append({"pair": [...], ...})               # flushed and synced line by line
+    """
+
+    def __init__(self, path: str | Path, key: dict[str, Any], what: str):
+        self.path = Path(path)
+        self.key = key
+        self.what = what
+
+    def stored_key(self) -> dict[str, Any] | None:
+        """The key in the header, or None when there is no journal (or an empty one)."""
+        if not self.path.is_file():
+            return None
+        with open(self.path) as handle:
+            first = handle.readline()
+        if not first.strip():
+            return None
+        try:
+            header = json.loads(first)
+        except json.JSONDecodeError:
+            return {}  # a header a kill cut short: another key than any run's
+        return header.get("key", {}) if isinstance(header, dict) else {}
+
+    def differences(self) -> dict[str, tuple[Any, Any]]:
+        """How the stored key differs from this run's ({} when they agree or there is no journal)."""
+        stored = self.stored_key()
+        return {} if stored is None else settings_differences(stored, self.key)
+
+    def resume(self, on_mismatch: str = "refuse") -> list[dict[str, Any]]:
+        """The records of the units an earlier run with the same key finished ([] for a new journal).
+        Another key: refuse raises SettingsMismatchError; restart and set_aside start a new journal
+        (set_aside expects the caller to have moved the old one away first)."""
+        if on_mismatch not in MISMATCH_POLICIES:
+            raise ValueError(f"on_mismatch={on_mismatch!r}: expected one of {MISMATCH_POLICIES}")
+        differences = self.differences()
+        if differences:
+            if on_mismatch == "refuse":
+                raise SettingsMismatchError(
+                    f"{self.path}: this folder holds an {self.what} with other settings "
+                    f"({describe_differences(differences)})"
+                )
+            self.path.unlink()
+            return []
+        if self.stored_key() is None:
+            return []
+        records = []
+        with open(self.path) as handle:
+            handle.readline()
+            for line in handle:
+                try:
+                    records.append(json.loads(line))
+                except json.JSONDecodeError:
+                    break  # the line a kill cut short: everything before it is sound
+        return records
+
+    @contextmanager
+    def appending(self) -> Iterator[Callable[[dict[str, Any]], None]]:
+        """A function that appends one record durably; the header is written first for a new
+        journal. A kill-cut last line is cut off before appending (rewriting the sound part)."""
+        records = self.resume("refuse") if self.stored_key() is not None else None
+        with names_file_on_error(self.path):
+            if records is None:
+                handle = open(self.path, "w")
+                handle.write(json.dumps({"key": self.key}) + "\n")
+            else:
+                # rewrite without a torn last line, so that appended lines stay parseable
+                with atomic_output(self.path) as rewritten:
+                    rewritten.write(json.dumps({"key": self.key}) + "\n")
+                    for record in records:
+                        rewritten.write(json.dumps(record) + "\n")
+                handle = open(self.path, "a")
+            with handle:
+
+                def append(record: dict[str, Any]) -> None:
+                    with names_file_on_error(self.path):
+                        handle.write(json.dumps(record) + "\n")
+                        handle.flush()
+                        os.fsync(handle.fileno())
+
+                yield append
+
+    def remove(self) -> None:
+        self.path.unlink(missing_ok=True)

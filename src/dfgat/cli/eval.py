@@ -32,10 +32,6 @@ OUTPUTS = (
 )
 
 
-class JournalSettingsError(ValueError):
-    """The run folder's journal was written with other settings."""
-
-
 def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
     """The DFGAT pipeline (bundle, with its backbone or matcher replaced when asked) and the
     MDGAT-style one (the same backbone with an mdgat-encoder matcher), or None."""
@@ -108,25 +104,15 @@ def _journal_key(cfg: DictConfig, pairs_fingerprint: str) -> dict[str, Any]:
 
 
 def read_journal(
-    path: Path, key: dict[str, Any]
+    path: Path, key: dict[str, Any], on_mismatch: str = "refuse"
 ) -> tuple[dict[tuple[int, int, int], list[dict]], list[dict]]:
-    """A killed run's journal -> (records per finished pair, threshold records); refuses another setup."""
+    """A killed run's journal -> (records per finished pair, threshold records). Another setup is
+    refused (SettingsMismatchError naming what differs) unless `on_mismatch` says otherwise."""
+    from dfgat.files import Journal
+
     done: dict[tuple[int, int, int], list[dict]] = {}
     thresholds: list[dict] = []
-    if not path.is_file():
-        return done, thresholds
-    lines = path.read_text().splitlines()
-    recorded = json.loads(lines[0]).get("key") if lines else key
-    if recorded != key:
-        raise JournalSettingsError(
-            f"{path}: this folder holds an evaluation with other settings ({recorded}); evaluate into a "
-            "new folder, or pass other_settings=set_aside to move the earlier one into a subfolder"
-        )
-    for line in lines[1:]:
-        try:
-            item = json.loads(line)
-        except json.JSONDecodeError:
-            break  # the line a kill cut short: that pair is evaluated again
+    for item in Journal(path, key, "evaluation").resume(on_mismatch):
         done[tuple(item["pair"])] = item["records"]
         thresholds += item["thresholds"]
     return done, thresholds
@@ -252,6 +238,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
         summarise,
         threshold_summary,
     )
+    from dfgat.files import Journal, atomic_write_text
     from dfgat.geometry.kiss_matcher import kiss_matcher_available
     from dfgat.geometry.se3 import apply
     from dfgat.report.tables import write_rows
@@ -273,17 +260,14 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
     # run writes anything into the folder
     key = _journal_key(cfg, pairs_fingerprint(pairs))
     journal_path = output_dir / JOURNAL
-    try:
-        done, threshold_rows = read_journal(journal_path, key)
-    except JournalSettingsError:
-        if cfg.other_settings != "set_aside":
-            raise
+    journal = Journal(journal_path, key, "evaluation")
+    if journal.differences() and cfg.other_settings == "set_aside":
         log.info(
             "the earlier evaluation in %s had other settings: moved to %s",
             output_dir,
             set_aside_previous(output_dir),
         )
-        done, threshold_rows = {}, []
+    done, threshold_rows = read_journal(journal_path, key, on_mismatch="refuse")
     save_run_info(cfg, output_dir)
     if torch_threads:
         torch.set_num_threads(torch_threads)
@@ -306,9 +290,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
     if done:
         log.info("resuming %s: %d of %d pairs already evaluated", journal_path, len(done), len(pairs))
     records: list[PairRecord] = []
-    with open(journal_path, "a") as journal:
-        if not journal_path.stat().st_size:
-            journal.write(json.dumps({"key": key}) + "\n")
+    with journal.appending() as append:
         for pair in tqdm(pairs, desc=f"eval {cfg.split}", unit="pair"):
             ident = (pair.sequence, pair.src_frame, pair.ref_frame)
             if ident in done:
@@ -327,17 +309,9 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
             records += pair_records
             pair_thresholds = [asdict(t) for t in benchmark.threshold_records[before:]]
             threshold_rows += pair_thresholds
-            journal.write(
-                json.dumps(
-                    {
-                        "pair": ident,
-                        "records": [asdict(r) for r in pair_records],
-                        "thresholds": pair_thresholds,
-                    }
-                )
-                + "\n"
+            append(
+                {"pair": ident, "records": [asdict(r) for r in pair_records], "thresholds": pair_thresholds}
             )
-            journal.flush()
 
     set_names = getattr(dataset, "set_names", None)
     summary = {
@@ -357,7 +331,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
     thresholds = threshold_summary([ThresholdRecord(**row) for row in threshold_rows])
     if thresholds:
         write_rows(output_dir / "thresholds.csv", thresholds)
-    (output_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True))
+    atomic_write_text(output_dir / "summary.json", json.dumps(summary, indent=2, allow_nan=True))
     print_report(output_dir, f"dfgat-eval {cfg.data.name} / {summary['protocol']} / {summary['split']}")
     if set_names:
         print_set_summary(summary["sets"])

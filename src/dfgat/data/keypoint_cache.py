@@ -22,7 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from dfgat.files import atomic_output, atomic_write_text
+from dfgat.files import (
+    atomic_output,
+    atomic_write_text,
+    describe_differences,
+    settings_differences,
+)
 
 MANIFEST = "manifest.json"
 ARRAYS = ("xyz", "scores", "descriptors", "fpfh", "patches", "global_feature", "rotation")
@@ -78,17 +83,15 @@ class KeypointCache:
         path = directory / MANIFEST
         if path.is_file() and not overwrite:
             existing = json.loads(path.read_text())
-            differences = {
-                key: (existing.get(key), manifest.get(key))
-                for key in sorted(set(existing) | set(manifest))
-                if key != "checkpoint_path" and existing.get(key) != manifest.get(key)
-            }
+            # the policy: refuse (extraction is costly); where the checkpoint lies may change
+            differences = settings_differences(existing, manifest)
+            differences.pop("checkpoint_path", None)
             if differences:
                 raise KeypointCacheError(
                     f"{directory}: this keypoint cache was extracted from checkpoint {existing.get('checkpoint_path')} "
                     f"(sha1 {str(existing.get('checkpoint_sha1'))[:12]}) with other settings: "
-                    + ", ".join(f"{k}: cached {a!r} vs now {b!r}" for k, (a, b) in differences.items())
-                    + ". Extract into another cache_dir, or pass overwrite=true to replace it."
+                    f"{describe_differences(differences)}. Extract into another cache_dir, or pass "
+                    "overwrite=true to replace it."
                 )
         elif path.is_file() and overwrite:
             for old in directory.glob("*.npz"):

@@ -23,7 +23,7 @@ import numpy as np
 
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.kitti import KittiOdometry
-from dfgat.files import atomic_output
+from dfgat.files import Journal, atomic_output
 from dfgat.geometry.registration import icp, voxel_overlap
 
 log = logging.getLogger(__name__)
@@ -338,38 +338,11 @@ def _write_atomic(path: Path, lines: Iterable[str]) -> None:
             handle.write(line + "\n")
 
 
-class _Journal:
-    """Append-only record of refined pairs, so a killed run resumes where it stopped."""
-
-    def __init__(self, path: Path, protocol: PairProtocol, data: str):
-        self.path = path
-        self.protocol = protocol
-        self.key = {"fingerprint": protocol.fingerprint, "data": data}
-
-    def load(self) -> dict[tuple[int, int, int], tuple[Pair, bool]]:
-        done: dict[tuple[int, int, int], tuple[Pair, bool]] = {}
-        if not self.path.is_file():
-            return done
-        with open(self.path) as handle:
-            first = json.loads(handle.readline() or "{}")
-            if {k: first.get(k) for k in self.key} != self.key:
-                log.warning("%s: written under other settings or data; refining every pair again", self.path)
-                return done
-            for line in handle:
-                try:
-                    record = json.loads(line)
-                except json.JSONDecodeError:
-                    break  # the run was killed mid-line; everything before it is sound
-                pair = Pair.from_row(record["row"])
-                done[pair.key] = (pair, bool(record["keep"]))
-        return done
-
-    def open(self, resume: bool):
-        handle = open(self.path, "a" if resume else "w")
-        if not resume:
-            handle.write(json.dumps(self.key) + "\n")
-            handle.flush()
-        return handle
+def _refinement_journal(path: Path, protocol: PairProtocol, data: str) -> Journal:
+    """The append-only record of refined pairs, so a killed run resumes where it stopped. Its policy
+    on other settings or data is `restart`: refining is cheap to redo and the lists it feeds are
+    rebuilt from it, so nothing of another setup can leak into them."""
+    return Journal(path, {"fingerprint": protocol.fingerprint, "data": data}, "ICP refinement")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -457,10 +430,17 @@ def build_pair_lists(
         return summary
 
     all_jobs = _candidate_jobs(dataset, protocol, pending_splits)
-    journal = _Journal(
+    journal = _refinement_journal(
         output_dir / f".{protocol.name}.journal.jsonl", protocol, "+".join(data[s] for s in pending_splits)
     )
-    done = {} if overwrite else journal.load()
+    if overwrite:
+        journal.remove()
+    elif journal.differences():
+        log.warning("%s: written under other settings or data; refining every pair again", journal.path)
+    done: dict[tuple[int, int, int], tuple[Pair, bool]] = {}
+    for record in journal.resume(on_mismatch="restart"):
+        pair = Pair.from_row(record["row"])
+        done[pair.key] = (pair, bool(record["keep"]))
     todo = [
         job
         for split in pending_splits
@@ -469,7 +449,7 @@ def build_pair_lists(
     ]
     if done:
         log.info("resuming %s: %d pairs already refined, %d to go", protocol.name, len(done), len(todo))
-    with journal.open(resume=bool(done)) as handle:
+    with journal.appending() as append:
         bar = tqdm(
             total=len(todo),
             desc=f"ICP {protocol.name} pairs",
@@ -479,9 +459,7 @@ def build_pair_lists(
             postfix={"resumed": len(done)},
         )
         for pair, keep in _run_jobs(todo, num_workers):
-            handle.write(json.dumps({"row": pair.to_row(), "keep": keep}) + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
+            append({"row": pair.to_row(), "keep": keep})
             done[pair.key] = (pair, keep)
             bar.update(1)
         bar.close()
@@ -496,5 +474,5 @@ def build_pair_lists(
             "dropped": len(results) - len(kept),
             "reused": False,
         }
-    journal.path.unlink(missing_ok=True)
+    journal.remove()
     return summary

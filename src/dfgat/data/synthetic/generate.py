@@ -30,7 +30,13 @@ from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import Scene, build_scene
 from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
-from dfgat.files import atomic_write_bytes, atomic_write_text
+from dfgat.files import (
+    SettingsMismatchError,
+    atomic_write_bytes,
+    atomic_write_text,
+    describe_differences,
+    settings_differences,
+)
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 
 GENERATOR_VERSION = 1
@@ -179,10 +185,11 @@ def generate_dataset(
     manifest_path = root / MANIFEST_NAME
     manifest = _load_manifest(manifest_path)
     if manifest is not None and manifest.get("settings") != settings:
-        if not overwrite:
-            raise ValueError(
-                f"{root} holds a dataset generated with other settings; pass overwrite=True to replace it "
-                f"(stored: {manifest.get('settings')}, requested: {settings})"
+        if not overwrite:  # the policy: refuse (scans are costly and another run's data is not ours)
+            differences = settings_differences(manifest.get("settings") or {}, settings)
+            raise SettingsMismatchError(
+                f"{root} holds a dataset generated with other settings ({describe_differences(differences)}); "
+                "pass overwrite=True (dfgat-synth overwrite=true) to replace it, or write elsewhere"
             )
         for name in manifest.get("sequences", {}):
             _remove_sequence(root, name)
