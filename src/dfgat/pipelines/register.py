@@ -133,6 +133,77 @@ def confident_rows(probability: np.ndarray, count: int) -> tuple[np.ndarray, np.
     return np.stack([top, best_col[top]], axis=1).astype(np.int64), best_p[top]
 
 
+def ransac_on_candidates(
+    matches: MatchSet, inlier_distance: float, ransac_iterations: int
+) -> RegistrationResult:
+    """The coarse stage: RANSAC over the matches' candidate pairs (Q, 2), weighted by their
+    confidence (Q,) -> the src -> ref pose, with fitness and inlier RMSE over the candidates."""
+    pairs = matches.candidates
+    return pose_from_matches(
+        matches.src_keypoints[pairs[:, 0]],
+        matches.ref_keypoints[pairs[:, 1]],
+        matches.candidate_confidence,
+        inlier_distance=inlier_distance,
+        ransac_iterations=ransac_iterations,
+    )
+
+
+def refit_on_best_matches(
+    transformation: np.ndarray,
+    src_kp: np.ndarray,
+    ref_kp: np.ndarray,
+    probability: np.ndarray,
+    inlier_distance: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The refit: a pose (4, 4), keypoints (M, 3), (N, 3) and the assignment probabilities (M, N)
+    -> (the refitted pose (4, 4), its matches (K, 2) as (src, ref) indices).
+
+    Every row's and every column's best real match (M + N pairs, a pair may come twice) that is an
+    inlier of the pose (residual under `inlier_distance`); one weighted Kabsch over those, weighted by
+    their probabilities. It averages the keypoints' grid noise over up to M + N matches instead of
+    RANSAC's inliers alone. Under 3 inliers, or with no weight on them, the pose is returned as it
+    is (a rigid fit needs 3 points)."""
+    rows, cols = np.arange(len(src_kp)), np.arange(len(ref_kp))
+    both = np.concatenate(
+        [np.stack([rows, probability.argmax(axis=1)], 1), np.stack([probability.argmax(axis=0), cols], 1)]
+    )
+    weights = probability[both[:, 0], both[:, 1]]
+    residual = np.linalg.norm(apply(transformation, src_kp[both[:, 0]]) - ref_kp[both[:, 1]], axis=1)
+    inliers = residual < inlier_distance
+    if inliers.sum() >= 3 and weights[inliers].sum() > 0:
+        transformation = weighted_kabsch(src_kp[both[inliers, 0]], ref_kp[both[inliers, 1]], weights[inliers])
+    return transformation, both[inliers]
+
+
+def refine_on_dense_patches(
+    transformation: np.ndarray,
+    src: CacheEntry,
+    ref: CacheEntry,
+    src_kp: np.ndarray,
+    ref_kp: np.ndarray,
+    keypoint_matches: np.ndarray,
+    fine_radius: float,
+    fine_distances: tuple[float, ...],
+) -> np.ndarray:
+    """The fine stage (module docstring): a pose (4, 4), the two entries with their dense points and
+    descriptors, keypoints (M, 3), (N, 3) and the keypoint matches (K, 2) that name the patch pairs
+    -> the pose (4, 4) refitted on the dense matches inside those patches, one round per distance."""
+    patches = np.unique(keypoint_matches, axis=0)
+    dense_pairs, similarity = dense_patch_matches(
+        src.dense_points,
+        src.dense_descriptors,
+        ref.dense_points,
+        ref.dense_descriptors,
+        src_kp[patches[:, 0]],
+        ref_kp[patches[:, 1]],
+        fine_radius,
+    )
+    refined, _ = refine_with_dense_matches(
+        transformation, src.dense_points, ref.dense_points, dense_pairs, similarity, fine_distances
+    )
+    return refined
+
+
 def _batch(entry: CacheEntry, num_keypoints: int, device: torch.device) -> dict[str, Tensor]:
     count = min(len(entry.xyz), num_keypoints)
     return {k: v.to(device) for k, v in pad_clouds([entry_tensors(entry, num_keypoints)], count).items()}
@@ -208,12 +279,12 @@ class DFGATRegistration:
     def match(self, src: CacheEntry, ref: CacheEntry) -> MatchSet:
         timings: dict[str, float] = {}
         start = time.perf_counter()
-        q = _batch(src, self.num_keypoints, self.device)
-        s = _batch(ref, self.num_keypoints, self.device)
-        q_desc, s_desc = self.matcher.embed(q, s)
+        src_batch = _batch(src, self.num_keypoints, self.device)
+        ref_batch = _batch(ref, self.num_keypoints, self.device)
+        src_desc, ref_desc = self.matcher.embed(src_batch, ref_batch)
         timings["gat"] = time.perf_counter() - start
         start = time.perf_counter()
-        _, log_assignment = self.matcher.assign(q_desc, s_desc, q["mask"], s["mask"])
+        _, log_assignment = self.matcher.assign(src_desc, ref_desc, src_batch["mask"], ref_batch["mask"])
         matches, confidence = extract_matches(log_assignment, self.match_threshold)
         timings["sinkhorn"] = time.perf_counter() - start
         z = log_assignment[0].float().cpu().numpy()
@@ -221,8 +292,8 @@ class DFGATRegistration:
         rows = np.flatnonzero(matches >= 0)
         mutual = np.stack([rows, matches[rows]], axis=1).astype(np.int64)
         found = MatchSet(
-            q["xyz"][0].cpu().numpy(),
-            s["xyz"][0].cpu().numpy(),
+            src_batch["xyz"][0].cpu().numpy(),
+            ref_batch["xyz"][0].cpu().numpy(),
             mutual,
             confidence[rows],
             mutual,
@@ -239,63 +310,41 @@ class DFGATRegistration:
     def pose(
         self, matches: MatchSet, src: CacheEntry | None = None, ref: CacheEntry | None = None
     ) -> RegistrationResult:
-        """RANSAC over the candidates, then one weighted Kabsch over every row's and every column's
-        best real match that is an inlier of RANSAC's pose (weights: the assignment probabilities).
-        The second step averages the keypoints' grid noise over up to M + N matches instead of the
-        candidates' inliers alone (chosen on the synthetic val split: 13.6 -> 10.5 cm, 0.47 -> 0.35 deg).
-        Then the fine stage (module docstring) when it is on: `src` and `ref` must then be the entries
+        """The src -> ref pose of a pair's matches, in three stages: RANSAC over the candidates
+        (`ransac_on_candidates`), one weighted Kabsch over every row's and every column's best real
+        match that is an inlier of RANSAC's pose (`refit_on_best_matches`; chosen on the synthetic val
+        split: 13.6 -> 10.5 cm, 0.47 -> 0.35 deg), then the fine stage when it is on
+        (`refine_on_dense_patches`, module docstring): `src` and `ref` must then be the entries
         `describe` made for this pair (they carry the dense points), else ValueError. The result's
-        fitness and inlier RMSE are RANSAC's, over the candidates."""
+        fitness and inlier RMSE are RANSAC's, over the candidates; its timings: 'pose' (RANSAC and
+        the refit) and 'fine'."""
         if self.keeps_dense and any(e is None or e.dense_points is None for e in (src, ref)):
             raise ValueError(
                 "the fine stage needs the entries `describe` made for this pair (with their dense "
                 "points): pass pose(matches, src, ref), or build the pipeline with fine_radius=0"
             )
-        pairs = matches.candidates
-        result = pose_from_matches(
-            matches.src_keypoints[pairs[:, 0]],
-            matches.ref_keypoints[pairs[:, 1]],
-            matches.candidate_confidence,
-            inlier_distance=self.inlier_distance,
-            ransac_iterations=self.ransac_iterations,
-        )
+        result = ransac_on_candidates(matches, self.inlier_distance, self.ransac_iterations)
         start = time.perf_counter()
         src_kp, ref_kp = matches.src_keypoints.astype(np.float64), matches.ref_keypoints.astype(np.float64)
-        probability = matches.probability
-        rows, cols = np.arange(len(src_kp)), np.arange(len(ref_kp))
-        both = np.concatenate(
-            [np.stack([rows, probability.argmax(axis=1)], 1), np.stack([probability.argmax(axis=0), cols], 1)]
-        )
-        weights = probability[both[:, 0], both[:, 1]]
-        residual = np.linalg.norm(
-            apply(result.transformation, src_kp[both[:, 0]]) - ref_kp[both[:, 1]], axis=1
-        )
-        inliers = residual < self.inlier_distance
-        registered = result.fitness > 0 and inliers.sum() >= 3
-        if registered and weights[inliers].sum() > 0:
-            result.transformation = weighted_kabsch(
-                src_kp[both[inliers, 0]], ref_kp[both[inliers, 1]], weights[inliers]
+        # a pair where RANSAC found no inlier keeps its pose, without refit or fine stage
+        best_inliers = np.zeros((0, 2), dtype=np.int64)
+        if result.fitness > 0:
+            result.transformation, best_inliers = refit_on_best_matches(
+                result.transformation, src_kp, ref_kp, matches.probability, self.inlier_distance
             )
+        registered = len(best_inliers) >= 3
         result.timings["pose"] += time.perf_counter() - start
         if self.keeps_dense and registered:
             assert src is not None and ref is not None  # checked above
             start = time.perf_counter()
-            patches = np.unique(both[inliers], axis=0)
-            dense_pairs, similarity = dense_patch_matches(
-                src.dense_points,
-                src.dense_descriptors,
-                ref.dense_points,
-                ref.dense_descriptors,
-                src_kp[patches[:, 0]],
-                ref_kp[patches[:, 1]],
-                self.fine_radius,
-            )
-            result.transformation, _ = refine_with_dense_matches(
+            result.transformation = refine_on_dense_patches(
                 result.transformation,
-                src.dense_points,
-                ref.dense_points,
-                dense_pairs,
-                similarity,
+                src,
+                ref,
+                src_kp,
+                ref_kp,
+                best_inliers,
+                self.fine_radius,
                 self.fine_distances,
             )
             result.timings["fine"] = time.perf_counter() - start
