@@ -240,7 +240,6 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
     from tqdm import tqdm
 
     from dfgat.eval.benchmark import (
-        MATCHER_METHODS,
         METHODS,
         BenchmarkSettings,
         PairRecord,
@@ -252,6 +251,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
         summarise,
         threshold_summary,
     )
+    from dfgat.eval.methods import needs_weights
     from dfgat.geometry.kiss_matcher import kiss_matcher_available
     from dfgat.geometry.se3 import apply
     from dfgat.report.tables import write_rows
@@ -298,8 +298,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
         methods.remove("kiss_matcher")
     if num_pairs:
         pairs = pairs[:num_pairs]
-    needs_weights = set(methods) & {"keypoints_ransac", *MATCHER_METHODS}
-    dfgat, mdgat = load_pipelines(cfg) if needs_weights else (None, None)
+    dfgat, mdgat = load_pipelines(cfg) if needs_weights(methods) else (None, None)
     settings = BenchmarkSettings(**OmegaConf.to_container(cfg.settings, resolve=True), seed=int(cfg.seed))
     benchmark = RegistrationBenchmark(methods, dfgat, mdgat, settings)
 

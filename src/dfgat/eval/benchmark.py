@@ -1,7 +1,8 @@
 """The registration benchmark behind `dfgat-eval`: every method on the same scan pairs, one record
 per (method, pair), summarised in the layouts of the paper's Tables 1-3.
 
-Methods (keys of METHODS):
+Methods (keys of METHODS, in the tables' order) are registered BenchmarkMethod classes, one family
+per module of `dfgat.eval.methods`:
 - icp_identity: point-to-plane ICP started from the identity (a sanity row: it fails at 10 m).
 - fpfh_ransac, fpfh_ransac_icp: Open3D FPFH (normals oriented towards the sensor) + RANSAC
   (REFERENCE 6), then ICP.
@@ -19,9 +20,8 @@ ground-truth assignment of their keypoints (mutual nearest neighbours within `ma
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -29,80 +29,42 @@ import torch
 
 from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.data.transforms import PairAugmentation
-from dfgat.geometry.features import fpfh_features
-from dfgat.geometry.kiss_matcher import kiss_matcher_register
-from dfgat.geometry.registration import ransac_on_features, voxel_downsample
+from dfgat.eval.methods import METHOD_CLASSES, METHODS, BenchmarkMethod, BenchmarkSettings, PairContext
+from dfgat.eval.methods.learned_matcher import LearnedMatcherMethod
+from dfgat.eval.records import (
+    REPEATABILITY_FIELDS,
+    PairRecord,
+    ThresholdRecord,
+    matching_values,
+    pair_record,
+    repeatability_values,
+)
 from dfgat.geometry.se3 import invert
-from dfgat.metrics.keypoints import RANGE_BINS_M, keypoint_repeatability, repeatability_by_range
-from dfgat.metrics.matching import f1_score, matching_scores
-from dfgat.metrics.registration import feature_match_recall, matched_inlier_ratio, mean_std, pose_error
-from dfgat.models.assignment import extract_matches, ground_truth_assignment
+from dfgat.metrics.matching import f1_score
+from dfgat.metrics.registration import feature_match_recall, mean_std
 from dfgat.pipelines.extract import entry_from_scan
-from dfgat.pipelines.keypoint_registration import descriptor_matches, match_and_register
-from dfgat.pipelines.poses import RegistrationResult, refine_with_icp
-from dfgat.pipelines.register import DFGATRegistration, MatchSet
+from dfgat.pipelines.register import DFGATRegistration
 
-METHODS = {
-    "icp_identity": "ICP from identity",
-    "fpfh_ransac": "FPFH + RANSAC",
-    "fpfh_ransac_icp": "FPFH + RANSAC + ICP",
-    "kiss_matcher": "KISS-Matcher",
-    "keypoints_ransac": "Backbone keypoints + RANSAC",
-    "mdgat": "MDGAT-style (FPFH + GAT)",
-    "dfgat": "DFGAT",
-    "dfgat_icp": "DFGAT + ICP",
-}
-MATCHER_METHODS = ("mdgat", "dfgat", "dfgat_icp")
+# the rows a learned matcher produces (dfgat-eval loads weights for them)
+MATCHER_METHODS = tuple(name for name, cls in METHOD_CLASSES.items() if issubclass(cls, LearnedMatcherMethod))
 
-
-@dataclass
-class BenchmarkSettings:
-    voxel_size: float = 0.3
-    fpfh_iterations: int = 100_000
-    keypoint_ransac_distance: float | None = None  # None: 2 voxels of the backbone's grid (0.6 m at 0.3 m)
-    keypoint_ransac_iterations: int = 50_000
-    icp_distance: float = 0.6
-    icp_iterations: int = 50
-    match_radius: float = 0.5  # ground truth of the matching metrics (MDGAT)
-    inlier_radius: float = 1.0  # inlier ratio (GeoTransformer on KITTI)
-    thresholds: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
-    seed: int = 0
-
-
-@dataclass
-class PairRecord:
-    """One method on one pair. Errors in cm and degrees; matching values are fractions (nan when the
-    method has no keypoint matches); time_s sums the method's stages."""
-
-    method: str
-    sequence: int
-    src_frame: int
-    ref_frame: int
-    rte_cm: float
-    rre_deg: float
-    success: bool
-    num_matches: int
-    inlier_ratio: float = math.nan
-    precision: float = math.nan
-    accuracy: float = math.nan
-    recall: float = math.nan
-    f1: float = math.nan
-    # keypoint repeatability (one-way at 0.5 m, mutual, and one-way per range bin of RANGE_BINS_M)
-    repeatability: float = math.nan
-    repeatability_mutual: float = math.nan
-    repeatability_0_10m: float = math.nan
-    repeatability_10_20m: float = math.nan
-    repeatability_20m: float = math.nan
-    time_s: float = 0.0
-    timings: dict[str, float] = field(default_factory=dict)
-
-
-@dataclass
-class ThresholdRecord:
-    method: str
-    threshold: float
-    precision: float
-    recall: float
+__all__ = [
+    "MATCHER_METHODS",
+    "METHODS",
+    "REPEATABILITY_FIELDS",
+    "BenchmarkSettings",
+    "PairRecord",
+    "RegistrationBenchmark",
+    "ThresholdRecord",
+    "ground_truth_after_turn",
+    "matching_values",
+    "pair_record",
+    "random_heading",
+    "record_rows",
+    "repeatability_values",
+    "summarise",
+    "threshold_summary",
+]
 
 
 def random_heading(seed: int, sequence: int, frame: int, roll_pitch_deg: float = 2.0) -> np.ndarray:
@@ -112,73 +74,10 @@ def random_heading(seed: int, sequence: int, frame: int, roll_pitch_deg: float =
     return turn.random_rotation(np.random.default_rng([seed, 7919, sequence, frame]))
 
 
-def pair_record(
-    method: str,
-    ids: tuple[int, int, int],
-    result: RegistrationResult,
-    transform_gt: np.ndarray,
-    **values: Any,
-) -> PairRecord:
-    """One method's result on the pair `ids` (sequence, src_frame, ref_frame) against the src -> ref
-    ground truth (4, 4): errors, success and unit by `dfgat.metrics.registration.pose_error`."""
-    error = pose_error(result.transformation, transform_gt)
-    return PairRecord(
-        method,
-        *ids,
-        rte_cm=error.rte_cm,
-        rre_deg=error.rre_deg,
-        success=error.success,
-        num_matches=int(result.num_matches),
-        time_s=float(sum(result.timings.values())),
-        timings=dict(result.timings),
-        **values,
-    )
-
-
-def matching_values(
-    src_keypoints: np.ndarray,
-    ref_keypoints: np.ndarray,
-    matches: np.ndarray,
-    transform_gt: np.ndarray,
-    match_radius: float,
-) -> tuple[float, float, float]:
-    """Keypoints (M, 3), (N, 3), matches (P, 2) src -> ref indices -> (precision, accuracy, recall)."""
-    q = torch.from_numpy(np.asarray(src_keypoints, dtype=np.float32))[None]
-    s = torch.from_numpy(np.asarray(ref_keypoints, dtype=np.float32))[None]
-    gt_rows, _ = ground_truth_assignment(
-        q, s, torch.from_numpy(transform_gt.astype(np.float32))[None], match_radius
-    )
-    predicted = torch.full((1, len(src_keypoints)), -1, dtype=torch.long)
-    if len(matches):
-        predicted[0, torch.from_numpy(matches[:, 0])] = torch.from_numpy(matches[:, 1])
-    precision, accuracy, recall = matching_scores(predicted, gt_rows, len(ref_keypoints))
-    return float(precision[0]), float(accuracy[0]), float(recall[0])
-
-
-REPEATABILITY_FIELDS = (
-    "repeatability",
-    "repeatability_mutual",
-    "repeatability_0_10m",
-    "repeatability_10_20m",
-    "repeatability_20m",
-)
-
-
-def repeatability_values(
-    src_kp: np.ndarray, ref_kp: np.ndarray, transform_gt: np.ndarray
-) -> dict[str, float]:
-    """The repeatability fields of a PairRecord for keypoints (M, 3), (N, 3) and the src -> ref truth."""
-    values = [
-        keypoint_repeatability(src_kp, ref_kp, transform_gt),
-        keypoint_repeatability(src_kp, ref_kp, transform_gt, mutual=True),
-        *repeatability_by_range(src_kp, ref_kp, transform_gt, bins=RANGE_BINS_M),
-    ]
-    return dict(zip(REPEATABILITY_FIELDS, values))
-
-
 class RegistrationBenchmark:
-    """Runs `methods` on pairs. `dfgat`: the DFGAT pipeline (its backbone also serves the keypoint
-    rows); `mdgat`: a pipeline whose matcher has the mdgat encoder (same backbone keypoints)."""
+    """Runs `methods` (registered names, see METHODS) on pairs. `dfgat`: the DFGAT pipeline (its
+    backbone also serves the keypoint rows); `mdgat`: a pipeline whose matcher has the mdgat encoder
+    (same backbone keypoints). Confidence-threshold rows gather in `threshold_records`."""
 
     def __init__(
         self,
@@ -188,19 +87,37 @@ class RegistrationBenchmark:
         settings: BenchmarkSettings | None = None,
     ):
         self.methods = list(methods)
-        unknown = [m for m in self.methods if m not in METHODS]
+        unknown = [m for m in self.methods if m not in METHOD_CLASSES]
         if unknown:
             raise ValueError(f"unknown methods {unknown}: expected some of {list(METHODS)}")
-        needs_backbone = {"keypoints_ransac", "dfgat", "dfgat_icp"} & set(self.methods)
-        if needs_backbone and dfgat is None:
-            raise ValueError(f"methods {sorted(needs_backbone)} need DFGAT weights")
-        if "mdgat" in self.methods and mdgat is None:
-            raise ValueError("method 'mdgat' needs a matcher trained with model/encoder=mdgat (mdgat_ckpt)")
         self.dfgat, self.mdgat = dfgat, mdgat
-        self.needs = set().union(*(p.needs for p in (dfgat, mdgat) if p is not None))
-        self.keep_dense = any(p.keeps_dense for p in (dfgat, mdgat) if p is not None)
+        self.pipelines = {name: p for name, p in (("dfgat", dfgat), ("mdgat", mdgat)) if p is not None}
+        self._check_pipelines()
+        # one instance per family, in registry order: records come out in the tables' order
+        families = dict.fromkeys(METHOD_CLASSES[m] for m in METHOD_CLASSES if m in self.methods)
+        self.runners: list[BenchmarkMethod] = [family(self.methods) for family in families]
+        self.needs = set().union(*(p.needs for p in self.pipelines.values()))
+        self.keep_dense = any(p.keeps_dense for p in self.pipelines.values())
         self.settings = settings or BenchmarkSettings()
         self.threshold_records: list[ThresholdRecord] = []
+
+    def _check_pipelines(self) -> None:
+        """Every wanted method's pipeline is loaded, and a keypoint method has a backbone."""
+        wanted = [METHOD_CLASSES[m] for m in self.methods]
+        requiring = {
+            pipeline: sorted(m for m, cls in zip(self.methods, wanted) if cls.requires_pipeline == pipeline)
+            for pipeline in {cls.requires_pipeline for cls in wanted} - {None}
+        }
+        if requiring.get("dfgat") and self.dfgat is None:
+            raise ValueError(f"methods {requiring['dfgat']} need DFGAT weights")
+        if requiring.get("mdgat") and self.mdgat is None:
+            raise ValueError("method 'mdgat' needs a matcher trained with model/encoder=mdgat (mdgat_ckpt)")
+        for pipeline, names in requiring.items():
+            if pipeline not in ("dfgat", "mdgat"):
+                raise ValueError(f"methods {names} need a {pipeline!r} pipeline: expected 'dfgat' or 'mdgat'")
+        needs_keypoints = sorted(m for m, cls in zip(self.methods, wanted) if cls.needs_keypoints)
+        if needs_keypoints and not self.pipelines:
+            raise ValueError(f"methods {needs_keypoints} need the backbone's keypoints: DFGAT weights")
 
     def _describe(self, scan: np.ndarray, timings: dict[str, float]) -> CacheEntry:
         """One scan -> its keypoints with what both matchers' encoders read; adds to `timings`."""
@@ -230,120 +147,21 @@ class RegistrationBenchmark:
         ref_frame: int = -1,
     ) -> list[PairRecord]:
         """Two scans (N, 3), (M, 3) and the src -> ref ground truth (4, 4) -> one record per method."""
-        cfg = self.settings
         ids = (sequence, src_frame, ref_frame)
+        pair = PairContext(src_scan, ref_scan, transform_gt, ids, self.settings, self.pipelines)
         records: list[PairRecord] = []
-
-        def record(method: str, result: RegistrationResult, **values: Any) -> None:
-            records.append(pair_record(method, ids, result, transform_gt, **values))
-
-        def refine(result: RegistrationResult) -> RegistrationResult:
-            return refine_with_icp(
-                result, src_scan, ref_scan, cfg.voxel_size, cfg.icp_distance, cfg.icp_iterations
-            )
-
-        if "icp_identity" in self.methods:
-            record("icp_identity", refine(RegistrationResult(np.eye(4), 0.0, 0.0, 0)))
-
-        if {"fpfh_ransac", "fpfh_ransac_icp"} & set(self.methods):
-            start = time.perf_counter()
-            downs = [voxel_downsample(scan, cfg.voxel_size) for scan in (src_scan, ref_scan)]
-            features = [fpfh_features(down, cfg.voxel_size) for down in downs]
-            describe_s = time.perf_counter() - start
-            start = time.perf_counter()
-            ransac = ransac_on_features(*downs, *features, cfg.voxel_size, cfg.fpfh_iterations, seed=cfg.seed)
-            result = RegistrationResult(
-                ransac.transformation,
-                ransac.fitness,
-                ransac.inlier_rmse,
-                ransac.num_correspondences,
-                {"fpfh": describe_s, "ransac": time.perf_counter() - start},
-            )
-            # Table 2's inlier ratio: the mutual FPFH matches RANSAC chooses from (not timed)
-            mutual, _ = descriptor_matches(*features)
-            ratio = matched_inlier_ratio(*downs, mutual, transform_gt, cfg.inlier_radius)
-            if "fpfh_ransac" in self.methods:
-                record("fpfh_ransac", result, inlier_ratio=ratio)
-            if "fpfh_ransac_icp" in self.methods:
-                record("fpfh_ransac_icp", refine(result), inlier_ratio=ratio)
-
-        if "kiss_matcher" in self.methods:
-            start = time.perf_counter()
-            transform, inliers = kiss_matcher_register(src_scan, ref_scan, cfg.voxel_size)
-            timings = {"kiss_matcher": time.perf_counter() - start}
-            record("kiss_matcher", RegistrationResult(transform, 0.0, 0.0, inliers, timings))
-
-        keypoint_methods = {"keypoints_ransac", "mdgat", "dfgat", "dfgat_icp"} & set(self.methods)
-        if not keypoint_methods:
-            return records
-        describe_timings: dict[str, float] = {}
-        src_entry = self._describe(src_scan, describe_timings)
-        ref_entry = self._describe(ref_scan, describe_timings)
-        # every keypoint method shares these keypoints, so their repeatability once per pair
-        repeatability = repeatability_values(src_entry.xyz, ref_entry.xyz, transform_gt)
-
-        if "keypoints_ransac" in self.methods:
-            start = time.perf_counter()
-            keypoints = match_and_register(
-                src_entry.xyz,
-                src_entry.descriptors,
-                ref_entry.xyz,
-                ref_entry.descriptors,
-                ransac_distance=cfg.keypoint_ransac_distance or 2.0 * self.dfgat.backbone.first_voxel_size,
-                ransac_iterations=cfg.keypoint_ransac_iterations,
-                seed=cfg.seed,
-            )
-            timings = {**describe_timings, "match_and_ransac": time.perf_counter() - start}
-            result = RegistrationResult(
-                keypoints.transform, keypoints.fitness, keypoints.inlier_rmse, keypoints.num_matches, timings
-            )
-            matching = self._matching(src_entry.xyz, ref_entry.xyz, keypoints.mutual, transform_gt)
-            record("keypoints_ransac", result, **matching, **repeatability)
-
-        for method, pipeline in (("mdgat", self.mdgat), ("dfgat", self.dfgat)):
-            wanted = {method} | ({"dfgat_icp"} if method == "dfgat" else set())
-            if not wanted & set(self.methods) or pipeline is None:
-                continue
-            matches = pipeline.match(src_entry, ref_entry)
-            result = pipeline.pose(matches, src_entry, ref_entry)
-            result.timings = {**describe_timings, **matches.timings, **result.timings}
-            values = self._matching(
-                matches.src_keypoints, matches.ref_keypoints, matches.mutual, transform_gt
-            )
-            self._thresholds(method, matches, transform_gt)
-            if method in self.methods:
-                record(method, result, **values, **repeatability)
-            if method == "dfgat" and "dfgat_icp" in self.methods:
-                record("dfgat_icp", refine(result), **values, **repeatability)
+        for runner in self.runners:
+            # described when the first keypoint method comes, so a pair without one never runs the
+            # backbone; every keypoint method shares these keypoints, so their repeatability too
+            if runner.needs_keypoints and pair.src_entry is None:
+                pair.src_entry = self._describe(src_scan, pair.describe_timings)
+                pair.ref_entry = self._describe(ref_scan, pair.describe_timings)
+                pair.repeatability = repeatability_values(
+                    pair.src_entry.xyz, pair.ref_entry.xyz, transform_gt
+                )
+            records += runner.run(pair)
+        self.threshold_records += pair.threshold_records
         return records
-
-    def _matching(
-        self, src_kp: np.ndarray, ref_kp: np.ndarray, matches: np.ndarray, transform_gt: np.ndarray
-    ) -> dict[str, float]:
-        precision, accuracy, recall = matching_values(
-            src_kp, ref_kp, matches, transform_gt, self.settings.match_radius
-        )
-        return {
-            "precision": precision,
-            "accuracy": accuracy,
-            "recall": recall,
-            "f1": float(f1_score(torch.tensor(precision), torch.tensor(recall))),
-            "inlier_ratio": matched_inlier_ratio(
-                src_kp, ref_kp, matches, transform_gt, self.settings.inlier_radius
-            ),
-        }
-
-    def _thresholds(self, method: str, matches: MatchSet, transform_gt: np.ndarray) -> None:
-        """Precision and recall of the mutual matches at each confidence threshold (for the report)."""
-        z = torch.from_numpy(matches.log_assignment)[None]
-        for threshold in self.settings.thresholds:
-            matched, _ = extract_matches(z, float(threshold))
-            rows = torch.nonzero(matched[0] >= 0).flatten()
-            pairs = torch.stack([rows, matched[0, rows]], dim=1).numpy()
-            precision, _, recall = matching_values(
-                matches.src_keypoints, matches.ref_keypoints, pairs, transform_gt, self.settings.match_radius
-            )
-            self.threshold_records.append(ThresholdRecord(method, float(threshold), precision, recall))
 
 
 def summarise(records: Sequence[PairRecord]) -> dict[str, dict[str, Any]]:
