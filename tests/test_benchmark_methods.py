@@ -89,3 +89,25 @@ def test_a_method_that_needs_what_the_benchmark_lacks_is_refused_by_name(registr
         RegistrationBenchmark(["keypoints_ransac", "dfgat_icp"])
     with pytest.raises(ValueError, match=r"unknown methods \['sift'\]"):
         RegistrationBenchmark(["sift"])
+
+
+def test_a_users_method_module_is_imported_by_name(registry, tmp_path, monkeypatch):
+    """dfgat-eval method_modules=[my_methods] methods=[my_identity]: the user's file registers it."""
+    from dfgat.cli.eval import import_method_modules
+
+    (tmp_path / "my_methods.py").write_text(
+        "import numpy as np\n"
+        "from dfgat.eval.methods import BenchmarkMethod, register_method\n"
+        "from dfgat.pipelines.poses import RegistrationResult\n\n"
+        "@register_method\n"
+        "class MyIdentity(BenchmarkMethod):\n"
+        "    labels = {'my_identity': 'Mine'}\n\n"
+        "    def run(self, pair):\n"
+        "        return [pair.record('my_identity', RegistrationResult(np.eye(4), 0.0, 0.0, 0))]\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import_method_modules(["my_methods"])
+    assert METHODS["my_identity"] == "Mine"
+    with pytest.raises(ValueError, match="method_modules: cannot import 'no_such_methods'"):
+        import_method_modules(["no_such_methods"])
+    monkeypatch.delitem(__import__("sys").modules, "my_methods")

@@ -103,6 +103,20 @@ def _journal_key(cfg: DictConfig, pairs_fingerprint: str) -> dict[str, Any]:
     }
 
 
+def import_method_modules(modules: list[str]) -> None:
+    """Import the modules of a user's own benchmark methods (each registers its BenchmarkMethod)."""
+    import importlib
+
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as error:
+            raise ValueError(
+                f"method_modules: cannot import {name!r} ({error}); give a module on the Python path "
+                "that defines a BenchmarkMethod with @register_method (dfgat.eval.methods.base)"
+            ) from error
+
+
 def read_journal(
     path: Path, key: dict[str, Any], on_mismatch: str = "refuse"
 ) -> tuple[dict[tuple[int, int, int], list[dict]], list[dict]]:
@@ -251,6 +265,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
     torch_threads = optional_count(cfg, "torch_threads")
     if cfg.other_settings not in ("refuse", "set_aside"):
         raise ValueError(f"other_settings={cfg.other_settings!r}: expected 'refuse' or 'set_aside'")
+    import_method_modules(cfg.method_modules)
     unknown = [m for m in cfg.methods if m not in METHODS]
     if unknown:
         raise ValueError(f"methods={unknown}: unknown; expected some of {list(METHODS)}")

@@ -25,6 +25,7 @@ matcher_ckpt: null  # a dfgat-train checkpoint in place of the bundle's matcher 
 mdgat_ckpt: null    # a dfgat-train checkpoint with model/encoder=mdgat: the MDGAT-style row (skipped without)
 num_keypoints: null # keypoints per scan; null = the bundle's (256)
 methods: [icp_identity, fpfh_ransac, fpfh_ransac_icp, kiss_matcher, keypoints_ransac, mdgat, dfgat, dfgat_icp]  # kiss_matcher: skipped unless kiss-matcher is installed
+method_modules: []  # modules of your own methods (a registered BenchmarkMethod each), imported first
 split: test
 num_pairs: null     # the first N pairs of the split; null = all
 robustness: false   # every source scan turned about its sensor: yaw over the full circle, roll/pitch 2 deg
