@@ -17,7 +17,13 @@ from kitti_layout import straight_drive, write_sequence
 
 CONF = Path(CONFIG_DIR)
 ROOTS = sorted(p.stem for p in CONF.glob("*.yaml"))
-GROUPS = sorted((str(p.parent.relative_to(CONF)), p.stem) for p in CONF.rglob("*.yaml") if p.parent != CONF)
+# a command's own experiments live under experiments/<command>/experiment/ (its Hydra search path)
+GROUPS = sorted(
+    (str(p.parent.relative_to(CONF)), p.stem)
+    for p in CONF.rglob("*.yaml")
+    if p.parent != CONF and "experiments" not in p.parts
+)
+EXPERIMENTS = sorted((p.parts[-3], p.stem) for p in (CONF / "experiments").glob("*/experiment/*.yaml"))
 
 
 def resolved(cfg):
@@ -66,7 +72,6 @@ _GROUP_USES = {
     "paths": ("pairs", "paths={}"),
     "hydra": ("pairs", None),
     "hydra/launcher": ("train", "hydra/launcher={}"),
-    "experiment": ("train_backbone", "experiment={}"),
     "model/backbone": ("train_backbone", "model/backbone={}"),
     "model/backbone_loss": ("train_backbone", "model/backbone_loss={}"),
     "trainer": ("train_backbone", "trainer={}"),
@@ -82,12 +87,6 @@ _GROUP_USES = {
 # options that belong to another root than the rest of their group
 _OPTION_USES = {
     ("datamodule", "keypoints"): ("train", "datamodule={}"),
-    ("experiment", "demo"): ("train", "experiment={}"),
-    ("experiment", "paper"): ("train", "experiment={}"),
-    ("experiment", "ablation_encoder"): ("train", "experiment={}"),
-    ("experiment", "ablation_gat"): ("train", "experiment={}"),
-    ("experiment", "ablation_loss"): ("train", "experiment={}"),
-    ("experiment", "matcher_comparison"): ("train", "experiment={}"),
 }
 
 
@@ -98,6 +97,15 @@ def test_group_option_composes(group, option):
     if group == "data" and option == "kitti":
         overrides.append("data.root=/data/kitti")
     resolved(compose_config(root, overrides))
+
+
+@pytest.mark.parametrize(("command", "experiment"), EXPERIMENTS, ids=[f"{c}/{e}" for c, e in EXPERIMENTS])
+def test_each_experiment_composes_for_its_command_only(command, experiment):
+    """Experiment groups per command: another command's experiment is refused when composing."""
+    resolved(compose_config(command, [f"experiment={experiment}"]))
+    other = {"train": "train_backbone", "train_backbone": "train"}[command]
+    with pytest.raises(ConfigCompositionException, match=f"Could not find 'experiment/{experiment}'"):
+        compose_config(other, [f"experiment={experiment}"])
 
 
 def test_config_typo_is_named():

@@ -21,7 +21,9 @@ from dfgat.lit.matcher_module import MatcherModule
 from matcher_helpers import ENCODERS, LOSSES, tiny_overrides, write_fake_cache
 
 CONF = Path(CONFIG_DIR)
-EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
+# each command's experiments: conf/experiments/<command>/experiment/*.yaml
+EXPERIMENT_ROOTS = {p.stem: p.parts[-3] for p in (CONF / "experiments").glob("*/experiment/*.yaml")}
+EXPERIMENTS = sorted(EXPERIMENT_ROOTS)
 DFGAT_TRAIN = str(Path(sys.executable).with_name("dfgat-train"))
 # experiment -> (swept setting, its values, what each value builds)
 ABLATIONS = {
@@ -45,7 +47,7 @@ BUILT = {
 
 
 def root_of(experiment: str) -> str:
-    return "train_backbone" if experiment.startswith("backbone") else "train"
+    return EXPERIMENT_ROOTS[experiment]
 
 
 def resolved_job_config(overrides: list[str]):

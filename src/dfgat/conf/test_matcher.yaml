@@ -29,3 +29,9 @@ cache_name: default
 cache_features:  # see train.yaml
   descriptor_dim: 32
   global_dim: 512
+
+# this command's experiments only (conf/experiments/train/experiment/): another command's experiment
+# is refused when the config is composed, with this command's choices listed
+hydra:
+  searchpath:
+    - pkg://dfgat.conf.experiments.train

@@ -46,3 +46,8 @@ model:
   ransac_distance: 0.6
   ransac_iterations: 50000
 
+# this command's experiments only (conf/experiments/train_backbone/experiment/): another command's experiment
+# is refused when the config is composed, with this command's choices listed
+hydra:
+  searchpath:
+    - pkg://dfgat.conf.experiments.train_backbone

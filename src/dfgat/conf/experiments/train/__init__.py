@@ -1,0 +1,1 @@
+"""Hydra config search-path package: this command's experiments (conf/experiments/train/experiment/)."""
