@@ -16,7 +16,8 @@ from conftest import CONFIG_DIR
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.synthetic.generate import generate_dataset, lidar_poses_to_camera_poses
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
-from dfgat.data.synthetic.scene import MATERIALS, build_scene
+from dfgat.data.synthetic.meshes import MATERIALS
+from dfgat.data.synthetic.scene import build_scene
 from dfgat.data.synthetic.sensors import (
     HDL64_CONFIG,
     SENSOR_PRESETS,

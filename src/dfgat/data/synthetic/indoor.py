@@ -21,20 +21,22 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dfgat.data.synthetic.scene import (
+from dfgat.data.synthetic.meshes import (
     MeshBuilder,
+    cylinder_mesh,
+    grid_mesh,
+    left_normals,
+    polyline_arc_length,
+    polyline_tangents,
+    sweep_profile,
+)
+from dfgat.data.synthetic.scene import (
     Occupancy,
     RoadGraph,
     Scene,
     Terrain,
-    cylinder_mesh,
     end_clearances,
-    grid_mesh,
-    left_normals,
     make_road_graph,
-    polyline_arc_length,
-    polyline_tangents,
-    sweep_profile,
     yard_points,
 )
 

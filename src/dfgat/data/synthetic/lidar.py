@@ -12,7 +12,7 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial.transform import Rotation
 
-from dfgat.data.synthetic.scene import MATERIALS, MaterialMesh
+from dfgat.data.synthetic.meshes import MATERIALS, MaterialMesh
 from dfgat.data.synthetic.sensors import SensorModel, ray_directions
 
 REFLECTANCE_NOISE_STD = 0.02
