@@ -14,6 +14,18 @@ def build_pairs(cfg: DictConfig) -> dict:
     from dfgat.data.pairs import PairProtocol, build_pair_lists
 
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
+    if cfg.data.get("scans"):  # data=own: a folder of scans becomes a KITTI sequence first
+        from dfgat.data.scan_import import import_scan_folder, odometry_settings
+
+        imported = import_scan_folder(
+            cfg.data.scans,
+            Path(cfg.data.root).resolve(),
+            poses=cfg.data.poses,
+            pose_format=str(cfg.data.pose_format),
+            odometry=odometry_settings(OmegaConf.to_container(cfg.data.odometry, resolve=True)),
+            min_points=int(cfg.data.min_points),
+        )
+        log.info("%s: %s", "reused" if imported["reused"] else "imported", imported)
     summary = build_pair_lists(
         dataset_root=Path(cfg.data.root).resolve(),
         protocol=protocol,

@@ -138,7 +138,12 @@ def read_points(path: str | Path, min_points: int = 1, dtype: type = np.float32)
         )
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such point cloud file")
-    xyz, intensity = reader(path)
+    try:
+        xyz, intensity = reader(path)
+    except PointCloudError:
+        raise
+    except (ValueError, EOFError, OSError) as error:  # a truncated or foreign file of that extension
+        raise PointCloudError(f"{path}: not a readable {path.suffix} point cloud ({error})") from error
     xyz, intensity = drop_non_finite(np.asarray(xyz), intensity, str(path))
     if len(xyz) < min_points:
         raise PointCloudError(

@@ -11,12 +11,14 @@ into the LiDAR frame of frame i: T_ij = inv(W_i) W_j.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
 from dfgat.data.io import PointCloud, PointCloudError, read_points
+from dfgat.files import atomic_write_text
 from dfgat.geometry.se3 import invert
 
 
@@ -68,6 +70,26 @@ def read_poses(path: Path) -> np.ndarray:
             )
         poses.append(_to_homogeneous(values))
     return np.stack(poses) if poses else np.zeros((0, 4, 4))
+
+
+def _rows(matrices: Iterable[np.ndarray], fmt: str) -> str:
+    return "".join(" ".join(fmt % value for value in matrix[:3, :4].ravel()) + "\n" for matrix in matrices)
+
+
+def write_calibration(path: Path, cameras: list[np.ndarray], tr: np.ndarray) -> None:
+    """calib.txt: P0.. (3, 4) camera matrices and Tr (4, 4) velodyne -> cam0, written atomically."""
+    lines = [f"P{index}: " + _rows([matrix], "%.12e") for index, matrix in enumerate(cameras)]
+    atomic_write_text(path, "".join(lines) + "Tr: " + _rows([tr], "%.12e"))
+
+
+def write_poses(path: Path, poses: np.ndarray) -> None:
+    """poses/XX.txt from (F, 4, 4) cam0 poses, written atomically."""
+    atomic_write_text(path, _rows(poses, "%.12e"))
+
+
+def write_times(path: Path, timestamps: np.ndarray) -> None:
+    """times.txt from (F,) seconds, written atomically."""
+    atomic_write_text(path, "".join(f"{value:e}\n" for value in timestamps))
 
 
 def read_times(path: Path) -> np.ndarray:

@@ -14,6 +14,7 @@ import json
 import logging
 import multiprocessing
 import os
+from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -46,6 +47,10 @@ class IcpSettings:
     voxel_size: float = 0.05
     method: str = "point_to_point"
     min_fitness: float = 0.0
+    # a pair whose ICP moves its starting pose further than this is dropped: the start (odometry, GPS)
+    # was off by more than ICP can be trusted to fix; None: no limit
+    max_correction_m: float | None = None
+    max_correction_deg: float | None = None
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,10 @@ class PairProtocol:
     def to_dict(self) -> dict[str, Any]:
         """Every setting as plain JSON values (what the fingerprint hashes)."""
         settings = asdict(self)
+        # settings added later are hashed only when set, so lists built before them keep their fingerprint
+        for key in ("max_correction_m", "max_correction_deg"):
+            if settings["icp"].get(key) is None:
+                settings["icp"].pop(key, None)
         settings["splits"] = {split: list(sequences) for split, sequences in self.splits.items()}
         settings["exclude"] = [list(triple) for triple in self.exclude]
         return settings
@@ -201,8 +210,15 @@ class _Job:
     protocol: PairProtocol
 
 
-def _refine(job: _Job) -> tuple[Pair, bool]:
-    """Returns the pair and whether the protocol keeps it."""
+def correction(start: np.ndarray, end: np.ndarray) -> tuple[float, float]:
+    """How far ICP moved a pose: (4, 4), (4, 4) -> (metres, degrees) of inv(start) end."""
+    delta = np.linalg.inv(start) @ end
+    cosine = np.clip((np.trace(delta[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.linalg.norm(delta[:3, 3])), float(np.degrees(np.arccos(cosine)))
+
+
+def _refine(job: _Job) -> tuple[Pair, str]:
+    """Returns the pair and why the protocol drops it ("" when it keeps it)."""
     sequence = KittiOdometry(job.root)[job.sequence]
     ref_xyz = sequence.read_scan(job.ref_frame).xyz
     src_xyz = sequence.read_scan(job.src_frame).xyz
@@ -223,12 +239,19 @@ def _refine(job: _Job) -> tuple[Pair, bool]:
         src_xyz, ref_xyz, transform, voxel_size=job.protocol.overlap_voxel_size
     )
     pair = Pair(job.sequence, job.ref_frame, job.src_frame, job.distance, transform, overlap, fitness, rmse)
-    keep = (
-        overlap >= job.protocol.min_overlap
-        and matching_voxels >= job.protocol.min_matching_voxels
-        and (not settings.enabled or fitness >= settings.min_fitness)
-    )
-    return pair, keep
+    moved_m, moved_deg = correction(job.raw_transform, transform)
+    if overlap < job.protocol.min_overlap:
+        return pair, "overlap"
+    if matching_voxels < job.protocol.min_matching_voxels:
+        return pair, "matching_voxels"
+    if settings.enabled and fitness < settings.min_fitness:
+        return pair, "icp_fitness"
+    if settings.enabled and (
+        (settings.max_correction_m is not None and moved_m > settings.max_correction_m)
+        or (settings.max_correction_deg is not None and moved_deg > settings.max_correction_deg)
+    ):
+        return pair, "icp_correction"
+    return pair, ""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -375,7 +398,7 @@ def _candidate_jobs(
     return jobs
 
 
-def _run_jobs(jobs: list[_Job], num_workers: int) -> Iterator[tuple[Pair, bool]]:
+def _run_jobs(jobs: list[_Job], num_workers: int) -> Iterator[tuple[Pair, str]]:
     if num_workers <= 1 or len(jobs) <= 1:
         yield from map(_refine, jobs)
         return
@@ -437,10 +460,10 @@ def build_pair_lists(
         journal.remove()
     elif journal.differences():
         log.warning("%s: written under other settings or data; refining every pair again", journal.path)
-    done: dict[tuple[int, int, int], tuple[Pair, bool]] = {}
+    done: dict[tuple[int, int, int], tuple[Pair, str]] = {}
     for record in journal.resume(on_mismatch="restart"):
         pair = Pair.from_row(record["row"])
-        done[pair.key] = (pair, bool(record["keep"]))
+        done[pair.key] = (pair, "" if record["keep"] else record.get("reason", "dropped"))
     todo = [
         job
         for split in pending_splits
@@ -458,20 +481,31 @@ def build_pair_lists(
             initial=0,
             postfix={"resumed": len(done)},
         )
-        for pair, keep in _run_jobs(todo, num_workers):
-            append({"row": pair.to_row(), "keep": keep})
-            done[pair.key] = (pair, keep)
+        for pair, reason in _run_jobs(todo, num_workers):
+            append({"row": pair.to_row(), "keep": not reason, "reason": reason})
+            done[pair.key] = (pair, reason)
             bar.update(1)
         bar.close()
 
     for split in pending_splits:
         results = [done[(job.sequence, job.ref_frame, job.src_frame)] for job in all_jobs[split]]
-        kept = [pair for pair, keep in results if keep]
+        kept = [pair for pair, reason in results if not reason]
+        dropped_by = dict(Counter(reason for _, reason in results if reason))
+        if dropped_by:
+            log.warning(
+                "%s/%s: %d of %d pairs dropped (%s)",
+                protocol.name,
+                split,
+                len(results) - len(kept),
+                len(results),
+                ", ".join(f"{count} by {reason}" for reason, count in sorted(dropped_by.items())),
+            )
         path = write_pair_list(output_dir, protocol, split, kept, data[split])
         summary[split] = {
             "path": str(path),
             "pairs": len(kept),
             "dropped": len(results) - len(kept),
+            "dropped_by": dropped_by,
             "reused": False,
         }
     journal.remove()

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dfgat.data.folder_lock import holds_folder_lock
+from dfgat.data.kitti import write_calibration, write_poses, write_times
 from dfgat.data.synthetic.indoor import build_indoor_scene
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import Scene, build_scene
@@ -83,23 +84,6 @@ def lidar_poses_to_camera_poses(lidar_poses: np.ndarray, tr: np.ndarray) -> np.n
     camera_poses = np.stack([tr @ first_inverse @ pose @ tr_inverse for pose in lidar_poses])
     camera_poses[0] = np.eye(4)  # exactly, rather than up to rounding
     return camera_poses
-
-
-def _rows(matrices: Iterable[np.ndarray], fmt: str) -> str:
-    return "".join(" ".join(fmt % value for value in matrix[:3, :4].ravel()) + "\n" for matrix in matrices)
-
-
-def write_calib(path: Path, cameras: list[np.ndarray], tr: np.ndarray) -> None:
-    lines = [f"P{index}: " + _rows([matrix], "%.12e") for index, matrix in enumerate(cameras)]
-    atomic_write_text(path, "".join(lines) + "Tr: " + _rows([tr], "%.12e"))
-
-
-def write_poses(path: Path, poses: np.ndarray) -> None:
-    atomic_write_text(path, _rows(poses, "%.12e"))
-
-
-def write_times(path: Path, timestamps: np.ndarray) -> None:
-    atomic_write_text(path, "".join(f"{value:e}\n" for value in timestamps))
 
 
 def _plain(value: Any) -> Any:
@@ -293,7 +277,7 @@ def _generate_sequence(
         "complete": False,
     }
     _save_manifest(root / MANIFEST_NAME, manifest)
-    write_calib(folder / "calib.txt", cameras, tr)
+    write_calibration(folder / "calib.txt", cameras, tr)
     write_times(folder / "times.txt", timestamps)
     write_poses(root / "poses" / f"{name}.txt", lidar_poses_to_camera_poses(poses, tr))
 

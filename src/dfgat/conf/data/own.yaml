@@ -1,0 +1,19 @@
+# Your own drive: a folder of consecutive scans (any format read_points reads, in name order, an
+# optional times.txt) with no poses. dfgat-pairs imports it into the KITTI layout under `root`, with
+# poses from KISS-ICP odometry (pip install kiss-icp) or from your poses file, then builds the pair
+# lists with ICP-refined ground truth; every later stage reads `root` like KITTI.
+#   dfgat-pairs data=own data.scans=/data/lab_run data.drive=lab protocol=own_drive
+#   dfgat-pairs data=own data.scans=/data/lab_run data.drive=lab data.poses=/data/lab_run/poses.txt
+#   dfgat-eval data=own data.drive=lab protocol=own_drive split=all
+name: own_${.drive}
+drive: my_drive           # a name for the drive: its folder under data/own/ and its pair lists
+scans: null               # the folder of scans (or its velodyne/ subfolder)
+root: ${paths.data_dir}/own/${.drive}
+poses: null               # a poses file: KITTI (12 values a line), TUM (8) or 4x4 rows (16); null = odometry
+pose_format: auto         # auto | kitti | tum | matrix
+odometry:                 # KISS-ICP: voxel = max_range / 100 unless voxel_size is set
+  max_range: 100.0
+  min_range: 0.5
+  voxel_size: null
+min_points: 100           # a scan with fewer valid points is refused by name
+sequences: [0]

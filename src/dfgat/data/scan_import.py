@@ -1,0 +1,313 @@
+"""Your own drive in the KITTI layout: a folder of consecutive scans (any format `read_points` reads,
+in name order, optional `times.txt`) and either a poses file of the user's or poses from LiDAR
+odometry (KISS-ICP's Python API), written as one KITTI sequence so that every later stage (pair
+lists with ICP-refined ground truth, extraction, training, evaluation) reads it unchanged.
+
+    out_root/sequences/00/velodyne/NNNNNN.bin   the scans as float32 (x, y, z, reflectance)
+    out_root/sequences/00/calib.txt             Tr = identity: cam0 is the LiDAR frame
+    out_root/sequences/00/times.txt             the folder's times.txt, else 0.1 s apart
+    out_root/poses/00.txt                       LiDAR pose of scan i in the frame of scan 0
+    out_root/import.json                        where it came from; `complete` once the poses are in
+
+Poses files (`read_pose_file`, format by the number of values per line unless given):
+    kitti   12 values: a 3x4 row-major matrix per scan
+    tum     8 values: timestamp tx ty tz qx qy qz qw (one per scan, in scan order)
+    matrix  16 values: a 4x4 row-major matrix per scan (comma- or space-separated; a header is allowed)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dfgat.data.folder_lock import holds_folder_lock
+from dfgat.data.io import SUPPORTED_EXTENSIONS, PointCloudError, read_points
+from dfgat.data.kitti import write_calibration, write_poses, write_times
+from dfgat.files import (
+    SettingsMismatchError,
+    atomic_write_bytes,
+    atomic_write_text,
+    describe_differences,
+    settings_differences,
+)
+from dfgat.geometry.se3 import invert
+
+log = logging.getLogger(__name__)
+POSE_FORMATS = {12: "kitti", 8: "tum", 16: "matrix"}
+MANIFEST = "import.json"
+SCAN_PERIOD_S = 0.1  # when the folder has no times.txt: a 10 Hz spinning LiDAR
+
+
+class ScanImportError(ValueError):
+    """A scan folder or a poses file that cannot be imported, with the path (and line) at fault."""
+
+
+def _natural_key(path: Path) -> list[Any]:
+    """scan_2 before scan_10: digits compare as numbers."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+
+
+# files beside the scans that are not scans (.txt is also a point cloud format)
+SIDE_FILE_NAMES = ("times.txt", "calib.txt")
+SIDE_FILE_PREFIXES = ("poses", "pairs", "timestamps")
+
+
+def _is_side_file(path: Path) -> bool:
+    return path.name.lower() in SIDE_FILE_NAMES or path.name.lower().startswith(SIDE_FILE_PREFIXES)
+
+
+def list_scans(folder: str | Path) -> list[Path]:
+    """The point cloud files of a folder (or of its velodyne/ subfolder), in natural name order; files
+    named times.txt, calib.txt or poses* / pairs* / timestamps* are not scans."""
+    folder = Path(folder).expanduser()
+    if not folder.is_dir():
+        raise ScanImportError(f"{folder}: no such folder of scans")
+    scan_dir = folder / "velodyne" if (folder / "velodyne").is_dir() else folder
+    scans = sorted(
+        (
+            p
+            for p in scan_dir.iterdir()
+            if p.is_file() and p.suffix.lower() in SUPPORTED_EXTENSIONS and not _is_side_file(p)
+        ),
+        key=_natural_key,
+    )
+    if len(scans) < 2:
+        raise ScanImportError(
+            f"{scan_dir}: {len(scans)} point cloud file(s) ({', '.join(SUPPORTED_EXTENSIONS)}); a drive needs at least 2"
+        )
+    return scans
+
+
+def read_timestamps(folder: str | Path, count: int) -> np.ndarray:
+    """The folder's times.txt (one timestamp in seconds per scan), else `count` scans 0.1 s apart."""
+    path = Path(folder).expanduser() / "times.txt"
+    if not path.is_file():
+        return np.arange(count) * SCAN_PERIOD_S
+    try:
+        times = np.loadtxt(path, dtype=np.float64, ndmin=1)
+    except ValueError as error:
+        raise ScanImportError(f"{path}: expected one timestamp (s) per line ({error})") from error
+    if len(times) != count:
+        raise ScanImportError(f"{path}: {len(times)} timestamps for {count} scans")
+    if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        raise ScanImportError(f"{path}: timestamps must be finite and increase from scan to scan")
+    return times
+
+
+def _quaternion_matrix(qx: float, qy: float, qz: float, qw: float, where: str) -> np.ndarray:
+    q = np.array([qw, qx, qy, qz])
+    norm = np.linalg.norm(q)
+    if not np.isfinite(norm) or norm < 1e-6:
+        raise ScanImportError(f"{where}: the quaternion ({qx}, {qy}, {qz}, {qw}) has no length")
+    w, x, y, z = q / norm
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def read_pose_file(path: str | Path, pose_format: str = "auto") -> np.ndarray:
+    """A poses file (module docstring) -> (F, 4, 4) poses, refused by line when a row is malformed,
+    not numeric or not rigid."""
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise ScanImportError(f"{path}: no such poses file")
+    if pose_format not in ("auto", *POSE_FORMATS.values()):
+        raise ScanImportError(
+            f"pose_format={pose_format!r}: expected auto, {', '.join(POSE_FORMATS.values())}"
+        )
+    poses, chosen = [], None
+    for line_number, line in enumerate(path.read_text().splitlines(), start=1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        fields = text.replace(",", " ").split()
+        try:
+            values = np.array(fields, dtype=np.float64)
+        except ValueError:
+            if not poses:  # a header line such as "r00 r01 ..."
+                continue
+            raise ScanImportError(f"{path}:{line_number}: non-numeric pose value in {text[:60]!r}") from None
+        where = f"{path}:{line_number}"
+        kind = POSE_FORMATS.get(values.size)
+        if pose_format != "auto" and kind != pose_format:
+            raise ScanImportError(
+                f"{where}: {values.size} values, a {pose_format} row has {_size(pose_format)}"
+            )
+        if kind is None:
+            raise ScanImportError(f"{where}: {values.size} values; expected 12 (KITTI), 8 (TUM) or 16 (4x4)")
+        if chosen is not None and kind != chosen:
+            raise ScanImportError(f"{where}: a {kind} row in a file of {chosen} rows")
+        chosen = kind
+        if not np.all(np.isfinite(values)):
+            raise ScanImportError(f"{where}: a value is not finite")
+        pose = np.eye(4)
+        if kind == "kitti":
+            pose[:3, :4] = values.reshape(3, 4)
+        elif kind == "matrix":
+            pose = values.reshape(4, 4)
+            if not np.allclose(pose[3], [0, 0, 0, 1], atol=1e-6):
+                raise ScanImportError(f"{where}: the last row of a 4x4 pose must be 0 0 0 1")
+        else:
+            pose[:3, :3] = _quaternion_matrix(*values[4:8], where=where)
+            pose[:3, 3] = values[1:4]
+        rotation = pose[:3, :3]
+        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-4) or np.linalg.det(rotation) < 0:
+            raise ScanImportError(f"{where}: the rotation is not a rotation (R R^T != I or det < 0)")
+        poses.append(pose)
+    if not poses:
+        raise ScanImportError(f"{path}: no poses in the file")
+    return np.stack(poses)
+
+
+def _size(pose_format: str) -> int:
+    return {name: size for size, name in POSE_FORMATS.items()}[pose_format]
+
+
+@dataclass(frozen=True)
+class OdometrySettings:
+    """KISS-ICP's settings that matter here (its defaults otherwise; voxel = max_range / 100 as its
+    pipeline does). No deskewing: a folder of scans carries no per-point times."""
+
+    max_range: float = 100.0
+    min_range: float = 0.5
+    voxel_size: float | None = None
+
+
+def kiss_icp_odometry(
+    scans: Sequence[np.ndarray], settings: OdometrySettings = OdometrySettings()
+) -> np.ndarray:
+    """LiDAR odometry over consecutive scans (S of (N_s, 3)) -> (S, 4, 4) poses of each scan in the
+    frame of the first, with KISS-ICP (optional dependency: pip install kiss-icp)."""
+    try:
+        from kiss_icp.config import KISSConfig
+        from kiss_icp.kiss_icp import KissICP
+    except ImportError as error:
+        raise ScanImportError(
+            "odometry needs KISS-ICP: pip install kiss-icp (or give the drive's poses: data.poses=FILE)"
+        ) from error
+    config = KISSConfig()
+    config.data.max_range = float(settings.max_range)
+    config.data.min_range = float(settings.min_range)
+    config.data.deskew = False
+    config.mapping.voxel_size = float(settings.voxel_size or settings.max_range / 100.0)
+    odometry = KissICP(config=config)
+    poses = []
+    for scan in scans:
+        odometry.register_frame(np.asarray(scan, dtype=np.float64), np.zeros(0))
+        poses.append(np.array(odometry.last_pose, dtype=np.float64))
+    return np.stack(poses)
+
+
+def _source_fingerprint(scans: Sequence[Path]) -> list[list[Any]]:
+    return [[p.name, p.stat().st_size] for p in scans]
+
+
+@holds_folder_lock("out_root", "dfgat-pairs (scan import)")
+def import_scan_folder(
+    folder: str | Path,
+    out_root: str | Path,
+    poses: str | Path | None = None,
+    pose_format: str = "auto",
+    odometry: OdometrySettings = OdometrySettings(),
+    min_points: int = 100,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Import one drive (module docstring) as sequence 00 of a KITTI root. Resumable: scans already
+    converted are kept, and a complete import with the same source and settings is reused; another
+    source or settings are refused by name. Poses: the user's file when given (one pose per scan,
+    re-expressed in the first scan's frame), else KISS-ICP odometry. Returns a summary."""
+    from tqdm import tqdm
+
+    folder, out_root = Path(folder).expanduser(), Path(out_root).expanduser()
+    scans = list_scans(folder)
+    times = read_timestamps(folder, len(scans))
+    settings = {
+        "source": str(folder.resolve()),
+        "scans": _source_fingerprint(scans),
+        "poses": str(Path(poses).expanduser().resolve()) if poses else "kiss_icp",
+        "pose_format": pose_format,
+        "odometry": asdict(odometry),
+        "min_points": int(min_points),
+    }
+    manifest_path = out_root / MANIFEST
+    if manifest_path.is_file():
+        stored = json.loads(manifest_path.read_text())
+        differences = settings_differences(stored.get("settings", {}), settings)
+        if differences:
+            raise SettingsMismatchError(
+                f"{out_root}: holds an import of other scans or settings ({describe_differences(differences)}); "
+                "import into another folder (data.kitti_root=...) or remove it"
+            )
+        if stored.get("complete"):
+            return {**stored["summary"], "reused": True}
+    sequence_dir = out_root / "sequences" / "00"
+    velodyne = sequence_dir / "velodyne"
+    velodyne.mkdir(parents=True, exist_ok=True)
+    (out_root / "poses").mkdir(exist_ok=True)
+    atomic_write_text(manifest_path, json.dumps({"settings": settings, "complete": False}, indent=2))
+
+    user_poses = read_pose_file(poses, pose_format) if poses else None
+    if user_poses is not None and len(user_poses) != len(scans):
+        raise ScanImportError(f"{poses}: {len(user_poses)} poses for the {len(scans)} scans of {folder}")
+    started = time.perf_counter()
+    clouds = []
+    for index, path in enumerate(tqdm(scans, desc="scans", unit="scan", disable=not progress)):
+        try:
+            cloud = read_points(path, min_points=min_points)
+        except PointCloudError as error:
+            raise ScanImportError(f"scan {index} of {folder}: {error}") from error
+        target = velodyne / f"{index:06d}.bin"
+        if not target.is_file():
+            intensity = cloud.intensity if cloud.intensity is not None else np.zeros(len(cloud.xyz))
+            rows = np.concatenate([cloud.xyz, np.asarray(intensity, dtype=np.float32)[:, None]], axis=1)
+            atomic_write_bytes(target, rows.astype("<f4").tobytes())
+        if user_poses is None:
+            clouds.append(cloud.xyz)
+    if user_poses is None:
+        lidar_poses = kiss_icp_odometry(clouds, odometry)
+        source = "KISS-ICP odometry"
+    else:
+        lidar_poses = invert(user_poses[0]) @ user_poses  # in the frame of the first scan
+        source = f"poses file {poses}"
+    # Tr = identity: cam0 is the LiDAR frame, so KITTI's cam0 poses are the LiDAR poses
+    write_calibration(sequence_dir / "calib.txt", [np.eye(4)[:3]] * 4, np.eye(4))
+    write_times(sequence_dir / "times.txt", times)
+    write_poses(out_root / "poses" / "00.txt", lidar_poses)
+    path_length = float(np.linalg.norm(np.diff(lidar_poses[:, :3, 3], axis=0), axis=1).sum())
+    summary = {
+        "root": str(out_root),
+        "scans": len(scans),
+        "poses": source,
+        "path_length_m": path_length,
+        "seconds": time.perf_counter() - started,
+    }
+    atomic_write_text(
+        manifest_path, json.dumps({"settings": settings, "complete": True, "summary": summary}, indent=2)
+    )
+    log.info(
+        "imported %d scans of %s (%s, %.1f m) into %s", len(scans), folder, source, path_length, out_root
+    )
+    return {**summary, "reused": False}
+
+
+def odometry_settings(config: Mapping[str, Any] | None) -> OdometrySettings:
+    """A config mapping -> OdometrySettings, unknown keys refused by name."""
+    config = dict(config or {})
+    unknown = sorted(set(config) - set(OdometrySettings.__dataclass_fields__))
+    if unknown:
+        raise ScanImportError(
+            f"odometry: unknown settings {unknown}; expected some of {sorted(OdometrySettings.__dataclass_fields__)}"
+        )
+    return OdometrySettings(**config)

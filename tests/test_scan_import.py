@@ -1,0 +1,175 @@
+"""Your own drive: a folder of scans (sorted, any format, optional timestamps) becomes a KITTI sequence
+with poses from a poses file or from KISS-ICP odometry; pairs whose starting pose is wrong are dropped
+and counted, never kept."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import open3d as o3d
+import pytest
+from omegaconf import OmegaConf
+
+from conftest import compose_config
+from dfgat.data.kitti import KittiOdometry
+from dfgat.data.pairs import PairProtocol, build_pair_lists, pair_list_path, read_pair_list
+from dfgat.data.scan_import import (
+    OdometrySettings,
+    ScanImportError,
+    import_scan_folder,
+    kiss_icp_odometry,
+    list_scans,
+    read_pose_file,
+    read_timestamps,
+)
+from dfgat.files import SettingsMismatchError
+from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
+
+
+def _turn(yaw_deg: float, xyz=(0.0, 0.0, 0.0)) -> np.ndarray:
+    return make_transform(rotation_about_axes(0.0, 0.0, np.radians(yaw_deg)), np.array(xyz, dtype=float))
+
+
+@pytest.fixture(scope="module")
+def user_drive(synthetic_mini, tmp_path_factory):
+    """Sequence 00 of synthetic_mini as a user would hand it over: scans named scan_1 .. scan_24 in
+    mixed formats (.bin, .npy, .pcd), a times.txt, and the true LiDAR poses as a KITTI poses file."""
+    drive = KittiOdometry(synthetic_mini)[0]
+    folder = tmp_path_factory.mktemp("user_drive")
+    for frame in range(len(drive)):
+        xyz = drive.read_scan(frame).xyz
+        name = folder / f"scan_{frame + 1}"
+        if frame % 3 == 0:
+            shutil.copy(drive.scan_paths[frame], name.with_suffix(".bin"))
+        elif frame % 3 == 1:
+            np.save(name.with_suffix(".npy"), xyz)
+        else:
+            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz.astype(np.float64)))
+            o3d.io.write_point_cloud(str(name.with_suffix(".pcd")), cloud)
+    np.savetxt(folder / "times.txt", drive.times)
+    truth = invert(drive.lidar_poses[0]) @ drive.lidar_poses
+    np.savetxt(folder / "poses_kitti.txt", truth[:, :3, :4].reshape(-1, 12))
+    return folder, drive, truth
+
+
+def test_scans_are_listed_in_natural_order_with_their_timestamps(user_drive, tmp_path):
+    folder, drive, _ = user_drive
+    scans = list_scans(folder)
+    assert [p.stem for p in scans] == [f"scan_{k}" for k in range(1, len(drive) + 1)]  # 2 before 10
+    assert {p.suffix for p in scans} == {".bin", ".npy", ".pcd"}
+    np.testing.assert_allclose(read_timestamps(folder, len(scans)), drive.times)
+    np.testing.assert_allclose(read_timestamps(tmp_path, 3), [0.0, 0.1, 0.2])  # no times.txt: 10 Hz
+    (tmp_path / "times.txt").write_text("0.0\n0.1\n")
+    with pytest.raises(ScanImportError, match=r"times.txt: 2 timestamps for 3 scans"):
+        read_timestamps(tmp_path, 3)
+    (tmp_path / "times.txt").write_text("0.0\n0.2\n0.1\n")
+    with pytest.raises(ScanImportError, match="must be finite and increase"):
+        read_timestamps(tmp_path, 3)
+    with pytest.raises(ScanImportError, match="0 point cloud file"):
+        list_scans(tmp_path)
+    with pytest.raises(ScanImportError, match="no such folder"):
+        list_scans(tmp_path / "nowhere")
+
+
+def test_poses_files_of_each_format_read_the_same_poses(user_drive, tmp_path):
+    _, _, truth = user_drive
+    kitti = read_pose_file(user_drive[0] / "poses_kitti.txt")
+    np.testing.assert_allclose(kitti, truth, atol=1e-9)
+    # TUM: timestamp tx ty tz qx qy qz qw, from the rotations' quaternions
+    rows = []
+    for index, pose in enumerate(truth):
+        w = np.sqrt(max(1.0 + np.trace(pose[:3, :3]), 1e-12)) / 2.0
+        x = (pose[2, 1] - pose[1, 2]) / (4 * w)
+        y = (pose[0, 2] - pose[2, 0]) / (4 * w)
+        z = (pose[1, 0] - pose[0, 1]) / (4 * w)
+        rows.append([0.1 * index, *pose[:3, 3], x, y, z, w])
+    np.savetxt(tmp_path / "poses.tum", rows, header="timestamp tx ty tz qx qy qz qw")
+    np.testing.assert_allclose(read_pose_file(tmp_path / "poses.tum"), truth, atol=1e-9)
+    # 4x4 rows as CSV with a header line
+    header = ",".join(f"r{i}{j}" for i in range(4) for j in range(4))
+    np.savetxt(tmp_path / "poses.csv", truth.reshape(-1, 16), delimiter=",", header=header, comments="")
+    np.testing.assert_allclose(read_pose_file(tmp_path / "poses.csv"), truth, atol=1e-12)
+    # bad rows by line
+    (tmp_path / "bad.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 2 0\n")
+    with pytest.raises(ScanImportError, match=r"bad.txt:2: the rotation is not a rotation"):
+        read_pose_file(tmp_path / "bad.txt")
+    (tmp_path / "short.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1\n")
+    with pytest.raises(ScanImportError, match=r"short.txt:2: 6 values; expected 12 \(KITTI\)"):
+        read_pose_file(tmp_path / "short.txt")
+    (tmp_path / "nan.txt").write_text("1 0 0 nan 0 1 0 0 0 0 1 0\n")
+    with pytest.raises(ScanImportError, match=r"nan.txt:1: a value is not finite"):
+        read_pose_file(tmp_path / "nan.txt")
+    with pytest.raises(ScanImportError, match=r"a tum row has 8"):
+        read_pose_file(user_drive[0] / "poses_kitti.txt", "tum")
+
+
+def test_an_imported_drive_reads_as_kitti_resumes_and_refuses_another_source(user_drive, tmp_path):
+    folder, drive, truth = user_drive
+    out = tmp_path / "own"
+    summary = import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)
+    assert summary["scans"] == len(drive) and not summary["reused"]
+    imported = KittiOdometry(out)[0]
+    assert len(imported) == len(drive)
+    np.testing.assert_allclose(imported.lidar_poses, truth, atol=1e-9)
+    np.testing.assert_allclose(imported.times, drive.times)
+    for frame in (0, 1, 2):  # .bin, .npy, .pcd: the same points
+        np.testing.assert_allclose(imported.read_scan(frame).xyz, drive.read_scan(frame).xyz, atol=1e-5)
+    # a killed import resumes: a missing scan is written again, the rest kept
+    (out / "import.json").write_text(
+        json.dumps({**json.loads((out / "import.json").read_text()), "complete": False})
+    )
+    (out / "sequences" / "00" / "velodyne" / "000005.bin").unlink()
+    again = import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)
+    assert not again["reused"] and (out / "sequences" / "00" / "velodyne" / "000005.bin").is_file()
+    assert import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)["reused"]
+    with pytest.raises(SettingsMismatchError, match=r"holds an import of other scans or settings \(poses:"):
+        import_scan_folder(folder, out, poses=None, progress=False)
+    # an unreadable scan is refused by its place in the drive and its name
+    broken = tmp_path / "broken"
+    shutil.copytree(folder, broken)
+    (broken / "scan_8.npy").write_bytes(b"not a numpy file")
+    with pytest.raises(ScanImportError, match=r"scan 7 of .*broken: .*scan_8.npy"):
+        import_scan_folder(broken, tmp_path / "own2", poses=folder / "poses_kitti.txt", progress=False)
+    with pytest.raises(ScanImportError, match="24 scans"):
+        np.savetxt(tmp_path / "few.txt", truth[:5, :3, :4].reshape(-1, 12))
+        import_scan_folder(folder, tmp_path / "own3", poses=tmp_path / "few.txt", progress=False)
+
+
+def test_kiss_icp_odometry_follows_a_synthetic_drive_within_2_percent(synthetic_mini):
+    """Sequence 04 of synthetic_mini (22 m in 24 scans). A limit worth knowing: on 6 of the 11 mini
+    drives KISS-ICP stalls at its first step (it starts from zero velocity and these drives start at
+    5-12 m/s: the first ICP settles near no motion and the constant-velocity model never catches up);
+    on the 100-scan drives of data=synthetic_indoor_mix it drifts 0.3-3.9 % (bench note, issue 14)."""
+    pytest.importorskip("kiss_icp", reason="pip install kiss-icp (the baselines extra)")
+    drive = KittiOdometry(synthetic_mini)[4]
+    truth = invert(drive.lidar_poses[0]) @ drive.lidar_poses
+    estimate = kiss_icp_odometry([drive.read_scan(f).xyz for f in range(len(drive))], OdometrySettings())
+    length = np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=1).sum()
+    assert length > 10.0  # a drive that moves
+    drift = np.linalg.norm(estimate[:, :3, 3] - truth[:, :3, 3], axis=1).max()
+    assert drift < 0.02 * length, (drift, length)
+
+
+def test_a_pair_whose_starting_pose_is_wrong_is_dropped_and_counted(user_drive, tmp_path):
+    folder, drive, truth = user_drive
+    corrupted = truth.copy()
+    corrupted[12] = corrupted[12] @ _turn(4.0, (1.5, 0.8, 0.0))  # odometry gone wrong at one scan
+    np.savetxt(tmp_path / "poses.txt", corrupted[:, :3, :4].reshape(-1, 12))
+    out = tmp_path / "own"
+    import_scan_folder(folder, out, poses=tmp_path / "poses.txt", progress=False)
+    config = OmegaConf.to_container(compose_config("pairs", ["protocol=own_drive"]).protocol, resolve=True)
+    protocol = PairProtocol.from_config({**config, "frame_stride": 1, "min_distance": 2.0, "seed": 3})
+    summary = build_pair_lists(out, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    pairs = read_pair_list(pair_list_path(tmp_path / "pairs", "all"), protocol=protocol, split="all")
+    assert all(12 not in (p.ref_frame, p.src_frame) for p in pairs)  # no pair through the bad pose
+    assert summary["all"]["dropped"] >= 1 and set(summary["all"]["dropped_by"]) <= {
+        "icp_fitness",
+        "icp_correction",
+        "overlap",
+    }
+    # the kept pairs carry the true relative poses (ICP from good starts)
+    for pair in pairs[:5]:
+        expected = invert(truth[pair.ref_frame]) @ truth[pair.src_frame]
+        assert np.linalg.norm(pair.transform[:3, 3] - expected[:3, 3]) < 0.05
