@@ -23,6 +23,7 @@ from dfgat.data.synthetic.sensors import (
     SENSOR_PRESETS,
     sensor_for_sequence,
     sensor_from_config,
+    with_presets,
 )
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.geometry.registration import icp
@@ -125,8 +126,7 @@ def test_sensor_presets_have_their_laser_count_and_field_of_view(name: str) -> N
     assert sensor.elevations_deg[0] == pytest.approx(top, abs=0.01)
     assert sensor.elevations_deg[-1] == pytest.approx(bottom, abs=0.01)
     assert np.all(np.diff(sensor.elevations_deg) < 0)  # top to bottom
-    # The YAML file and the built-in preset describe the same sensor.
-    assert sensor == sensor_from_config(SENSOR_PRESETS[name])
+    assert name in SENSOR_PRESETS  # the presets are these files (one copy)
 
 
 def test_hdl64_matches_kitti_pattern() -> None:
@@ -149,10 +149,17 @@ def test_pandar128_is_dense_around_the_horizon() -> None:
 
 def test_mixed_sensor_draws_one_preset_per_sequence_reproducibly() -> None:
     mixed = load_yaml(SENSOR_CONF / "mixed.yaml")
-    assert mixed["name"] == "mixed"
+    assert mixed["name"] == "mixed" and "presets" not in mixed  # one copy of each preset: its YAML file
+    expanded = with_presets(mixed)
     for choice in mixed["choices"]:
-        inline = sensor_from_config({"name": choice, **mixed["presets"][choice]})
-        assert inline == sensor_from_config(SENSOR_PRESETS[choice])
+        inline = sensor_from_config({"name": choice, **expanded["presets"][choice]})
+        assert inline == sensor_from_config(load_yaml(SENSOR_CONF / f"{choice}.yaml"))
+    # a preset the config carries itself wins over the shipped one
+    own = with_presets({**mixed, "presets": {"vlp16": {**expanded["presets"]["vlp16"], "max_range": 50.0}}})
+    assert (
+        own["presets"]["vlp16"]["max_range"] == 50.0
+        and own["presets"]["hdl64"] == expanded["presets"]["hdl64"]
+    )
     drawn = [sensor_for_sequence(mixed, np.random.default_rng([0, sequence])).name for sequence in range(11)]
     again = [sensor_for_sequence(mixed, np.random.default_rng([0, sequence])).name for sequence in range(11)]
     assert drawn == again

@@ -29,7 +29,7 @@ from dfgat.data.kitti import write_calibration, write_poses, write_times
 from dfgat.data.synthetic.indoor import build_indoor_scene
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import Scene, build_scene
-from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence
+from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence, with_presets
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.files import (
     SettingsMismatchError,
@@ -153,6 +153,7 @@ def generate_dataset(
     Returns a summary: scans written, seconds, scans per second, points per scan, sequences done/skipped.
     """
     root = Path(root)
+    sensor_cfg = with_presets(_plain(sensor_cfg))  # the manifest names every sensor it can draw
     scene_kwargs = {"extent_m": DEFAULT_EXTENT_M, **_plain(scene_cfg or {})}
     settings = {
         "generator": "dfgat.data.synthetic",

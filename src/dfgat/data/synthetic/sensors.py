@@ -11,9 +11,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 
 @dataclass(frozen=True)
@@ -41,90 +43,42 @@ class SensorModel:
         return int(round(360.0 / self.azimuth_step_deg))
 
 
-# Velodyne HDL-64E as KITTI mounts it. REFERENCE quotes both "0.08-0.09 degree azimuth step" and
-# "1,800-2,000 returns per laser per turn at 10 Hz"; a real KITTI scan shows the latter (consecutive
-# returns of a ring are about 0.18 degrees apart, about 124k points), so the step here is 0.176 degrees.
-HDL64_CONFIG: dict[str, Any] = {
-    "name": "hdl64",
-    "blocks": [
-        {"top": 2.0, "bottom": -8.33, "count": 32},  # upper block, about 1/3 degree apart
-        {"top": -8.87, "bottom": -24.9, "count": 32},  # lower block, about 1/2 degree apart
-    ],
-    "azimuth_step_deg": 0.176,
-    "max_range": 120.0,
-    "min_range": 2.0,
-    "range_noise_std": 0.02,
-    "dropout": 0.02,
-    "mount_height": 1.73,
-}
+# The presets are the sensor configs shipped in conf/sensor/ (one copy: a preset is a YAML file, so a
+# user's own sensor is one more file); the configs that combine presets (`choices`, `defaults`) are
+# not presets themselves.
+SENSOR_CONFIG_DIR = Path(__file__).resolve().parents[2] / "conf" / "sensor"
 
-HDL32_CONFIG: dict[str, Any] = {
-    "name": "hdl32",
-    "blocks": [{"top": 10.67, "bottom": -30.67, "count": 32}],  # 1.33 degrees apart
-    "azimuth_step_deg": 0.16,
-    "max_range": 100.0,
-    "min_range": 1.0,
-    "range_noise_std": 0.02,
-    "dropout": 0.02,
-    "mount_height": 1.73,
-}
 
-VLP16_CONFIG: dict[str, Any] = {
-    "name": "vlp16",
-    "blocks": [{"top": 15.0, "bottom": -15.0, "count": 16}],  # 2 degrees apart
-    "azimuth_step_deg": 0.2,
-    "max_range": 100.0,
-    "min_range": 0.9,
-    "range_noise_std": 0.03,
-    "dropout": 0.02,
-    "mount_height": 1.73,
-}
+def _read_presets(folder: Path) -> dict[str, dict[str, Any]]:
+    presets = {}
+    for path in sorted(folder.glob("*.yaml")):
+        config = yaml.safe_load(path.read_text())
+        if isinstance(config, dict) and "choices" not in config and "defaults" not in config:
+            presets[str(config["name"])] = config
+    return presets
 
-OS1_64_CONFIG: dict[str, Any] = {
-    "name": "os1_64",
-    "blocks": [{"top": 22.5, "bottom": -22.5, "count": 64}],  # uniform, about 0.71 degrees apart
-    "azimuth_step_deg": 0.3515625,  # the 1024 x 10 Hz mode
-    "max_range": 120.0,
-    "min_range": 0.8,
-    "range_noise_std": 0.03,
-    "dropout": 0.02,
-    "mount_height": 1.73,
-}
 
-# Hesai Pandar128-class: 128 beams, finest spacing (about 0.125 degrees) between -6 and +2 degrees
-# where distant cars and pedestrians are, sparser above and below.
-PANDAR128_CONFIG: dict[str, Any] = {
-    "name": "pandar128",
-    "blocks": [
-        {"top": 15.0, "bottom": 3.0, "count": 13},  # 1 degree apart
-        {"top": 2.0, "bottom": -6.0, "count": 64},  # 0.127 degrees apart
-        {"top": -6.37, "bottom": -25.0, "count": 51},  # 0.37 degrees apart
-    ],
-    "azimuth_step_deg": 0.2,
-    "max_range": 200.0,
-    "min_range": 0.5,
-    "range_noise_std": 0.02,
-    "dropout": 0.02,
-    "mount_height": 1.73,
-}
+SENSOR_PRESETS: dict[str, dict[str, Any]] = _read_presets(SENSOR_CONFIG_DIR)
+HDL64_CONFIG: dict[str, Any] = SENSOR_PRESETS["hdl64"]  # the default: KITTI's sensor
 
-# Ouster OS0-64: the ultra-wide 90-degree field of view of indoor and handheld mapping (the shared
-# balm_os0_indoor drive's class of sensor); short range.
-OS0_64_CONFIG: dict[str, Any] = {
-    "name": "os0_64",
-    "blocks": [{"top": 45.0, "bottom": -45.0, "count": 64}],  # about 1.43 degrees apart
-    "azimuth_step_deg": 0.3515625,
-    "max_range": 50.0,
-    "min_range": 0.3,
-    "range_noise_std": 0.03,
-    "dropout": 0.02,
-    "mount_height": 1.73,
-}
 
-SENSOR_PRESETS: dict[str, dict[str, Any]] = {
-    config["name"]: config
-    for config in (HDL64_CONFIG, HDL32_CONFIG, VLP16_CONFIG, OS1_64_CONFIG, PANDAR128_CONFIG, OS0_64_CONFIG)
-}
+def with_presets(config: Mapping[str, Any]) -> dict[str, Any]:
+    """A `choices` config with the parameters of each choice filled in under `presets` (from
+    SENSOR_PRESETS unless the config carries its own), so that what a dataset records says which
+    sensors it drew from; other configs unchanged."""
+    config = dict(config)
+    if "choices" not in config:
+        return config
+    presets = dict(config.get("presets") or {})
+    for name in config["choices"]:
+        if name not in presets:
+            if name not in SENSOR_PRESETS:
+                raise KeyError(
+                    f"sensor choice '{name}' is neither in the config's presets nor a known preset"
+                )
+            presets[name] = {k: v for k, v in SENSOR_PRESETS[name].items() if k != "name"}
+    config["presets"] = presets
+    return config
 
 
 def expand_elevation_blocks(blocks: list[Mapping[str, Any]]) -> tuple[float, ...]:
