@@ -368,10 +368,10 @@ def test_register_real_scans_at_a_new_heading(tmp_path, capsys):
     np.save(tmp_path / "far_src.npy", np.load(source).astype(np.float64) + offset)
     from dfgat.data.io import read_points
 
-    np.save(tmp_path / "far_tgt.npy", read_points(target).xyz.astype(np.float64) + offset)
+    np.save(tmp_path / "far_ref.npy", read_points(target).xyz.astype(np.float64) + offset)
     far = tmp_path / "far"
     assert (
-        register_main([str(tmp_path / "far_src.npy"), str(tmp_path / "far_tgt.npy"), "--out", f"{far}/"]) == 0
+        register_main([str(tmp_path / "far_src.npy"), str(tmp_path / "far_ref.npy"), "--out", f"{far}/"]) == 0
     )
     shift = np.eye(4)
     shift[:3, 3] = offset

@@ -1,6 +1,6 @@
-"""dfgat-register SRC TGT: register two scans with DFGAT (shipped weights by default).
+"""dfgat-register SRC REF: register two scans with DFGAT (shipped weights by default).
 
-Prints the 4x4 transform mapping SRC into TGT's frame, the fitness, the number of matches and the
+Prints the 4x4 transform mapping SRC into REF's frame, the fitness, the number of matches and the
 time per stage. --out writes it as PREFIX.txt (4x4), PREFIX.npy and PREFIX.kitti.txt (one KITTI
 12-value row; --out DIR/ writes DIR/transform.*); --gt adds RTE/RRE against a reference transform;
 --png draws the aligned clouds from above with the matches (green correct, red wrong under --gt,
@@ -98,10 +98,10 @@ def write_transform(paths: Sequence[Path], transform: np.ndarray) -> list[Path]:
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="dfgat-register",
-        description="Register SRC to TGT with DFGAT: prints the 4x4 transform mapping SRC into TGT's frame.",
+        description="Register SRC to REF with DFGAT: prints the 4x4 transform mapping SRC into REF's frame.",
     )
     parser.add_argument("src", help="source scan (.bin KITTI, .npy, .npz, .pcd, .ply, .xyz, .txt, ...)")
-    parser.add_argument("tgt", help="target (reference) scan")
+    parser.add_argument("ref", help="reference scan (the frame the pose maps SRC into)")
     parser.add_argument(
         "--weights", default=None, help="a dfgat weights bundle (default: the shipped weights)"
     )
@@ -138,12 +138,12 @@ def register(args: argparse.Namespace) -> dict:
     png_paths = [Path(args.png)] if args.png else []
     if png_paths and png_paths[0].suffix.lower() != ".png":
         raise ValueError(f"--png {args.png}: expected a file name ending in .png")
-    check_outputs(out_paths + png_paths, (args.src, args.tgt, args.gt, args.weights), args.force)
+    check_outputs(out_paths + png_paths, (args.src, args.ref, args.gt, args.weights), args.force)
     if args.threads:
         torch.set_num_threads(args.threads)
     start = time.perf_counter()
     scans = []
-    for path in (args.src, args.tgt):
+    for path in (args.src, args.ref):
         # float64: map coordinates far from the origin stay exact until the pipeline centres them
         scans.append(read_points(path, min_points=MIN_POINTS, dtype=np.float64).xyz)
     read_s = time.perf_counter() - start
@@ -165,7 +165,7 @@ def register(args: argparse.Namespace) -> dict:
     }
 
     np.set_printoptions(precision=6, suppress=True)
-    print(f"transform (maps {args.src} into the frame of {args.tgt}):")
+    print(f"transform (maps {args.src} into the frame of {args.ref}):")
     print(result.transformation)
     print(
         f"fitness {result.fitness:.3f}, inlier RMSE {result.inlier_rmse:.3f} m, "
