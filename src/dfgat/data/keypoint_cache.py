@@ -33,6 +33,13 @@ MANIFEST = "manifest.json"
 ARRAYS = ("xyz", "scores", "descriptors", "fpfh", "patches", "global_feature", "rotation")
 
 
+def _only_more(stored: Any, requested: Any) -> bool:
+    """Whether `requested` headings per split ask for at least as many as `stored` for every split."""
+    if not isinstance(stored, dict) or not isinstance(requested, dict):
+        return False
+    return all(int(requested.get(split, 0)) >= int(count) for split, count in stored.items())
+
+
 class KeypointCacheError(ValueError):
     """A cache that belongs to another checkpoint or other settings, or a damaged entry."""
 
@@ -86,6 +93,10 @@ class KeypointCache:
             # the policy: refuse (extraction is costly); where the checkpoint lies may change
             differences = settings_differences(existing, manifest)
             differences.pop("checkpoint_path", None)
+            if set(differences) == {"headings"} and _only_more(*differences["headings"]):
+                # more headings per frame extend the cache: heading k's turn does not depend on how
+                # many there are, so the entries already there are kept
+                differences = {}
             if differences:
                 raise KeypointCacheError(
                     f"{directory}: this keypoint cache was extracted from checkpoint {existing.get('checkpoint_path')} "
