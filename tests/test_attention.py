@@ -100,25 +100,25 @@ def test_schedule_configs_give_the_reference_table(name: str) -> None:
 def test_network_with_padding_matches_unpadded_and_backpropagates() -> None:
     torch.manual_seed(1)
     net = DynamicGraphAttentionNetwork(width=32, heads=4, self_k=[None, 4], cross_k=[3, None])
-    q_desc = torch.randn(2, 10, 32, requires_grad=True)
-    s_desc = torch.randn(2, 8, 32, requires_grad=True)
-    q_mask = torch.ones(2, 10, dtype=torch.bool)
-    s_mask = torch.ones(2, 8, dtype=torch.bool)
-    q_mask[1, 6:] = False
-    s_mask[1, 5:] = False
-    q_out, s_out = net(q_desc, s_desc, q_mask, s_mask)
+    src_desc = torch.randn(2, 10, 32, requires_grad=True)
+    ref_desc = torch.randn(2, 8, 32, requires_grad=True)
+    src_mask = torch.ones(2, 10, dtype=torch.bool)
+    ref_mask = torch.ones(2, 8, dtype=torch.bool)
+    src_mask[1, 6:] = False
+    ref_mask[1, 5:] = False
+    q_out, s_out = net(src_desc, ref_desc, src_mask, ref_mask)
     assert q_out.shape == (2, 10, 32) and s_out.shape == (2, 8, 32)
     assert torch.isfinite(q_out).all() and torch.isfinite(s_out).all()
 
     # Padding changes nothing for the real points.
-    q_alone, s_alone = net(q_desc[1:, :6], s_desc[1:, :5])
+    q_alone, s_alone = net(src_desc[1:, :6], ref_desc[1:, :5])
     torch.testing.assert_close(q_out[1:, :6], q_alone, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(s_out[1:, :5], s_alone, atol=1e-5, rtol=1e-5)
 
-    loss = (q_out[q_mask] ** 2).sum() + (s_out[s_mask] ** 2).sum()
+    loss = (q_out[src_mask] ** 2).sum() + (s_out[ref_mask] ** 2).sum()
     loss.backward()
-    assert torch.isfinite(q_desc.grad).all() and q_desc.grad[0].abs().sum() > 0
-    assert torch.all(q_desc.grad[1, 6:] == 0) and torch.all(s_desc.grad[1, 5:] == 0)
+    assert torch.isfinite(src_desc.grad).all() and src_desc.grad[0].abs().sum() > 0
+    assert torch.all(src_desc.grad[1, 6:] == 0) and torch.all(ref_desc.grad[1, 5:] == 0)
     for name, param in net.named_parameters():
         assert param.grad is not None and torch.isfinite(param.grad).all(), name
 
@@ -147,8 +147,8 @@ def test_network_schedule_reaches_every_layer() -> None:
     sparse = DynamicGraphAttentionNetwork(width=16, heads=2, self_k=[3, 3], cross_k=[2, 2])
     full = DynamicGraphAttentionNetwork(width=16, heads=2, self_k=[None, None], cross_k=[None, None])
     full.load_state_dict(sparse.state_dict())
-    q_desc, s_desc = torch.randn(1, 8, 16), torch.randn(1, 9, 16)
-    assert not torch.allclose(sparse(q_desc, s_desc)[0], full(q_desc, s_desc)[0], atol=1e-4)
+    src_desc, ref_desc = torch.randn(1, 8, 16), torch.randn(1, 9, 16)
+    assert not torch.allclose(sparse(src_desc, ref_desc)[0], full(src_desc, ref_desc)[0], atol=1e-4)
 
 
 def test_network_rejects_mismatched_schedules() -> None:
@@ -159,9 +159,9 @@ def test_network_rejects_mismatched_schedules() -> None:
 def test_network_under_bfloat16_autocast_is_finite() -> None:
     torch.manual_seed(2)
     net = DynamicGraphAttentionNetwork(width=32, heads=4, self_k=[None, 4], cross_k=[4, None])
-    q_desc, s_desc = torch.randn(2, 10, 32), torch.randn(2, 8, 32)
-    s_mask = torch.ones(2, 8, dtype=torch.bool)
-    s_mask[0, 2:] = False  # fewer real keys than k
+    src_desc, ref_desc = torch.randn(2, 10, 32), torch.randn(2, 8, 32)
+    ref_mask = torch.ones(2, 8, dtype=torch.bool)
+    ref_mask[0, 2:] = False  # fewer real keys than k
     with torch.autocast(device_type="cpu", dtype=torch.bfloat16):
-        q_out, s_out = net(q_desc, s_desc, s_mask=s_mask)
+        q_out, s_out = net(src_desc, ref_desc, ref_mask=ref_mask)
     assert torch.isfinite(q_out.float()).all() and torch.isfinite(s_out.float()).all()

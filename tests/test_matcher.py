@@ -17,8 +17,8 @@ def test_scores_are_dot_products_over_sqrt_width() -> None:
     width = 16
     gnn = DynamicGraphAttentionNetwork(width, 2, self_k=[None], cross_k=[None])
     matcher = DFGATMatcher(nn.Identity(), gnn, Sinkhorn(iterations=5), width)
-    q_desc, s_desc = torch.randn(2, 6, width), torch.randn(2, 7, width)
-    q_mask, s_mask = torch.ones(2, 6, dtype=torch.bool), torch.ones(2, 7, dtype=torch.bool)
-    scores, log_assignment = matcher.assign(q_desc, s_desc, q_mask, s_mask)
-    torch.testing.assert_close(scores, q_desc @ s_desc.transpose(1, 2) / math.sqrt(width))
-    torch.testing.assert_close(log_assignment, matcher.sinkhorn(scores, q_mask, s_mask))
+    src_desc, ref_desc = torch.randn(2, 6, width), torch.randn(2, 7, width)
+    src_mask, ref_mask = torch.ones(2, 6, dtype=torch.bool), torch.ones(2, 7, dtype=torch.bool)
+    scores, log_assignment = matcher.assign(src_desc, ref_desc, src_mask, ref_mask)
+    torch.testing.assert_close(scores, src_desc @ ref_desc.transpose(1, 2) / math.sqrt(width))
+    torch.testing.assert_close(log_assignment, matcher.sinkhorn(scores, src_mask, ref_mask))

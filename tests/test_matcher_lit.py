@@ -138,9 +138,9 @@ def test_random_headings_come_with_the_matching_ground_truth(fake_cache):
     for _ in range(6):
         for batch in module.train_dataloader():
             assert _mapped_residual(batch) < 1e-4
-            seen.update(zip(batch["q_heading"].tolist(), batch["s_heading"].tolist()))
+            seen.update(zip(batch["src_heading"].tolist(), batch["ref_heading"].tolist()))
             # the recorded transform alone no longer maps turned entries onto each other
-            turned = (batch["q_heading"] > 0) | (batch["s_heading"] > 0)
+            turned = (batch["src_heading"] > 0) | (batch["ref_heading"] > 0)
             if turned.any():
                 recorded = [module.datasets["train"].pairs[0].transform] * len(turned)
                 wrong = dict(batch, transform=torch.from_numpy(np.stack(recorded)).float())
@@ -159,9 +159,9 @@ def test_random_headings_come_with_the_matching_ground_truth(fake_cache):
 
 def test_evaluation_uses_heading_zero_or_the_turned_source(fake_cache):
     batch = next(iter(datamodule(fake_cache).val_dataloader()))
-    assert batch["q_heading"].tolist() == [0] and batch["s_heading"].tolist() == [0]
+    assert batch["src_heading"].tolist() == [0] and batch["ref_heading"].tolist() == [0]
     turned = next(iter(datamodule(fake_cache, eval_src_heading=1).test_dataloader()))
-    assert turned["q_heading"].tolist() == [1] and turned["s_heading"].tolist() == [0]
+    assert turned["src_heading"].tolist() == [1] and turned["ref_heading"].tolist() == [0]
     assert _mapped_residual(turned) < 1e-4
     with pytest.raises(ValueError, match=r"eval_src_heading=2.*headings 0\.\.1"):
         datamodule(fake_cache, eval_src_heading=2)
@@ -270,14 +270,14 @@ def test_ground_truth_stays_float32_under_autocast(fake_cache):
     # keypoints about 50 m out, partners 0.3-0.49 m away: bfloat16 (a 0.25 m step at 50 m) moves some
     # of them across the 0.5 m radius
     generator = torch.Generator().manual_seed(0)
-    q_xyz = 40 + 20 * torch.rand(1, K, 3, generator=generator)
+    src_xyz = 40 + 20 * torch.rand(1, K, 3, generator=generator)
     offset = torch.zeros(1, K, 3)
     offset[..., 0] = 0.3 + 0.19 * torch.rand(1, K, generator=generator)
-    batch["q"]["xyz"], batch["s"]["xyz"], batch["transform"] = q_xyz, q_xyz + offset, torch.eye(4)[None]
-    reference, _ = ground_truth_assignment(q_xyz, q_xyz + offset, torch.eye(4)[None], 0.5)
+    batch["q"]["xyz"], batch["s"]["xyz"], batch["transform"] = src_xyz, src_xyz + offset, torch.eye(4)[None]
+    reference, _ = ground_truth_assignment(src_xyz, src_xyz + offset, torch.eye(4)[None], 0.5)
     assert (reference < K).all()
     with torch.autocast("cpu", dtype=torch.bfloat16):
-        unguarded, _ = ground_truth_assignment(q_xyz, q_xyz + offset, torch.eye(4)[None], 0.5)
+        unguarded, _ = ground_truth_assignment(src_xyz, src_xyz + offset, torch.eye(4)[None], 0.5)
         guarded = model._step(batch)["gt_rows"]
     assert not torch.equal(unguarded, reference), "the check needs a case bfloat16 gets wrong"
     assert torch.equal(guarded, reference)

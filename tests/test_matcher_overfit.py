@@ -25,8 +25,8 @@ class TinyMatcher(nn.Module):
 
     def forward(self, q_feat: Tensor, s_feat: Tensor) -> Tensor:
         """q_feat: (B, M, F), s_feat: (B, N, F) -> log_assignment: (B, M+1, N+1)."""
-        q_desc, s_desc = self.gnn(self.project(q_feat), self.project(s_feat))
-        return self.sinkhorn(q_desc @ s_desc.transpose(1, 2) / math.sqrt(self.width))
+        src_desc, ref_desc = self.gnn(self.project(q_feat), self.project(s_feat))
+        return self.sinkhorn(src_desc @ ref_desc.transpose(1, 2) / math.sqrt(self.width))
 
 
 def _synthetic_pair(
@@ -34,7 +34,7 @@ def _synthetic_pair(
 ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """24 shared keypoints out of 32 per cloud, a known rigid transform, descriptors with noise.
 
-    -> q_xyz: (1, 32, 3), s_xyz: (1, 32, 3), transform_q_to_s: (1, 4, 4), q_feat: (1, 32, 16),
+    -> src_xyz: (1, 32, 3), ref_xyz: (1, 32, 3), transform_src_to_ref: (1, 4, 4), q_feat: (1, 32, 16),
     s_feat: (1, 32, 16).
     """
     m, shared, feat_dim = 32, 24, 16
@@ -45,10 +45,10 @@ def _synthetic_pair(
     )
     transform[:3, 3] = torch.tensor([3.0, -1.0, 0.2])
 
-    q_xyz = 40 * torch.rand(m, 3, generator=generator) - 20
-    partners = q_xyz[:shared] @ transform[:3, :3].T + transform[:3, 3]
+    src_xyz = 40 * torch.rand(m, 3, generator=generator) - 20
+    partners = src_xyz[:shared] @ transform[:3, :3].T + transform[:3, 3]
     partners += 0.02 * torch.randn(shared, 3, generator=generator)
-    s_xyz = torch.cat([partners, 40 * torch.rand(m - shared, 3, generator=generator) - 20])
+    ref_xyz = torch.cat([partners, 40 * torch.rand(m - shared, 3, generator=generator) - 20])
     q_feat = torch.randn(m, feat_dim, generator=generator)
     s_feat = torch.cat(
         [
@@ -57,7 +57,7 @@ def _synthetic_pair(
         ]
     )
     order = torch.randperm(m, generator=generator)  # partners must not sit on the diagonal
-    return q_xyz[None], s_xyz[order][None], transform[None], q_feat[None], s_feat[order][None]
+    return src_xyz[None], ref_xyz[order][None], transform[None], q_feat[None], s_feat[order][None]
 
 
 def _f1(model: TinyMatcher, q_feat: Tensor, s_feat: Tensor, gt_rows: Tensor, num_s: int) -> float:
@@ -69,9 +69,9 @@ def _f1(model: TinyMatcher, q_feat: Tensor, s_feat: Tensor, gt_rows: Tensor, num
 
 def test_tiny_matcher_overfits_one_pair() -> None:
     torch.manual_seed(0)
-    q_xyz, s_xyz, transform, q_feat, s_feat = _synthetic_pair(torch.Generator().manual_seed(0))
-    gt_rows, gt_cols = ground_truth_assignment(q_xyz, s_xyz, transform, match_radius=0.5)
-    num_s = s_xyz.shape[1]
+    src_xyz, ref_xyz, transform, q_feat, s_feat = _synthetic_pair(torch.Generator().manual_seed(0))
+    gt_rows, gt_cols = ground_truth_assignment(src_xyz, ref_xyz, transform, match_radius=0.5)
+    num_s = ref_xyz.shape[1]
     assert 20 <= int((gt_rows < num_s).sum()) <= 24
 
     model = TinyMatcher(in_dim=q_feat.shape[-1])

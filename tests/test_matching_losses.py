@@ -51,10 +51,10 @@ def test_ground_truth_mutual_radius_and_padding() -> None:
     transform = torch.eye(4, dtype=torch.float64)
     transform[:3, :3], transform[:3, 3] = rotation, translation
 
-    s_xyz = torch.tensor(
+    ref_xyz = torch.tensor(
         [[0, 0, 0], [5, 0, 0], [10, 0, 0], [20, 0, 0], [10, 0.3, 0]], dtype=torch.float64
     )  # s4 sits on q4 (padded in the masked case)
-    q_in_s = torch.tensor(
+    src_in_ref = torch.tensor(
         [
             [0, 0, 0.1],  # q0 -> s0 at 0.1
             [5.3, 0, 0],  # q1 -> s1 at 0.3
@@ -66,11 +66,13 @@ def test_ground_truth_mutual_radius_and_padding() -> None:
         dtype=torch.float64,
     )
     # Express Q in its own frame, so that only the transform brings it onto S.
-    q_xyz = (q_in_s - translation) @ rotation
-    q_xyz, s_xyz = q_xyz.expand(2, 6, 3), s_xyz.expand(2, 5, 3)
-    q_mask = torch.tensor([[True] * 5 + [False], [True] * 6])
-    s_mask = torch.tensor([[True] * 4 + [False], [True] * 5])
-    gt_rows, gt_cols = ground_truth_assignment(q_xyz, s_xyz, transform.expand(2, 4, 4), 0.5, q_mask, s_mask)
+    src_xyz = (src_in_ref - translation) @ rotation
+    src_xyz, ref_xyz = src_xyz.expand(2, 6, 3), ref_xyz.expand(2, 5, 3)
+    src_mask = torch.tensor([[True] * 5 + [False], [True] * 6])
+    ref_mask = torch.tensor([[True] * 4 + [False], [True] * 5])
+    gt_rows, gt_cols = ground_truth_assignment(
+        src_xyz, ref_xyz, transform.expand(2, 4, 4), 0.5, src_mask, ref_mask
+    )
     assert gt_rows.dtype == torch.long and gt_cols.dtype == torch.long
     # Padded: q5 and s4 are ignored, so s3 has no partner in range and q4 is not mutual.
     assert gt_rows[0].tolist() == [0, 1, 5, 2, 5, 5]
@@ -100,10 +102,10 @@ def test_gap_loss_is_symmetric_in_the_two_clouds() -> None:
     z = torch.randn(2, 6, 5)
     gt_rows = torch.tensor([[2, 0, 4, 1, 4], [1, 4, 0, 4, 4]])
     gt_cols = torch.tensor([[1, 3, 0, 5], [2, 0, 5, 5]])
-    q_mask = torch.tensor([[True] * 5, [True, True, True, False, False]])
-    s_mask = torch.tensor([[True] * 4, [True, True, False, True]])
-    loss = GapLoss()(z, gt_rows, gt_cols, q_mask, s_mask)
-    swapped = GapLoss()(z.transpose(1, 2), gt_cols, gt_rows, s_mask, q_mask)
+    src_mask = torch.tensor([[True] * 5, [True, True, True, False, False]])
+    ref_mask = torch.tensor([[True] * 4, [True, True, False, True]])
+    loss = GapLoss()(z, gt_rows, gt_cols, src_mask, ref_mask)
+    swapped = GapLoss()(z.transpose(1, 2), gt_cols, gt_rows, ref_mask, src_mask)
     torch.testing.assert_close(loss, swapped)
 
 
@@ -129,10 +131,10 @@ def test_padded_rows_and_columns_are_ignored(loss_fn: torch.nn.Module) -> None:
     padded[:, 6, 7] = z[:, m, n]
     rows = torch.tensor([[3, 0, 7, 1, 2, 2]])
     cols = torch.tensor([[1, 3, 6, 0, 6, 0, 0]])
-    q_mask = torch.tensor([[True] * m + [False] * 2])
-    s_mask = torch.tensor([[True] * n + [False] * 2])
+    src_mask = torch.tensor([[True] * m + [False] * 2])
+    ref_mask = torch.tensor([[True] * n + [False] * 2])
     expected = loss_fn(z, gt_rows, gt_cols)
-    torch.testing.assert_close(loss_fn(padded, rows, cols, q_mask, s_mask), expected)
+    torch.testing.assert_close(loss_fn(padded, rows, cols, src_mask, ref_mask), expected)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -208,7 +210,7 @@ def test_extract_matches_threshold() -> None:
 def test_extract_matches_respects_masks() -> None:
     z = _extraction_example()
     # Without s1, q0's best is the dustbin; without q2, s2's best becomes q1, which is mutual.
-    q_mask = torch.tensor([[True, True, False, True]])
-    s_mask = torch.tensor([[True, False, True]])
-    matches, _ = extract_matches(z, q_mask=q_mask, s_mask=s_mask)
+    src_mask = torch.tensor([[True, True, False, True]])
+    ref_mask = torch.tensor([[True, False, True]])
+    matches, _ = extract_matches(z, src_mask=src_mask, ref_mask=ref_mask)
     assert matches.tolist() == [[-1, 2, -1, -1]]

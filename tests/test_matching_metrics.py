@@ -12,8 +12,8 @@ N = 5  # support keypoints; gt value 5 = dustbin
 
 
 def _scores(pred: list[int], gt: list[int], mask: list[bool] | None = None) -> tuple[float, float, float]:
-    q_mask = None if mask is None else torch.tensor([mask])
-    p, a, r = matching_scores(torch.tensor([pred]), torch.tensor([gt]), N, q_mask)
+    src_mask = None if mask is None else torch.tensor([mask])
+    p, a, r = matching_scores(torch.tensor([pred]), torch.tensor([gt]), N, src_mask)
     return p.item(), a.item(), r.item()
 
 

@@ -68,11 +68,11 @@ def test_padding_uses_real_counts_and_gives_no_mass() -> None:
     torch.manual_seed(2)
     m, n, m_real, n_real = 6, 5, 4, 3
     scores = torch.randn(2, m, n, dtype=torch.float64)
-    q_mask = torch.ones(2, m, dtype=torch.bool)
-    s_mask = torch.ones(2, n, dtype=torch.bool)
-    q_mask[1, m_real:] = False
-    s_mask[1, n_real:] = False
-    out = log_optimal_transport(scores, torch.tensor(1.0), 20, q_mask, s_mask)
+    src_mask = torch.ones(2, m, dtype=torch.bool)
+    ref_mask = torch.ones(2, n, dtype=torch.bool)
+    src_mask[1, m_real:] = False
+    ref_mask[1, n_real:] = False
+    out = log_optimal_transport(scores, torch.tensor(1.0), 20, src_mask, ref_mask)
 
     # The unpadded element is unaffected by its neighbour's padding.
     np.testing.assert_allclose(out[0].numpy(), _np_sinkhorn(scores[0].numpy(), 1.0, 20), atol=1e-10)
@@ -91,12 +91,12 @@ def test_no_nan_in_values_or_gradients_with_padding() -> None:
     torch.manual_seed(3)
     sinkhorn = Sinkhorn(iterations=20)
     scores = (5 * torch.randn(3, 8, 6)).requires_grad_()
-    q_mask = torch.ones(3, 8, dtype=torch.bool)
-    s_mask = torch.ones(3, 6, dtype=torch.bool)
-    q_mask[1, 5:] = False
-    s_mask[1, :2] = False  # padding need not be at the end
-    s_mask[2] = False  # a support cloud without any keypoint
-    out = sinkhorn(scores, q_mask, s_mask)
+    src_mask = torch.ones(3, 8, dtype=torch.bool)
+    ref_mask = torch.ones(3, 6, dtype=torch.bool)
+    src_mask[1, 5:] = False
+    ref_mask[1, :2] = False  # padding need not be at the end
+    ref_mask[2] = False  # a support cloud without any keypoint
+    out = sinkhorn(scores, src_mask, ref_mask)
     assert torch.isfinite(out).all()
     # A loss touching every entry, padded ones included, must still give finite gradients.
     (out.exp().sum() + out[0, :8, :6].sum() + out.clamp(min=-50).sum()).backward()
@@ -110,14 +110,14 @@ def test_no_nan_in_values_or_gradients_with_padding() -> None:
 def test_bfloat16_autocast_is_finite_and_close_to_float32() -> None:
     torch.manual_seed(4)
     sinkhorn = Sinkhorn()
-    q_desc, s_desc = torch.randn(2, 16, 32), torch.randn(2, 12, 32)
-    q_mask = torch.ones(2, 16, dtype=torch.bool)
-    q_mask[0, 10:] = False
-    reference = sinkhorn(q_desc @ s_desc.transpose(1, 2) / 32**0.5, q_mask)
+    src_desc, ref_desc = torch.randn(2, 16, 32), torch.randn(2, 12, 32)
+    src_mask = torch.ones(2, 16, dtype=torch.bool)
+    src_mask[0, 10:] = False
+    reference = sinkhorn(src_desc @ ref_desc.transpose(1, 2) / 32**0.5, src_mask)
     with torch.autocast(device_type="cpu", dtype=torch.bfloat16):
-        scores = q_desc @ s_desc.transpose(1, 2) / 32**0.5
+        scores = src_desc @ ref_desc.transpose(1, 2) / 32**0.5
         assert scores.dtype == torch.bfloat16
-        out = sinkhorn(scores, q_mask)
+        out = sinkhorn(scores, src_mask)
     assert out.dtype == torch.float32
     assert torch.isfinite(out).all()
     torch.testing.assert_close(out.exp(), reference.exp(), atol=5e-3, rtol=0)

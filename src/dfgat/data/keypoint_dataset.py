@@ -53,9 +53,9 @@ class KeypointPairDataset(Dataset):
 
     random_headings: draw the heading of q and of s independently among the split's `num_headings`
     cached ones (from torch's generator, which the DataLoader seeds per worker and epoch); otherwise
-    use `q_heading` and `s_heading` (0 = as recorded). Each item:
+    use `src_heading` and `ref_heading` (0 = as recorded). Each item:
     q, s: dicts of entry_tensors; transform: (4, 4) float32 mapping q into s (T' of the module
-    docstring); sequence, src_frame, ref_frame, q_heading, s_heading: ints.
+    docstring); sequence, src_frame, ref_frame, src_heading, ref_heading: ints.
     """
 
     def __init__(
@@ -65,10 +65,10 @@ class KeypointPairDataset(Dataset):
         num_keypoints: int,
         num_headings: int = 1,
         random_headings: bool = False,
-        q_heading: int = 0,
-        s_heading: int = 0,
+        src_heading: int = 0,
+        ref_heading: int = 0,
     ):
-        for name, heading in (("q_heading", q_heading), ("s_heading", s_heading)):
+        for name, heading in (("src_heading", src_heading), ("ref_heading", ref_heading)):
             if not 0 <= heading < num_headings:
                 raise ValueError(
                     f"{name}={heading}, but the cache holds headings 0..{num_headings - 1} for these pairs"
@@ -78,23 +78,23 @@ class KeypointPairDataset(Dataset):
         self.num_keypoints = num_keypoints
         self.num_headings = num_headings
         self.random_headings = random_headings
-        self.q_heading = q_heading
-        self.s_heading = s_heading
+        self.src_heading = src_heading
+        self.ref_heading = ref_heading
 
     def __len__(self) -> int:
         return len(self.pairs)
 
     def headings(self) -> tuple[int, int]:
         if not self.random_headings:
-            return self.q_heading, self.s_heading
+            return self.src_heading, self.ref_heading
         drawn = torch.randint(0, self.num_headings, (2,))
         return int(drawn[0]), int(drawn[1])
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         pair = self.pairs[index]
-        q_heading, s_heading = self.headings()
-        q = self.cache.read(pair.sequence, pair.src_frame, q_heading)
-        s = self.cache.read(pair.sequence, pair.ref_frame, s_heading)
+        src_heading, ref_heading = self.headings()
+        q = self.cache.read(pair.sequence, pair.src_frame, src_heading)
+        s = self.cache.read(pair.sequence, pair.ref_frame, ref_heading)
         transform = s.rotation.astype(np.float64) @ pair.transform @ invert(q.rotation.astype(np.float64))
         return {
             "q": entry_tensors(q, self.num_keypoints),
@@ -103,8 +103,8 @@ class KeypointPairDataset(Dataset):
             "sequence": pair.sequence,
             "src_frame": pair.src_frame,
             "ref_frame": pair.ref_frame,
-            "q_heading": q_heading,
-            "s_heading": s_heading,
+            "src_heading": src_heading,
+            "ref_heading": ref_heading,
         }
 
 
@@ -126,7 +126,7 @@ def pad_clouds(clouds: list[dict[str, Tensor]], num_keypoints: int) -> dict[str,
 
 class PadCollate:
     """Items of `KeypointPairDataset` -> a batch: q, s: dicts of padded (B, K, ...) tensors with mask
-    (B, K) bool; transform: (B, 4, 4); sequence, src_frame, ref_frame, q_heading, s_heading: (B,) long.
+    (B, K) bool; transform: (B, 4, 4); sequence, src_frame, ref_frame, src_heading, ref_heading: (B,) long.
 
     K is fixed (`num_keypoints`), not the batch's largest cloud, so every batch has the same shapes.
     """
@@ -139,6 +139,6 @@ class PadCollate:
             side: pad_clouds([item[side] for item in items], self.num_keypoints) for side in ("q", "s")
         }
         batch["transform"] = torch.stack([item["transform"] for item in items])
-        for key in ("sequence", "src_frame", "ref_frame", "q_heading", "s_heading"):
+        for key in ("sequence", "src_frame", "ref_frame", "src_heading", "ref_heading"):
             batch[key] = torch.tensor([item[key] for item in items], dtype=torch.long)
         return batch

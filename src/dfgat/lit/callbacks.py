@@ -143,14 +143,14 @@ class MatchPictureLogger(L.Callback):
         pictures = []
         for b in range(len(matches_q)):
             # padding follows the real keypoints, so cache indices and padded indices agree
-            q_xyz = q["xyz"][b][q["mask"][b]].cpu().numpy()
-            s_xyz = s["xyz"][b][s["mask"][b]].cpu().numpy()
+            src_xyz = q["xyz"][b][q["mask"][b]].cpu().numpy()
+            ref_xyz = s["xyz"][b][s["mask"][b]].cpu().numpy()
             rows = torch.nonzero(matches_q[b] >= 0).squeeze(1)
             columns = matches_q[b][rows]
             matches = torch.stack([rows, columns], dim=1).cpu().numpy()
             correct = (gt_rows[b][rows] == columns).cpu().numpy()
             transform = batch["transform"][b].double().cpu().numpy()
-            pictures.append(draw_matches(q_xyz, s_xyz, transform, q_xyz, s_xyz, matches, correct))
+            pictures.append(draw_matches(src_xyz, ref_xyz, transform, src_xyz, ref_xyz, matches, correct))
         return np.concatenate(pictures, axis=1)
 
 

@@ -91,7 +91,7 @@ class KeypointPairDataModule(SplitDataModule):
                         f"0..{headings - 1} for split {split!r}"
                     )
                 dataset = KeypointPairDataset(
-                    self._open_cache(), pairs, self.num_keypoints, headings, q_heading=self.eval_src_heading
+                    self._open_cache(), pairs, self.num_keypoints, headings, src_heading=self.eval_src_heading
                 )
             self.datasets[role] = dataset
         return self.datasets[role]

@@ -155,14 +155,14 @@ class MatcherModule(L.LightningModule):
         out = self._step(batch)
         metrics = self.stage_metrics[stage]
         metrics.loss.update(out["loss"].detach())
-        q_mask, s_mask = batch["q"]["mask"], batch["s"]["mask"]
-        num_s = s_mask.shape[1]
-        matches, _ = extract_matches(out["log_assignment"], self.hparams.match_threshold, q_mask, s_mask)
+        src_mask, ref_mask = batch["q"]["mask"], batch["s"]["mask"]
+        num_s = ref_mask.shape[1]
+        matches, _ = extract_matches(out["log_assignment"], self.hparams.match_threshold, src_mask, ref_mask)
         for metric in metrics.main().values():
-            metric.update(matches, out["gt_rows"], num_s, q_mask)
+            metric.update(matches, out["gt_rows"], num_s, src_mask)
         for threshold, metric in zip(self.thresholds, metrics.threshold_f1):
-            at_threshold, _ = extract_matches(out["log_assignment"], threshold, q_mask, s_mask)
-            metric.update(at_threshold, out["gt_rows"], num_s, q_mask)
+            at_threshold, _ = extract_matches(out["log_assignment"], threshold, src_mask, ref_mask)
+            metric.update(at_threshold, out["gt_rows"], num_s, src_mask)
 
     def _log_stage(self, stage: str) -> None:
         metrics = self.stage_metrics[stage]

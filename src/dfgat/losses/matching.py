@@ -43,7 +43,7 @@ class GapLoss(nn.Module):
     """Gap loss (DFGAT default), REFERENCE section 2: (mean_i L_i + mean_j L_j) / 2, batch mean.
 
     The column half is the row half of Z^T with gt_cols, so every column is compared with its own
-    positive Z[h(j), j] (not MDGAT's row-major positives) and swapping Q and S leaves the loss unchanged.
+    positive Z[h(j), j] (not MDGAT's row-major positives) and swapping src and ref leaves the loss unchanged.
     """
 
     def __init__(self, margin: float = 0.5) -> None:
@@ -55,15 +55,15 @@ class GapLoss(nn.Module):
         log_assignment: Tensor,
         gt_rows: Tensor,
         gt_cols: Tensor,
-        q_mask: Tensor | None = None,
-        s_mask: Tensor | None = None,
+        src_mask: Tensor | None = None,
+        ref_mask: Tensor | None = None,
     ) -> Tensor:
         """log_assignment: (B, M+1, N+1), gt_rows: (B, M), gt_cols: (B, N), masks -> scalar."""
         m, n = gt_rows.shape[1], gt_cols.shape[1]
-        q_mask = default_mask(q_mask, log_assignment.shape[0], m, log_assignment.device)
-        s_mask = default_mask(s_mask, log_assignment.shape[0], n, log_assignment.device)
-        rows = _gap_rows(log_assignment, gt_rows, q_mask, s_mask, self.margin)
-        cols = _gap_rows(log_assignment.transpose(1, 2), gt_cols, s_mask, q_mask, self.margin)
+        src_mask = default_mask(src_mask, log_assignment.shape[0], m, log_assignment.device)
+        ref_mask = default_mask(ref_mask, log_assignment.shape[0], n, log_assignment.device)
+        rows = _gap_rows(log_assignment, gt_rows, src_mask, ref_mask, self.margin)
+        cols = _gap_rows(log_assignment.transpose(1, 2), gt_cols, ref_mask, src_mask, self.margin)
         return ((rows + cols) / 2).mean()
 
 
@@ -79,22 +79,22 @@ class SuperGlueLoss(nn.Module):
         log_assignment: Tensor,
         gt_rows: Tensor,
         gt_cols: Tensor,
-        q_mask: Tensor | None = None,
-        s_mask: Tensor | None = None,
+        src_mask: Tensor | None = None,
+        ref_mask: Tensor | None = None,
     ) -> Tensor:
         """log_assignment: (B, M+1, N+1), gt_rows: (B, M), gt_cols: (B, N), masks -> scalar."""
         m, n = gt_rows.shape[1], gt_cols.shape[1]
-        q_mask = default_mask(q_mask, log_assignment.shape[0], m, log_assignment.device)
-        s_mask = default_mask(s_mask, log_assignment.shape[0], n, log_assignment.device)
-        matched = q_mask & (gt_rows < n)
+        src_mask = default_mask(src_mask, log_assignment.shape[0], m, log_assignment.device)
+        ref_mask = default_mask(ref_mask, log_assignment.shape[0], n, log_assignment.device)
+        matched = src_mask & (gt_rows < n)
         safe_cols = torch.where(matched, gt_rows, torch.zeros_like(gt_rows))
         positive = torch.gather(log_assignment[:, :m, :], 2, safe_cols[..., None])[..., 0]  # (B, M)
         row_dustbin = log_assignment[:, :m, n]  # (B, M)
         col_dustbin = log_assignment[:, m, :n]  # (B, N)
         per_pair = -(
             _masked_mean(positive, matched)
-            + _masked_mean(row_dustbin, q_mask & (gt_rows == n))
-            + _masked_mean(col_dustbin, s_mask & (gt_cols == m))
+            + _masked_mean(row_dustbin, src_mask & (gt_rows == n))
+            + _masked_mean(col_dustbin, ref_mask & (gt_cols == m))
         )
         return per_pair.mean()
 
@@ -136,16 +136,16 @@ class TripletLoss(nn.Module):
         log_assignment: Tensor,
         gt_rows: Tensor,
         gt_cols: Tensor,
-        q_mask: Tensor | None = None,
-        s_mask: Tensor | None = None,
+        src_mask: Tensor | None = None,
+        ref_mask: Tensor | None = None,
     ) -> Tensor:
         """log_assignment: (B, M+1, N+1), gt_rows: (B, M), gt_cols: (B, N), masks -> scalar."""
         m, n = gt_rows.shape[1], gt_cols.shape[1]
-        q_mask = default_mask(q_mask, log_assignment.shape[0], m, log_assignment.device)
-        s_mask = default_mask(s_mask, log_assignment.shape[0], n, log_assignment.device)
-        row_sum, row_count = _triplet_rows(log_assignment, gt_rows, q_mask, s_mask, self.margin)
+        src_mask = default_mask(src_mask, log_assignment.shape[0], m, log_assignment.device)
+        ref_mask = default_mask(ref_mask, log_assignment.shape[0], n, log_assignment.device)
+        row_sum, row_count = _triplet_rows(log_assignment, gt_rows, src_mask, ref_mask, self.margin)
         col_sum, col_count = _triplet_rows(
-            log_assignment.transpose(1, 2), gt_cols, s_mask, q_mask, self.margin
+            log_assignment.transpose(1, 2), gt_cols, ref_mask, src_mask, self.margin
         )
         per_pair = (row_sum + col_sum) / (row_count + col_count).clamp(min=1).to(row_sum.dtype)
         return per_pair.mean()

@@ -29,24 +29,24 @@ def _ratio(numerator: Tensor, denominator: Tensor) -> Tensor:
 
 
 def matching_scores(
-    matches_q: Tensor, gt_rows: Tensor, num_s: int, q_mask: Tensor | None = None
+    matches_q: Tensor, gt_rows: Tensor, num_s: int, src_mask: Tensor | None = None
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Per-pair matching precision, accuracy and recall.
 
     matches_q: (B, M) long in 0..N-1 or -1, gt_rows: (B, M) long in 0..N (N = num_s = none),
-    q_mask: (B, M) bool | None -> (precision: (B,), accuracy: (B,), recall: (B,)) as floats in [0, 1].
+    src_mask: (B, M) bool | None -> (precision: (B,), accuracy: (B,), recall: (B,)) as floats in [0, 1].
     """
-    if q_mask is None:
-        q_mask = torch.ones_like(matches_q, dtype=torch.bool)
-    q_mask = q_mask.to(torch.bool)
+    if src_mask is None:
+        src_mask = torch.ones_like(matches_q, dtype=torch.bool)
+    src_mask = src_mask.to(torch.bool)
     gt_none = (gt_rows < 0) | (gt_rows >= num_s)
-    valid = (matches_q >= 0) & q_mask
+    valid = (matches_q >= 0) & src_mask
     true_pos = valid & (matches_q == gt_rows)
-    true_neg = ~valid & gt_none & q_mask
+    true_neg = ~valid & gt_none & src_mask
     n_true_pos = true_pos.sum(dim=1)
     precision = _ratio(n_true_pos, valid.sum(dim=1))
-    accuracy = _ratio(n_true_pos + true_neg.sum(dim=1), q_mask.sum(dim=1))
-    recall = _ratio(n_true_pos, (~gt_none & q_mask).sum(dim=1))
+    accuracy = _ratio(n_true_pos + true_neg.sum(dim=1), src_mask.sum(dim=1))
+    recall = _ratio(n_true_pos, (~gt_none & src_mask).sum(dim=1))
     return precision, accuracy, recall
 
 

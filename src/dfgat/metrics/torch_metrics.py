@@ -25,7 +25,7 @@ from dfgat.metrics.registration import (
 class _MatchingMetric(Metric):
     """Accumulates per-pair precision, accuracy and recall; subclasses report their average over pairs.
 
-    update(matches_q: (B, M), gt_rows: (B, M), num_s: int, q_mask: (B, M) | None); every pair weighs
+    update(matches_q: (B, M), gt_rows: (B, M), num_s: int, src_mask: (B, M) | None); every pair weighs
     the same (macro average over pairs, as the papers report). 0 before any update.
     """
 
@@ -40,8 +40,8 @@ class _MatchingMetric(Metric):
         self.add_state("recall_sum", default=torch.tensor(0.0), dist_reduce_fx="sum")
         self.add_state("pairs", default=torch.tensor(0), dist_reduce_fx="sum")
 
-    def update(self, matches_q: Tensor, gt_rows: Tensor, num_s: int, q_mask: Tensor | None = None) -> None:
-        precision, accuracy, recall = matching_scores(matches_q, gt_rows, num_s, q_mask)
+    def update(self, matches_q: Tensor, gt_rows: Tensor, num_s: int, src_mask: Tensor | None = None) -> None:
+        precision, accuracy, recall = matching_scores(matches_q, gt_rows, num_s, src_mask)
         self.precision_sum += precision.sum()
         self.accuracy_sum += accuracy.sum()
         self.recall_sum += recall.sum()

@@ -29,42 +29,42 @@ def with_dustbin(mask: Tensor) -> Tensor:
 
 @torch.no_grad()
 def ground_truth_assignment(
-    q_xyz: Tensor,
-    s_xyz: Tensor,
-    transform_q_to_s: Tensor,
+    src_xyz: Tensor,
+    ref_xyz: Tensor,
+    transform_src_to_ref: Tensor,
     match_radius: float = 0.5,
-    q_mask: Tensor | None = None,
-    s_mask: Tensor | None = None,
+    src_mask: Tensor | None = None,
+    ref_mask: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
-    """Mutual nearest neighbours within `match_radius` after mapping Q into the frame of S.
+    """Mutual nearest neighbours within `match_radius` after mapping src into the frame of ref.
 
-    q_xyz: (B, M, 3), s_xyz: (B, N, 3), transform_q_to_s: (B, 4, 4), q_mask: (B, M), s_mask: (B, N)
+    src_xyz: (B, M, 3), ref_xyz: (B, N, 3), transform_src_to_ref: (B, 4, 4), src_mask: (B, M), ref_mask: (B, N)
     -> gt_rows: (B, M) long in 0..N, gt_cols: (B, N) long in 0..M (N / M = dustbin).
 
-    i and j match when j is i's nearest real neighbour in S, i is j's nearest real neighbour in Q and
+    i and j match when j is i's nearest real neighbour in ref, i is j's nearest real neighbour in src and
     their distance is strictly below `match_radius`; everything else, padding included, goes to the
     dustbin.
     """
-    batch, m, _ = q_xyz.shape
-    n = s_xyz.shape[1]
-    q_mask = default_mask(q_mask, batch, m, q_xyz.device)
-    s_mask = default_mask(s_mask, batch, n, q_xyz.device)
+    batch, m, _ = src_xyz.shape
+    n = ref_xyz.shape[1]
+    src_mask = default_mask(src_mask, batch, m, src_xyz.device)
+    ref_mask = default_mask(ref_mask, batch, n, src_xyz.device)
 
-    transform = transform_q_to_s.to(q_xyz.dtype)
-    q_in_s = q_xyz @ transform[:, :3, :3].transpose(1, 2) + transform[:, None, :3, 3]
+    transform = transform_src_to_ref.to(src_xyz.dtype)
+    src_in_ref = src_xyz @ transform[:, :3, :3].transpose(1, 2) + transform[:, None, :3, 3]
     # The direct formula, not the matmul expansion, so distances near the radius are exact.
-    dist = torch.cdist(q_in_s, s_xyz.to(q_xyz.dtype), compute_mode="donot_use_mm_for_euclid_dist")
-    pair_valid = q_mask[:, :, None] & s_mask[:, None, :]
+    dist = torch.cdist(src_in_ref, ref_xyz.to(src_xyz.dtype), compute_mode="donot_use_mm_for_euclid_dist")
+    pair_valid = src_mask[:, :, None] & ref_mask[:, None, :]
     dist = dist.masked_fill(~pair_valid, math.inf)  # (B, M, N)
 
-    nearest_dist, q_nearest = dist.min(dim=2)  # (B, M): nearest column of each row
-    s_nearest = dist.argmin(dim=1)  # (B, N): nearest row of each column
-    rows = torch.arange(m, device=q_xyz.device).expand(batch, m)
-    mutual = (torch.gather(s_nearest, 1, q_nearest) == rows) & (nearest_dist < match_radius) & q_mask
+    nearest_dist, src_nearest = dist.min(dim=2)  # (B, M): nearest column of each row
+    ref_nearest = dist.argmin(dim=1)  # (B, N): nearest row of each column
+    rows = torch.arange(m, device=src_xyz.device).expand(batch, m)
+    mutual = (torch.gather(ref_nearest, 1, src_nearest) == rows) & (nearest_dist < match_radius) & src_mask
 
-    gt_rows = torch.where(mutual, q_nearest, torch.full_like(q_nearest, n))
+    gt_rows = torch.where(mutual, src_nearest, torch.full_like(src_nearest, n))
     # Scatter the mutual pairs into the columns; non-mutual rows write into a spare column n.
-    gt_cols = torch.full((batch, n + 1), m, dtype=torch.long, device=q_xyz.device)
+    gt_cols = torch.full((batch, n + 1), m, dtype=torch.long, device=src_xyz.device)
     gt_cols.scatter_(1, gt_rows, rows)
     return gt_rows, gt_cols[:, :n]
 
@@ -73,12 +73,12 @@ def ground_truth_assignment(
 def extract_matches(
     log_assignment: Tensor,
     threshold: float = 0.0,
-    q_mask: Tensor | None = None,
-    s_mask: Tensor | None = None,
+    src_mask: Tensor | None = None,
+    ref_mask: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Mutual argmax over the full (M+1) x (N+1) matrix, dustbins included (REFERENCE 1.7).
 
-    log_assignment: (B, M+1, N+1), q_mask: (B, M), s_mask: (B, N)
+    log_assignment: (B, M+1, N+1), src_mask: (B, M), ref_mask: (B, N)
     -> matches_q: (B, M) long in 0..N-1 or -1, confidence: (B, M) = exp(Z[i, matches_q[i]]), 0 if none.
 
     Row i is matched to column j when j is row i's argmax, i is column j's argmax, j is not the
@@ -87,16 +87,16 @@ def extract_matches(
     """
     batch, m1, n1 = log_assignment.shape
     m, n = m1 - 1, n1 - 1
-    q_mask = default_mask(q_mask, batch, m, log_assignment.device)
-    s_mask = default_mask(s_mask, batch, n, log_assignment.device)
-    valid = with_dustbin(q_mask)[:, :, None] & with_dustbin(s_mask)[:, None, :]
+    src_mask = default_mask(src_mask, batch, m, log_assignment.device)
+    ref_mask = default_mask(ref_mask, batch, n, log_assignment.device)
+    valid = with_dustbin(src_mask)[:, :, None] & with_dustbin(ref_mask)[:, None, :]
     z = log_assignment.masked_fill(~valid, -math.inf)
 
     row_best, row_arg = z[:, :m, :].max(dim=2)  # (B, M) in 0..N
     col_arg = z[:, :, :n].argmax(dim=1)  # (B, N) in 0..M
     back = torch.gather(col_arg, 1, row_arg.clamp(max=n - 1))
     rows = torch.arange(m, device=z.device).expand(batch, m)
-    matched = q_mask & (row_arg < n) & (back == rows)
+    matched = src_mask & (row_arg < n) & (back == rows)
     if threshold > 0:
         matched &= row_best > math.log(threshold)
     matches_q = torch.where(matched, row_arg, torch.full_like(row_arg, -1))

@@ -1,7 +1,7 @@
 """Dynamic graph attention (REFERENCE 1.5): multi-head attention where each query keeps its top-k keys.
 
-Descriptors are channels-last everywhere in this module: `(B, M, C)` for the query cloud Q and
-`(B, N, C)` for the support cloud S, with padding masks `(B, M)` / `(B, N)` (True = real point).
+Descriptors are channels-last everywhere in this module: `(B, M, C)` for the source cloud (src) and
+`(B, N, C)` for the reference cloud (ref), with padding masks `(B, M)` / `(B, N)` (True = real point).
 """
 
 from __future__ import annotations
@@ -155,17 +155,23 @@ class DynamicGraphAttentionNetwork(nn.Module):
 
     def forward(
         self,
-        q_desc: Tensor,
-        s_desc: Tensor,
-        q_mask: Tensor | None = None,
-        s_mask: Tensor | None = None,
+        src_desc: Tensor,
+        ref_desc: Tensor,
+        src_mask: Tensor | None = None,
+        ref_mask: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
-        """q_desc: (B, M, C), s_desc: (B, N, C), q_mask: (B, M) bool | None, s_mask: (B, N) bool | None
-        -> (q_desc: (B, M, C), s_desc: (B, N, C)).
+        """src_desc: (B, M, C), ref_desc: (B, N, C), src_mask: (B, M) bool | None, ref_mask: (B, N) bool | None
+        -> (src_desc: (B, M, C), ref_desc: (B, N, C)).
 
         Padded points end with finite values that never influence the real points.
         """
         for self_layer, cross_layer in zip(self.self_layers, self.cross_layers):
-            q_desc, s_desc = self_layer(q_desc, q_desc, q_mask), self_layer(s_desc, s_desc, s_mask)
-            q_desc, s_desc = cross_layer(q_desc, s_desc, s_mask), cross_layer(s_desc, q_desc, q_mask)
-        return self.final_proj(q_desc), self.final_proj(s_desc)
+            src_desc, ref_desc = (
+                self_layer(src_desc, src_desc, src_mask),
+                self_layer(ref_desc, ref_desc, ref_mask),
+            )
+            src_desc, ref_desc = (
+                cross_layer(src_desc, ref_desc, ref_mask),
+                cross_layer(ref_desc, src_desc, src_mask),
+            )
+        return self.final_proj(src_desc), self.final_proj(ref_desc)

@@ -1,7 +1,7 @@
 """The DFGAT matcher: encoder -> dynamic graph attention -> scores -> Sinkhorn (REFERENCE 1.3-1.6).
 
 Pair naming follows the losses: q is the source cloud (M keypoints), s the reference (N keypoints),
-and the ground-truth transform maps q into s.
+and the ground-truth transform maps src into ref (the batch keys `q` and `s` hold them).
 """
 
 from __future__ import annotations
@@ -91,17 +91,19 @@ class DFGATMatcher(nn.Module):
         return self.assign(*self.embed(q, s), q["mask"], s["mask"])
 
     def embed(self, q: Mapping[str, Tensor], s: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """Encoder and graph network -> final descriptors q_desc: (B, M, W), s_desc: (B, N, W)."""
-        q_mask, s_mask = q["mask"], s["mask"]
+        """Encoder and graph network -> final descriptors src_desc: (B, M, W), ref_desc: (B, N, W)."""
+        src_mask, ref_mask = q["mask"], s["mask"]
         # padded points are zeroed: they are masked everywhere downstream, this only keeps them tidy
-        q_desc = self.encoder(q) * q_mask[..., None]
-        s_desc = self.encoder(s) * s_mask[..., None]
-        return self.gnn(q_desc, s_desc, q_mask, s_mask)
+        src_desc = self.encoder(q) * src_mask[..., None]
+        ref_desc = self.encoder(s) * ref_mask[..., None]
+        return self.gnn(src_desc, ref_desc, src_mask, ref_mask)
 
-    def assign(self, q_desc: Tensor, s_desc: Tensor, q_mask: Tensor, s_mask: Tensor) -> tuple[Tensor, Tensor]:
+    def assign(
+        self, src_desc: Tensor, ref_desc: Tensor, src_mask: Tensor, ref_mask: Tensor
+    ) -> tuple[Tensor, Tensor]:
         """Final descriptors -> scores: (B, M, N), log_assignment: (B, M+1, N+1)."""
-        scores = q_desc @ s_desc.transpose(1, 2) / math.sqrt(self.width)
-        return scores, self.sinkhorn(scores, q_mask, s_mask)
+        scores = src_desc @ ref_desc.transpose(1, 2) / math.sqrt(self.width)
+        return scores, self.sinkhorn(scores, src_mask, ref_mask)
 
     @property
     def config(self) -> dict[str, Any]:

@@ -17,12 +17,12 @@ def log_optimal_transport(
     scores: Tensor,
     alpha: Tensor,
     iterations: int,
-    q_mask: Tensor | None = None,
-    s_mask: Tensor | None = None,
+    src_mask: Tensor | None = None,
+    ref_mask: Tensor | None = None,
 ) -> Tensor:
     """Sinkhorn in log space on the dustbin-augmented score matrix.
 
-    scores: (B, M, N), alpha: () dustbin score, q_mask: (B, M) bool, s_mask: (B, N) bool
+    scores: (B, M, N), alpha: () dustbin score, src_mask: (B, M) bool, ref_mask: (B, N) bool
     -> log_assignment: (B, M+1, N+1), row M and column N being the dustbins.
 
     Each batch element b uses its own real counts M_b, N_b: marginals mu = [1]*M_b + [N_b] and
@@ -34,28 +34,28 @@ def log_optimal_transport(
     batch, m, n = scores.shape
     device = scores.device
     dtype = torch.promote_types(scores.dtype, torch.float32)
-    q_mask = default_mask(q_mask, batch, m, device)
-    s_mask = default_mask(s_mask, batch, n, device)
+    src_mask = default_mask(src_mask, batch, m, device)
+    ref_mask = default_mask(ref_mask, batch, n, device)
 
     with torch.autocast(device_type=device.type, enabled=False):
         scores = scores.to(dtype)
         alpha = alpha.to(device=device, dtype=dtype)
         # The dustbin row/column is always real, whatever the padding.
         true_col = torch.ones(batch, 1, dtype=torch.bool, device=device)
-        row_valid = torch.cat([q_mask, true_col], dim=1)  # (B, M+1)
-        col_valid = torch.cat([s_mask, true_col], dim=1)  # (B, N+1)
+        row_valid = torch.cat([src_mask, true_col], dim=1)  # (B, M+1)
+        col_valid = torch.cat([ref_mask, true_col], dim=1)  # (B, N+1)
         valid = row_valid[:, :, None] & col_valid[:, None, :]  # (B, M+1, N+1)
 
         z = torch.cat([scores, alpha.expand(batch, m, 1)], dim=2)
         z = torch.cat([z, alpha.expand(batch, 1, n + 1)], dim=1)
         z = torch.where(valid, z, torch.full_like(z, MASKED_LOG_VALUE))
 
-        m_real = q_mask.sum(dim=1).to(dtype)  # (B,)
-        n_real = s_mask.sum(dim=1).to(dtype)
+        m_real = src_mask.sum(dim=1).to(dtype)  # (B,)
+        n_real = ref_mask.sum(dim=1).to(dtype)
         # clamp: an empty pair (M_b = N_b = 0) must stay finite rather than produce log(0).
         norm = -torch.log((m_real + n_real).clamp(min=1.0))  # (B,)
-        log_mu = _log_marginal(q_mask, n_real, norm)  # (B, M+1)
-        log_nu = _log_marginal(s_mask, m_real, norm)  # (B, N+1)
+        log_mu = _log_marginal(src_mask, n_real, norm)  # (B, M+1)
+        log_nu = _log_marginal(ref_mask, m_real, norm)  # (B, N+1)
 
         u = torch.zeros_like(log_mu)
         v = torch.zeros_like(log_nu)
@@ -91,7 +91,9 @@ class Sinkhorn(nn.Module):
         self.iterations = iterations
         self.alpha = nn.Parameter(torch.tensor(float(alpha_init)))
 
-    def forward(self, scores: Tensor, q_mask: Tensor | None = None, s_mask: Tensor | None = None) -> Tensor:
-        """scores: (B, M, N), q_mask: (B, M) bool | None, s_mask: (B, N) bool | None
+    def forward(
+        self, scores: Tensor, src_mask: Tensor | None = None, ref_mask: Tensor | None = None
+    ) -> Tensor:
+        """scores: (B, M, N), src_mask: (B, M) bool | None, ref_mask: (B, N) bool | None
         -> log_assignment: (B, M+1, N+1) (float32, or float64 for float64 scores)."""
-        return log_optimal_transport(scores, self.alpha, self.iterations, q_mask, s_mask)
+        return log_optimal_transport(scores, self.alpha, self.iterations, src_mask, ref_mask)
