@@ -117,3 +117,12 @@ def test_the_journal_resumes_drops_a_torn_line_and_follows_its_mismatch_policy(t
     with pytest.raises(ValueError, match="on_mismatch='keep'"):
         other.resume("keep")
     assert other.resume("restart") == [] and not path.exists()
+
+
+def test_csv_floats_keep_nine_digits_so_last_bit_noise_gives_the_same_file(tmp_path):
+    """Open3D's parallel ICP varies in the last bits from run to run (1e-16..1e-11 relative)."""
+    first = write_rows(tmp_path / "a.csv", [{"rte_cm": 704.1830916128941, "rre_deg": 0.07677054068345575}])
+    second = write_rows(tmp_path / "b.csv", [{"rte_cm": 704.1830916128945, "rre_deg": 0.07677054067396084}])
+    assert first.read_bytes() == second.read_bytes() == b"rte_cm,rre_deg\r\n704.183092,0.0767705407\r\n"
+    nan = write_rows(tmp_path / "c.csv", [{"x": float("nan"), "n": 3, "name": "dfgat"}])
+    assert nan.read_text().splitlines() == ["x,n,name", ",3,dfgat"]

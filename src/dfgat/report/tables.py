@@ -301,18 +301,28 @@ def to_markdown(table: Table) -> str:
     )
 
 
+# Floats in CSV files keep 9 significant digits (nanometres on a 1 km error): far below any figure's
+# meaning, and above the last-bit noise of Open3D's parallel ICP (1e-16 to 1e-11 relative), so the
+# same run gives the same file.
+CSV_SIGNIFICANT_DIGITS = 9
+
+
+def _csv_cell(value: Any) -> Any:
+    if isinstance(value, float):
+        return "" if math.isnan(value) else float(f"{value:.{CSV_SIGNIFICANT_DIGITS}g}")
+    return value
+
+
 def write_rows(path: Path, rows: list[dict[str, Any]], columns: list[str] | None = None) -> Path:
-    """Dict rows -> a CSV file, NaN cells empty; columns: the header (default: every key of the
-    rows, in the order they first appear)."""
+    """Dict rows -> a CSV file, NaN cells empty, floats to CSV_SIGNIFICANT_DIGITS; columns: the header
+    (default: every key of the rows, in the order they first appear)."""
     if columns is None:
         columns = list(dict.fromkeys(key for row in rows for key in row))
     with atomic_output(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns)
         writer.writeheader()
         for row in rows:
-            writer.writerow(
-                {k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
-            )
+            writer.writerow({k: _csv_cell(v) for k, v in row.items()})
     return Path(path)
 
 
