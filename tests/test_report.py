@@ -6,6 +6,7 @@ import csv
 import json
 import logging
 import math
+import os
 import re
 from pathlib import Path
 
@@ -341,9 +342,14 @@ def _browser() -> str | None:
     )
 
 
-@pytest.mark.skipif(_browser() is None, reason="no headless Chromium on this machine")
+# CI installs Chromium (scripts/ensure_chromium.sh): there a missing browser fails instead of skipping
+@pytest.mark.skipif(
+    _browser() is None and not os.environ.get("CI"), reason="no headless Chromium on this machine"
+)
 def test_the_html_report_renders_its_plots_in_a_headless_browser(evaluation_run, tmp_path):
     import subprocess
+
+    assert _browser() is not None, "CI=true but no Chromium: scripts/ensure_chromium.sh should install it"
 
     from PIL import Image
 
