@@ -125,7 +125,7 @@ def datamodule(fake_cache, **settings) -> KeypointPairDataModule:
 
 def _mapped_residual(batch) -> torch.Tensor:
     """max over real, shared keypoints of |T' q_i - s_i| (keypoint i is the same world point)."""
-    q, s, transform = batch["q"], batch["s"], batch["transform"].double()
+    q, s, transform = batch["src"], batch["ref"], batch["transform"].double()
     mapped = q["xyz"].double() @ transform[:, :3, :3].transpose(1, 2) + transform[:, None, :3, 3]
     both = (q["mask"] & s["mask"])[..., None]
     return ((mapped - s["xyz"].double()).norm(dim=-1, keepdim=True) * both).amax()
@@ -150,9 +150,14 @@ def test_random_headings_come_with_the_matching_ground_truth(fake_cache):
     # the ground-truth assignment then finds every shared keypoint
     batch = next(iter(module.train_dataloader()))
     gt_rows, _ = ground_truth_assignment(
-        batch["q"]["xyz"], batch["s"]["xyz"], batch["transform"], 0.5, batch["q"]["mask"], batch["s"]["mask"]
+        batch["src"]["xyz"],
+        batch["ref"]["xyz"],
+        batch["transform"],
+        0.5,
+        batch["src"]["mask"],
+        batch["ref"]["mask"],
     )
-    shared = batch["q"]["mask"] & batch["s"]["mask"]
+    shared = batch["src"]["mask"] & batch["ref"]["mask"]
     expected = torch.where(shared, torch.arange(K).expand_as(gt_rows), torch.full_like(gt_rows, K))
     assert torch.equal(gt_rows, expected)
 
@@ -170,18 +175,18 @@ def test_evaluation_uses_heading_zero_or_the_turned_source(fake_cache):
 def test_short_clouds_are_padded_and_masked(fake_cache, tmp_path):
     module = datamodule(fake_cache, train_random_headings=False)
     batch = module.collate([module.datasets["train"][i] for i in range(2)])  # pairs (1, 0) and (3, 2)
-    assert batch["s"]["mask"].sum(1).tolist() == [K, SHORT_FRAME[2]]  # ref frame 3 is short
-    assert batch["s"]["xyz"].shape == (2, K, 3) and batch["s"]["patches"].shape == (2, K, P, 3)
-    assert (batch["s"]["xyz"][1, SHORT_FRAME[2] :] == 0).all()
+    assert batch["ref"]["mask"].sum(1).tolist() == [K, SHORT_FRAME[2]]  # ref frame 3 is short
+    assert batch["ref"]["xyz"].shape == (2, K, 3) and batch["ref"]["patches"].shape == (2, K, P, 3)
+    assert (batch["ref"]["xyz"][1, SHORT_FRAME[2] :] == 0).all()
     cfg = compose(tiny_overrides(fake_cache))
     model = instantiate(cfg.model).eval()
     with torch.no_grad():
-        scores, log_assignment = model(batch["q"], batch["s"])
+        scores, log_assignment = model(batch["src"], batch["ref"])
         # whatever the padding holds, the real keypoints' assignment does not change
-        noisy = {k: v.clone() for k, v in batch["s"].items()}
+        noisy = {k: v.clone() for k, v in batch["ref"].items()}
         for name in ("xyz", "scores", "descriptors", "fpfh", "patches"):
             noisy[name][1, SHORT_FRAME[2] :] = 100 * torch.randn_like(noisy[name][1, SHORT_FRAME[2] :])
-        _, noisy_assignment = model(batch["q"], noisy)
+        _, noisy_assignment = model(batch["src"], noisy)
     real = SHORT_FRAME[2]
     torch.testing.assert_close(noisy_assignment[1, :, :real], log_assignment[1, :, :real])
     torch.testing.assert_close(noisy_assignment[1, :, -1], log_assignment[1, :, -1])
@@ -191,7 +196,9 @@ def test_short_clouds_are_padded_and_masked(fake_cache, tmp_path):
     small = datamodule(fake_cache, num_keypoints=8, train_random_headings=False)
     item = small.datasets["train"][0]
     entry = KeypointCache.open(fake_cache[0]).read(0, 0, 0)
-    assert sorted(item["q"]["scores"].tolist()) == pytest.approx(sorted(np.sort(entry.scores)[-8:].tolist()))
+    assert sorted(item["src"]["scores"].tolist()) == pytest.approx(
+        sorted(np.sort(entry.scores)[-8:].tolist())
+    )
 
 
 def test_a_cache_of_other_widths_is_named(fake_cache, tmp_path):
@@ -273,7 +280,11 @@ def test_ground_truth_stays_float32_under_autocast(fake_cache):
     src_xyz = 40 + 20 * torch.rand(1, K, 3, generator=generator)
     offset = torch.zeros(1, K, 3)
     offset[..., 0] = 0.3 + 0.19 * torch.rand(1, K, generator=generator)
-    batch["q"]["xyz"], batch["s"]["xyz"], batch["transform"] = src_xyz, src_xyz + offset, torch.eye(4)[None]
+    batch["src"]["xyz"], batch["ref"]["xyz"], batch["transform"] = (
+        src_xyz,
+        src_xyz + offset,
+        torch.eye(4)[None],
+    )
     reference, _ = ground_truth_assignment(src_xyz, src_xyz + offset, torch.eye(4)[None], 0.5)
     assert (reference < K).all()
     with torch.autocast("cpu", dtype=torch.bfloat16):
@@ -365,6 +376,6 @@ def test_concatenation_is_the_other_combine(fake_cache, encoder):
     model = instantiate(cfg.model)
     assert model.matcher.encoder.config["combine"] == "concat"
     batch = next(iter(datamodule(fake_cache).val_dataloader()))
-    assert model.matcher.encoder(batch["q"]).shape == (1, K, 32)
+    assert model.matcher.encoder(batch["src"]).shape == (1, K, 32)
     with pytest.raises(ValueError, match="combine must be one of"):
         ENCODERS[encoder](width=32, combine="product")

@@ -172,10 +172,10 @@ class _NoMatcher(L.LightningModule):
         self.layer = torch.nn.Linear(3, 1)
 
     def training_step(self, batch, batch_idx):
-        return self.layer(batch["q"]["xyz"]).mean() ** 2
+        return self.layer(batch["src"]["xyz"]).mean() ** 2
 
     def validation_step(self, batch, batch_idx):
-        self.log("val/score", self.layer(batch["s"]["xyz"]).mean(), batch_size=len(batch["transform"]))
+        self.log("val/score", self.layer(batch["ref"]["xyz"]).mean(), batch_size=len(batch["transform"]))
 
     def configure_optimizers(self):
         return torch.optim.SGD(self.parameters(), lr=0.1)

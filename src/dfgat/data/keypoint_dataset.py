@@ -1,7 +1,7 @@
 """Registration pairs served from the keypoint cache, as padded batches for the matcher.
 
-Pair naming follows the losses: q is the source scan (the pair's `src_frame`), s the reference
-(`ref_frame`), and `transform` maps q's keypoints into s's frame.
+Pair naming: src is the source scan (the pair's `src_frame`), ref the reference (`ref_frame`), and
+`transform` maps src's keypoints into ref's frame.
 
 Why the headings come from the cache instead of rotating the cached xyz: the backbone is not
 rotation invariant, so a scan turned to another heading gets other descriptors, scores, keypoints,
@@ -11,7 +11,7 @@ produces. Rotating only the xyz of the recorded entry would pair turned coordina
 descriptors of the unturned scan, a combination no test scan ever shows.
 
 With R_q, R_s the rotations of the two entries drawn (points_entry = R points_recorded) and T the
-pair's transform between the recorded scans, the entries' ground truth is T' = R_s T inv(R_q).
+pair's transform between the recorded scans, the entries' ground truth is T' = R_ref T inv(R_src).
 """
 
 from __future__ import annotations
@@ -51,10 +51,10 @@ def entry_tensors(entry: CacheEntry, num_keypoints: int) -> dict[str, Tensor]:
 class KeypointPairDataset(Dataset):
     """The pairs of one split, each item read from two cache entries.
 
-    random_headings: draw the heading of q and of s independently among the split's `num_headings`
+    random_headings: draw the heading of src and of ref independently among the split's `num_headings`
     cached ones (from torch's generator, which the DataLoader seeds per worker and epoch); otherwise
     use `src_heading` and `ref_heading` (0 = as recorded). Each item:
-    q, s: dicts of entry_tensors; transform: (4, 4) float32 mapping q into s (T' of the module
+    src, ref: dicts of entry_tensors; transform: (4, 4) float32 mapping src into ref (T' of the module
     docstring); sequence, src_frame, ref_frame, src_heading, ref_heading: ints.
     """
 
@@ -93,12 +93,12 @@ class KeypointPairDataset(Dataset):
     def __getitem__(self, index: int) -> dict[str, Any]:
         pair = self.pairs[index]
         src_heading, ref_heading = self.headings()
-        q = self.cache.read(pair.sequence, pair.src_frame, src_heading)
-        s = self.cache.read(pair.sequence, pair.ref_frame, ref_heading)
-        transform = s.rotation.astype(np.float64) @ pair.transform @ invert(q.rotation.astype(np.float64))
+        src = self.cache.read(pair.sequence, pair.src_frame, src_heading)
+        ref = self.cache.read(pair.sequence, pair.ref_frame, ref_heading)
+        transform = ref.rotation.astype(np.float64) @ pair.transform @ invert(src.rotation.astype(np.float64))
         return {
-            "q": entry_tensors(q, self.num_keypoints),
-            "s": entry_tensors(s, self.num_keypoints),
+            "src": entry_tensors(src, self.num_keypoints),
+            "ref": entry_tensors(ref, self.num_keypoints),
             "transform": torch.from_numpy(transform.astype(np.float32)),
             "sequence": pair.sequence,
             "src_frame": pair.src_frame,
@@ -125,7 +125,7 @@ def pad_clouds(clouds: list[dict[str, Tensor]], num_keypoints: int) -> dict[str,
 
 
 class PadCollate:
-    """Items of `KeypointPairDataset` -> a batch: q, s: dicts of padded (B, K, ...) tensors with mask
+    """Items of `KeypointPairDataset` -> a batch: src, ref: dicts of padded (B, K, ...) tensors with mask
     (B, K) bool; transform: (B, 4, 4); sequence, src_frame, ref_frame, src_heading, ref_heading: (B,) long.
 
     K is fixed (`num_keypoints`), not the batch's largest cloud, so every batch has the same shapes.
@@ -136,7 +136,7 @@ class PadCollate:
 
     def __call__(self, items: list[dict[str, Any]]) -> dict[str, Any]:
         batch: dict[str, Any] = {
-            side: pad_clouds([item[side] for item in items], self.num_keypoints) for side in ("q", "s")
+            side: pad_clouds([item[side] for item in items], self.num_keypoints) for side in ("src", "ref")
         }
         batch["transform"] = torch.stack([item["transform"] for item in items])
         for key in ("sequence", "src_frame", "ref_frame", "src_heading", "ref_heading"):

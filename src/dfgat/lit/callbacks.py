@@ -110,7 +110,7 @@ class MatchPictureLogger(L.Callback):
         if dataset is None or not hasattr(dataset, "__len__") or len(dataset) == 0:
             return None
         batch = loader.collate_fn([dataset[i] for i in range(min(self.max_pairs, len(dataset)))])
-        if not isinstance(batch, Mapping) or not {"q", "s", "transform"} <= set(batch):
+        if not isinstance(batch, Mapping) or not {"src", "ref", "transform"} <= set(batch):
             return None
         return batch
 
@@ -121,32 +121,32 @@ class MatchPictureLogger(L.Callback):
         """A padded batch (see `dfgat.data.keypoint_dataset.PadCollate`) of B pairs
         -> (H, B * W, 3) uint8: one `draw_matches` picture per pair, side by side."""
         hparams = pl_module.hparams
-        q, s = batch["q"], batch["s"]
+        src, ref = batch["src"], batch["ref"]
         was_training = matcher.training
         matcher.eval()
         try:
             with torch.no_grad():
-                _, log_assignment = matcher(q, s)
+                _, log_assignment = matcher(src, ref)
         finally:
             matcher.train(was_training)
-        matches_q, _ = extract_matches(
-            log_assignment.float(), float(hparams.get("match_threshold", 0.0)), q["mask"], s["mask"]
+        src_matches, _ = extract_matches(
+            log_assignment.float(), float(hparams.get("match_threshold", 0.0)), src["mask"], ref["mask"]
         )
         gt_rows, _ = ground_truth_assignment(
-            q["xyz"].float(),
-            s["xyz"].float(),
+            src["xyz"].float(),
+            ref["xyz"].float(),
             batch["transform"].float(),
             float(hparams.get("match_radius", 0.5)),
-            q["mask"],
-            s["mask"],
+            src["mask"],
+            ref["mask"],
         )
         pictures = []
-        for b in range(len(matches_q)):
+        for b in range(len(src_matches)):
             # padding follows the real keypoints, so cache indices and padded indices agree
-            src_xyz = q["xyz"][b][q["mask"][b]].cpu().numpy()
-            ref_xyz = s["xyz"][b][s["mask"][b]].cpu().numpy()
-            rows = torch.nonzero(matches_q[b] >= 0).squeeze(1)
-            columns = matches_q[b][rows]
+            src_xyz = src["xyz"][b][src["mask"][b]].cpu().numpy()
+            ref_xyz = ref["xyz"][b][ref["mask"][b]].cpu().numpy()
+            rows = torch.nonzero(src_matches[b] >= 0).squeeze(1)
+            columns = src_matches[b][rows]
             matches = torch.stack([rows, columns], dim=1).cpu().numpy()
             correct = (gt_rows[b][rows] == columns).cpu().numpy()
             transform = batch["transform"][b].double().cpu().numpy()

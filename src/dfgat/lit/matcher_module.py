@@ -52,8 +52,8 @@ class _StageMetrics(nn.Module):
 class MatcherModule(L.LightningModule):
     """Wires the matcher, its loss, the optimiser and the matching metrics.
 
-    A batch (see `dfgat.data.keypoint_dataset.PadCollate`) holds q (source) and s (reference)
-    padded keypoint tensors with masks and `transform` (B, 4, 4) mapping q into s. The ground-truth
+    A batch (see `dfgat.data.keypoint_dataset.PadCollate`) holds src (source) and ref (reference)
+    padded keypoint tensors with masks and `transform` (B, 4, 4) mapping src into ref. The ground-truth
     assignment is computed in the step (mutual nearest neighbours within `match_radius` metres).
     Matches are mutual argmaxes with confidence above `match_threshold`; validation and test also
     score every threshold of `thresholds_for_best` and report the best one, to choose the threshold.
@@ -98,9 +98,9 @@ class MatcherModule(L.LightningModule):
         self.f1_best = MaxMetric()
         self.f1_best.persistent(True)
 
-    def forward(self, q: Mapping[str, Tensor], s: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
+    def forward(self, src: Mapping[str, Tensor], ref: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
         """-> scores: (B, M, N), log_assignment: (B, M+1, N+1)."""
-        return self.matcher(q, s)
+        return self.matcher(src, ref)
 
     def setup(self, stage: str) -> None:
         # a cache from another backbone has other widths: say so now, not as a shape error mid-epoch
@@ -116,20 +116,20 @@ class MatcherModule(L.LightningModule):
                 )
 
     def _step(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
-        q, s = batch["q"], batch["s"]
-        _, log_assignment = self.matcher(q, s)
+        src, ref = batch["src"], batch["ref"]
+        _, log_assignment = self.matcher(src, ref)
         # ground truth in float32 whatever the precision setting: bfloat16 steps by 0.25 m between
         # 32 and 64 m, which would move keypoints across the 0.5 m match radius
         with torch.autocast(device_type=self.device.type, enabled=False):
             gt_rows, gt_cols = ground_truth_assignment(
-                q["xyz"].float(),
-                s["xyz"].float(),
+                src["xyz"].float(),
+                ref["xyz"].float(),
                 batch["transform"].float(),
                 self.hparams.match_radius,
-                q["mask"],
-                s["mask"],
+                src["mask"],
+                ref["mask"],
             )
-            loss = self.loss(log_assignment.float(), gt_rows, gt_cols, q["mask"], s["mask"])
+            loss = self.loss(log_assignment.float(), gt_rows, gt_cols, src["mask"], ref["mask"])
         return {"loss": loss, "log_assignment": log_assignment, "gt_rows": gt_rows}
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
@@ -155,7 +155,7 @@ class MatcherModule(L.LightningModule):
         out = self._step(batch)
         metrics = self.stage_metrics[stage]
         metrics.loss.update(out["loss"].detach())
-        src_mask, ref_mask = batch["q"]["mask"], batch["s"]["mask"]
+        src_mask, ref_mask = batch["src"]["mask"], batch["ref"]["mask"]
         num_s = ref_mask.shape[1]
         matches, _ = extract_matches(out["log_assignment"], self.hparams.match_threshold, src_mask, ref_mask)
         for metric in metrics.main().values():

@@ -1,7 +1,7 @@
 """The DFGAT matcher: encoder -> dynamic graph attention -> scores -> Sinkhorn (REFERENCE 1.3-1.6).
 
-Pair naming follows the losses: q is the source cloud (M keypoints), s the reference (N keypoints),
-and the ground-truth transform maps src into ref (the batch keys `q` and `s` hold them).
+Pair naming: src is the source cloud (M keypoints), ref the reference (N keypoints), and the
+ground-truth transform maps src into ref (a batch's keys `src` and `ref` hold them).
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def scheduled_attention_network(
 class DFGATMatcher(nn.Module):
     """Encodes both clouds, runs the graph network, scores every pair and solves the assignment.
 
-    forward(q, s): each a mapping of one cloud's padded tensors (see `dfgat.models.encoders`), with
+    forward(src, ref): each a mapping of one cloud's padded tensors (see `dfgat.models.encoders`), with
     `mask`: (B, M) / (B, N) bool -> scores: (B, M, N) = <d_q, d_s> / sqrt(width),
     log_assignment: (B, M+1, N+1) float32 (row M / column N = dustbins).
     """
@@ -87,15 +87,15 @@ class DFGATMatcher(nn.Module):
         self.sinkhorn = sinkhorn
         self.width = width
 
-    def forward(self, q: Mapping[str, Tensor], s: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
-        return self.assign(*self.embed(q, s), q["mask"], s["mask"])
+    def forward(self, src: Mapping[str, Tensor], ref: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
+        return self.assign(*self.embed(src, ref), src["mask"], ref["mask"])
 
-    def embed(self, q: Mapping[str, Tensor], s: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
+    def embed(self, src: Mapping[str, Tensor], ref: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
         """Encoder and graph network -> final descriptors src_desc: (B, M, W), ref_desc: (B, N, W)."""
-        src_mask, ref_mask = q["mask"], s["mask"]
+        src_mask, ref_mask = src["mask"], ref["mask"]
         # padded points are zeroed: they are masked everywhere downstream, this only keeps them tidy
-        src_desc = self.encoder(q) * src_mask[..., None]
-        ref_desc = self.encoder(s) * ref_mask[..., None]
+        src_desc = self.encoder(src) * src_mask[..., None]
+        ref_desc = self.encoder(ref) * ref_mask[..., None]
         return self.gnn(src_desc, ref_desc, src_mask, ref_mask)
 
     def assign(
