@@ -212,6 +212,18 @@ def concurrent_writers(tally, stage, make_cmd, reference, target, pattern):
     tally.add(stage, tried=2, refused=refused, corrupted=len(bad))
 
 
+def faulted_stage(tally, scratch, stage, make_cmd, pattern, delays, concurrent=True) -> Path:
+    """A clean reference run of `stage` in scratch/<stage>_ref, then a kill-and-resume per delay and
+    (when `concurrent`) two writers at once, each compared with the reference -> the reference folder."""
+    reference = scratch / f"{stage}_ref"
+    reference_run = run(make_cmd(reference))
+    assert reference_run.returncode == 0, f"the reference {stage} run failed:\n{reference_run.stderr[-3000:]}"
+    killed_and_resumed(tally, stage, make_cmd, reference, scratch / stage, pattern, delays)
+    if concurrent:
+        concurrent_writers(tally, f"{stage}_2x", make_cmd, reference, scratch / f"{stage}_two", pattern)
+    return reference
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--kills", type=int, default=2, help="kills per stage")
@@ -223,72 +235,45 @@ def main() -> int:
     tally = Tally()
     start = time.time()
     try:
-        # synthesis: kill mid-sequence, resume, compare every scan, pose and calibration file
+        # synthesis: kill mid-sequence, resume, compare every scan, pose and calibration file; two
+        # writers into one root at once: one must be refused by name, the result exact
         synth = synth_command
-        reference = scratch / "synth_ref"
-        assert run(synth(reference)).returncode == 0, "the reference synthesis failed"
-        killed_and_resumed(
+        data = faulted_stage(
             tally,
+            scratch,
             "synth",
             synth,
-            reference,
-            scratch / "synth",
             "sequences/*/*/*.bin",
             [rng.uniform(3, 7) for _ in range(args.kills)],
         )
-        # two writers into one root at once: one must be refused by name, the result exact
-        concurrent_writers(tally, "synth_2x", synth, reference, scratch / "synth_two", "sequences/*/*/*.bin")
-
         # pair lists: kill during ICP, resume from the journal, compare the lists' rows
-        data = reference
-        pairs = functools.partial(pairs_command, data)
-        pairs_ref = scratch / "pairs_ref"
-        assert run(pairs(pairs_ref)).returncode == 0, "the reference pair lists failed"
-        killed_and_resumed(
+        pairs_ref = faulted_stage(
             tally,
+            scratch,
             "pairs",
-            pairs,
-            pairs_ref,
-            scratch / "pairs",
+            functools.partial(pairs_command, data),
             "*.tsv",
             [rng.uniform(3, 8) for _ in range(args.kills)],
+            concurrent=False,
         )
-
         # keypoint cache: kill mid-extraction, resume (finished entries kept), compare every entry
-        extract = functools.partial(extract_command, data, pairs_ref)
-        extract_ref = scratch / "extract_ref"
-        reference_run = run(extract(extract_ref))
-        assert reference_run.returncode == 0, (
-            f"the reference extraction failed:\n{reference_run.stderr[-3000:]}"
-        )
-        killed_and_resumed(
+        faulted_stage(
             tally,
+            scratch,
             "extract",
-            extract,
-            extract_ref,
-            scratch / "extract",
+            functools.partial(extract_command, data, pairs_ref),
             "*.npz",
             [rng.uniform(8, 16) for _ in range(args.kills)],
         )
-        concurrent_writers(tally, "extract_2x", extract, extract_ref, scratch / "extract_two", "*.npz")
-
         # evaluation: kill between pairs, resume from its journal, compare pairs.csv (timings aside)
-        evaluate = functools.partial(eval_command, data, pairs_ref)
-        eval_ref = scratch / "eval_ref"
-        reference_run = run(evaluate(eval_ref))
-        assert reference_run.returncode == 0, (
-            f"the reference evaluation failed:\n{reference_run.stderr[-3000:]}"
-        )
-        killed_and_resumed(
+        faulted_stage(
             tally,
+            scratch,
             "eval",
-            evaluate,
-            eval_ref,
-            scratch / "eval",
+            functools.partial(eval_command, data, pairs_ref),
             "pairs.csv",
             [rng.uniform(6, 12) for _ in range(args.kills)],
         )
-        concurrent_writers(tally, "eval_2x", evaluate, eval_ref, scratch / "eval_two", "pairs.csv")
 
         # a full disk: a 3 MiB tmpfs (root only); the run must stop with a message, and a rerun with
         # room must finish exactly

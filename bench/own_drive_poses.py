@@ -21,7 +21,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from dfgat.data.kitti import KittiOdometry
-from dfgat.data.pairs import IcpSettings, correction
+from dfgat.data.pairs import IcpSettings, icp_drop_reason
 from dfgat.data.scan_import import OdometrySettings, import_scan_folder
 from dfgat.geometry.registration import icp
 from dfgat.geometry.se3 import invert
@@ -87,14 +87,7 @@ def main() -> int:
                     voxel_size=settings.voxel_size,
                     method=settings.method,
                 )
-                moved_m, moved_deg = correction(start, result.transformation)
-                reason = (
-                    "icp_fitness"
-                    if result.fitness < settings.min_fitness
-                    else "icp_correction"
-                    if moved_m > settings.max_correction_m or moved_deg > settings.max_correction_deg
-                    else ""
-                )
+                reason = icp_drop_reason(settings, result.fitness, start, result.transformation)
                 if reason:
                     dropped[reason] = dropped.get(reason, 0) + 1
                     continue

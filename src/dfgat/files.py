@@ -101,12 +101,13 @@ class Journal:
         self.path = Path(path)
         self.key = key
         self.what = what
+        self._sound_bytes: int | None = None  # length of the header and whole lines, once resumed
 
     def stored_key(self) -> dict[str, Any] | None:
         """The key in the header, or None when there is no journal (or an empty one)."""
         if not self.path.is_file():
             return None
-        with open(self.path) as handle:
+        with open(self.path, "rb") as handle:
             first = handle.readline()
         if not first.strip():
             return None
@@ -135,34 +136,34 @@ class Journal:
                     f"({describe_differences(differences)})"
                 )
             self.path.unlink()
-            return []
-        if self.stored_key() is None:
-            return []
-        records = []
-        with open(self.path) as handle:
-            handle.readline()
+        records: list[dict[str, Any]] = []
+        self._sound_bytes = 0
+        if not self.path.is_file() or self.stored_key() is None:
+            return records
+        with open(self.path, "rb") as handle:
+            self._sound_bytes = len(handle.readline())
             for line in handle:
+                if not line.endswith(b"\n"):
+                    break  # the line a kill cut short: everything before it is sound
                 try:
                     records.append(json.loads(line))
                 except json.JSONDecodeError:
-                    break  # the line a kill cut short: everything before it is sound
+                    break
+                self._sound_bytes += len(line)
         return records
 
     @contextmanager
     def appending(self) -> Iterator[Callable[[dict[str, Any]], None]]:
         """A function that appends one record durably; the header is written first for a new
-        journal. A kill-cut last line is cut off before appending (rewriting the sound part)."""
-        records = self.resume("refuse") if self.stored_key() is not None else None
+        journal. A kill-cut last line is cut off before appending."""
+        if self._sound_bytes is None:
+            self.resume("refuse")
         with names_file_on_error(self.path):
-            if records is None:
+            if not self._sound_bytes:
                 handle = open(self.path, "w")
                 handle.write(json.dumps({"key": self.key}) + "\n")
             else:
-                # rewrite without a torn last line, so that appended lines stay parseable
-                with atomic_output(self.path) as rewritten:
-                    rewritten.write(json.dumps({"key": self.key}) + "\n")
-                    for record in records:
-                        rewritten.write(json.dumps(record) + "\n")
+                os.truncate(self.path, self._sound_bytes)  # drop a torn last line
                 handle = open(self.path, "a")
             with handle:
 
@@ -173,6 +174,7 @@ class Journal:
                         os.fsync(handle.fileno())
 
                 yield append
+        self._sound_bytes = None  # what was appended: resume again to read it
 
     def remove(self) -> None:
         self.path.unlink(missing_ok=True)

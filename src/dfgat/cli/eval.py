@@ -18,6 +18,7 @@ from dfgat.cli.common import (
     reports_user_errors,
     save_run_info,
 )
+from dfgat.files import Journal
 
 JOURNAL = "records.jsonl"
 # what an evaluation writes into its folder (moved aside together by other_settings=set_aside)
@@ -118,15 +119,13 @@ def import_method_modules(modules: list[str]) -> None:
 
 
 def read_journal(
-    path: Path, key: dict[str, Any], on_mismatch: str = "refuse"
+    journal: Any, on_mismatch: str = "refuse"
 ) -> tuple[dict[tuple[int, int, int], list[dict]], list[dict]]:
-    """A killed run's journal -> (records per finished pair, threshold records). Another setup is
+    """A killed run's Journal -> (records per finished pair, threshold records). Another setup is
     refused (SettingsMismatchError naming what differs) unless `on_mismatch` says otherwise."""
-    from dfgat.files import Journal
-
     done: dict[tuple[int, int, int], list[dict]] = {}
     thresholds: list[dict] = []
-    for item in Journal(path, key, "evaluation").resume(on_mismatch):
+    for item in journal.resume(on_mismatch):
         done[tuple(item["pair"])] = item["records"]
         thresholds += item["thresholds"]
     return done, thresholds
@@ -252,7 +251,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
         threshold_summary,
     )
     from dfgat.eval.methods import needs_weights
-    from dfgat.files import Journal, atomic_write_text
+    from dfgat.files import atomic_write_text
     from dfgat.geometry.kiss_matcher import kiss_matcher_available
     from dfgat.geometry.se3 import apply
     from dfgat.report.tables import write_rows
@@ -282,7 +281,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
             output_dir,
             set_aside_previous(output_dir),
         )
-    done, threshold_rows = read_journal(journal_path, key, on_mismatch="refuse")
+    done, threshold_rows = read_journal(journal, on_mismatch="refuse")
     save_run_info(cfg, output_dir)
     if torch_threads:
         torch.set_num_threads(torch_threads)

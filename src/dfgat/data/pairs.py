@@ -239,19 +239,24 @@ def _refine(job: _Job) -> tuple[Pair, str]:
         src_xyz, ref_xyz, transform, voxel_size=job.protocol.overlap_voxel_size
     )
     pair = Pair(job.sequence, job.ref_frame, job.src_frame, job.distance, transform, overlap, fitness, rmse)
-    moved_m, moved_deg = correction(job.raw_transform, transform)
     if overlap < job.protocol.min_overlap:
         return pair, "overlap"
     if matching_voxels < job.protocol.min_matching_voxels:
         return pair, "matching_voxels"
-    if settings.enabled and fitness < settings.min_fitness:
-        return pair, "icp_fitness"
-    if settings.enabled and (
-        (settings.max_correction_m is not None and moved_m > settings.max_correction_m)
-        or (settings.max_correction_deg is not None and moved_deg > settings.max_correction_deg)
+    return pair, icp_drop_reason(settings, fitness, job.raw_transform, transform) if settings.enabled else ""
+
+
+def icp_drop_reason(settings: IcpSettings, fitness: float, start: np.ndarray, end: np.ndarray) -> str:
+    """Why the ICP refinement of a pair (from pose `start` to `end`, both (4, 4)) is not to be
+    trusted: "icp_fitness", "icp_correction" (it moved the start further than allowed) or ""."""
+    if fitness < settings.min_fitness:
+        return "icp_fitness"
+    moved_m, moved_deg = correction(start, end)
+    if (settings.max_correction_m is not None and moved_m > settings.max_correction_m) or (
+        settings.max_correction_deg is not None and moved_deg > settings.max_correction_deg
     ):
-        return pair, "icp_correction"
-    return pair, ""
+        return "icp_correction"
+    return ""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -264,11 +264,13 @@ def import_scan_folder(
     started = time.perf_counter()
     clouds = []
     for index, path in enumerate(tqdm(scans, desc="scans", unit="scan", disable=not progress)):
+        target = velodyne / f"{index:06d}.bin"
+        if target.is_file() and user_poses is not None:
+            continue  # converted by an earlier run, and the poses need no points
         try:
             cloud = read_points(path, min_points=min_points)
         except PointCloudError as error:
             raise ScanImportError(f"scan {index} of {folder}: {error}") from error
-        target = velodyne / f"{index:06d}.bin"
         if not target.is_file():
             intensity = cloud.intensity if cloud.intensity is not None else np.zeros(len(cloud.xyz))
             rows = np.concatenate([cloud.xyz, np.asarray(intensity, dtype=np.float32)[:, None]], axis=1)
