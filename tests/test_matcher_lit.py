@@ -352,6 +352,21 @@ def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
     assert {"train/loss", "val/f1", "val/f1_best", "test/f1", "test/precision"} <= set(metrics)
     checkpoint = next((run / "checkpoints").glob("epoch_*.ckpt"))
 
+    # fine-tuning starts a fresh module from that checkpoint's matcher, and refuses another architecture
+    from dfgat.checkpoints import CheckpointError
+    from dfgat.cli.training import start_from_weights
+
+    fresh = instantiate(compose(overrides).model)
+    trained = torch.load(checkpoint, map_location="cpu", weights_only=True)["state_dict"]
+    assert start_from_weights(fresh, str(checkpoint)) == "matcher"
+    for key, value in fresh.matcher.state_dict().items():
+        torch.testing.assert_close(value, trained[f"matcher.{key}"])
+    wider = instantiate(compose(overrides + ["model.matcher.width=48"]).model)
+    with pytest.raises(
+        CheckpointError, match=r"init_weights=.*its matcher is not the one .*width: stored 32, now 48"
+    ):
+        start_from_weights(wider, str(checkpoint))
+
     results = evaluate(
         compose(overrides + [f"ckpt_path={checkpoint}"], config="test_matcher", output_dir=tmp_path / "eval")
     )

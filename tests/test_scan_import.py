@@ -173,3 +173,76 @@ def test_a_pair_whose_starting_pose_is_wrong_is_dropped_and_counted(user_drive, 
     for pair in pairs[:5]:
         expected = invert(truth[pair.ref_frame]) @ truth[pair.src_frame]
         assert np.linalg.norm(pair.transform[:3, 3] - expected[:3, 3]) < 0.05
+
+
+def _own_finetune(**changes) -> PairProtocol:
+    config = OmegaConf.to_container(compose_config("pairs", ["protocol=own_finetune"]).protocol, resolve=True)
+    return PairProtocol.from_config({**config, **changes})
+
+
+def test_a_time_split_keeps_each_split_inside_its_share_of_the_drive(user_drive, tmp_path):
+    folder, drive, truth = user_drive
+    out = tmp_path / "own"
+    import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)
+    protocol = _own_finetune(min_distance=0.3, icp={"enabled": False}, min_overlap=0.0)
+    summary = build_pair_lists(out, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    frames = {}
+    for split, (first, stop) in {"train": (0, 16), "val": (16, 18), "test": (18, 24)}.items():
+        assert protocol.frame_range(split, len(drive)) == (first, stop)
+        pairs = read_pair_list(pair_list_path(tmp_path / "pairs", split), protocol=protocol, split=split)
+        assert len(pairs) == summary[split]["pairs"] > 0
+        frames[split] = {f for p in pairs for f in (p.ref_frame, p.src_frame)}
+        assert min(frames[split]) >= first and max(frames[split]) < stop, (split, sorted(frames[split]))
+        for pair in pairs:  # relative poses of the right frames
+            expected = invert(truth[pair.ref_frame]) @ truth[pair.src_frame]
+            np.testing.assert_allclose(pair.transform, expected, atol=1e-6)
+    assert not frames["train"] & frames["test"]
+    with pytest.raises(ValueError, match=r"time_split.test = \[0.5, 0.4\]; expected \[start, end\)"):
+        _own_finetune(time_split={"test": [0.5, 0.4]})
+    with pytest.raises(ValueError, match=r"time_split names split 'tset'"):
+        _own_finetune(time_split={"tset": [0.5, 1.0]})
+    # protocols without a time split keep the fingerprint they had before time splits existed
+    own_drive = OmegaConf.to_container(compose_config("pairs", ["protocol=own_drive"]).protocol, resolve=True)
+    assert "time_split" not in PairProtocol.from_config(own_drive).to_dict()
+
+
+def test_given_ground_truth_pairs_replace_odometry_and_are_split_by_time(user_drive, tmp_path):
+    """A drive whose pairs the user has (a pairs.jsonl of `i j T_i_j`): no odometry runs, the pair lists
+    are those pairs within each split's share, and a bad row is refused by line before anything is
+    written."""
+    folder, drive, truth = user_drive
+    rows = []
+    for i in range(0, len(drive) - 3, 2):
+        j = i + 3
+        relative = invert(truth[i]) @ truth[j]
+        rows.append(json.dumps({"i": i, "j": j, "T_i_j": relative[:3].reshape(-1).tolist(), "fitness": 0.9}))
+    pairs_file = tmp_path / "my_pairs.jsonl"
+    pairs_file.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "own"
+    summary = import_scan_folder(folder, out, pairs=pairs_file, progress=False)
+    assert summary["poses"].startswith("none") and summary["given_pairs"] == len(rows)
+    assert not (out / "poses" / "00.txt").exists() and (out / "sequences" / "00" / "pairs.jsonl").is_file()
+    protocol = _own_finetune(icp={"enabled": False}, min_overlap=0.0)
+    build_pair_lists(out, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    kept = {}
+    for split in ("train", "val", "test"):
+        first, stop = protocol.frame_range(split, len(drive))
+        kept[split] = read_pair_list(
+            pair_list_path(tmp_path / "pairs", split), protocol=protocol, split=split
+        )
+        expected = [(i, i + 3) for i in range(0, len(drive) - 3, 2) if i >= first and i + 3 < stop]
+        assert [(p.ref_frame, p.src_frame) for p in kept[split]] == expected
+        for pair in kept[split]:
+            np.testing.assert_allclose(
+                pair.transform, invert(truth[pair.ref_frame]) @ truth[pair.src_frame], atol=1e-6
+            )
+    assert kept["train"] and kept["test"]
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(
+        rows[0] + "\n" + json.dumps({"i": 2, "j": 99, "T_i_j": np.eye(4)[:3].reshape(-1).tolist()}) + "\n"
+    )
+    with pytest.raises(
+        ScanImportError, match=r"data.pairs: .*bad.jsonl:2: j = 99 but the drive holds 24 scans"
+    ):
+        import_scan_folder(folder, tmp_path / "own2", pairs=bad, progress=False)
+    assert not (tmp_path / "own2" / "sequences").exists()

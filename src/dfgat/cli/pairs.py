@@ -24,6 +24,7 @@ def build_pairs(cfg: DictConfig) -> dict:
             pose_format=str(cfg.data.pose_format),
             odometry=odometry_settings(OmegaConf.to_container(cfg.data.odometry, resolve=True)),
             min_points=int(cfg.data.min_points),
+            pairs=cfg.data.get("pairs"),
         )
         log.info("%s: %s", "reused" if imported["reused"] else "imported", imported)
     summary = build_pair_lists(

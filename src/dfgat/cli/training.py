@@ -41,6 +41,28 @@ def check_checkpoint(path: str | None) -> str | None:
     return str(Path(path).expanduser())
 
 
+def start_from_weights(model: Any, path: str) -> str:
+    """Fine-tuning: copy the weights of a bundle's (or a checkpoint's) network into the module's
+    network of the same name (`backbone` of BackboneModule, `matcher` of MatcherModule). The config must
+    build that network's architecture: a difference is refused by name. Returns the network's name."""
+    from dfgat.checkpoints import CheckpointError
+    from dfgat.files import describe_differences, settings_differences
+    from dfgat.weights import starting_network
+
+    name = "backbone" if hasattr(model, "backbone") else "matcher"
+    start = starting_network(path, name)
+    differences = settings_differences(start.config, getattr(model, name).config)
+    if differences:
+        raise CheckpointError(
+            f"init_weights={path}: its {name} is not the one this config builds "
+            f"({describe_differences(differences)}; stored = the file's, now = the config's); "
+            f"set model.{name} to match (experiment=backbone_finetune and experiment=finetune do "
+            "for the shipped weights)"
+        )
+    getattr(model, name).load_state_dict(start.state_dict())
+    return name
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (resuming from ckpt_path when given), then test the best checkpoint; returns the metrics."""
     import lightning as L
@@ -62,6 +84,14 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
     datamodule = instantiate(cfg.datamodule)
     model = instantiate(cfg.model)
+    if cfg.get("init_weights") and cfg.get("train", True):
+        if ckpt_path is None:
+            name = start_from_weights(model, str(cfg.init_weights))
+            log.info("fine-tuning: the %s starts from %s", name, cfg.init_weights)
+        else:  # a resumed fine-tune: its checkpoint holds the weights trained so far
+            log.info(
+                "resuming from %s (init_weights=%s was read when the run began)", ckpt_path, cfg.init_weights
+            )
     loggers = instantiate_list(cfg.get("logger"))
     callbacks = instantiate_list(cfg.get("callbacks"))
     trainer = instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)

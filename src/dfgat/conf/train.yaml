@@ -24,6 +24,7 @@ torch_threads: null  # threads for the network's CPU maths; null = torch's defau
 train: true
 test: true
 ckpt_path: null
+init_weights: null  # fine-tuning: a weights bundle (`shipped` = the shipped one) or a checkpoint whose network starts the run
 monitor: val/f1
 optimized_metric: val/f1_best
 cache_dir: ${paths.data_dir}/cache/${data.name}/${protocol.name}/${cache_name}

@@ -24,6 +24,7 @@ torch_threads: null  # threads for the network's CPU maths; null = torch's defau
 train: true
 test: true
 ckpt_path: null
+init_weights: null  # fine-tuning: a weights bundle (`shipped` = the shipped one) or a checkpoint whose network starts the run
 monitor: val/inlier_ratio  # model selection: success ties at 100 % on the synthetic val split within epochs
 optimized_metric: val/success_best
 

@@ -3,6 +3,11 @@
 A pair (sequence, ref_frame i, src_frame j) carries T_ij, the transform that maps the source scan j
 into the reference scan i's LiDAR frame, refined by ICP from the raw poses when the protocol asks.
 
+Partners are chosen from the poses by the protocol's rule, or, for a drive whose ground-truth pairs
+the user gave (a pairs file in its sequence folder, `dfgat.data.pair_files`), are those pairs. A
+protocol's `time_split` cuts one drive into splits by time: a split keeps the pairs whose two frames
+both lie in its share of the drive (e.g. train on the first 65 %, test on the last 25 %).
+
 A pair list is a tab-separated file per split with a commented header naming the protocol and a
 fingerprint of its settings, so a list written under other settings is never silently reused.
 """
@@ -23,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from dfgat.data.folder_lock import holds_folder_lock
-from dfgat.data.kitti import KittiOdometry
+from dfgat.data.kitti import KittiOdometry, KittiSequence
+from dfgat.data.pair_files import find_pairs_file, read_pairs_file
 from dfgat.files import Journal, atomic_output
 from dfgat.geometry.registration import icp, voxel_overlap
 
@@ -71,6 +77,9 @@ class PairProtocol:
     overlap_voxel_size: float = 0.3
     icp: IcpSettings = field(default_factory=IcpSettings)
     seed: int = 0
+    # split -> [start, end): the share of each sequence's frames (in time order) both frames of the
+    # split's pairs lie in; a split not named here uses every frame
+    time_split: Mapping[str, Sequence[float]] = field(default_factory=dict)
 
     PARTNERS = ("last_within", "first_beyond", "random_within")
 
@@ -83,6 +92,16 @@ class PairProtocol:
             raise ValueError(
                 f"protocol {self.name!r}: max_distance {self.max_distance} < min_distance {self.min_distance}"
             )
+        for split, share in self.time_split.items():
+            if split not in self.splits:
+                raise ValueError(
+                    f"protocol {self.name!r}: time_split names split {split!r}; its splits are {sorted(self.splits)}"
+                )
+            if len(share) != 2 or not 0.0 <= share[0] < share[1] <= 1.0:
+                raise ValueError(
+                    f"protocol {self.name!r}: time_split.{split} = {list(share)}; expected [start, end) "
+                    "with 0 <= start < end <= 1 (shares of the drive's frames)"
+                )
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> PairProtocol:
@@ -98,6 +117,10 @@ class PairProtocol:
             split: [int(s) for s in seqs] for split, seqs in dict(settings["splits"]).items()
         }
         settings["exclude"] = tuple(tuple(int(v) for v in triple) for triple in settings.get("exclude") or ())
+        settings["time_split"] = {
+            split: [float(v) for v in share]
+            for split, share in dict(settings.get("time_split") or {}).items()
+        }
         return cls(**settings)
 
     def to_dict(self) -> dict[str, Any]:
@@ -107,6 +130,9 @@ class PairProtocol:
         for key in ("max_correction_m", "max_correction_deg"):
             if settings["icp"].get(key) is None:
                 settings["icp"].pop(key, None)
+        settings["time_split"] = {split: list(share) for split, share in self.time_split.items()}
+        if not settings["time_split"]:
+            settings.pop("time_split")
         settings["splits"] = {split: list(sequences) for split, sequences in self.splits.items()}
         settings["exclude"] = [list(triple) for triple in self.exclude]
         return settings
@@ -114,6 +140,11 @@ class PairProtocol:
     @property
     def fingerprint(self) -> str:
         return hashlib.sha1(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+
+    def frame_range(self, split: str, num_frames: int) -> tuple[int, int]:
+        """The frames [first, stop) a split's pairs may use in a sequence of `num_frames` scans."""
+        start, end = self.time_split.get(split, (0.0, 1.0))
+        return int(round(start * num_frames)), int(round(end * num_frames))
 
 
 @dataclass
@@ -158,9 +189,10 @@ class Pair:
 
 
 def select_frame_pairs(
-    positions: np.ndarray, protocol: PairProtocol, sequence: int
+    positions: np.ndarray, protocol: PairProtocol, sequence: int, frames: tuple[int, int] | None = None
 ) -> list[tuple[int, int, float]]:
-    """positions: (F, 3) LiDAR centres -> [(ref_frame, src_frame, distance)] under the protocol's rule.
+    """positions: (F, 3) LiDAR centres -> [(ref_frame, src_frame, distance)] under the protocol's rule,
+    both frames within `frames` = [first, stop) (default: all).
 
     last_within: the last frame before the first one more than min_distance away within the next
     `lookahead` frames ("about 10 m", FCGF / D3Feat). first_beyond: the first frame at least
@@ -169,11 +201,10 @@ def select_frame_pairs(
     """
     rng = np.random.default_rng([protocol.seed, sequence])
     excluded = {(s, i, j) for s, i, j in protocol.exclude}
-    num_frames = len(positions)
+    frame, stop = frames if frames is not None else (0, len(positions))
     pairs: list[tuple[int, int, float]] = []
-    frame = 0
-    while frame < num_frames:
-        window = np.arange(frame + 1, min(frame + 1 + protocol.lookahead, num_frames))
+    while frame < stop:
+        window = np.arange(frame + 1, min(frame + 1 + protocol.lookahead, stop))
         distances = np.linalg.norm(positions[window] - positions[frame], axis=1)
         partner: int | None = None
         if protocol.partner == "last_within":
@@ -268,13 +299,17 @@ def pair_list_path(directory: Path, split: str) -> Path:
 
 
 def data_fingerprint(dataset: KittiOdometry, sequences: Iterable[int]) -> str:
-    """What a pair list was built from, cheaply: each sequence's poses and calibration files (bytes) and
-    its scans' names and sizes. Regenerated or replaced data (another seed, other poses) changes it."""
+    """What a pair list was built from, cheaply: each sequence's poses, calibration and given pairs
+    files (bytes) and its scans' names and sizes. Regenerated or replaced data (another seed, other poses) changes it."""
     digest = hashlib.sha1()
     for number in sorted(set(sequences)):
         sequence = dataset[number]
         digest.update(f"sequence {number}\n".encode())
-        for path in (sequence.poses_path, sequence.directory / "calib.txt"):
+        for path in (
+            sequence.poses_path,
+            sequence.directory / "calib.txt",
+            find_pairs_file(sequence.directory),
+        ):
             digest.update(path.read_bytes() if path is not None and path.is_file() else b"-")
         for scan in sequence.scan_paths:
             digest.update(f"{scan.name}:{scan.stat().st_size}\n".encode())
@@ -377,28 +412,42 @@ def _refinement_journal(path: Path, protocol: PairProtocol, data: str) -> Journa
 # Building the lists
 
 
+def _sequence_candidates(
+    sequence: KittiSequence, protocol: PairProtocol, sequence_id: int, frames: tuple[int, int]
+) -> list[tuple[int, int, float, np.ndarray]]:
+    """(ref_frame, src_frame, distance, raw src -> ref transform) of one sequence within `frames`:
+    the user's given pairs when its folder holds a pairs file, else partners chosen from the poses."""
+    first, stop = frames
+    given = find_pairs_file(sequence.directory)
+    if given is not None:
+        excluded = {(s, i, j) for s, i, j in protocol.exclude}
+        return [
+            (row.i, row.j, row.distance, row.transform)
+            for row in read_pairs_file(given, num_scans=len(sequence))
+            if first <= min(row.i, row.j)
+            and max(row.i, row.j) < stop
+            and (sequence_id, row.i, row.j) not in excluded
+        ]
+    return [
+        (i, j, distance, sequence.relative_transform(i, j))
+        for i, j, distance in select_frame_pairs(sequence.positions(), protocol, sequence_id, frames)
+    ]
+
+
 def _candidate_jobs(
     dataset: KittiOdometry, protocol: PairProtocol, splits: Sequence[str]
 ) -> dict[str, list[_Job]]:
     jobs: dict[str, list[_Job]] = {}
     for split in splits:
-        sequences = protocol.splits[split]
         jobs[split] = []
-        for sequence_id in sequences:
+        for sequence_id in protocol.splits[split]:
             sequence = dataset[sequence_id]
-            for ref_frame, src_frame, distance in select_frame_pairs(
-                sequence.positions(), protocol, sequence_id
+            frames = protocol.frame_range(split, len(sequence))
+            for ref_frame, src_frame, distance, raw in _sequence_candidates(
+                sequence, protocol, sequence_id, frames
             ):
                 jobs[split].append(
-                    _Job(
-                        str(dataset.root),
-                        sequence_id,
-                        ref_frame,
-                        src_frame,
-                        distance,
-                        sequence.relative_transform(ref_frame, src_frame),
-                        protocol,
-                    )
+                    _Job(str(dataset.root), sequence_id, ref_frame, src_frame, distance, raw, protocol)
                 )
     return jobs
 

@@ -7,6 +7,8 @@ lists with ICP-refined ground truth, extraction, training, evaluation) reads it 
     out_root/sequences/00/calib.txt             Tr = identity: cam0 is the LiDAR frame
     out_root/sequences/00/times.txt             the folder's times.txt, else 0.1 s apart
     out_root/poses/00.txt                       LiDAR pose of scan i in the frame of scan 0
+    out_root/sequences/00/pairs.jsonl | .csv    the user's ground-truth pairs, when given (then the pair
+                                                lists are those pairs, and no odometry runs without poses)
     out_root/import.json                        where it came from; `complete` once the poses are in
 
 Poses files (`read_pose_file`, format by the number of values per line unless given):
@@ -28,9 +30,11 @@ from typing import Any
 
 import numpy as np
 
+from dfgat.checkpoints import file_sha1
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.io import SUPPORTED_EXTENSIONS, PointCloudError, read_points
 from dfgat.data.kitti import write_calibration, write_poses, write_times
+from dfgat.data.pair_files import PairFileError, read_pairs_file
 from dfgat.files import (
     SettingsMismatchError,
     atomic_write_bytes,
@@ -223,11 +227,14 @@ def import_scan_folder(
     odometry: OdometrySettings = OdometrySettings(),
     min_points: int = 100,
     progress: bool = True,
+    pairs: str | Path | None = None,
 ) -> dict[str, Any]:
     """Import one drive (module docstring) as sequence 00 of a KITTI root. Resumable: scans already
     converted are kept, and a complete import with the same source and settings is reused; another
     source or settings are refused by name. Poses: the user's file when given (one pose per scan,
-    re-expressed in the first scan's frame), else KISS-ICP odometry. Returns a summary."""
+    re-expressed in the first scan's frame), else KISS-ICP odometry, else none when the user gives
+    ground-truth `pairs` (a pairs file, `dfgat.data.pair_files`; copied beside the scans, every row
+    checked first). Returns a summary."""
     from tqdm import tqdm
 
     folder, out_root = Path(folder).expanduser(), Path(out_root).expanduser()
@@ -241,6 +248,15 @@ def import_scan_folder(
         "odometry": asdict(odometry),
         "min_points": int(min_points),
     }
+    if pairs:  # recorded only when given, so imports made before pairs files keep their manifest
+        pairs = Path(pairs).expanduser()
+        try:
+            num_given = len(read_pairs_file(pairs, num_scans=len(scans)))
+        except PairFileError as error:
+            raise ScanImportError(f"data.pairs: {error}") from error
+        settings["pairs"] = {"path": str(pairs.resolve()), "sha1": file_sha1(pairs)}
+        if not poses:
+            settings["poses"] = "none (ground-truth pairs given)"
     manifest_path = out_root / MANIFEST
     if manifest_path.is_file():
         stored = json.loads(manifest_path.read_text())
@@ -263,10 +279,11 @@ def import_scan_folder(
         raise ScanImportError(f"{poses}: {len(user_poses)} poses for the {len(scans)} scans of {folder}")
     started = time.perf_counter()
     clouds = []
+    run_odometry = user_poses is None and not pairs
     for index, path in enumerate(tqdm(scans, desc="scans", unit="scan", disable=not progress)):
         target = velodyne / f"{index:06d}.bin"
-        if target.is_file() and user_poses is not None:
-            continue  # converted by an earlier run, and the poses need no points
+        if target.is_file() and not run_odometry:
+            continue  # converted by an earlier run, and no odometry needs its points
         try:
             cloud = read_points(path, min_points=min_points)
         except PointCloudError as error:
@@ -275,32 +292,39 @@ def import_scan_folder(
             intensity = cloud.intensity if cloud.intensity is not None else np.zeros(len(cloud.xyz))
             rows = np.concatenate([cloud.xyz, np.asarray(intensity, dtype=np.float32)[:, None]], axis=1)
             atomic_write_bytes(target, rows.astype("<f4").tobytes())
-        if user_poses is None:
+        if run_odometry:
             clouds.append(cloud.xyz)
-    if user_poses is None:
+    lidar_poses: np.ndarray | None = None
+    if user_poses is not None:
+        lidar_poses = invert(user_poses[0]) @ user_poses  # in the frame of the first scan
+        source = f"poses file {poses}"
+    elif run_odometry:
         lidar_poses = kiss_icp_odometry(clouds, odometry)
         source = "KISS-ICP odometry"
     else:
-        lidar_poses = invert(user_poses[0]) @ user_poses  # in the frame of the first scan
-        source = f"poses file {poses}"
+        source = "none (ground-truth pairs given)"
     # Tr = identity: cam0 is the LiDAR frame, so KITTI's cam0 poses are the LiDAR poses
     write_calibration(sequence_dir / "calib.txt", [np.eye(4)[:3]] * 4, np.eye(4))
     write_times(sequence_dir / "times.txt", times)
-    write_poses(out_root / "poses" / "00.txt", lidar_poses)
-    path_length = float(np.linalg.norm(np.diff(lidar_poses[:, :3, 3], axis=0), axis=1).sum())
-    summary = {
-        "root": str(out_root),
-        "scans": len(scans),
-        "poses": source,
-        "path_length_m": path_length,
-        "seconds": time.perf_counter() - started,
-    }
+    summary: dict[str, Any] = {"root": str(out_root), "scans": len(scans), "poses": source}
+    if lidar_poses is not None:
+        write_poses(out_root / "poses" / "00.txt", lidar_poses)
+        steps = np.linalg.norm(np.diff(lidar_poses[:, :3, 3], axis=0), axis=1)
+        summary["path_length_m"] = float(steps.sum())
+    if pairs:
+        pairs = Path(pairs)
+        name = (
+            "pairs.jsonl"
+            if pairs.suffix == ".jsonl"
+            else f"pairs{pairs.suffix if pairs.suffix in ('.csv', '.tsv') else '.txt'}"
+        )
+        atomic_write_bytes(sequence_dir / name, pairs.read_bytes())
+        summary["given_pairs"] = num_given
+    summary["seconds"] = time.perf_counter() - started
     atomic_write_text(
         manifest_path, json.dumps({"settings": settings, "complete": True, "summary": summary}, indent=2)
     )
-    log.info(
-        "imported %d scans of %s (%s, %.1f m) into %s", len(scans), folder, source, path_length, out_root
-    )
+    log.info("imported %d scans of %s (poses: %s) into %s", len(scans), folder, source, out_root)
     return {**summary, "reused": False}
 
 

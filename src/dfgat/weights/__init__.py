@@ -124,6 +124,21 @@ def export_weights(
     return out
 
 
+def starting_network(path: str | Path, network: str) -> torch.nn.Module:
+    """The network a fine-tuning run starts from (`init_weights=`): `network` "backbone" or "matcher"
+    of a weights bundle ("shipped" = the shipped bundle), or of a checkpoint of the command that
+    trains it (dfgat-train-backbone, dfgat-train). In eval mode, float32, on the CPU."""
+    path = DEFAULT_WEIGHTS if str(path) == "shipped" else Path(path).expanduser()
+    if network not in ("backbone", "matcher"):
+        raise ValueError(f"network={network!r}: expected 'backbone' or 'matcher'")
+    record = read_checkpoint(path, "weights bundle or checkpoint")
+    if isinstance(record, dict) and record.get("format") == FORMAT:
+        return getattr(load_weights(path), network)
+    if network == "backbone":
+        return load_backbone(path)
+    return matcher_from_checkpoint(path)[0]
+
+
 def load_weights(path: str | Path | None = None, device: torch.device | str = "cpu") -> Weights:
     """A bundle (default: the shipped one) -> Weights, networks in float32 eval mode on `device`."""
     path = Path(path).expanduser() if path is not None else DEFAULT_WEIGHTS

@@ -4,6 +4,7 @@
 # lists with ICP-refined ground truth; every later stage reads `root` like KITTI.
 #   dfgat-pairs data=own data.scans=/data/lab_run data.drive=lab protocol=own_drive
 #   dfgat-pairs data=own data.scans=/data/lab_run data.drive=lab data.poses=/data/lab_run/poses.txt
+#   dfgat-pairs data=own data.scans=/data/lab_run data.drive=lab data.pairs=/data/lab_run/pairs.jsonl
 #   dfgat-eval data=own data.drive=lab protocol=own_drive split=all
 name: own_${.drive}
 drive: my_drive           # a name for the drive: its folder under data/own/ and its pair lists
@@ -11,6 +12,9 @@ scans: null               # the folder of scans (or its velodyne/ subfolder)
 root: ${paths.data_dir}/own/${.drive}
 poses: null               # a poses file: KITTI (12 values a line), TUM (8) or 4x4 rows (16); null = odometry
 pose_format: auto         # auto | kitti | tum | matrix
+pairs: null               # your ground-truth pairs (pairs.jsonl, or rows `i j` + 12/16 values): the pair
+                          # lists are these pairs (ICP-refined, split by the protocol's time_split), and
+                          # without a poses file no odometry runs
 odometry:                 # KISS-ICP: voxel = max_range / 100 unless voxel_size is set
   max_range: 100.0
   min_range: 0.5

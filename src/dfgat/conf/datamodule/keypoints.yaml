@@ -1,5 +1,5 @@
 # Pairs for the matcher: both frames of each pair read from the keypoint cache (dfgat-extract),
-# padded to K keypoints with masks. q = source, s = reference; the transform maps q into s.
+# padded to K keypoints with masks. src = source, ref = reference; the transform maps src into ref.
 _target_: dfgat.lit.keypoint_datamodule.KeypointPairDataModule
 _convert_: all
 cache_dir: ${cache_dir}
