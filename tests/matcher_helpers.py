@@ -70,7 +70,7 @@ def write_fake_cache(root: Path, protocol: PairProtocol) -> tuple[Path, Path]:
     pairs_dir.mkdir(parents=True)
     for split, (sequence, frame_pairs) in PAIRS.items():
         pairs = [
-            Pair(sequence, ref, src, 2.0, invert(frame_pose(sequence, ref)) @ frame_pose(sequence, src))
+            Pair(sequence, src, ref, 2.0, invert(frame_pose(sequence, ref)) @ frame_pose(sequence, src))
             for ref, src in frame_pairs
         ]
         write_pair_list(pairs_dir, protocol, split, pairs, data="hand-made")

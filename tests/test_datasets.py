@@ -16,7 +16,7 @@ def make_dataset(tmp_path, augmentation, seed=None):
     world = np.random.default_rng(0).uniform([-40, -40, -2], [60, 60, 8], size=(30000, 3))
     write_sequence(tmp_path, 0, world, straight_drive(8, step=1.2))
     sequence = KittiOdometry(tmp_path)[0]
-    pairs = [Pair(0, i, i + 3, 3.6, sequence.relative_transform(i, i + 3)) for i in range(4)]
+    pairs = [Pair(0, i + 3, i, 3.6, sequence.relative_transform(i, i + 3)) for i in range(4)]
     # voxel 0: keep every point, so a correct transform maps points exactly onto their twins
     return KittiPairDataset(
         tmp_path, pairs, voxel_size=0.0, augmentation=augmentation, augmentation_seed=seed

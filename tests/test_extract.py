@@ -38,7 +38,7 @@ def checkpoints(tmp_path_factory):
 
 def two_pairs(root):
     sequence = KittiOdometry(root)[10]
-    return {"test": [Pair(10, i, i + 8, 8.0, sequence.relative_transform(i, i + 8)) for i in (0, 4)]}
+    return {"test": [Pair(10, i + 8, i, 8.0, sequence.relative_transform(i, i + 8)) for i in (0, 4)]}
 
 
 def test_cache_entries_hold_what_the_encoders_need(synthetic_mini, checkpoints, tmp_path):

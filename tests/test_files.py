@@ -66,7 +66,7 @@ def test_a_full_disk_names_the_file_and_loses_nothing(tmp_path, full_disk):
 
     protocol = PairProtocol(name="standard", splits={"test": [0]})
     with pytest.raises(OSError, match=r"could not write .*test\.tsv"):
-        write_pair_list(tmp_path, protocol, "test", [Pair(0, 0, 1, 10.0, np.eye(4))], data="x")
+        write_pair_list(tmp_path, protocol, "test", [Pair(0, 1, 0, 10.0, np.eye(4))], data="x")
 
     cache = KeypointCache(tmp_path / "cache", {"checkpoint_sha1": "x"})
     (tmp_path / "cache").mkdir()

@@ -134,3 +134,18 @@ def test_inlier_ratio():
 def test_registration_metrics_declare_no_single_direction():
     # errors fall and success rises: a sweeper must read one key, never the dict's "direction"
     assert RegistrationMetrics.higher_is_better is None
+
+
+def test_one_rotation_angle_behind_rre_and_icp_corrections():
+    """RRE (metrics) and how far ICP moved a pair's pose (pair lists) are one formula (geometry.se3)."""
+    from dfgat.data.pairs import correction
+    from dfgat.geometry.se3 import rotation_angle_deg
+
+    start = make_transform(rotation_about_axes(0.02, -0.01, 0.7), np.array([3.0, -1.0, 0.2]))
+    turn = make_transform(rotation_about_axes(0.0, 0.0, np.radians(3.0)), np.array([0.3, 0.4, 0.0]))
+    moved_m, moved_deg = correction(start, start @ turn)
+    assert moved_m == pytest.approx(0.5) and moved_deg == pytest.approx(3.0)
+    assert rotation_angle_deg(np.eye(3)) == 0.0
+    assert rotation_angle_deg(rotation_about_axes(0.0, 0.0, np.pi)) == pytest.approx(180.0)
+    rte_m, rre_deg = transform_errors(start @ turn, start)
+    assert rre_deg == pytest.approx(moved_deg)

@@ -32,6 +32,7 @@ from dfgat.data.kitti import KittiOdometry, KittiSequence
 from dfgat.data.pair_files import find_pairs_file, read_pairs_file
 from dfgat.files import Journal, atomic_output
 from dfgat.geometry.registration import icp, voxel_overlap
+from dfgat.geometry.se3 import invert, rotation_angle_deg
 
 log = logging.getLogger(__name__)
 
@@ -149,9 +150,14 @@ class PairProtocol:
 
 @dataclass
 class Pair:
+    """One registration pair: the source scan `src_frame` and the reference scan `ref_frame` of a
+    sequence, and T mapping source points into the reference frame (src first, as everywhere in
+    dfgat; the pair-list rows and the protocols' exclude triples keep KITTI's (sequence, i, j) order,
+    i the reference)."""
+
     sequence: int
-    ref_frame: int
     src_frame: int
+    ref_frame: int
     distance: float
     transform: np.ndarray  # (4, 4) src -> ref, ICP-refined when the protocol refines
     overlap: float = float("nan")
@@ -160,6 +166,7 @@ class Pair:
 
     @property
     def key(self) -> tuple[int, int, int]:
+        """(sequence, ref_frame, src_frame): the order of the pair-list rows and the exclude triples."""
         return (self.sequence, self.ref_frame, self.src_frame)
 
     def to_row(self) -> list[str]:
@@ -234,8 +241,8 @@ def select_frame_pairs(
 class _Job:
     root: str
     sequence: int
-    ref_frame: int
     src_frame: int
+    ref_frame: int
     distance: float
     raw_transform: np.ndarray
     protocol: PairProtocol
@@ -243,9 +250,8 @@ class _Job:
 
 def correction(start: np.ndarray, end: np.ndarray) -> tuple[float, float]:
     """How far ICP moved a pose: (4, 4), (4, 4) -> (metres, degrees) of inv(start) end."""
-    delta = np.linalg.inv(start) @ end
-    cosine = np.clip((np.trace(delta[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
-    return float(np.linalg.norm(delta[:3, 3])), float(np.degrees(np.arccos(cosine)))
+    delta = invert(start) @ end
+    return float(np.linalg.norm(delta[:3, 3])), rotation_angle_deg(delta[:3, :3])
 
 
 def _refine(job: _Job) -> tuple[Pair, str]:
@@ -269,7 +275,7 @@ def _refine(job: _Job) -> tuple[Pair, str]:
     overlap, matching_voxels = voxel_overlap(
         src_xyz, ref_xyz, transform, voxel_size=job.protocol.overlap_voxel_size
     )
-    pair = Pair(job.sequence, job.ref_frame, job.src_frame, job.distance, transform, overlap, fitness, rmse)
+    pair = Pair(job.sequence, job.src_frame, job.ref_frame, job.distance, transform, overlap, fitness, rmse)
     if overlap < job.protocol.min_overlap:
         return pair, "overlap"
     if matching_voxels < job.protocol.min_matching_voxels:
@@ -447,7 +453,7 @@ def _candidate_jobs(
                 sequence, protocol, sequence_id, frames
             ):
                 jobs[split].append(
-                    _Job(str(dataset.root), sequence_id, ref_frame, src_frame, distance, raw, protocol)
+                    _Job(str(dataset.root), sequence_id, src_frame, ref_frame, distance, raw, protocol)
                 )
     return jobs
 

@@ -38,3 +38,10 @@ def rotation_about_axes(roll: float, pitch: float, yaw: float) -> np.ndarray:
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     return rz @ ry @ rx
+
+
+def rotation_angle_deg(rotation: np.ndarray) -> float:
+    """(3, 3) -> the angle of the rotation, arccos(clip((trace R - 1) / 2, -1, 1)), in degrees: the
+    one formula behind RRE (`dfgat.metrics.registration`) and ICP's pose corrections (pair lists)."""
+    cos_angle = (np.trace(rotation) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0))))

@@ -21,6 +21,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from dfgat.geometry.se3 import rotation_angle_deg
+
 SUCCESS_RTE_M = 2.0
 SUCCESS_RRE_DEG = 5.0
 CM_PER_M = 100.0
@@ -32,8 +34,7 @@ Values = TypeVar("Values", float, np.ndarray, Tensor)
 
 def rotation_error_deg(rotation: np.ndarray, rotation_gt: np.ndarray) -> float:
     """(3, 3), (3, 3) -> RRE = arccos(clip((trace(R^T R*) - 1) / 2, -1, 1)), in degrees."""
-    cos_angle = (np.trace(rotation.T @ rotation_gt) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0))))
+    return rotation_angle_deg(rotation.T @ rotation_gt)
 
 
 def translation_error(translation: np.ndarray, translation_gt: np.ndarray) -> float:

@@ -1,4 +1,4 @@
-# The training data of the shipped weights (scripts/train_transfer.sh): 22 street drives with domain
+# The candidate training mix (MIX=indoor bash scripts/train_transfer.sh; the shipped weights use MIX=mixed): 22 street drives with domain
 # randomisation (as data=synthetic_random) and 8 indoor storeys (corridors, halls, rooms under a
 # ceiling: dfgat.data.synthetic.indoor), a sensor drawn per sequence. Splits: protocol=transfer_indoor_mix.
 #   dfgat-synth data=synthetic_indoor_mix sensor=randomized_indoor
