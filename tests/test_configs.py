@@ -83,6 +83,7 @@ _GROUP_USES = {
     "model/encoder": ("train", "model/encoder={}"),
     "model/schedule": ("train", "model/schedule={}"),
     "model/loss": ("train", "model/loss={}"),
+    "ground_truth": ("eval", "ground_truth={}"),
 }
 # options that belong to another root than the rest of their group
 _OPTION_USES = {

@@ -100,15 +100,23 @@ def test_matching_values_on_hand_made_keypoints():
     ref = apply(truth, src)
     ref[5] += 3.0  # keypoint 5 has no partner within 0.5 m
     matches = np.array([[0, 0], [1, 1], [2, 3], [5, 5]])  # 2 right, 2 wrong (2 -> 3, 5 has none)
-    precision, accuracy, recall = matching_values(src, ref, matches, truth, 0.5)
+    precision, accuracy, recall, matchable = matching_values(src, ref, matches, truth, 0.5)
     assert precision == pytest.approx(2 / 4)
     assert recall == pytest.approx(2 / 5)
     assert accuracy == pytest.approx(2 / 6)  # no true negative: 5 was matched although it has none
+    assert matchable == pytest.approx(5 / 6)  # recall's ceiling: 5 of 6 keypoints have a partner
     assert matching_values(src, ref, np.zeros((0, 2), dtype=np.int64), truth, 0.5) == (
         0.0,
         pytest.approx(1 / 6),
         0.0,
+        pytest.approx(5 / 6),
     )
+    # MDGAT's rule: a second source keypoint beside keypoint 0 also counts as matched (one-way),
+    # the mutual rule leaves one of the two without a partner
+    crowded = np.vstack([src, src[:1] + [0.2, 0.0, 0.0]])
+    mutual = matching_values(crowded, ref, matches, truth, 0.5)[3]
+    one_way = matching_values(crowded, ref, matches, truth, 0.5, gt_rule="mdgat")[3]
+    assert (mutual, one_way) == (pytest.approx(5 / 7), pytest.approx(6 / 7))
 
 
 def test_random_headings_cover_the_circle_and_keep_the_ground_truth():

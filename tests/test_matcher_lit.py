@@ -9,6 +9,7 @@ import lightning as L
 import numpy as np
 import pytest
 import torch
+from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
@@ -18,7 +19,7 @@ from dfgat.data.pairs import PairProtocol
 from dfgat.lit.keypoint_datamodule import KeypointPairDataModule
 from dfgat.lit.matcher_module import MatcherModule
 from dfgat.losses.matching import SuperGlueLoss
-from dfgat.models.assignment import ground_truth_assignment
+from dfgat.models.assignment import ground_truth_assignment, matchable_share
 from dfgat.models.encoders import (
     FPFHEncoder,
 )
@@ -394,3 +395,39 @@ def test_concatenation_is_the_other_combine(fake_cache, encoder):
     assert model.matcher.encoder(batch["src"]).shape == (1, K, 32)
     with pytest.raises(ValueError, match="combine must be one of"):
         ENCODERS[encoder](width=32, combine="product")
+
+
+def test_the_ground_truth_rule_and_the_positive_share_filter_reach_validation(fake_cache, tmp_path):
+    """ground_truth=mdgat labels the loss and the metrics by MDGAT's rule; validation reports the
+    matchable share and leaves out the pairs under min_positive_share."""
+    cfg = compose(tiny_overrides(fake_cache) + ["ground_truth=mdgat"])
+    model = instantiate(cfg.model)
+    assert (model.hparams.gt_rule, model.hparams.min_positive_share) == ("mdgat", 0.1)
+    data = instantiate(cfg.datamodule)
+    batches = list(datamodule(fake_cache).val_dataloader())
+    expected = torch.cat(
+        [
+            matchable_share(
+                ground_truth_assignment(
+                    b["src"]["xyz"],
+                    b["ref"]["xyz"],
+                    b["transform"],
+                    0.5,
+                    b["src"]["mask"],
+                    b["ref"]["mask"],
+                    "mdgat",
+                )[0],
+                K,
+                b["src"]["mask"],
+            )
+            for b in batches
+        ]
+    )
+    metrics = tiny_trainer(tmp_path).validate(model, datamodule=data, verbose=False)[0]
+    assert metrics["val/matchable_share"] == pytest.approx(float(expected.mean()), abs=1e-6)
+    assert metrics["val/pairs_left_out"] == 0
+    model.hparams.min_positive_share = 1.01  # no pair has more than all of its keypoints matched
+    metrics = tiny_trainer(tmp_path).validate(model, datamodule=data, verbose=False)[0]
+    assert metrics["val/pairs_left_out"] == len(expected)
+    with pytest.raises(InstantiationException, match=r"ground-truth rule .nearest."):
+        instantiate(compose(tiny_overrides(fake_cache) + ["ground_truth.rule=nearest"]).model)

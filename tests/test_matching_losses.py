@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from dfgat.losses.matching import GapLoss, SuperGlueLoss, TripletLoss
-from dfgat.models.assignment import extract_matches, ground_truth_assignment
+from dfgat.models.assignment import extract_matches, ground_truth_assignment, matchable_share
 
 
 def _reference_gap(
@@ -80,6 +80,21 @@ def test_ground_truth_mutual_radius_and_padding() -> None:
     # Unpadded: q5-s3 and q4-s4 are exact matches, and q2 loses s3 to q5.
     assert gt_rows[1].tolist() == [0, 1, 5, 2, 4, 3]
     assert gt_cols[1].tolist() == [0, 1, 3, 5, 4]
+    share = matchable_share(gt_rows, 5, src_mask)
+    assert share.tolist() == pytest.approx([3 / 5, 5 / 6])
+
+    # MDGAT's rule, each side on its own: padded, q4's nearest real keypoint s2 (0.3 m) is its partner
+    # although s2 prefers q3, so two rows share column 2; the columns keep their own nearest rows
+    gt_rows, gt_cols = ground_truth_assignment(
+        src_xyz, ref_xyz, transform.expand(2, 4, 4), 0.5, src_mask, ref_mask, rule="mdgat"
+    )
+    assert gt_rows[0].tolist() == [0, 1, 5, 2, 2, 5]
+    assert gt_cols[0].tolist() == [0, 1, 3, 6, 6]
+    assert gt_rows[1].tolist() == [0, 1, 5, 2, 4, 3]  # unpadded: every nearest pair is mutual here
+    assert gt_cols[1].tolist() == [0, 1, 3, 5, 4]
+    assert matchable_share(gt_rows, 5, src_mask).tolist() == pytest.approx([4 / 5, 5 / 6])
+    with pytest.raises(ValueError, match=r"ground-truth rule 'mdgta': expected one of"):
+        ground_truth_assignment(src_xyz, ref_xyz, transform.expand(2, 4, 4), rule="mdgta")
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -332,13 +332,20 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
         "protocol": "own pairs" if set_names else cfg.protocol.name,
         "split": "all" if set_names else cfg.split,
         "robustness": bool(cfg.robustness),
+        # how Table 1's keypoint matches were labelled (conf/ground_truth), named in every table header
+        "ground_truth": {
+            "rule": settings.gt_rule,
+            "radius_m": settings.match_radius,
+            "min_positive_share": settings.min_positive_share,
+        },
         "num_pairs": len(pairs),
         "weights": str(dfgat.weights.path) if dfgat is not None else None,
-        "methods": summarise(records),
+        "methods": summarise(records, settings.min_positive_share),
     }
     if set_names:  # a folder of sets: one summary per set beside the overall one
         summary["sets"] = {
-            name: summarise([r for r in records if r.sequence == index]) for index, name in set_names.items()
+            name: summarise([r for r in records if r.sequence == index], settings.min_positive_share)
+            for index, name in set_names.items()
         }
     write_rows(output_dir / "pairs.csv", record_rows(records))
     thresholds = threshold_summary([ThresholdRecord(**row) for row in threshold_rows])

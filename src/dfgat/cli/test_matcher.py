@@ -39,10 +39,13 @@ def print_matching_table(metrics: Mapping[str, float], stage: str, threshold: fl
 
     table = Table(title=title)
     table.add_column("matches")
-    for name in ("P (%)", "A (%)", "R (%)", "F1 (%)"):
+    for name in ("P (%)", "A (%)", "R (%)", "F1 (%)", "matchable (%)"):
         table.add_column(name, justify="right")
+    share = metrics.get(f"{stage}/matchable_share", float("nan"))
     table.add_row(
-        f"threshold {threshold:g}", *(f"{100 * metrics[f'{stage}/{name}']:.1f}" for name in METRICS)
+        f"threshold {threshold:g}",
+        *(f"{100 * metrics[f'{stage}/{name}']:.1f}" for name in METRICS),
+        f"{100 * share:.1f}",
     )
     if f"{stage}/best_threshold" in metrics:
         table.add_row(
@@ -51,8 +54,14 @@ def print_matching_table(metrics: Mapping[str, float], stage: str, threshold: fl
             "",
             "",
             f"{100 * metrics[f'{stage}/f1_at_best_threshold']:.1f}",
+            "",
         )
-    table.add_row("DFGAT paper (KITTI)", *(f"{PAPER_MATCHING[name]:.1f}" for name in METRICS), style="dim")
+    table.add_row(
+        "DFGAT paper (KITTI, MDGAT's pairs and rule)",
+        *(f"{PAPER_MATCHING[name]:.1f}" for name in METRICS),
+        "",
+        style="dim",
+    )
     rich_print(table)
 
 
@@ -96,7 +105,14 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
         "test",
         float(model.hparams.match_threshold),
         f"matching on {cfg.data.name} / {cfg.protocol.name} / {split}"
-        + (f", sources at heading {heading}" if heading else ""),
+        + (f", sources at heading {heading}" if heading else "")
+        + f"; ground truth: rule {cfg.ground_truth.rule}, {cfg.ground_truth.radius:g} m"
+        + (
+            f", pairs under {100 * cfg.ground_truth.min_positive_share:g} % matchable left out "
+            f"({int(metrics.get('test/pairs_left_out', 0))})"
+            if cfg.ground_truth.min_positive_share
+            else ""
+        ),
     )
     log.info("outputs in %s", output_dir)
     return metrics

@@ -13,6 +13,7 @@ defaults:
   - hydra: default
   - data: synthetic
   - protocol: standard
+  - ground_truth: mutual  # mutual | mdgat: how keypoint matches are labelled
 
 task_name: eval
 tags: [eval]
@@ -40,6 +41,8 @@ settings:
   keypoint_ransac_iterations: 50000
   icp_distance: 0.6
   icp_iterations: 50
-  match_radius: 0.5
+  match_radius: ${ground_truth.radius}  # conf/ground_truth
+  gt_rule: ${ground_truth.rule}
+  min_positive_share: ${ground_truth.min_positive_share}
   inlier_radius: 1.0
   thresholds: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]

@@ -10,6 +10,7 @@ defaults:
   - hydra: default
   - data: synthetic
   - protocol: standard
+  - ground_truth: mutual  # mutual | mdgat: how keypoint matches are labelled
   - datamodule: keypoints
   - model: matcher
   - trainer: cpu

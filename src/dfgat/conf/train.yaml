@@ -9,6 +9,7 @@ defaults:
   - hydra: default
   - data: synthetic
   - protocol: standard
+  - ground_truth: mutual  # mutual | mdgat: how keypoint matches are labelled
   - datamodule: keypoints
   - model: matcher   # with model/encoder, model/schedule, model/loss
   - trainer: cpu

@@ -164,8 +164,9 @@ class RegistrationBenchmark:
         return records
 
 
-def summarise(records: Sequence[PairRecord]) -> dict[str, dict[str, Any]]:
-    """Per method, in percent where a rate: Table 1 (matching P/A/R/F1 from pair-averaged P and R),
+def summarise(records: Sequence[PairRecord], min_positive_share: float = 0.0) -> dict[str, dict[str, Any]]:
+    """Per method, in percent where a rate: Table 1 (matching P/A/R/F1 from pair-averaged P and R over
+    the pairs whose matchable share is at least `min_positive_share`, with that share's mean),
     Table 2 (failure rate, inlier ratio, feature-match recall = pairs with inlier ratio >= 5 %),
     Table 3 (RTE cm and RRE degrees, mean and std over the successful pairs and over all, success)."""
     summary: dict[str, dict[str, Any]] = {}
@@ -188,12 +189,23 @@ def summarise(records: Sequence[PairRecord]) -> dict[str, dict[str, Any]]:
             entry[f"{name}_mean{suffix}"], entry[f"{name}_std{suffix}"] = mean, std
             values = [getattr(r, name) for r in subset if not math.isnan(getattr(r, name))]
             entry[f"{name}_median{suffix}"] = float(np.median(values)) if values else math.nan
-        if not math.isnan(rows[0].precision):
-            p, a, r = (
-                float(np.mean([getattr(x, key) for x in rows])) for key in ("precision", "accuracy", "recall")
+        scored = [
+            x for x in rows if not math.isnan(x.precision) and not x.matchable_share < min_positive_share
+        ]
+        if scored:
+            p, a, r, share = (
+                float(np.mean([getattr(x, key) for x in scored]))
+                for key in ("precision", "accuracy", "recall", "matchable_share")
             )
             f1 = float(f1_score(torch.tensor(p), torch.tensor(r)))
-            entry["matching"] = {"precision": 100 * p, "accuracy": 100 * a, "recall": 100 * r, "f1": 100 * f1}
+            entry["matching"] = {
+                "precision": 100 * p,
+                "accuracy": 100 * a,
+                "recall": 100 * r,
+                "f1": 100 * f1,
+                "matchable_share": 100 * share,
+                "pairs": len(scored),
+            }
         else:
             entry["matching"] = None
         for key in REPEATABILITY_FIELDS:

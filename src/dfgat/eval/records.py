@@ -15,7 +15,7 @@ import torch
 from dfgat.metrics.keypoints import RANGE_BINS_M, keypoint_repeatability, repeatability_by_range
 from dfgat.metrics.matching import f1_score, matching_scores
 from dfgat.metrics.registration import matched_inlier_ratio, pose_error
-from dfgat.models.assignment import extract_matches, ground_truth_assignment
+from dfgat.models.assignment import extract_matches, ground_truth_assignment, matchable_share
 from dfgat.pipelines.poses import RegistrationResult
 from dfgat.pipelines.register import MatchSet
 
@@ -38,6 +38,8 @@ class PairRecord:
     accuracy: float = math.nan
     recall: float = math.nan
     f1: float = math.nan
+    # the share of source keypoints with a ground-truth partner under the rule (recall's ceiling)
+    matchable_share: float = math.nan
     # keypoint repeatability (one-way at 0.5 m, mutual, and one-way per range bin of RANGE_BINS_M)
     repeatability: float = math.nan
     repeatability_mutual: float = math.nan
@@ -85,18 +87,21 @@ def matching_values(
     matches: np.ndarray,
     transform_gt: np.ndarray,
     match_radius: float,
-) -> tuple[float, float, float]:
-    """Keypoints (M, 3), (N, 3), matches (P, 2) src -> ref indices -> (precision, accuracy, recall)."""
+    gt_rule: str = "mutual",
+) -> tuple[float, float, float, float]:
+    """Keypoints (M, 3), (N, 3), matches (P, 2) src -> ref indices -> (precision, accuracy, recall,
+    matchable share), the ground truth labelled by `gt_rule` (`dfgat.models.assignment`)."""
     src = torch.from_numpy(np.asarray(src_keypoints, dtype=np.float32))[None]
     ref = torch.from_numpy(np.asarray(ref_keypoints, dtype=np.float32))[None]
     gt_rows, _ = ground_truth_assignment(
-        src, ref, torch.from_numpy(transform_gt.astype(np.float32))[None], match_radius
+        src, ref, torch.from_numpy(transform_gt.astype(np.float32))[None], match_radius, rule=gt_rule
     )
     predicted = torch.full((1, len(src_keypoints)), -1, dtype=torch.long)
     if len(matches):
         predicted[0, torch.from_numpy(matches[:, 0])] = torch.from_numpy(matches[:, 1])
     precision, accuracy, recall = matching_scores(predicted, gt_rows, len(ref_keypoints))
-    return float(precision[0]), float(accuracy[0]), float(recall[0])
+    share = matchable_share(gt_rows, len(ref_keypoints))
+    return float(precision[0]), float(accuracy[0]), float(recall[0]), float(share[0])
 
 
 def match_record_values(
@@ -106,17 +111,20 @@ def match_record_values(
     transform_gt: np.ndarray,
     match_radius: float,
     inlier_radius: float,
+    gt_rule: str = "mutual",
 ) -> dict[str, float]:
-    """The matching fields of a PairRecord (Table 1's precision, accuracy, recall, F1 and Table 2's
-    inlier ratio) for keypoints (M, 3), (N, 3) and their matches (P, 2) src -> ref indices."""
-    precision, accuracy, recall = matching_values(
-        src_keypoints, ref_keypoints, matches, transform_gt, match_radius
+    """The matching fields of a PairRecord (Table 1's precision, accuracy, recall, F1, the matchable
+    share and Table 2's inlier ratio) for keypoints (M, 3), (N, 3) and their matches (P, 2) src -> ref
+    indices."""
+    precision, accuracy, recall, share = matching_values(
+        src_keypoints, ref_keypoints, matches, transform_gt, match_radius, gt_rule
     )
     return {
         "precision": precision,
         "accuracy": accuracy,
         "recall": recall,
         "f1": float(f1_score(torch.tensor(precision), torch.tensor(recall))),
+        "matchable_share": share,
         "inlier_ratio": matched_inlier_ratio(
             src_keypoints, ref_keypoints, matches, transform_gt, inlier_radius
         ),
@@ -129,6 +137,7 @@ def threshold_records(
     transform_gt: np.ndarray,
     thresholds: Sequence[float],
     match_radius: float,
+    gt_rule: str = "mutual",
 ) -> list[ThresholdRecord]:
     """Precision and recall of a matcher's mutual matches at each confidence threshold (the report's
     threshold table), from its log-assignment (M+1, N+1) and keypoints against the ground truth."""
@@ -138,8 +147,8 @@ def threshold_records(
         matched, _ = extract_matches(log_assignment, float(threshold))
         rows = torch.nonzero(matched[0] >= 0).flatten()
         pairs = torch.stack([rows, matched[0, rows]], dim=1).numpy()
-        precision, _, recall = matching_values(
-            matches.src_keypoints, matches.ref_keypoints, pairs, transform_gt, match_radius
+        precision, _, recall, _ = matching_values(
+            matches.src_keypoints, matches.ref_keypoints, pairs, transform_gt, match_radius, gt_rule
         )
         records.append(ThresholdRecord(method, float(threshold), precision, recall))
     return records

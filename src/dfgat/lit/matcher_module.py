@@ -8,11 +8,11 @@ from typing import Any
 import lightning as L
 import torch
 from torch import Tensor, nn
-from torchmetrics import MaxMetric, MeanMetric
+from torchmetrics import MaxMetric, MeanMetric, SumMetric
 
 from dfgat.lit.optim import optimizer_config
 from dfgat.metrics.torch_metrics import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
-from dfgat.models.assignment import extract_matches, ground_truth_assignment
+from dfgat.models.assignment import check_rule, extract_matches, ground_truth_assignment, matchable_share
 from dfgat.models.encoders import plain_config
 from dfgat.models.matcher import DFGATMatcher
 
@@ -40,12 +40,20 @@ class _StageMetrics(nn.Module):
         self.f1 = MatchingF1()
         self.threshold_f1 = nn.ModuleList(MatchingF1() for _ in thresholds)
         self.loss = MeanMetric()
+        self.matchable_share = MeanMetric()  # over the pairs scored
+        self.pairs_left_out = SumMetric()  # below min_positive_share
 
     def main(self) -> dict[str, nn.Module]:
         return {"precision": self.precision, "accuracy": self.accuracy, "recall": self.recall, "f1": self.f1}
 
     def reset(self) -> None:
-        for metric in (*self.main().values(), *self.threshold_f1, self.loss):
+        for metric in (
+            *self.main().values(),
+            *self.threshold_f1,
+            self.loss,
+            self.matchable_share,
+            self.pairs_left_out,
+        ):
             metric.reset()
 
 
@@ -54,11 +62,15 @@ class MatcherModule(L.LightningModule):
 
     A batch (see `dfgat.data.keypoint_dataset.PadCollate`) holds src (source) and ref (reference)
     padded keypoint tensors with masks and `transform` (B, 4, 4) mapping src into ref. The ground-truth
-    assignment is computed in the step (mutual nearest neighbours within `match_radius` metres).
+    assignment is computed in the step by `gt_rule` (`mutual`: mutual nearest neighbours within
+    `match_radius` metres; `mdgat`: each side's nearest within it, `dfgat.models.assignment`), for the
+    loss and the metrics alike. Validation and test score only pairs whose matchable share (source
+    keypoints with a partner) is at least `min_positive_share` (MDGAT drops test pairs under 10 %).
     Matches are mutual argmaxes with confidence above `match_threshold`; validation and test also
     score every threshold of `thresholds_for_best` and report the best one, to choose the threshold.
 
-    Logs train/loss; {val,test}/{loss,precision,accuracy,recall,f1}, {val,test}/f1@<t>,
+    Logs train/loss; {val,test}/{loss,precision,accuracy,recall,f1}, {val,test}/matchable_share (the
+    ceiling the keypoints leave recall), {val,test}/pairs_left_out, {val,test}/f1@<t>,
     {val,test}/best_threshold, {val,test}/f1_at_best_threshold; val/f1_best (the best val/f1 of
     all epochs so far, kept in the checkpoint so a resumed run continues it). Metrics are averaged
     over pairs (see `dfgat.metrics.torch_metrics`).
@@ -76,6 +88,8 @@ class MatcherModule(L.LightningModule):
         scheduler: Callable[..., Any] | None = None,
         match_radius: float = 0.5,
         match_threshold: float = 0.0,
+        gt_rule: str = "mutual",
+        min_positive_share: float = 0.0,
         thresholds_for_best: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
         schedule: Mapping[str, Any] | None = None,
     ):
@@ -83,6 +97,7 @@ class MatcherModule(L.LightningModule):
         # the modules and the optimiser factories are built from the config; keep them out of the
         # checkpoint's hyper-parameters so it loads with torch's safe (weights-only) unpickler
         self.save_hyperparameters(logger=False, ignore=["matcher", "loss", "optimizer", "scheduler"])
+        check_rule(gt_rule)
         # plain Python values only (the config hands over OmegaConf containers)
         self.thresholds = [float(t) for t in thresholds_for_best]
         self.hparams.thresholds_for_best = list(self.thresholds)
@@ -128,6 +143,7 @@ class MatcherModule(L.LightningModule):
                 self.hparams.match_radius,
                 src["mask"],
                 ref["mask"],
+                rule=self.hparams.gt_rule,
             )
             loss = self.loss(log_assignment.float(), gt_rows, gt_cols, src["mask"], ref["mask"])
         return {"loss": loss, "log_assignment": log_assignment, "gt_rows": gt_rows}
@@ -157,12 +173,20 @@ class MatcherModule(L.LightningModule):
         metrics.loss.update(out["loss"].detach())
         src_mask, ref_mask = batch["src"]["mask"], batch["ref"]["mask"]
         num_s = ref_mask.shape[1]
-        matches, _ = extract_matches(out["log_assignment"], self.hparams.match_threshold, src_mask, ref_mask)
+        share = matchable_share(out["gt_rows"], num_s, src_mask)
+        keep = share >= self.hparams.min_positive_share
+        metrics.pairs_left_out.update((~keep).sum())
+        if not keep.any():
+            return
+        log_assignment, gt_rows = out["log_assignment"][keep], out["gt_rows"][keep]
+        src_mask, ref_mask = src_mask[keep], ref_mask[keep]
+        metrics.matchable_share.update(share[keep])
+        matches, _ = extract_matches(log_assignment, self.hparams.match_threshold, src_mask, ref_mask)
         for metric in metrics.main().values():
-            metric.update(matches, out["gt_rows"], num_s, src_mask)
+            metric.update(matches, gt_rows, num_s, src_mask)
         for threshold, metric in zip(self.thresholds, metrics.threshold_f1):
-            at_threshold, _ = extract_matches(out["log_assignment"], threshold, src_mask, ref_mask)
-            metric.update(at_threshold, out["gt_rows"], num_s, src_mask)
+            at_threshold, _ = extract_matches(log_assignment, threshold, src_mask, ref_mask)
+            metric.update(at_threshold, gt_rows, num_s, src_mask)
 
     def _log_stage(self, stage: str) -> None:
         metrics = self.stage_metrics[stage]
@@ -170,6 +194,8 @@ class MatcherModule(L.LightningModule):
         values = {name: metric.compute() for name, metric in metrics.main().items()}
         for name, value in values.items():
             self.log(f"{stage}/{name}", value)
+        self.log(f"{stage}/matchable_share", metrics.matchable_share.compute())
+        self.log(f"{stage}/pairs_left_out", metrics.pairs_left_out.compute())
         if self.thresholds:
             threshold_f1 = torch.stack([metric.compute() for metric in metrics.threshold_f1])
             for threshold, value in zip(self.thresholds, threshold_f1):

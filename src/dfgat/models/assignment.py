@@ -27,6 +27,20 @@ def with_dustbin(mask: Tensor) -> Tensor:
     return torch.cat([mask, mask.new_ones(mask.shape[0], 1)], dim=1)
 
 
+# how a keypoint's ground-truth partner is chosen (REFERENCE 2 and 9):
+#   mutual  i and j are each other's nearest keypoint under the pose, closer than the radius (dfgat's
+#           default: a one-to-one assignment, what the Sinkhorn layer can represent)
+#   mdgat   each side on its own: j is i's nearest keypoint within the radius, whoever j's nearest is
+#           (MDGAT's released code, whose test pairs the paper's Table 1 uses; mutual_check off)
+GROUND_TRUTH_RULES = ("mutual", "mdgat")
+
+
+def check_rule(rule: str) -> str:
+    if rule not in GROUND_TRUTH_RULES:
+        raise ValueError(f"ground-truth rule {rule!r}: expected one of {GROUND_TRUTH_RULES}")
+    return rule
+
+
 @torch.no_grad()
 def ground_truth_assignment(
     src_xyz: Tensor,
@@ -35,16 +49,20 @@ def ground_truth_assignment(
     match_radius: float = 0.5,
     src_mask: Tensor | None = None,
     ref_mask: Tensor | None = None,
+    rule: str = "mutual",
 ) -> tuple[Tensor, Tensor]:
-    """Mutual nearest neighbours within `match_radius` after mapping src into the frame of ref.
+    """Each keypoint's ground-truth partner after mapping src into the frame of ref, by `rule`.
 
     src_xyz: (B, M, 3), ref_xyz: (B, N, 3), transform_src_to_ref: (B, 4, 4), src_mask: (B, M), ref_mask: (B, N)
     -> gt_rows: (B, M) long in 0..N, gt_cols: (B, N) long in 0..M (N / M = dustbin).
 
-    i and j match when j is i's nearest real neighbour in ref, i is j's nearest real neighbour in src and
-    their distance is strictly below `match_radius`; everything else, padding included, goes to the
-    dustbin.
+    mutual: i and j match when j is i's nearest real neighbour in ref, i is j's nearest real neighbour
+    in src and their distance is strictly below `match_radius`; gt_rows and gt_cols are one one-to-one
+    assignment. mdgat: gt_rows[i] is i's nearest real neighbour in ref when closer than the radius,
+    gt_cols[j] likewise in src, each side on its own (two rows may share a column). Everything else,
+    padding included, goes to the dustbin.
     """
+    check_rule(rule)
     batch, m, _ = src_xyz.shape
     n = ref_xyz.shape[1]
     src_mask = default_mask(src_mask, batch, m, src_xyz.device)
@@ -58,7 +76,15 @@ def ground_truth_assignment(
     dist = dist.masked_fill(~pair_valid, math.inf)  # (B, M, N)
 
     nearest_dist, src_nearest = dist.min(dim=2)  # (B, M): nearest column of each row
-    ref_nearest = dist.argmin(dim=1)  # (B, N): nearest row of each column
+    ref_nearest_dist, ref_nearest = dist.min(dim=1)  # (B, N): nearest row of each column
+    if rule == "mdgat":
+        gt_rows = torch.where(
+            (nearest_dist < match_radius) & src_mask, src_nearest, torch.full_like(src_nearest, n)
+        )
+        gt_cols = torch.where(
+            (ref_nearest_dist < match_radius) & ref_mask, ref_nearest, torch.full_like(ref_nearest, m)
+        )
+        return gt_rows, gt_cols
     rows = torch.arange(m, device=src_xyz.device).expand(batch, m)
     mutual = (torch.gather(ref_nearest, 1, src_nearest) == rows) & (nearest_dist < match_radius) & src_mask
 
@@ -67,6 +93,15 @@ def ground_truth_assignment(
     gt_cols = torch.full((batch, n + 1), m, dtype=torch.long, device=src_xyz.device)
     gt_cols.scatter_(1, gt_rows, rows)
     return gt_rows, gt_cols[:, :n]
+
+
+def matchable_share(gt_rows: Tensor, num_ref: int, src_mask: Tensor | None = None) -> Tensor:
+    """gt_rows: (B, M) in 0..N (N = num_ref = dustbin), src_mask: (B, M) -> (B,) float: the share of
+    each pair's real source keypoints that have a ground-truth partner. The ceiling the detector
+    leaves the matcher's recall, and the positive share MDGAT filters test pairs by (>= 10 %)."""
+    mask = default_mask(src_mask, gt_rows.shape[0], gt_rows.shape[1], gt_rows.device)
+    matched = ((gt_rows < num_ref) & mask).sum(dim=1).float()
+    return matched / mask.sum(dim=1).clamp(min=1).float()
 
 
 @torch.no_grad()

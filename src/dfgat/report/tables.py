@@ -196,6 +196,25 @@ def evaluation_caption(jobs: list[Job]) -> str:
     return "; ".join(dict.fromkeys(parts))
 
 
+def ground_truth_caption(jobs: list[Job]) -> str:
+    """How the evaluations labelled keypoint matches: 'ground truth: mutual nearest keypoints within
+    0.5 m' (runs from before the rule was recorded used the mutual rule)."""
+    parts = []
+    for job in jobs:
+        if job.evaluation is None:
+            continue
+        truth = job.evaluation.summary.get("ground_truth") or {"rule": "mutual", "radius_m": 0.5}
+        radius = truth.get("radius_m", 0.5)
+        if truth.get("rule") == "mdgat":
+            text = f"ground truth: rule mdgat (each keypoint's nearest within {radius:g} m, one-way)"
+        else:
+            text = f"ground truth: rule mutual (mutual nearest keypoints within {radius:g} m)"
+        if truth.get("min_positive_share"):
+            text += f", pairs with under {100 * truth['min_positive_share']:g} % matchable left out"
+        parts.append(text)
+    return "; ".join(dict.fromkeys(parts))
+
+
 def _value(mapping: dict[str, Any] | None, key: str) -> float:
     value = (mapping or {}).get(key)
     return math.nan if value is None else float(value)
@@ -206,12 +225,17 @@ def matching_table(jobs: list[Job]) -> Table:
         {
             "method": label,
             **{header: _value(method["matching"], name) for header, name, _ in MATCHING_METRICS},
+            "matchable (%)": _value(method["matching"], "matchable_share"),
         }
         for label, method in _evaluation_rows(jobs)
         if method.get("matching")
     ]
     columns = [Column("method")] + [Column(header, 1, "max") for header, _, _ in MATCHING_METRICS]
-    caption = f"Matching, {evaluation_caption(jobs)}; the best per column in bold."
+    columns.append(Column("matchable (%)", 1, optional=True))
+    caption = (
+        f"Matching, {evaluation_caption(jobs)}; {ground_truth_caption(jobs)}. Matchable: the share of "
+        "keypoints with a ground-truth partner, recall's ceiling. The best per column in bold."
+    )
     return Table("table1_matching", "Table 1: matching", caption, columns, rows)
 
 

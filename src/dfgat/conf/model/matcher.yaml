@@ -32,6 +32,8 @@ scheduler:  # 1e-3, then 1e-4 from epoch 15
   _partial_: true
   milestones: [15]
   gamma: 0.1
-match_radius: 0.5           # metres: MDGAT's ground-truth radius
+match_radius: ${ground_truth.radius}   # the ground-truth rule (conf/ground_truth): labels for loss and metrics
+gt_rule: ${ground_truth.rule}
+min_positive_share: ${ground_truth.min_positive_share}
 match_threshold: 0.0        # confidence exp(Z_ij) a mutual match needs (SuperGlue: 0.2)
 thresholds_for_best: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]

@@ -37,7 +37,9 @@ class BenchmarkSettings:
     keypoint_ransac_iterations: int = 50_000
     icp_distance: float = 0.6
     icp_iterations: int = 50
-    match_radius: float = 0.5  # ground truth of the matching metrics (MDGAT)
+    match_radius: float = 0.5  # ground truth of the matching metrics (MDGAT); conf/ground_truth
+    gt_rule: str = "mutual"  # mutual | mdgat (dfgat.models.assignment)
+    min_positive_share: float = 0.0  # Table 1 leaves out pairs with a smaller matchable share
     inlier_radius: float = 1.0  # inlier ratio (GeoTransformer on KITTI)
     thresholds: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
     seed: int = 0

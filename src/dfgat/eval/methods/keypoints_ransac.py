@@ -38,6 +38,12 @@ class KeypointsRansac(BenchmarkMethod):
             keypoints.transform, keypoints.fitness, keypoints.inlier_rmse, keypoints.num_matches, timings
         )
         matching = match_record_values(
-            src.xyz, ref.xyz, keypoints.mutual, pair.transform_gt, cfg.match_radius, cfg.inlier_radius
+            src.xyz,
+            ref.xyz,
+            keypoints.mutual,
+            pair.transform_gt,
+            cfg.match_radius,
+            cfg.inlier_radius,
+            cfg.gt_rule,
         )
         return [pair.record("keypoints_ransac", result, **matching, **pair.repeatability)]

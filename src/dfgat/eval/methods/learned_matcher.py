@@ -38,9 +38,10 @@ class LearnedMatcherMethod(BenchmarkMethod):
             pair.transform_gt,
             cfg.match_radius,
             cfg.inlier_radius,
+            cfg.gt_rule,
         )
         pair.threshold_records += threshold_records(
-            name, matches, pair.transform_gt, cfg.thresholds, cfg.match_radius
+            name, matches, pair.transform_gt, cfg.thresholds, cfg.match_radius, cfg.gt_rule
         )
         records = []
         if name in self.wanted:
