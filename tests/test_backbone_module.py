@@ -1,7 +1,10 @@
 """BackboneModule end to end on a tiny network: fit, validate by registration, checkpoint, resume."""
 
+from pathlib import Path
+
 import lightning as L
 import numpy as np
+import pytest
 import torch
 
 from dfgat.data.pairs import PairProtocol, build_pair_lists
@@ -79,3 +82,46 @@ def test_fit_validate_checkpoint_and_resume(tmp_path):
     resumed = make_trainer(tmp_path, epochs=2)
     resumed.fit(make_module(), datamodule=datamodule, ckpt_path=last)
     assert resumed.global_step == 4 and resumed.current_epoch == 2
+
+
+CITY = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "dev" / "kitti_raw_city_2"
+
+
+@pytest.mark.skipif(not CITY.is_dir(), reason="../shared/data/real/dev is not beside the checkout")
+def test_real_pairs_validation_puts_real_figures_in_the_training_log(tmp_path):
+    """Issue 12's model selection: real pairs registered by the backbone being trained, logged beside
+    the synthetic validation. A trained backbone registers the pairs, an untrained one does not."""
+    from dfgat.lit.callbacks import RealPairsValidation
+    from dfgat.weights import load_weights
+
+    callback = RealPairsValidation(CITY, max_pairs_per_set=2)
+    shipped = load_weights().backbone
+    trained = callback.evaluate(shipped)
+    torch.manual_seed(0)
+    untrained = callback.evaluate(KPConvBackbone(**shipped.config).eval())
+    assert trained["real/success"] == 100.0 and untrained["real/success"] < 100.0
+    assert trained["real/repeatability"] > untrained["real/repeatability"]
+
+    # in a fit: logged at validation; a missing folder is skipped, not an error
+    world = np.random.default_rng(0).uniform([-30, -30, -2], [40, 40, 6], size=(12000, 3))
+    write_sequence(tmp_path / "kitti", 0, world, straight_drive(10, step=1.0))
+    build_pair_lists(
+        tmp_path / "kitti",
+        PairProtocol.from_config(PROTOCOL),
+        tmp_path / "pairs",
+        num_workers=1,
+        progress=False,
+    )
+    datamodule = KittiPairDataModule(
+        tmp_path / "kitti",
+        tmp_path / "pairs",
+        PROTOCOL,
+        voxel_size=0.3,
+        pyramid={"first_voxel_size": 0.3, "num_levels": 3, "max_neighbors": 24},
+    )
+    for root, logged in ((CITY, True), (tmp_path / "no_such_drives", False)):
+        trainer = make_trainer(tmp_path, epochs=1)
+        trainer.callbacks.append(RealPairsValidation(root, max_pairs_per_set=1, ransac_iterations=2000))
+        trainer.fit(make_module(), datamodule=datamodule)
+        assert ("real/success" in trainer.callback_metrics) is logged
+        assert "val/success" in trainer.callback_metrics

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -15,6 +16,7 @@ from lightning.pytorch.loggers import CSVLogger, Logger, TensorBoardLogger, Wand
 from dfgat.models.assignment import extract_matches, ground_truth_assignment
 from dfgat.viz.matches import draw_matches, write_png
 
+log = logging.getLogger(__name__)
 # the loggers that keep pictures (see _log_image)
 _IMAGE_LOGGERS = (TensorBoardLogger, WandbLogger, CSVLogger)
 
@@ -162,3 +164,108 @@ def _log_image(logger: Logger, tag: str, image: np.ndarray, trainer: L.Trainer) 
         logger.log_image(key=tag, images=[image], step=trainer.global_step)
     elif isinstance(logger, CSVLogger):
         write_png(Path(logger.log_dir) / "match_pictures" / f"epoch_{trainer.current_epoch:03d}.png", image)
+
+
+class RealPairsValidation(L.Callback):
+    """Registers real pairs with the backbone being trained at every `every_n_epochs`-th validation and
+    logs the figures beside the synthetic ones, so the training log holds both (issue 12's model
+    selection: the default monitor stays synthetic, `monitor=real/success` selects on these).
+
+    root: a scan folder with a pairs file or a folder of such drives (`dfgat.data.pair_folder`, e.g.
+    the shared real dev drives); pairs with ICP fitness under `min_fitness` are left out and at most
+    `max_pairs_per_set` per drive kept, evenly spaced. Each pair: the backbone's top keypoints of both
+    scans, RANSAC over their descriptor matches (D3Feat's protocol, as the module's own validation),
+    the source turned to a seeded random heading when `robustness`. Logs real/success (%),
+    real/repeatability (%, one-way at 0.5 m), real/inlier_ratio (%). A missing root is warned about
+    once and skipped, so a config that names the shared drives runs anywhere.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        every_n_epochs: int = 1,
+        max_pairs_per_set: int | None = 5,
+        min_fitness: float = 0.3,
+        num_keypoints: int = 256,
+        keypoint_radius: float = 1.5,
+        ransac_distance: float = 1.0,
+        ransac_iterations: int = 50_000,
+        robustness: bool = True,
+    ):
+        self.root = Path(root).expanduser()
+        self.every_n_epochs = every_n_epochs
+        self.max_pairs_per_set = max_pairs_per_set
+        self.min_fitness = min_fitness
+        self.num_keypoints = num_keypoints
+        self.keypoint_radius = keypoint_radius
+        self.ransac_distance = ransac_distance
+        self.ransac_iterations = ransac_iterations
+        self.robustness = robustness
+        self._dataset: Any = None
+        self._warned = False
+
+    def _pairs(self) -> Any:
+        from dfgat.data.pair_folder import PairFolderDataset
+
+        if self._dataset is None:
+            self._dataset = PairFolderDataset(self.root, self.min_fitness, self.max_pairs_per_set)
+        return self._dataset
+
+    def evaluate(self, backbone: torch.nn.Module) -> dict[str, float]:
+        """The backbone (eval mode) on the pairs -> {'real/success', 'real/repeatability',
+        'real/inlier_ratio'} in percent."""
+        from dfgat.metrics.keypoints import keypoint_repeatability
+        from dfgat.metrics.registration import pose_error
+        from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan, heading_rotation
+        from dfgat.pipelines.keypoint_registration import match_and_register
+
+        dataset = self._pairs()
+        settings = ExtractionSettings(num_keypoints=self.num_keypoints, keypoint_radius=self.keypoint_radius)
+        device = next(backbone.parameters()).device
+        success, repeatability, inliers = [], [], []
+        for pair in dataset.pairs():
+            drive = dataset[pair.sequence]
+            turn = (
+                heading_rotation(settings, pair.sequence, pair.src_frame, 1) if self.robustness else np.eye(4)
+            )
+            src_xyz = drive.read_scan(pair.src_frame).xyz.astype(np.float64)
+            src_xyz = (src_xyz @ turn[:3, :3].T + turn[:3, 3]).astype(np.float32)
+            ref_xyz = drive.read_scan(pair.ref_frame).xyz.astype(np.float32)
+            truth = pair.transform @ np.linalg.inv(turn)  # the turned source into the reference
+            src = entry_from_scan(backbone, src_xyz, settings, device, needs=set())
+            ref = entry_from_scan(backbone, ref_xyz, settings, device, needs=set())
+            result = match_and_register(
+                src.xyz,
+                src.descriptors,
+                ref.xyz,
+                ref.descriptors,
+                truth,
+                ransac_distance=self.ransac_distance,
+                ransac_iterations=self.ransac_iterations,
+            )
+            success.append(pose_error(result.transform, truth).success)
+            repeatability.append(keypoint_repeatability(src.xyz, ref.xyz, truth))
+            inliers.append(result.inlier_ratio)
+        return {
+            "real/success": 100.0 * float(np.mean(success)),
+            "real/repeatability": 100.0 * float(np.nanmean(repeatability)),
+            "real/inlier_ratio": 100.0 * float(np.nanmean(inliers)),
+        }
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        backbone = getattr(pl_module, "backbone", None)
+        if backbone is None or trainer.sanity_checking or trainer.current_epoch % self.every_n_epochs:
+            return
+        if not self.root.is_dir():
+            if not self._warned:
+                log.warning("real pairs validation: %s does not exist; skipped", self.root)
+                self._warned = True
+            return
+        was_training = backbone.training
+        backbone.eval()
+        try:
+            figures = self.evaluate(backbone)
+        finally:
+            backbone.train(was_training)
+        for name, value in figures.items():
+            pl_module.log(name, value, rank_zero_only=True)

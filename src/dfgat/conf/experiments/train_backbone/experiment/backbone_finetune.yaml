@@ -19,6 +19,8 @@ trainer:
   check_val_every_n_epoch: 1
   limit_val_batches: 20
   log_every_n_steps: 10
+callbacks:
+  real_pairs: null  # your drive's own val split is the yardstick here
 model:
   optimizer:
     lr: 1.0e-4

@@ -19,3 +19,15 @@ trainer:
   max_epochs: 100
   check_val_every_n_epoch: 1
   limit_val_batches: 40   # 40 of the val pairs: validation stays a small part of an epoch
+callbacks:
+  # the shared real dev drives registered at every validation (5 pairs a drive, random headings):
+  # real/success, real/repeatability and real/inlier_ratio in the training log beside the synthetic
+  # val/ figures; the checkpoint is still chosen on the synthetic val split (monitor), so the dev
+  # drives stay a yardstick, not training data. Skipped with a warning where ../shared is absent.
+  real_pairs:
+    _target_: dfgat.lit.callbacks.RealPairsValidation
+    root: ${paths.root_dir}/../shared/data/real/dev
+    every_n_epochs: 1
+    max_pairs_per_set: 5
+    keypoint_radius: ${model.keypoint_radius}
+    ransac_distance: ${model.ransac_distance}
