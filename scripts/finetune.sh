@@ -8,7 +8,8 @@
 #     WEIGHTS  the bundle to start from (default: shipped)
 # Environment: POSES=file (KITTI, TUM or 4x4 rows; default: KISS-ICP odometry), PAIRS=file (your own
 # ground-truth pairs instead of odometry partners), BACKBONE_EPOCHS (3), MATCHER_EPOCHS (8),
-# METHODS (the baselines beside DFGAT in the "before" evaluation), TRAINER=gpu on a GPU.
+# METHODS (the baselines beside DFGAT in the "before" evaluation), TRAINER=gpu on a GPU, OVERRIDES
+# (Hydra overrides for every stage, e.g. "protocol.time_split.val=[0.5,0.75]" for a short drive).
 # Stages: 1 import + ICP-refined pairs split by time (protocol=own_finetune: train on the first 65 %
 # of the drive, test on the last 25 %), 2 evaluation of WEIGHTS on the test part, 3 backbone
 # fine-tune, 4 keypoint cache, 5 matcher fine-tune, 6 bundle, 7 evaluation of the bundle on the same
@@ -24,7 +25,8 @@ methods=${METHODS:-fpfh_ransac,kiss_matcher}
 source "$(dirname "$0")/stages.sh"
 start=$(date +%s)
 stamp() { echo "[finetune] $1 ($(( $(date +%s) - start )) s)"; }
-data=(data=own "data.drive=$drive" protocol=own_finetune)
+# shellcheck disable=SC2206  # OVERRIDES is split into words on purpose
+data=(data=own "data.drive=$drive" protocol=own_finetune ${OVERRIDES:-})
 import=("data.scans=$scans")
 [ -n "${POSES:-}" ] && import+=("data.poses=$POSES")
 [ -n "${PAIRS:-}" ] && import+=("data.pairs=$PAIRS")

@@ -4,18 +4,12 @@ import os
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "src" / "dfgat" / "conf")
+from helpers.configs import compose_config
 
 # keep the two cores for the test processes themselves
 os.environ.setdefault("OMP_NUM_THREADS", "2")
-
-
-def compose_config(config_name: str, overrides: list[str] | None = None):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name=config_name, overrides=overrides or [], return_hydra_config=True)
 
 
 @pytest.fixture(scope="session")

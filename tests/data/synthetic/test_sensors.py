@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from conftest import compose_config
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.synthetic.generate import generate_dataset
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
@@ -23,7 +22,8 @@ from dfgat.data.synthetic.sensors import (
     sensor_from_config,
 )
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
-from synthetic_helpers import median_icp_movement
+from helpers.configs import compose_config
+from helpers.synthetic import median_icp_movement
 
 RANDOMIZED = OmegaConf.to_container(compose_config("synth", ["sensor=randomized"]).sensor, resolve=True)
 

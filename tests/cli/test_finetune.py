@@ -9,10 +9,10 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 
-from conftest import compose_config
 from dfgat.checkpoints import CheckpointError
 from dfgat.cli.training import start_from_weights
 from dfgat.weights import load_weights, starting_network
+from helpers.configs import compose_config
 
 
 @pytest.mark.parametrize(

@@ -15,10 +15,10 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from conftest import CONFIG_DIR, compose_config
 from dfgat.data.pairs import PairProtocol
 from dfgat.lit.matcher_module import MatcherModule
-from matcher_helpers import ENCODERS, LOSSES, tiny_overrides, write_fake_cache
+from helpers.configs import CONFIG_DIR, compose_config
+from helpers.matcher import ENCODERS, LOSSES, tiny_overrides, write_fake_cache
 
 CONF = Path(CONFIG_DIR)
 # each command's experiments: conf/experiments/<command>/experiment/*.yaml

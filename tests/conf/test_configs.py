@@ -11,9 +11,9 @@ from hydra.errors import ConfigCompositionException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf, open_dict
 
-from conftest import CONFIG_DIR, compose_config
 from dfgat.data.pairs import PairProtocol, build_pair_lists
-from kitti_layout import straight_drive, write_sequence
+from helpers.configs import CONFIG_DIR, compose_config
+from helpers.kitti_layout import straight_drive, write_sequence
 
 CONF = Path(CONFIG_DIR)
 ROOTS = sorted(p.stem for p in CONF.glob("*.yaml"))

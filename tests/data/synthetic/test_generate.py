@@ -12,7 +12,6 @@ import open3d as o3d
 import pytest
 from omegaconf import OmegaConf
 
-from conftest import CONFIG_DIR
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.synthetic.generate import generate_dataset, lidar_poses_to_camera_poses
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
@@ -30,6 +29,7 @@ from dfgat.geometry.registration import icp
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 from dfgat.metrics.registration import transform_errors
 from dfgat.viz.birdseye import render_birds_eye
+from helpers.configs import CONFIG_DIR
 
 SENSOR_CONF = Path(CONFIG_DIR) / "sensor"
 SMALL_SCENE = {"extent_m": 150.0}

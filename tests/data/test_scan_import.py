@@ -12,7 +12,6 @@ import open3d as o3d
 import pytest
 from omegaconf import OmegaConf
 
-from conftest import compose_config
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import PairProtocol, build_pair_lists, pair_list_path, read_pair_list
 from dfgat.data.scan_import import (
@@ -26,6 +25,7 @@ from dfgat.data.scan_import import (
 )
 from dfgat.files import SettingsMismatchError
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
+from helpers.configs import compose_config
 
 
 def _turn(yaw_deg: float, xyz=(0.0, 0.0, 0.0)) -> np.ndarray:

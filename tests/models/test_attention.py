@@ -8,8 +8,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from conftest import CONFIG_DIR
 from dfgat.models.attention import AttentionalPropagation, DynamicGraphAttentionNetwork, topk_attention
+from helpers.configs import CONFIG_DIR
 
 SCHEDULE_DIR = Path(CONFIG_DIR) / "model" / "schedule"
 FULL = None

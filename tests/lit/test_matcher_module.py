@@ -13,7 +13,6 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from conftest import CONFIG_DIR, compose_config
 from dfgat.data.keypoint_cache import KeypointCache
 from dfgat.data.pairs import PairProtocol
 from dfgat.lit.keypoint_datamodule import KeypointPairDataModule
@@ -25,7 +24,8 @@ from dfgat.models.encoders import (
 )
 from dfgat.models.matcher import adapt_schedule, build_matcher
 from dfgat.models.sinkhorn import MASKED_LOG_VALUE
-from matcher_helpers import (
+from helpers.configs import CONFIG_DIR, compose_config
+from helpers.matcher import (
     ENCODERS,
     LOSSES,
     SCHEDULES,

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import CONFIG_DIR
 from dfgat.checkpoints import CheckpointError
 from dfgat.data.keypoint_cache import KeypointCache, KeypointCacheError
 from dfgat.data.kitti import KittiOdometry
@@ -18,6 +17,7 @@ from dfgat.data.pairs import Pair, read_pair_list
 from dfgat.geometry.se3 import apply, invert
 from dfgat.models.backbone import KPConvBackbone, load_backbone
 from dfgat.pipelines.extract import ExtractionSettings, build_cache
+from helpers.configs import CONFIG_DIR
 
 TINY = {"base_channels": 8, "num_levels": 3, "descriptor_dim": 16, "max_neighbors": 24}
 

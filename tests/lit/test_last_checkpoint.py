@@ -10,7 +10,7 @@ from hydra.utils import instantiate
 from omegaconf import open_dict
 from torch.utils.data import DataLoader, TensorDataset
 
-from conftest import compose_config
+from helpers.configs import compose_config
 
 
 class _NeverImproves(L.LightningModule):

@@ -8,8 +8,9 @@ import pytest
 
 from dfgat.data.pair_folder import PairFileError, PairFolderDataset, ScanFolder
 from dfgat.geometry.se3 import apply
+from helpers.paths import SHARED_REAL
 
-DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "dev"
+DEV = SHARED_REAL / "dev"
 
 
 def _rotation_z(degrees: float) -> np.ndarray:

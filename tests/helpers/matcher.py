@@ -10,7 +10,6 @@ import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
-from conftest import compose_config
 from dfgat.data.keypoint_cache import CacheEntry, KeypointCache
 from dfgat.data.pairs import Pair, PairProtocol, write_pair_list
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
@@ -21,6 +20,7 @@ from dfgat.models.encoders import (
     GlobalDescriptorEncoder,
     PatchPointNetEncoder,
 )
+from helpers.configs import compose_config
 
 ENCODERS = {
     "dfgat": DescriptorEncoder,

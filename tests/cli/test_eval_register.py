@@ -11,7 +11,6 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf, open_dict
 
-from conftest import compose_config
 from dfgat.checkpoints import CheckpointError
 from dfgat.cli.register import main as register_main
 from dfgat.cli.register import read_transform, transform_paths, write_transform
@@ -31,8 +30,10 @@ from dfgat.models.backbone import KPConvBackbone
 from dfgat.models.matcher import DFGATMatcher
 from dfgat.pipelines.poses import RegistrationResult
 from dfgat.weights import DEFAULT_WEIGHTS, MODEL_CARD, export_weights, load_weights
+from helpers.configs import compose_config
+from helpers.paths import SHARED_REAL
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "hdl64" / "velodyne"
+REAL = SHARED_REAL / "hdl64" / "velodyne"
 
 
 # ---------------------------------------------------------------------------------------------

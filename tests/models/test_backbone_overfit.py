@@ -9,11 +9,11 @@ import pytest
 import torch
 from hydra.utils import instantiate
 
-from conftest import compose_config
 from dfgat.geometry.neighbors import grid_subsample
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
 from dfgat.losses.descriptor import correspondences
 from dfgat.models.keypoints import select_keypoints
+from helpers.configs import compose_config
 
 VOXEL = 0.3
 MAX_STEPS = 200  # bound on training steps; the inlier ratio is checked every CHECK_EVERY

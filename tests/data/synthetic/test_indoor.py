@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from conftest import compose_config
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.synthetic.generate import generate_dataset
 from dfgat.data.synthetic.indoor import INDOOR_SPEED_SCALE, build_indoor_scene
@@ -18,7 +17,8 @@ from dfgat.data.synthetic.scene import build_scene
 from dfgat.data.synthetic.sensors import SENSOR_PRESETS, sensor_for_sequence, sensor_from_config
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.geometry.se3 import make_transform
-from synthetic_helpers import icp_movement, median_icp_movement
+from helpers.configs import compose_config
+from helpers.synthetic import icp_movement, median_icp_movement
 
 OS0 = sensor_from_config(SENSOR_PRESETS["os0_64"])
 

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from conftest import CONFIG_DIR, compose_config
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import (
     PairListError,
@@ -25,6 +24,7 @@ from dfgat.data.pairs import (
 from dfgat.geometry.registration import icp
 from dfgat.geometry.se3 import make_transform, rotation_about_axes
 from dfgat.metrics.registration import transform_errors
+from helpers.configs import CONFIG_DIR, compose_config
 
 
 def protocol_config(name: str, **overrides) -> PairProtocol:

@@ -9,7 +9,7 @@ from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import Pair
 from dfgat.data.transforms import PairAugmentation
 from dfgat.geometry.se3 import apply
-from kitti_layout import straight_drive, write_sequence
+from helpers.kitti_layout import straight_drive, write_sequence
 
 
 def make_dataset(tmp_path, augmentation, seed=None):

@@ -13,7 +13,6 @@ from hydra.utils import instantiate
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger, WandbLogger
 from omegaconf import OmegaConf
 
-from conftest import compose_config
 from dfgat.data.pairs import PairProtocol
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
 from dfgat.lit.callbacks import MatchPictureLogger
@@ -26,7 +25,8 @@ from dfgat.viz.matches import (
     draw_matches,
     match_correctness,
 )
-from matcher_helpers import K, compose, tiny_overrides, tiny_trainer, write_fake_cache
+from helpers.configs import compose_config
+from helpers.matcher import K, compose, tiny_overrides, tiny_trainer, write_fake_cache
 
 # source -> reference: a quarter turn and a shift
 TRANSFORM = make_transform(rotation_about_axes(0.0, 0.0, np.pi / 2), np.array([2.0, -1.0, 0.0]))

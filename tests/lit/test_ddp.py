@@ -12,9 +12,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from conftest import compose_config
 from dfgat.data.pairs import PairProtocol
-from matcher_helpers import PAIRS, tiny_overrides, write_fake_cache
+from helpers.configs import compose_config
+from helpers.matcher import PAIRS, tiny_overrides, write_fake_cache
 
 DFGAT_TRAIN = str(Path(sys.executable).with_name("dfgat-train"))
 

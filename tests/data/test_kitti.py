@@ -1,7 +1,6 @@
 """The KITTI odometry reader: files, the pose convention W_i = P_i Tr, T_ij, and bad input."""
 
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,9 +8,10 @@ import pytest
 from dfgat.data.io import PointCloudError, read_points
 from dfgat.data.kitti import KittiFormatError, KittiOdometry, KittiSequence
 from dfgat.geometry.se3 import apply, invert
-from kitti_layout import TR, straight_drive, write_sequence
+from helpers.kitti_layout import TR, straight_drive, write_sequence
+from helpers.paths import SHARED_REAL
 
-REAL_SCANS = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "hdl64"
+REAL_SCANS = SHARED_REAL / "hdl64"
 
 
 @pytest.fixture
