@@ -261,3 +261,26 @@ def test_list_built_from_other_scans_or_poses_is_refused(synthetic_mini, tmp_pat
         read_pair_list(pair_list_path(tmp_path / "pairs", "test"), mdgat, "test", KittiOdometry(data))
     rebuilt = build_pair_lists(data, mdgat, tmp_path / "pairs", num_workers=1, progress=False, overwrite=True)
     assert rebuilt["test"]["reused"] is False
+
+
+def test_data_fingerprint_of_a_drive_without_pairs_file_is_the_earlier_versions(tmp_path):
+    """Pair lists written before pairs files were read stay valid: without one, the fingerprint is
+    the earlier formula (poses, calib, scan names and sizes); a pairs file changes it."""
+    import hashlib
+
+    from dfgat.data.pairs import data_fingerprint
+    from helpers.kitti_layout import straight_drive, write_sequence
+
+    world = np.random.default_rng(1).uniform(-20, 20, size=(2000, 3))
+    write_sequence(tmp_path, 0, world, straight_drive(4, step=1.0))
+    sequence = KittiOdometry(tmp_path)[0]
+    earlier = hashlib.sha1()
+    earlier.update(b"sequence 0\n")
+    for path in (sequence.poses_path, sequence.directory / "calib.txt"):
+        earlier.update(path.read_bytes() if path is not None and path.is_file() else b"-")
+    for scan in sequence.scan_paths:
+        earlier.update(f"{scan.name}:{scan.stat().st_size}\n".encode())
+    before = data_fingerprint(KittiOdometry(tmp_path), [0])
+    assert before == earlier.hexdigest()[:12]
+    (sequence.directory / "pairs.jsonl").write_text('{"i": 0, "j": 1}\n')
+    assert data_fingerprint(KittiOdometry(tmp_path), [0]) != before

@@ -44,3 +44,31 @@ def straight_drive(num_frames: int, step: float, yaw_rate: float = 0.01) -> np.n
         position = position + step * np.array([np.cos(yaw), np.sin(yaw), 0.0])
         yaw += yaw_rate
     return np.stack(poses)
+
+
+def tiny_pair_datamodule(
+    tmp_path: Path,
+    protocol: dict,
+    voxel_size: float = 0.3,
+    num_levels: int = 3,
+    max_neighbors: int | list[int] = 24,
+    num_frames: int = 10,
+):
+    """A straight drive of `num_frames` scans through random points, its pair lists by `protocol`
+    (ICP off for speed), and the backbone's KittiPairDataModule on them."""
+    from dfgat.data.pairs import PairProtocol, build_pair_lists
+    from dfgat.lit.datamodules import KittiPairDataModule
+
+    world = np.random.default_rng(0).uniform([-30, -30, -2], [40, 40, 6], size=(12000, 3))
+    write_sequence(tmp_path / "kitti", 0, world, straight_drive(num_frames, step=1.0))
+    build_pair_lists(
+        tmp_path / "kitti",
+        PairProtocol.from_config(protocol),
+        tmp_path / "pairs",
+        num_workers=1,
+        progress=False,
+    )
+    pyramid = {"first_voxel_size": voxel_size, "num_levels": num_levels, "max_neighbors": max_neighbors}
+    return KittiPairDataModule(
+        tmp_path / "kitti", tmp_path / "pairs", protocol, voxel_size=voxel_size, pyramid=pyramid
+    )

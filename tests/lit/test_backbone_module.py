@@ -1,16 +1,13 @@
 """BackboneModule end to end on a tiny network: fit, validate by registration, checkpoint, resume."""
 
 import lightning as L
-import numpy as np
 import pytest
 import torch
 
-from dfgat.data.pairs import PairProtocol, build_pair_lists
 from dfgat.lit.backbone_module import BackboneModule
-from dfgat.lit.datamodules import KittiPairDataModule
 from dfgat.losses.descriptor import CircleLoss, DescriptorDetectionLoss
 from dfgat.models.backbone import KPConvBackbone, load_backbone
-from helpers.kitti_layout import straight_drive, write_sequence
+from helpers.kitti_layout import tiny_pair_datamodule
 from helpers.paths import SHARED_REAL
 
 PROTOCOL = {
@@ -51,29 +48,8 @@ def make_trainer(tmp_path, epochs: int) -> L.Trainer:
     )
 
 
-def tiny_datamodule(tmp_path) -> KittiPairDataModule:
-    """A 10-scan straight drive through random points, its pairs, and their datamodule."""
-    world = np.random.default_rng(0).uniform([-30, -30, -2], [40, 40, 6], size=(12000, 3))
-    write_sequence(tmp_path / "kitti", 0, world, straight_drive(10, step=1.0))
-    build_pair_lists(
-        tmp_path / "kitti",
-        PairProtocol.from_config(PROTOCOL),
-        tmp_path / "pairs",
-        num_workers=1,
-        progress=False,
-    )
-    datamodule = KittiPairDataModule(
-        tmp_path / "kitti",
-        tmp_path / "pairs",
-        PROTOCOL,
-        voxel_size=0.3,
-        pyramid={"first_voxel_size": 0.3, "num_levels": 3, "max_neighbors": 24},
-    )
-    return datamodule
-
-
 def test_fit_validate_checkpoint_and_resume(tmp_path):
-    datamodule = tiny_datamodule(tmp_path)
+    datamodule = tiny_pair_datamodule(tmp_path, PROTOCOL)
     trainer = make_trainer(tmp_path, epochs=1)
     trainer.fit(make_module(), datamodule=datamodule)
     metrics = trainer.callback_metrics
@@ -108,7 +84,7 @@ def test_real_pairs_validation_puts_real_figures_in_the_training_log(tmp_path):
     assert trained["real/repeatability"] > untrained["real/repeatability"]
 
     # in a fit: logged at validation; a missing folder is skipped, not an error
-    datamodule = tiny_datamodule(tmp_path)
+    datamodule = tiny_pair_datamodule(tmp_path, PROTOCOL)
     for root, logged in ((CITY, True), (tmp_path / "no_such_drives", False)):
         trainer = make_trainer(tmp_path, epochs=1)
         trainer.callbacks.append(RealPairsValidation(root, max_pairs_per_set=1, ransac_iterations=2000))

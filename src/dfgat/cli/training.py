@@ -42,25 +42,28 @@ def check_checkpoint(path: str | None) -> str | None:
 
 
 def start_from_weights(model: Any, path: str) -> str:
-    """Fine-tuning: copy the weights of a bundle's (or a checkpoint's) network into the module's
-    network of the same name (`backbone` of BackboneModule, `matcher` of MatcherModule). The config must
-    build that network's architecture: a difference is refused by name. Returns the network's name."""
+    """Fine-tuning: copy the weights of a bundle's (or a checkpoint's) networks into the module's
+    networks of the same names (`backbone` of BackboneModule, `matcher` of MatcherModule, both of
+    JointModule). The config must build those architectures: a difference is refused by name.
+    Returns the networks' names ("backbone", "matcher" or "backbone and matcher")."""
     from dfgat.checkpoints import CheckpointError
     from dfgat.files import describe_differences, settings_differences
     from dfgat.weights import starting_network
 
-    name = "backbone" if hasattr(model, "backbone") else "matcher"
-    start = starting_network(path, name)
-    differences = settings_differences(start.config, getattr(model, name).config)
-    if differences:
-        raise CheckpointError(
-            f"init_weights={path}: its {name} is not the one this config builds "
-            f"({describe_differences(differences)}; stored = the file's, now = the config's); "
-            f"set model.{name} to match (experiment=backbone_finetune and experiment=finetune do "
-            "for the shipped weights)"
-        )
-    getattr(model, name).load_state_dict(start.state_dict())
-    return name
+    names = [name for name in ("backbone", "matcher") if hasattr(model, name)]
+    starts = {name: starting_network(path, name) for name in names}
+    for name, start in starts.items():
+        differences = settings_differences(start.config, getattr(model, name).config)
+        if differences:
+            raise CheckpointError(
+                f"init_weights={path}: its {name} is not the one this config builds "
+                f"({describe_differences(differences)}; stored = the file's, now = the config's); "
+                f"set model.{name} to match (experiment=backbone_finetune, experiment=finetune and "
+                "experiment=joint do for the shipped weights)"
+            )
+    for name, start in starts.items():  # all checked before any is loaded
+        getattr(model, name).load_state_dict(start.state_dict())
+    return " and ".join(names)
 
 
 def train(cfg: DictConfig) -> dict[str, float]:

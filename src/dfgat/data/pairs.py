@@ -311,12 +311,13 @@ def data_fingerprint(dataset: KittiOdometry, sequences: Iterable[int]) -> str:
     for number in sorted(set(sequences)):
         sequence = dataset[number]
         digest.update(f"sequence {number}\n".encode())
-        for path in (
-            sequence.poses_path,
-            sequence.directory / "calib.txt",
-            find_pairs_file(sequence.directory),
-        ):
+        for path in (sequence.poses_path, sequence.directory / "calib.txt"):
             digest.update(path.read_bytes() if path is not None and path.is_file() else b"-")
+        # hashed only where there is one, so the fingerprints of drives without (every KITTI and
+        # synthetic drive) stay those of earlier versions and their pair lists stay valid
+        given_pairs = find_pairs_file(sequence.directory)
+        if given_pairs is not None and given_pairs.is_file():
+            digest.update(given_pairs.read_bytes())
         for scan in sequence.scan_paths:
             digest.update(f"{scan.name}:{scan.stat().st_size}\n".encode())
     return digest.hexdigest()[:12]

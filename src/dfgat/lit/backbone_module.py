@@ -30,6 +30,53 @@ def split_outputs(outputs: dict[str, Tensor], lengths: Tensor) -> list[dict[str,
     return [{k: chunks[b] for k, chunks in per_point.items()} for b in range(len(lengths))]
 
 
+def pair_losses(
+    loss: DescriptorDetectionLoss,
+    batch: dict[str, Any],
+    outputs: dict[str, Tensor],
+    positive_radius: float,
+    max_correspondences: int,
+    seed: int,
+) -> dict[str, Tensor]:
+    """The backbone's descriptor and detection loss, averaged over the B pairs of a batch (2B clouds,
+    sources first): correspondences within `positive_radius` under the pair's transform, at most
+    `max_correspondences` a pair, drawn with `seed`. -> the loss's terms ('loss' and its parts)."""
+    pyramid = batch["pyramid"]
+    clouds = split_outputs(outputs, pyramid[0].lengths)
+    points = torch.split(pyramid[0].points, pyramid[0].lengths.tolist())
+    num_pairs = len(batch["transform"])
+    generator = torch.Generator(device="cpu").manual_seed(seed)
+    totals: dict[str, Tensor] = {}
+    for b in range(num_pairs):
+        src, ref = clouds[b], clouds[num_pairs + b]
+        matches = correspondences(
+            points[b],
+            points[num_pairs + b],
+            batch["transform"][b],
+            positive_radius,
+            max_correspondences=max_correspondences,
+            generator=generator,
+        )
+        terms = loss(
+            src["descriptors"],
+            ref["descriptors"],
+            src["scores"],
+            ref["scores"],
+            points[num_pairs + b],
+            matches,
+        )
+        for key, value in terms.items():
+            totals[key] = totals.get(key, 0.0) + value / num_pairs
+    return totals
+
+
+def pyramid_batch_to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    """A batch of stacked clouds with its KPConv pyramid (which Lightning cannot move) -> on `device`."""
+    moved = {k: v.to(device) if isinstance(v, Tensor) else v for k, v in batch.items() if k != "pyramid"}
+    moved["pyramid"] = [level.to(device) for level in batch["pyramid"]]
+    return moved
+
+
 class BackboneModule(L.LightningModule):
     """Wires the backbone, its loss, the optimiser and the validation protocol.
 
@@ -73,33 +120,14 @@ class BackboneModule(L.LightningModule):
         return self.backbone(features, pyramid)
 
     def _pair_losses(self, batch: dict[str, Any], outputs: dict[str, Tensor]) -> dict[str, Tensor]:
-        pyramid = batch["pyramid"]
-        clouds = split_outputs(outputs, pyramid[0].lengths)
-        points = torch.split(pyramid[0].points, pyramid[0].lengths.tolist())
-        num_pairs = len(batch["transform"])
-        generator = torch.Generator(device="cpu").manual_seed(int(self.global_step))
-        totals: dict[str, Tensor] = {}
-        for b in range(num_pairs):
-            src, ref = clouds[b], clouds[num_pairs + b]
-            matches = correspondences(
-                points[b],
-                points[num_pairs + b],
-                batch["transform"][b],
-                self.hparams.positive_radius,
-                max_correspondences=self.hparams.max_correspondences,
-                generator=generator,
-            )
-            terms = self.loss(
-                src["descriptors"],
-                ref["descriptors"],
-                src["scores"],
-                ref["scores"],
-                points[num_pairs + b],
-                matches,
-            )
-            for key, value in terms.items():
-                totals[key] = totals.get(key, 0.0) + value / num_pairs
-        return totals
+        return pair_losses(
+            self.loss,
+            batch,
+            outputs,
+            self.hparams.positive_radius,
+            self.hparams.max_correspondences,
+            seed=int(self.global_step),
+        )
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> Tensor:
         outputs = self(batch["features"], batch["pyramid"])
@@ -181,9 +209,7 @@ class BackboneModule(L.LightningModule):
     def transfer_batch_to_device(
         self, batch: dict[str, Any], device: torch.device, dataloader_idx: int
     ) -> dict:
-        moved = {k: v.to(device) if isinstance(v, Tensor) else v for k, v in batch.items() if k != "pyramid"}
-        moved["pyramid"] = [level.to(device) for level in batch["pyramid"]]
-        return moved
+        return pyramid_batch_to_device(batch, device)
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # lets `load_backbone` rebuild the network from the checkpoint alone

@@ -80,6 +80,9 @@ class MatcherModule(L.LightningModule):
     the config (`model.matcher.gnn.schedule`), not here.
     """
 
+    # constructor arguments that are modules or factories: built from the config, never stored
+    networks_and_factories: tuple[str, ...] = ("matcher", "loss", "optimizer", "scheduler")
+
     def __init__(
         self,
         matcher: DFGATMatcher,
@@ -96,7 +99,7 @@ class MatcherModule(L.LightningModule):
         super().__init__()
         # the modules and the optimiser factories are built from the config; keep them out of the
         # checkpoint's hyper-parameters so it loads with torch's safe (weights-only) unpickler
-        self.save_hyperparameters(logger=False, ignore=["matcher", "loss", "optimizer", "scheduler"])
+        self.save_hyperparameters(logger=False, ignore=list(self.networks_and_factories))
         check_rule(gt_rule)
         # plain Python values only (the config hands over OmegaConf containers)
         self.thresholds = [float(t) for t in thresholds_for_best]
@@ -131,7 +134,13 @@ class MatcherModule(L.LightningModule):
                 )
 
     def _step(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
-        src, ref = batch["src"], batch["ref"]
+        return self._match_step(batch["src"], batch["ref"], batch["transform"])
+
+    def _match_step(
+        self, src: Mapping[str, Tensor], ref: Mapping[str, Tensor], transform: Tensor
+    ) -> dict[str, Tensor]:
+        """Padded keypoint batches and their (B, 4, 4) transforms -> the loss, the assignment, the
+        ground-truth rows and the masks."""
         _, log_assignment = self.matcher(src, ref)
         # ground truth in float32 whatever the precision setting: bfloat16 steps by 0.25 m between
         # 32 and 64 m, which would move keypoints across the 0.5 m match radius
@@ -139,14 +148,20 @@ class MatcherModule(L.LightningModule):
             gt_rows, gt_cols = ground_truth_assignment(
                 src["xyz"].float(),
                 ref["xyz"].float(),
-                batch["transform"].float(),
+                transform.float(),
                 self.hparams.match_radius,
                 src["mask"],
                 ref["mask"],
                 rule=self.hparams.gt_rule,
             )
             loss = self.loss(log_assignment.float(), gt_rows, gt_cols, src["mask"], ref["mask"])
-        return {"loss": loss, "log_assignment": log_assignment, "gt_rows": gt_rows}
+        return {
+            "loss": loss,
+            "log_assignment": log_assignment,
+            "gt_rows": gt_rows,
+            "src_mask": src["mask"],
+            "ref_mask": ref["mask"],
+        }
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
         out = self._step(batch)
@@ -168,10 +183,13 @@ class MatcherModule(L.LightningModule):
         self._evaluate(batch, "test")
 
     def _evaluate(self, batch: Mapping[str, Any], stage: str) -> None:
-        out = self._step(batch)
+        self._score(self._step(batch), stage)
+
+    def _score(self, out: Mapping[str, Tensor], stage: str) -> None:
+        """One batch's step outputs -> the stage's matching metrics (pairs under the positive share left out)."""
         metrics = self.stage_metrics[stage]
         metrics.loss.update(out["loss"].detach())
-        src_mask, ref_mask = batch["src"]["mask"], batch["ref"]["mask"]
+        src_mask, ref_mask = out["src_mask"], out["ref_mask"]
         num_s = ref_mask.shape[1]
         share = matchable_share(out["gt_rows"], num_s, src_mask)
         keep = share >= self.hparams.min_positive_share

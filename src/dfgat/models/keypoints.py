@@ -1,6 +1,9 @@
-"""Keypoint selection by the paper's equation 1 (channel-wise local maxima), ranked by detection score."""
+"""Keypoint selection by the paper's equation 1 (channel-wise local maxima), ranked by detection score,
+and the padded keypoint batch gathered from a backbone's dense outputs."""
 
 from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import torch
@@ -81,3 +84,45 @@ def _is_local_max(
     beaten = np.zeros(len(queries), dtype=bool)
     np.logical_or.at(beaten, np.repeat(np.arange(len(queries)), lengths)[beats], True)
     return ~beaten
+
+
+def gather_keypoints(
+    clouds: Sequence[Mapping[str, Tensor]], indices: Sequence[Tensor], num_keypoints: int
+) -> dict[str, Tensor]:
+    """Dense backbone outputs of B clouds and each cloud's chosen keypoint indices -> the padded
+    keypoint batch the matcher reads, built inside the autograd graph (joint training: the matching
+    loss reaches the descriptors and the detection scores through it).
+
+    clouds[b]: points (N_b, 3), descriptors (N_b, D), scores (N_b,), optionally global_feature (G,);
+    indices[b]: (K_b,) long with K_b <= num_keypoints
+    -> xyz: (B, K, 3), descriptors: (B, K, D), scores: (B, K), mask: (B, K) bool (True = a keypoint),
+    global_feature: (B, G) when every cloud has one; K = num_keypoints, padding rows are zeros."""
+    batch, width = len(clouds), clouds[0]["descriptors"].shape[1]
+    reference = clouds[0]["descriptors"]
+    out = {
+        "xyz": reference.new_zeros(batch, num_keypoints, 3),
+        "descriptors": reference.new_zeros(batch, num_keypoints, width),
+        "scores": reference.new_zeros(batch, num_keypoints),
+        "mask": torch.zeros(batch, num_keypoints, dtype=torch.bool, device=reference.device),
+    }
+    rows = []
+    for b, (cloud, keep) in enumerate(zip(clouds, indices)):
+        if len(keep) > num_keypoints:
+            raise ValueError(f"cloud {b}: {len(keep)} keypoint indices for {num_keypoints} slots")
+        count = len(keep)
+        rows.append(
+            {
+                "xyz": cloud["points"][keep].to(reference.dtype),
+                "descriptors": cloud["descriptors"][keep],
+                "scores": cloud["scores"].reshape(-1)[keep],
+            }
+        )
+        out["mask"][b, :count] = True
+    # padding by concatenation (no in-place writes into the zeros) keeps the gathered rows' gradients
+    for key in ("xyz", "descriptors", "scores"):
+        out[key] = torch.stack(
+            [torch.cat([row[key], out[key][b, len(row[key]) :]]) for b, row in enumerate(rows)]
+        )
+    if all("global_feature" in cloud for cloud in clouds):
+        out["global_feature"] = torch.stack([cloud["global_feature"].reshape(-1) for cloud in clouds])
+    return out
