@@ -46,6 +46,18 @@ def straight_drive(num_frames: int, step: float, yaw_rate: float = 0.01) -> np.n
     return np.stack(poses)
 
 
+# one sequence split three ways, partners within 4 m: pairs for the backbone and joint module tests
+TINY_PROTOCOL = {
+    "name": "tiny",
+    "splits": {"train": [0], "val": [0], "test": [0]},
+    "partner": "random_within",
+    "min_distance": 0.0,
+    "max_distance": 4.0,
+    "hop": True,
+    "icp": {"enabled": False},
+}
+
+
 def tiny_pair_datamodule(
     tmp_path: Path,
     protocol: dict,

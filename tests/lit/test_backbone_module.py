@@ -7,18 +7,9 @@ import torch
 from dfgat.lit.backbone_module import BackboneModule
 from dfgat.losses.descriptor import CircleLoss, DescriptorDetectionLoss
 from dfgat.models.backbone import KPConvBackbone, load_backbone
+from helpers.kitti_layout import TINY_PROTOCOL as PROTOCOL
 from helpers.kitti_layout import tiny_pair_datamodule
 from helpers.paths import SHARED_REAL
-
-PROTOCOL = {
-    "name": "tiny",
-    "splits": {"train": [0], "val": [0], "test": [0]},
-    "partner": "random_within",
-    "min_distance": 0.0,
-    "max_distance": 4.0,
-    "hop": True,
-    "icp": {"enabled": False},
-}
 
 
 def make_module() -> BackboneModule:

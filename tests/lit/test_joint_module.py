@@ -14,17 +14,8 @@ from dfgat.cli.training import start_from_weights
 from dfgat.models.backbone import load_backbone
 from dfgat.weights import load_weights, matcher_from_checkpoint
 from helpers.configs import compose_config
+from helpers.kitti_layout import TINY_PROTOCOL as PROTOCOL
 from helpers.kitti_layout import tiny_pair_datamodule
-
-PROTOCOL = {
-    "name": "tiny",
-    "splits": {"train": [0], "val": [0], "test": [0]},
-    "partner": "random_within",
-    "min_distance": 0.0,
-    "max_distance": 4.0,
-    "hop": True,
-    "icp": {"enabled": False},
-}
 
 
 def joint_module(*overrides: str):
