@@ -4,6 +4,7 @@ repeat and across thread counts (Open3D's parallel RANSAC is not)."""
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,20 +12,11 @@ import pytest
 from dfgat.geometry.ransac import batched_kabsch, ransac_on_correspondences
 from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes
 from dfgat.metrics.registration import transform_errors
-
-
-def _matches(num=200, outlier_share=0.7, noise=0.0, seed=0):
-    rng = np.random.default_rng(seed)
-    truth = make_transform(rotation_about_axes(roll=0.0, pitch=0.05, yaw=2.1), np.array([7.0, -3.0, 0.4]))
-    src = rng.uniform(-30, 30, size=(num, 3))
-    ref = apply(truth, src) + rng.normal(size=(num, 3)) * noise
-    wrong = rng.random(num) < outlier_share
-    ref[wrong] = rng.uniform(-30, 30, size=(int(wrong.sum()), 3))
-    return src, ref, np.stack([np.arange(num), np.arange(num)], 1), truth, wrong
+from helpers.matches import correspondences_with_outliers
 
 
 def test_ransac_recovers_the_pose_among_70_percent_outliers():
-    src, ref, pairs, truth, wrong = _matches()
+    src, ref, pairs, truth, wrong = correspondences_with_outliers()
     result = ransac_on_correspondences(src, ref, pairs, distance=0.6, max_iteration=50_000, seed=0)
     rte, rre = transform_errors(result.transformation, truth)
     assert rte < 1e-9 and rre < 1e-6  # the refit on the exact inliers
@@ -33,7 +25,7 @@ def test_ransac_recovers_the_pose_among_70_percent_outliers():
 
 
 def test_ransac_is_bit_identical_on_repeat():
-    src, ref, pairs, truth, _ = _matches(num=120, outlier_share=0.85, noise=0.05)
+    src, ref, pairs, truth, _ = correspondences_with_outliers(num=120, outlier_share=0.85, noise=0.05)
     runs = [ransac_on_correspondences(src, ref, pairs, seed=3).transformation for _ in range(3)]
     assert all(np.array_equal(runs[0], run) for run in runs[1:])
     rte, rre = transform_errors(runs[0], truth)
@@ -42,10 +34,10 @@ def test_ransac_is_bit_identical_on_repeat():
 
 _SCRIPT = """
 import numpy as np, sys
-sys.path.insert(0, {tests!r})
+sys.path.insert(0, {helpers_root!r})
 from test_ransac import _matches
 from dfgat.geometry.ransac import ransac_on_correspondences
-src, ref, pairs, _, _ = _matches(num=300, outlier_share=0.8, noise=0.05)
+src, ref, pairs, _, _ = correspondences_with_outliers(num=300, outlier_share=0.8, noise=0.05)
 print(ransac_on_correspondences(src, ref, pairs, seed=0).transformation.tobytes().hex())
 """
 
@@ -59,7 +51,7 @@ def test_ransac_gives_the_same_bits_for_one_and_two_threads():
             "OPENBLAS_NUM_THREADS": threads,
             "MKL_NUM_THREADS": threads,
         }
-        script = _SCRIPT.format(tests=os.path.dirname(__file__))
+        script = _SCRIPT.format(helpers_root=str(Path(__file__).resolve().parents[1]))
         done = subprocess.run(
             [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120
         )
@@ -69,7 +61,7 @@ def test_ransac_gives_the_same_bits_for_one_and_two_threads():
 
 
 def test_too_few_or_degenerate_matches_give_the_identity_with_zero_fitness():
-    src, ref, pairs, _, _ = _matches(num=2)
+    src, ref, pairs, _, _ = correspondences_with_outliers(num=2)
     assert ransac_on_correspondences(src, ref, pairs).fitness == 0.0
     same = np.zeros((10, 3))
     result = ransac_on_correspondences(same, same + 1.0, np.stack([np.arange(10)] * 2, 1))

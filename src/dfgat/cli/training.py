@@ -76,8 +76,11 @@ def train(cfg: DictConfig) -> dict[str, float]:
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     save_run_info(cfg, output_dir)
     ckpt_path = check_checkpoint(cfg.get("ckpt_path"))
-    if not cfg.get("train", True) and ckpt_path is None:
-        raise ValueError("train=false tests a trained model: pass ckpt_path=<a checkpoint of this task>")
+    if not cfg.get("train", True) and ckpt_path is None and not cfg.get("init_weights"):
+        raise ValueError(
+            "train=false tests a trained model: pass ckpt_path=<a checkpoint of this task> "
+            "or init_weights=<a weights bundle, or shipped>"
+        )
     if cfg.get("torch_threads"):
         import torch
 
@@ -87,7 +90,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
 
     datamodule = instantiate(cfg.datamodule)
     model = instantiate(cfg.model)
-    if cfg.get("init_weights") and cfg.get("train", True):
+    if cfg.get("init_weights") and (cfg.get("train", True) or ckpt_path is None):
+        # a fine-tune's start, or (train=false) the weights tested as they are
         if ckpt_path is None:
             name = start_from_weights(model, str(cfg.init_weights))
             log.info("fine-tuning: the %s starts from %s", name, cfg.init_weights)
