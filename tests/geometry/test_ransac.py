@@ -35,7 +35,7 @@ def test_ransac_is_bit_identical_on_repeat():
 _SCRIPT = """
 import numpy as np, sys
 sys.path.insert(0, {helpers_root!r})
-from test_ransac import _matches
+from helpers.matches import correspondences_with_outliers
 from dfgat.geometry.ransac import ransac_on_correspondences
 src, ref, pairs, _, _ = correspondences_with_outliers(num=300, outlier_share=0.8, noise=0.05)
 print(ransac_on_correspondences(src, ref, pairs, seed=0).transformation.tobytes().hex())
