@@ -374,3 +374,38 @@ def test_the_html_report_renders_its_plots_in_a_headless_browser(evaluation_run,
     # the plots' coloured curves: pixels far from grey, which the black-on-white tables never have
     saturation = pixels.max(axis=2) - pixels.min(axis=2)
     assert (saturation > 80).sum() > 2000
+
+
+def test_seeds_table_gives_mean_std_and_marks_only_differences_beyond_two_std(tmp_path):
+    sweep = tmp_path / "multirun" / "2026-01-02_03-04-05"
+    sweep.mkdir(parents=True)
+    (sweep / "multirun.yaml").write_text(yaml.safe_dump({"hydra": {"mode": "MULTIRUN"}}))
+    f1 = {"gap": [0.50, 0.55, 0.45], "superglue": [0.70, 0.71, 0.69], "triplet": [0.68, 0.72, 0.60]}
+    number = 0
+    for loss, values in f1.items():
+        for seed, value in enumerate(values):
+            test = {"precision": value + 0.1, "accuracy": 0.9, "recall": value - 0.1, "f1": value}
+            write_job(
+                sweep / f"{number}_{loss}",
+                ["experiment=ablation_loss", f"model/loss={loss}", f"seed={seed}"],
+                training_rows([value - 0.1, value], test),
+            )
+            number += 1
+    result = build_report(sweep)
+    table = result["tables"]["seeds"]
+    rows = {row["run"]: row for row in table.rows}
+    assert sorted(rows) == ["model/loss=gap", "model/loss=superglue", "model/loss=triplet"]
+    for loss, values in f1.items():
+        assert rows[f"model/loss={loss}"]["F1 (%)"] == pytest.approx(100 * np.mean(values))
+        assert rows[f"model/loss={loss}"]["F1 std"] == pytest.approx(100 * np.std(values, ddof=1))
+        assert rows[f"model/loss={loss}"]["seeds"] == 3
+    assert rows["model/loss=superglue"]["F1 vs best"] == "best"
+    assert rows["model/loss=gap"]["F1 vs best"] == "-20.0: significant"  # 20 > 2 x 5.0
+    assert rows["model/loss=triplet"]["F1 vs best"].endswith("within noise")  # 3.3 < 2 x 6.1
+    markdown = result["paths"]["markdown"].read_text()
+    assert "Over seeds: mean and standard deviation" in markdown and "**70.0**" in markdown
+    assert len(result["tables"]["training"].rows) == 9  # every job still has its own row
+
+
+def test_no_seeds_table_without_repeated_settings(loss_ablation):
+    assert "seeds" not in build_report(loss_ablation)["tables"]

@@ -173,6 +173,74 @@ def training_table(jobs: list[Job]) -> Table:
     return _finalise(Table("training", "Training and matching", caption, columns, rows))
 
 
+SEED_OVERRIDE = "seed="
+SIGNIFICANCE_STDS = 2.0  # a difference counts only beyond this many standard deviations
+
+
+def _without_seed(label: str) -> str:
+    parts = [part for part in label.split(", ") if not part.startswith(SEED_OVERRIDE)]
+    return ", ".join(parts) or "all"
+
+
+def seed_groups(jobs: list[Job]) -> list[tuple[str, list[Job]]]:
+    """Jobs whose overrides differ only by `seed=`, grouped in first-seen order -> (label, jobs)."""
+    groups: dict[tuple[str, ...], list[Job]] = {}
+    for job in jobs:
+        key = (job.task, *sorted(o for o in job.overrides if not o.startswith(SEED_OVERRIDE)))
+        groups.setdefault(key, []).append(job)
+    return [(_without_seed(group[0].label), group) for group in groups.values()]
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    finite = [v for v in values if math.isfinite(v)]
+    if not finite:
+        return math.nan, math.nan
+    mean = sum(finite) / len(finite)
+    if len(finite) < 2:
+        return mean, math.nan
+    return mean, math.sqrt(sum((v - mean) ** 2 for v in finite) / (len(finite) - 1))
+
+
+def seeds_table(jobs: list[Job]) -> Table | None:
+    """Tables 4-6 over seeds: per group of jobs that differ only by their seed, the mean and sample
+    standard deviation of P, A, R and F1 (each job's reported metrics, as in the training table), and
+    whether its F1 differs from the best group's beyond SIGNIFICANCE_STDS times the larger of the two
+    standard deviations. None when no group has two seeds."""
+    groups = [(label, group) for label, group in seed_groups(jobs) if len(group) >= 2]
+    if not groups:
+        return None
+    rows = []
+    for label, group in groups:
+        metrics = [reported_metrics(job)[1] for job in group]
+        row: dict[str, Any] = {"run": label, "seeds": float(len(group))}
+        for header, name, factor in MATCHING_METRICS:
+            mean, std = _mean_std([factor * m.get(name, math.nan) for m in metrics])
+            row[header], row[header.replace(" (%)", " std")] = mean, std
+        rows.append(row)
+    finite = [row for row in rows if _finite(row["F1 (%)"])]
+    best = max(finite, key=lambda row: row["F1 (%)"]) if finite else None
+    for row in rows:
+        if best is None or not _finite(row["F1 (%)"]):
+            row["F1 vs best"] = MISSING
+        elif row is best:
+            row["F1 vs best"] = "best"
+        else:
+            spread = max(best["F1 std"], row["F1 std"])
+            gap = best["F1 (%)"] - row["F1 (%)"]
+            significant = _finite(spread) and gap > SIGNIFICANCE_STDS * spread
+            row["F1 vs best"] = f"-{gap:.1f}: " + ("significant" if significant else "within noise")
+    columns = [Column("run")]
+    for header, _, _ in MATCHING_METRICS:
+        columns += [Column(header, 1, "max"), Column(header.replace(" (%)", " std"), 1)]
+    columns += [Column("seeds", 0), Column("F1 vs best")]
+    caption = (
+        "Mean and sample standard deviation over the seeds of each setting (jobs that differ only by "
+        f"seed=); a setting's F1 differs significantly from the best only beyond {SIGNIFICANCE_STDS:g} "
+        "times the larger of the two standard deviations. Values in percent; the best mean in bold."
+    )
+    return Table("seeds", "Over seeds: mean and standard deviation", caption, columns, rows)
+
+
 def _evaluation_rows(jobs: list[Job]) -> list[tuple[str, dict[str, Any]]]:
     """(row label, method summary) over every evaluation job's methods."""
     evaluated = [job for job in jobs if job.evaluation is not None]
@@ -297,7 +365,11 @@ def build_tables(jobs: list[Job]) -> list[Table]:
     """Every table the jobs can fill, in the report's order."""
     tables = []
     if any(job.history is not None or job.final_metrics for job in jobs):
-        tables.append(training_table([job for job in jobs if job.history is not None or job.final_metrics]))
+        trained = [job for job in jobs if job.history is not None or job.final_metrics]
+        tables.append(training_table(trained))
+        seeds = seeds_table(trained)
+        if seeds is not None:
+            tables.append(seeds)
     if any(job.evaluation is not None for job in jobs):
         matching = matching_table(jobs)
         if matching.rows:
