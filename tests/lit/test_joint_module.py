@@ -75,6 +75,16 @@ def test_frozen_control_trains_the_matcher_only(datamodule, tmp_path):
     assert any(not torch.equal(matcher_before[k], v) for k, v in model.matcher.state_dict().items())
 
 
+def test_frozen_norm_trains_the_backbone_weights_but_keeps_its_statistics(datamodule, tmp_path):
+    model = joint_module("model.freeze_backbone_norm=true")
+    before = {k: v.clone() for k, v in model.backbone.state_dict().items()}
+    tiny_trainer(tmp_path, seed=0).fit(model, datamodule=datamodule)
+    after = model.backbone.state_dict()
+    statistics = [k for k in before if k.endswith(("running_mean", "running_var", "num_batches_tracked"))]
+    assert statistics and all(torch.equal(before[k], after[k]) for k in statistics)
+    assert not torch.equal(before["head.weight"], after["head.weight"])
+
+
 def tiny_trainer(tmp_path, seed: int) -> L.Trainer:
     L.seed_everything(seed, workers=True)
     return L.Trainer(

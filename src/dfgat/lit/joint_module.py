@@ -37,6 +37,7 @@ class JointModule(MatcherModule):
     scores do. Loss = matching loss + backbone_loss_weight * the backbone's descriptor/detection loss
     (skipped when backbone_loss is None or the weight is 0).
 
+    `freeze_backbone_norm=True` trains the backbone's weights but keeps its batch-norm statistics.
     `train_backbone=False` trains the matcher alone on the same online pairs (the backbone frozen,
     its batch-norm statistics too): the control that isolates what the backbone's gradients add.
     The backbone learns at `backbone_lr` (its own parameter group), the matcher at the optimiser's lr.
@@ -58,6 +59,7 @@ class JointModule(MatcherModule):
         backbone_loss_weight: float = 1.0,
         backbone_lr: float = 1.0e-5,
         train_backbone: bool = True,
+        freeze_backbone_norm: bool = False,
         num_keypoints: int = 256,
         keypoint_radius: float = 1.5,
         positive_radius: float = 0.75,
@@ -94,10 +96,16 @@ class JointModule(MatcherModule):
         self.repeatability = nn.ModuleDict({stage: MeanMetric() for stage in ("val", "test")})
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
-        # frozen: its batch-norm statistics stay the shipped ones too (Lightning puts every submodule
-        # back in training mode after each validation, so this is set per batch)
+        # Lightning puts every submodule back in training mode after each validation, so this is set
+        # per batch: a frozen backbone keeps its batch-norm statistics too; with freeze_backbone_norm
+        # the trained backbone keeps the statistics it starts with (a fine-tune on a few pairs would
+        # otherwise move them, and every descriptor with them)
         if not self.hparams.train_backbone:
             self.backbone.eval()
+        elif self.hparams.freeze_backbone_norm:
+            for module in self.backbone.modules():
+                if isinstance(module, nn.BatchNorm1d):
+                    module.eval()
 
     def describe(
         self, batch: Mapping[str, Any]
@@ -131,7 +139,8 @@ class JointModule(MatcherModule):
         out = self._match_step(src, ref, batch["transform"])
         out["matching_loss"] = out["loss"].detach()
         weight = float(self.hparams.backbone_loss_weight)
-        if self.backbone_loss is not None and weight > 0 and self.hparams.train_backbone:
+        # in training only: val/loss and test/loss stay the matching loss, comparable with dfgat-train's
+        if self.training and self.backbone_loss is not None and weight > 0 and self.hparams.train_backbone:
             terms = pair_losses(
                 self.backbone_loss,
                 batch,

@@ -37,6 +37,7 @@ model:
   backbone_loss_weight: 1.0   # the backbone's own loss beside the matching loss (0 = matching loss only)
   backbone_lr: 1.0e-5         # a tenth of the matcher's: the backbone is already trained
   train_backbone: true
+  freeze_backbone_norm: false # true: the backbone's batch-norm statistics stay the shipped ones
   num_keypoints: 256
   keypoint_radius: 1.5        # 3 voxels, as the shipped weights' extraction
   positive_radius: 0.75       # the backbone loss's correspondences: 1.5 voxels
