@@ -46,3 +46,12 @@ def test_another_architecture_is_refused_by_the_setting_that_differs():
         start_from_weights(model, "shipped")
     with pytest.raises(CheckpointError, match=r"no such weights bundle or checkpoint"):
         starting_network("/nonexistent/weights.pt", "backbone")
+
+
+def test_train_false_needs_a_checkpoint_or_starting_weights(tmp_path):
+    from dfgat.cli.training import train
+
+    cfg = compose_config("train", ["experiment=joint", "train=false", "init_weights=null"])
+    HydraConfig.instance().set_config(cfg)
+    with pytest.raises(ValueError, match="ckpt_path=<a checkpoint of this task> or init_weights="):
+        train(cfg)

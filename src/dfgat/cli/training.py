@@ -72,15 +72,16 @@ def train(cfg: DictConfig) -> dict[str, float]:
     from hydra.core.hydra_config import HydraConfig
     from hydra.utils import instantiate
 
-    print_config(cfg, ("data", "protocol", "datamodule", "model", "trainer", "seed", "ckpt_path"))
-    output_dir = Path(HydraConfig.get().runtime.output_dir)
-    save_run_info(cfg, output_dir)
+    # refused before anything is written or built
     ckpt_path = check_checkpoint(cfg.get("ckpt_path"))
     if not cfg.get("train", True) and ckpt_path is None and not cfg.get("init_weights"):
         raise ValueError(
             "train=false tests a trained model: pass ckpt_path=<a checkpoint of this task> "
             "or init_weights=<a weights bundle, or shipped>"
         )
+    print_config(cfg, ("data", "protocol", "datamodule", "model", "trainer", "seed", "ckpt_path"))
+    output_dir = Path(HydraConfig.get().runtime.output_dir)
+    save_run_info(cfg, output_dir)
     if cfg.get("torch_threads"):
         import torch
 
