@@ -105,7 +105,7 @@ def test_matching_values_on_hand_made_keypoints():
     assert precision == pytest.approx(2 / 4)
     assert recall == pytest.approx(2 / 5)
     assert accuracy == pytest.approx(2 / 6)  # no true negative: 5 was matched although it has none
-    assert matchable == pytest.approx(5 / 6)  # recall's ceiling: 5 of 6 keypoints have a partner
+    assert matchable == pytest.approx(5 / 6)  # 5 of 6 keypoints have a partner
     assert matching_values(src, ref, np.zeros((0, 2), dtype=np.int64), truth, 0.5) == (
         0.0,
         pytest.approx(1 / 6),

@@ -38,7 +38,7 @@ class PairRecord:
     accuracy: float = math.nan
     recall: float = math.nan
     f1: float = math.nan
-    # the share of source keypoints with a ground-truth partner under the rule (recall's ceiling)
+    # the share of source keypoints with a ground-truth partner under the rule (the most that can be matched correctly)
     matchable_share: float = math.nan
     # keypoint repeatability (one-way at 0.5 m, mutual, and one-way per range bin of RANGE_BINS_M)
     repeatability: float = math.nan

@@ -70,7 +70,7 @@ class MatcherModule(L.LightningModule):
     score every threshold of `thresholds_for_best` and report the best one, to choose the threshold.
 
     Logs train/loss; {val,test}/{loss,precision,accuracy,recall,f1}, {val,test}/matchable_share (the
-    ceiling the keypoints leave recall), {val,test}/pairs_left_out, {val,test}/f1@<t>,
+    share of keypoints with a partner: at most that many can be matched correctly), {val,test}/pairs_left_out, {val,test}/f1@<t>,
     {val,test}/best_threshold, {val,test}/f1_at_best_threshold; val/f1_best (the best val/f1 of
     all epochs so far, kept in the checkpoint so a resumed run continues it). Metrics are averaged
     over pairs (see `dfgat.metrics.torch_metrics`).

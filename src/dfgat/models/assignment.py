@@ -97,8 +97,9 @@ def ground_truth_assignment(
 
 def matchable_share(gt_rows: Tensor, num_ref: int, src_mask: Tensor | None = None) -> Tensor:
     """gt_rows: (B, M) in 0..N (N = num_ref = dustbin), src_mask: (B, M) -> (B,) float: the share of
-    each pair's real source keypoints that have a ground-truth partner. The ceiling the detector
-    leaves the matcher's recall, and the positive share MDGAT filters test pairs by (>= 10 %)."""
+    each pair's real source keypoints that have a ground-truth partner. The detector's limit on
+    how many keypoints any matcher can match correctly (recall is counted over these keypoints), and
+    the positive share MDGAT filters test pairs by (>= 10 %)."""
     mask = default_mask(src_mask, gt_rows.shape[0], gt_rows.shape[1], gt_rows.device)
     matched = ((gt_rows < num_ref) & mask).sum(dim=1).float()
     return matched / mask.sum(dim=1).clamp(min=1).float()

@@ -302,7 +302,8 @@ def matching_table(jobs: list[Job]) -> Table:
     columns.append(Column("matchable (%)", 1, optional=True))
     caption = (
         f"Matching, {evaluation_caption(jobs)}; {ground_truth_caption(jobs)}. Matchable: the share of "
-        "keypoints with a ground-truth partner, recall's ceiling. The best per column in bold."
+        "keypoints with a ground-truth partner (at most this share can be matched correctly; recall is "
+        "counted over those keypoints). The best per column in bold."
     )
     return Table("table1_matching", "Table 1: matching", caption, columns, rows)
 
