@@ -399,6 +399,7 @@ def test_seeds_table_gives_mean_std_and_marks_only_differences_beyond_two_std(tm
         assert rows[f"model/loss={loss}"]["F1 (%)"] == pytest.approx(100 * np.mean(values))
         assert rows[f"model/loss={loss}"]["F1 std"] == pytest.approx(100 * np.std(values, ddof=1))
         assert rows[f"model/loss={loss}"]["seeds"] == 3
+        assert rows[f"model/loss={loss}"]["metrics"] == "test"
     assert rows["model/loss=superglue"]["F1 vs best"] == "best"
     assert rows["model/loss=gap"]["F1 vs best"] == "-20.0: significant"  # 20 > 2 x 5.0
     assert rows["model/loss=triplet"]["F1 vs best"].endswith("within noise")  # 3.3 < 2 x 6.1

@@ -211,8 +211,11 @@ def seeds_table(jobs: list[Job]) -> Table | None:
         return None
     rows = []
     for label, group in groups:
-        metrics = [reported_metrics(job)[1] for job in group]
-        row: dict[str, Any] = {"run": label, "seeds": float(len(group))}
+        reported = [reported_metrics(job) for job in group]
+        metrics = [values for _, values in reported]
+        # "test" for finished sweeps; a job still running reports its best validation epoch instead
+        sources = sorted({source.split(",")[0] for source, _ in reported})
+        row: dict[str, Any] = {"run": label, "metrics": ", ".join(sources), "seeds": float(len(group))}
         for header, name, factor in MATCHING_METRICS:
             mean, std = _mean_std([factor * m.get(name, math.nan) for m in metrics])
             row[header], row[header.replace(" (%)", " std")] = mean, std
@@ -229,7 +232,7 @@ def seeds_table(jobs: list[Job]) -> Table | None:
             gap = best["F1 (%)"] - row["F1 (%)"]
             significant = _finite(spread) and gap > SIGNIFICANCE_STDS * spread
             row["F1 vs best"] = f"-{gap:.1f}: " + ("significant" if significant else "within noise")
-    columns = [Column("run")]
+    columns = [Column("run"), Column("metrics")]
     for header, _, _ in MATCHING_METRICS:
         columns += [Column(header, 1, "max"), Column(header.replace(" (%)", " std"), 1)]
     columns += [Column("seeds", 0), Column("F1 vs best")]
