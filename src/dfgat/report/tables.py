@@ -215,7 +215,9 @@ def seeds_table(jobs: list[Job]) -> Table | None:
         metrics = [values for _, values in reported]
         # "test" for finished sweeps; a job still running reports its best validation epoch instead
         sources = sorted({source.split(",")[0] for source, _ in reported})
-        row: dict[str, Any] = {"run": label, "metrics": ", ".join(sources), "seeds": float(len(group))}
+        # seeds = the jobs that have an F1 to average (a job just started has none yet)
+        finite_f1 = sum(_finite(m.get("f1", math.nan)) for m in metrics)
+        row: dict[str, Any] = {"run": label, "metrics": ", ".join(sources), "seeds": float(finite_f1)}
         for header, name, factor in MATCHING_METRICS:
             mean, std = _mean_std([factor * m.get(name, math.nan) for m in metrics])
             row[header], row[header.replace(" (%)", " std")] = mean, std
