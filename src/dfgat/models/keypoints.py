@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from scipy.spatial import cKDTree
 from torch import Tensor
 
@@ -97,32 +98,26 @@ def gather_keypoints(
     indices[b]: (K_b,) long with K_b <= num_keypoints
     -> xyz: (B, K, 3), descriptors: (B, K, D), scores: (B, K), mask: (B, K) bool (True = a keypoint),
     global_feature: (B, G) when every cloud has one; K = num_keypoints, padding rows are zeros."""
-    batch, width = len(clouds), clouds[0]["descriptors"].shape[1]
-    reference = clouds[0]["descriptors"]
-    out = {
-        "xyz": reference.new_zeros(batch, num_keypoints, 3),
-        "descriptors": reference.new_zeros(batch, num_keypoints, width),
-        "scores": reference.new_zeros(batch, num_keypoints),
-        "mask": torch.zeros(batch, num_keypoints, dtype=torch.bool, device=reference.device),
-    }
     rows = []
     for b, (cloud, keep) in enumerate(zip(clouds, indices)):
         if len(keep) > num_keypoints:
             raise ValueError(f"cloud {b}: {len(keep)} keypoint indices for {num_keypoints} slots")
-        count = len(keep)
         rows.append(
             {
-                "xyz": cloud["points"][keep].to(reference.dtype),
+                "xyz": cloud["points"][keep].to(cloud["descriptors"].dtype),
                 "descriptors": cloud["descriptors"][keep],
                 "scores": cloud["scores"].reshape(-1)[keep],
             }
         )
-        out["mask"][b, :count] = True
-    # padding by concatenation (no in-place writes into the zeros) keeps the gathered rows' gradients
-    for key in ("xyz", "descriptors", "scores"):
-        out[key] = torch.stack(
-            [torch.cat([row[key], out[key][b, len(row[key]) :]]) for b, row in enumerate(rows)]
-        )
+
+    def padded(values: Tensor) -> Tensor:
+        # zero rows after the keypoints (F.pad keeps the gathered rows' gradients)
+        return F.pad(values, (0, 0) * (values.dim() - 1) + (0, num_keypoints - len(values)))
+
+    out = {key: torch.stack([padded(row[key]) for row in rows]) for key in ("xyz", "descriptors", "scores")}
+    out["mask"] = torch.stack(
+        [torch.arange(num_keypoints, device=out["xyz"].device) < len(row["xyz"]) for row in rows]
+    )
     if all("global_feature" in cloud for cloud in clouds):
         out["global_feature"] = torch.stack([cloud["global_feature"].reshape(-1) for cloud in clouds])
     return out
