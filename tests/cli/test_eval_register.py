@@ -333,7 +333,7 @@ def test_register_says_when_a_pose_cannot_be_trusted(tmp_path, capsys):
         code = register_main([str(tmp_path / name), str(tmp_path / "other.npy"), "--out", str(out)])
         error = capsys.readouterr().err
         assert code == 2, error
-        assert "registered: false" in error and ("voxels" in error or "inlier matches" in error)
+        assert "registered: false" in error and ("voxels" in error or "inlier correspondences" in error)
         assert not out.with_suffix(".txt").exists()
 
 
@@ -523,13 +523,18 @@ def test_the_fine_stage_needs_the_dense_entries_and_sane_settings():
     log_assignment[np.arange(64), np.arange(64)] = 0.0  # a confident, correct diagonal
     pairs = np.stack([np.arange(64), np.arange(64)], axis=1)
     matches = MatchSet(src, ref, pairs, np.ones(64), pairs, np.ones(64), log_assignment)
-    with pytest.raises(ValueError, match="the fine stage needs the entries"):
-        DFGATRegistration(weights).pose(matches)
+    keypoints_only = {"candidates": "matcher"}
+    with pytest.raises(ValueError, match="the fine stage need the entries"):
+        DFGATRegistration(weights, **keypoints_only).pose(matches)
+    with pytest.raises(ValueError, match="dense candidates and the fine stage need the entries"):
+        DFGATRegistration(weights, candidates="dense", fine_radius=0.0).pose(matches)
     hopeless = MatchSet(src, ref[::-1].copy(), pairs[:2], np.ones(2), pairs[:2], np.ones(2), log_assignment)
-    with pytest.raises(ValueError, match="the fine stage needs the entries"):
-        DFGATRegistration(weights).pose(hopeless)  # refused whatever the pair, not only when it registers
-    coarse = DFGATRegistration(weights, fine_radius=0.0).pose(matches)
+    with pytest.raises(ValueError, match="the fine stage need the entries"):
+        # refused whatever the pair, not only when it registers
+        DFGATRegistration(weights, **keypoints_only).pose(hopeless)
+    coarse = DFGATRegistration(weights, fine_radius=0.0, **keypoints_only).pose(matches)
     assert np.allclose(coarse.transformation, truth, atol=1e-4) and "fine" not in coarse.timings
+    assert coarse.num_inliers == coarse.num_candidates == 64
 
 
 @pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data/real/hdl64 is not present")

@@ -15,6 +15,8 @@ BUILT_IN_METHODS = [
     "fpfh_ransac_icp",
     "kiss_matcher",
     "keypoints_ransac",
+    "dense_ransac",
+    "dense_robin",
     "mdgat",
     "dfgat",
     "dfgat_icp",

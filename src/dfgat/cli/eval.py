@@ -37,7 +37,7 @@ def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
     """The DFGAT pipeline (bundle, with its backbone or matcher replaced when asked) and the
     MDGAT-style one (the same backbone with an mdgat-encoder matcher), or None."""
     from dfgat.models.backbone import load_backbone
-    from dfgat.pipelines.register import DFGATRegistration, resolve_device
+    from dfgat.pipelines.register import DenseSettings, DFGATRegistration, resolve_device
     from dfgat.weights import Weights, load_weights, matcher_from_checkpoint
 
     bundle = load_weights(cfg.weights, device=resolve_device(cfg.device))
@@ -49,9 +49,17 @@ def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
         inference["match_threshold"] = float(hparams.get("match_threshold", inference["match_threshold"]))
     if cfg.num_keypoints:
         inference["num_keypoints"] = int(cfg.num_keypoints)
-    common = dict(device=cfg.device, pose_matches=cfg.pose_matches)
+    common = dict(
+        device=cfg.device,
+        pose_matches=cfg.pose_matches,
+        ransac_iterations=int(cfg.ransac_iterations),
+        ransac_confidence=float(cfg.ransac_confidence),
+    )
     dfgat = DFGATRegistration(
         Weights(backbone, matcher, inference, bundle.metadata, bundle.path),
+        candidates=str(cfg.candidates),
+        solver=str(cfg.solver),
+        dense=DenseSettings(**OmegaConf.to_container(cfg.dense, resolve=True)),
         fine_radius=float(cfg.fine_radius),
         fine_distances=(
             tuple(cfg.fine_distances) if OmegaConf.is_list(cfg.fine_distances) else cfg.fine_distances
@@ -67,7 +75,9 @@ def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
                 "train one with model/encoder=mdgat"
             )
         # the MDGAT-style row stays keypoints only: its fine stage would borrow DFGAT's dense descriptors
-        mdgat = DFGATRegistration(Weights(backbone, mdgat_matcher, inference), fine_radius=0.0, **common)
+        mdgat = DFGATRegistration(
+            Weights(backbone, mdgat_matcher, inference), candidates="matcher", fine_radius=0.0, **common
+        )
     return dfgat, mdgat
 
 
@@ -82,6 +92,11 @@ def _journal_key(cfg: DictConfig, pairs_fingerprint: str) -> dict[str, Any]:
         "num_keypoints",
         "split",
         "robustness",
+        "candidates",
+        "solver",
+        "ransac_iterations",
+        "ransac_confidence",
+        "dense",
         "pose_matches",
         "fine_radius",
         "fine_distances",
@@ -291,9 +306,10 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
             "method mdgat skipped: pass mdgat_ckpt=<a dfgat-train checkpoint with model/encoder=mdgat>"
         )
         methods.remove("mdgat")
-    if "kiss_matcher" in methods and not kiss_matcher_available():
-        log.warning("method kiss_matcher skipped: not installed (pip install kiss-matcher)")
-        methods.remove("kiss_matcher")
+    for name in ("kiss_matcher", "dense_robin"):
+        if name in methods and not kiss_matcher_available():
+            log.warning("method %s skipped: kiss-matcher is not installed (pip install kiss-matcher)", name)
+            methods.remove(name)
     if num_pairs:
         pairs = pairs[:num_pairs]
     dfgat, mdgat = load_pipelines(cfg) if needs_weights(methods) else (None, None)

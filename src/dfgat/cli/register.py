@@ -6,7 +6,8 @@ time per stage. --out writes it as PREFIX.txt (4x4), PREFIX.npy and PREFIX.kitti
 --png draws the aligned clouds from above with the matches (green correct, red wrong under --gt,
 grey without). Existing files are kept unless --force, inputs are never written over, and all
 outputs are checked before any work. Exit 0: registered; 1: bad input; 2: a pose that cannot be
-trusted (too few voxels or inlier matches: the reason is printed and no file is written).
+trusted (too few voxels or inlier correspondences: the reason is printed and no file is
+written).
 """
 
 from __future__ import annotations
@@ -112,6 +113,26 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         default=2.0,
         help="patch radius (m) of the dense fine stage around matched keypoints; 0 turns it off",
     )
+    parser.add_argument(
+        "--candidates",
+        choices=("matcher", "dense", "union"),
+        default="union",
+        help="where the pose's candidates come from: the matcher's rows, dense descriptor matches, "
+        "or both (default: union)",
+    )
+    parser.add_argument(
+        "--solver",
+        choices=("ransac", "robin_gnc"),
+        default="ransac",
+        help="the robust solver over the candidates: dfgat's seeded RANSAC or KISS-Matcher's "
+        "ROBIN + GNC-TLS (default: ransac)",
+    )
+    parser.add_argument(
+        "--dense-samples",
+        type=int,
+        default=5000,
+        help="points of each scan the dense candidates are taken among (default: 5000)",
+    )
     parser.add_argument("--out", default=None, help="write PREFIX.txt, PREFIX.npy and PREFIX.kitti.txt")
     parser.add_argument("--gt", default=None, help="reference transform (4x4 or KITTI row) for RTE/RRE")
     parser.add_argument("--png", default=None, help="bird's-eye picture of the aligned scans and matches")
@@ -126,12 +147,13 @@ def register(args: argparse.Namespace) -> dict:
 
     from dfgat.data.io import read_points
     from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M, pose_error
-    from dfgat.pipelines.register import DFGATRegistration, resolve_device, untrusted_reasons
+    from dfgat.pipelines.register import DenseSettings, DFGATRegistration, resolve_device
     from dfgat.weights import load_weights
 
     device = resolve_device(args.device)  # before any work
     if args.fine_radius < 0:
         raise ValueError(f"--fine-radius {args.fine_radius}: expected a radius in metres >= 0 (0: off)")
+    dense = DenseSettings(samples=args.dense_samples)  # refuses a bad sample size by name
     if args.threads is not None and args.threads < 1:
         raise ValueError(f"--threads {args.threads}: expected a whole number >= 1")
     out_paths = transform_paths(args.out) if args.out else []
@@ -149,15 +171,22 @@ def register(args: argparse.Namespace) -> dict:
     read_s = time.perf_counter() - start
     transform_gt = read_transform(args.gt) if args.gt else None
     pipeline = DFGATRegistration(
-        load_weights(args.weights, device=device), device=device, fine_radius=args.fine_radius
+        load_weights(args.weights, device=device),
+        device=device,
+        fine_radius=args.fine_radius,
+        candidates=args.candidates,
+        solver=args.solver,
+        dense=dense,
     )
     result, matches = pipeline.register(scans[0], scans[1], refine=args.icp)
-    reasons = untrusted_reasons(result, matches, scans[0], scans[1], pipeline.backbone.first_voxel_size)
+    reasons = pipeline.untrusted_reasons(result, scans[0], scans[1])
     timings = {"read": read_s, **result.timings}
     out = {
         "transform": result.transformation,
         "fitness": result.fitness,
         "matches": result.num_matches,
+        "inliers": result.num_inliers,
+        "candidates": result.num_candidates,
         "inlier_rmse": result.inlier_rmse,
         "timings": timings,
         "registered": not reasons,
@@ -169,7 +198,8 @@ def register(args: argparse.Namespace) -> dict:
     print(result.transformation)
     print(
         f"fitness {result.fitness:.3f}, inlier RMSE {result.inlier_rmse:.3f} m, "
-        f"{result.num_matches} mutual matches ({len(matches.candidates)} used by RANSAC)"
+        f"{len(matches.mutual)} mutual keypoint matches; the pose rests on {result.num_inliers} of "
+        f"{result.num_candidates} {args.candidates} candidates ({args.solver})"
     )
     print(
         "time: "

@@ -25,12 +25,21 @@ backbone_ckpt: null # a dfgat-train-backbone checkpoint in place of the bundle's
 matcher_ckpt: null  # a dfgat-train checkpoint in place of the bundle's matcher (trained on that backbone's cache)
 mdgat_ckpt: null    # a dfgat-train checkpoint with model/encoder=mdgat: the MDGAT-style row (skipped without)
 num_keypoints: null # keypoints per scan; null = the bundle's (256)
-methods: [icp_identity, fpfh_ransac, fpfh_ransac_icp, kiss_matcher, keypoints_ransac, mdgat, dfgat, dfgat_icp]  # kiss_matcher: skipped unless kiss-matcher is installed
+methods: [icp_identity, fpfh_ransac, fpfh_ransac_icp, kiss_matcher, keypoints_ransac, dense_ransac, dense_robin, mdgat, dfgat, dfgat_icp]  # kiss_matcher, dense_robin: skipped unless kiss-matcher is installed
 method_modules: []  # modules of your own methods (a registered BenchmarkMethod each), imported first
 split: test
 num_pairs: null     # the first N pairs of the split; null = all
 robustness: false   # every source scan turned about its sensor: yaw over the full circle, roll/pitch 2 deg
-pose_matches: 128   # DFGAT's pose: the most confident assignment rows (0 = the mutual matches only)
+# DFGAT's pose stage (dfgat.pipelines.register; the defaults are dfgat-register's, chosen in docs/benchmarks.md)
+candidates: union   # where the pose's candidates come from: matcher | dense | union (matcher rows first)
+solver: ransac      # which solver picks among them: ransac | robin_gnc (KISS-Matcher's ROBIN + GNC-TLS)
+ransac_iterations: 50000  # RANSAC's hypotheses at most...
+ransac_confidence: 0.999  # ...stopped early when more draws are pointless at this confidence
+dense:
+  samples: 5000     # points of each scan the dense matches are taken among
+  sampler: voxel    # voxel (an even grid) | fps (farthest points) | score (highest detection scores)
+  ratio: 1.0        # Lowe's ratio test on top of the mutual check; 1.0 = off
+pose_matches: 128   # the matcher's candidates: the most confident assignment rows (0 = the mutual matches only)
 fine_radius: 2.0    # DFGAT's dense fine stage: patch radius (m) around matched keypoints; 0 = off
 fine_distances: [0.3, 0.3]  # its refit rounds: residual (m) a dense match must stay under, per round
 other_settings: refuse  # the run folder holds an evaluation with other settings: refuse | set_aside (moved to previous-<time>/)

@@ -51,8 +51,9 @@ class CacheEntry:
     xyz: (K, 3) in the rotated scan's frame; scores: (K,); descriptors: (K, D) L2-normalised;
     fpfh: (K, 33); patches: (K, P, 3) neighbours minus their keypoint; global_feature: (G,);
     rotation: (4, 4) the turn applied to the recorded scan (points_rotated = R points).
-    dense_points: (V, 3), dense_descriptors: (V, D): every voxelised point with its descriptor, kept
-    only for registration's dense fine stage (None otherwise; never written to the cache).
+    dense_points: (V, 3), dense_descriptors: (V, D), dense_scores: (V,): every voxelised point with
+    its descriptor and detection score, kept only for registration's dense stages (None otherwise;
+    never written to the cache).
     """
 
     sequence: int
@@ -67,6 +68,7 @@ class CacheEntry:
     rotation: np.ndarray
     dense_points: np.ndarray | None = None
     dense_descriptors: np.ndarray | None = None
+    dense_scores: np.ndarray | None = None
 
 
 class KeypointCache:

@@ -8,6 +8,8 @@ per module of `dfgat.eval.methods`:
   (REFERENCE 6), then ICP.
 - kiss_matcher: KISS-Matcher (the optional kiss-matcher package; faster-PFH, ROBIN, GNC-TLS).
 - keypoints_ransac: the backbone's top keypoints, mutual nearest descriptors, RANSAC (D3Feat).
+- dense_ransac, dense_robin: the backbone's dense descriptors over a deterministic sample of each
+  scan, mutual nearest neighbours, RANSAC or ROBIN + GNC-TLS, the dense fine stage.
 - mdgat: FPFH of the same keypoints through a matcher trained with the `mdgat` encoder.
 - dfgat, dfgat_icp: the DFGAT matcher, then ICP.
 Each scan is described once per pair and shared by the keypoint methods; a method's time is the sum
@@ -97,7 +99,9 @@ class RegistrationBenchmark:
         families = dict.fromkeys(METHOD_CLASSES[m] for m in METHOD_CLASSES if m in self.methods)
         self.runners: list[BenchmarkMethod] = [family(self.methods) for family in families]
         self.needs = set().union(*(p.needs for p in self.pipelines.values()))
-        self.keep_dense = any(p.keeps_dense for p in self.pipelines.values())
+        self.keep_dense = any(p.keeps_dense for p in self.pipelines.values()) or any(
+            runner.needs_dense for runner in self.runners
+        )
         self.settings = settings or BenchmarkSettings()
         self.threshold_records: list[ThresholdRecord] = []
 

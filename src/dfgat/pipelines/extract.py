@@ -125,6 +125,7 @@ def entry_from_scan(
         rotation=(np.eye(4) if rotation is None else rotation).astype(np.float64),
         dense_points=points if keep_dense else None,
         dense_descriptors=described["descriptors"] if keep_dense else None,
+        dense_scores=described["scores"] if keep_dense else None,
     )
 
 

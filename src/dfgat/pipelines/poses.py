@@ -18,13 +18,17 @@ from dfgat.geometry.se3 import apply
 @dataclass
 class RegistrationResult:
     """Like Open3D's: transformation (4, 4) src -> ref, fitness (fraction of matches that are inliers
-    of the final pose), inlier_rmse (metres, over those inliers), num_matches, and seconds per stage."""
+    of the final pose), inlier_rmse (metres, over those inliers), num_matches, and seconds per stage;
+    num_inliers of num_candidates: the correspondences the pose was solved from that agree with it
+    (a pipeline's untrusted-result rule reads them)."""
 
     transformation: np.ndarray
     fitness: float
     inlier_rmse: float
     num_matches: int
     timings: dict[str, float] = field(default_factory=dict)
+    num_inliers: int = 0
+    num_candidates: int = 0
 
 
 def _inlier_statistics(
@@ -146,7 +150,7 @@ def refine_with_icp(
     max_iteration: int = 50,
 ) -> RegistrationResult:
     """Point-to-plane ICP of the scans (N, 3), (M, 3) from `result`'s pose; fitness and RMSE become
-    ICP's, the match count stays."""
+    ICP's, the match and candidate counts stay."""
     start = time.perf_counter()
     refined = icp(
         src_scan,
@@ -159,5 +163,11 @@ def refine_with_icp(
     )
     timings = {**result.timings, "icp": time.perf_counter() - start}
     return RegistrationResult(
-        refined.transformation, refined.fitness, refined.inlier_rmse, result.num_matches, timings
+        refined.transformation,
+        refined.fitness,
+        refined.inlier_rmse,
+        result.num_matches,
+        timings,
+        result.num_inliers,
+        result.num_candidates,
     )

@@ -1,21 +1,25 @@
 """DFGAT end to end on two scans: voxelise, backbone, keypoints, matcher (encoder, graph attention,
-Sinkhorn), matches, pose by RANSAC on the matches, a dense fine stage, optional ICP; with seconds per
-stage.
+Sinkhorn), candidate correspondences, a robust solver, a dense fine stage, optional ICP; with
+seconds per stage.
 
-Which matches make the pose: Table 1's matches are the mutual argmaxes of the assignment, which a
-well-trained matcher keeps precise but few (a weak one: a handful per pair). RANSAC needs more
-candidates, so the pose uses the `pose_matches` rows of highest confidence, each with its best real
-column (the dustbin excluded) and the assignment probability as its weight: a superset of the mutual
-matches that RANSAC's consensus filters. `pose_matches=0` uses the mutual matches alone.
+The pose's candidates (`candidates`):
+- 'matcher': Table 1's matches are the mutual argmaxes of the assignment, which a well-trained
+  matcher keeps precise but few; the pose uses the `pose_matches` rows of highest confidence, each
+  with its best real column (the dustbin excluded) and the assignment probability as its weight.
+- 'dense': the backbone's dense descriptors, mutual nearest neighbours over a deterministic sample
+  of each scan's voxels (`dfgat.geometry.dense_matching`), weighted by their similarity. The
+  keypoints repeat too rarely on real scans of other sensors for the matcher alone to carry the
+  pose; the dense descriptors keep what the backbone knows.
+- 'union' (the default): both, the matcher's rows first.
+A solver (`solver`: dfgat's seeded RANSAC, or ROBIN + GNC-TLS; `dfgat.geometry.solvers`) picks the
+candidates that agree on one motion; a weighted Kabsch refit on its inliers follows.
 
 The fine stage (`fine_radius` > 0) is coarse-to-fine matching in the manner of GeoTransformer: the
-keypoint matches that are inliers of the coarse pose name pairs of patches (every voxelised point
-within `fine_radius` of the two keypoints); inside each pair, mutual nearest neighbours of the dense
-backbone descriptors give point correspondences; weighted Kabsch refits over those within
-`fine_distances` of the current pose, one round per distance. The descriptors choose the
-correspondences, the pose only filters them; it is not ICP (no nearest neighbours in space, no
-iteration to convergence). Chosen on the synthetic val split (38 pairs): mean RRE 0.73 -> 0.33 deg,
-median 0.43 -> 0.15 deg, RTE 12.8 -> 5.9 cm.
+inlier correspondences of the coarse pose name pairs of patches (every voxelised point within
+`fine_radius` of the two ends); inside each pair, mutual nearest neighbours of the dense backbone
+descriptors give point correspondences; weighted Kabsch refits over those within `fine_distances`
+of the current pose, one round per distance. The descriptors choose the correspondences, the pose
+only filters them; it is not ICP (no nearest neighbours in space, no iteration to convergence).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 import torch
@@ -30,14 +35,15 @@ from torch import Tensor
 
 from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.data.keypoint_dataset import entry_tensors, pad_clouds
+from dfgat.geometry.dense_matching import SAMPLERS, mutual_nearest_descriptors, sample_points
 from dfgat.geometry.registration import weighted_kabsch
 from dfgat.geometry.se3 import apply
+from dfgat.geometry.solvers import SOLVERS, PoseSolver, build_solver
 from dfgat.models.assignment import extract_matches
 from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan
 from dfgat.pipelines.poses import (
     RegistrationResult,
     dense_patch_matches,
-    pose_from_matches,
     refine_with_dense_matches,
     refine_with_icp,
 )
@@ -45,21 +51,25 @@ from dfgat.weights import Weights
 
 # coordinates beyond this (metres) are map coordinates, not a sensor frame: see register()
 LARGE_COORDINATE_M = 1.0e4
-# a pose resting on fewer inlier matches, or scans with fewer occupied voxels, is not to be trusted:
-# random poses of unrelated scans reach a few chance inliers among the 128 candidates, real pairs 30+
+# a pose resting on fewer inlier candidates, or scans with fewer occupied voxels, is not to be
+# trusted: random poses of unrelated scans reach a few chance inliers among the matcher's 128
+# candidates, real pairs 30+ (MIN_POSE_INLIERS); the dense candidates are several hundred, so chance
+# gathers more of them (MIN_DENSE_INLIERS, calibrated in tests/pipelines/test_register_dense.py and
+# docs/benchmarks.md on unrelated real scans)
 MIN_POSE_INLIERS = 10
+MIN_DENSE_INLIERS = 15
 MIN_VOXELS = 200
 
 
 def untrusted_reasons(
     result: RegistrationResult,
-    matches: MatchSet,
     src_scan: np.ndarray,
     ref_scan: np.ndarray,
     voxel_size: float,
+    min_inliers: int = MIN_POSE_INLIERS,
 ) -> list[str]:
     """Why a registration cannot be trusted (empty when it can): too few occupied voxels at the
-    backbone's voxel size, or too few inlier matches behind the pose."""
+    backbone's voxel size, or fewer than `min_inliers` candidates behind the pose."""
     reasons = []
     for name, scan in (("source", src_scan), ("target", ref_scan)):
         voxels = len(
@@ -69,9 +79,10 @@ def untrusted_reasons(
             reasons.append(
                 f"the {name} scan fills {voxels} voxels of {voxel_size:g} m, at least {MIN_VOXELS} expected"
             )
-    inliers = int(round(result.fitness * len(matches.candidates)))
-    if inliers < MIN_POSE_INLIERS:
-        reasons.append(f"the pose rests on {inliers} inlier matches, at least {MIN_POSE_INLIERS} expected")
+    if result.num_inliers < min_inliers:
+        reasons.append(
+            f"the pose rests on {result.num_inliers} inlier correspondences, at least {min_inliers} expected"
+        )
     return reasons
 
 
@@ -133,21 +144,6 @@ def confident_rows(probability: np.ndarray, count: int) -> tuple[np.ndarray, np.
     return np.stack([top, best_col[top]], axis=1).astype(np.int64), best_p[top]
 
 
-def ransac_on_candidates(
-    matches: MatchSet, inlier_distance: float, ransac_iterations: int
-) -> RegistrationResult:
-    """The coarse stage: RANSAC over the matches' candidate pairs (Q, 2), weighted by their
-    confidence (Q,) -> the src -> ref pose, with fitness and inlier RMSE over the candidates."""
-    pairs = matches.candidates
-    return pose_from_matches(
-        matches.src_keypoints[pairs[:, 0]],
-        matches.ref_keypoints[pairs[:, 1]],
-        matches.candidate_confidence,
-        inlier_distance=inlier_distance,
-        ransac_iterations=ransac_iterations,
-    )
-
-
 def refit_on_best_matches(
     transformation: np.ndarray,
     src_kp: np.ndarray,
@@ -179,29 +175,88 @@ def refine_on_dense_patches(
     transformation: np.ndarray,
     src: CacheEntry,
     ref: CacheEntry,
-    src_kp: np.ndarray,
-    ref_kp: np.ndarray,
-    keypoint_matches: np.ndarray,
+    src_centres: np.ndarray,
+    ref_centres: np.ndarray,
     fine_radius: float,
     fine_distances: tuple[float, ...],
 ) -> np.ndarray:
     """The fine stage (module docstring): a pose (4, 4), the two entries with their dense points and
-    descriptors, keypoints (M, 3), (N, 3) and the keypoint matches (K, 2) that name the patch pairs
-    -> the pose (4, 4) refitted on the dense matches inside those patches, one round per distance."""
-    patches = np.unique(keypoint_matches, axis=0)
+    descriptors, and the centres (P, 3), (P, 3) of the patch pairs (inlier correspondences of the
+    pose, row by row) -> the pose (4, 4) refitted on the dense matches inside those patches, one
+    round per distance."""
+    centres = np.unique(np.concatenate([src_centres, ref_centres], axis=1), axis=0)
     dense_pairs, similarity = dense_patch_matches(
         src.dense_points,
         src.dense_descriptors,
         ref.dense_points,
         ref.dense_descriptors,
-        src_kp[patches[:, 0]],
-        ref_kp[patches[:, 1]],
+        centres[:, :3],
+        centres[:, 3:],
         fine_radius,
     )
     refined, _ = refine_with_dense_matches(
         transformation, src.dense_points, ref.dense_points, dense_pairs, similarity, fine_distances
     )
     return refined
+
+
+@dataclass
+class DenseSettings:
+    """The dense correspondence stage: `samples` points of each scan by `sampler` ('voxel', 'fps'
+    or 'score'; `dfgat.geometry.dense_matching`), mutual nearest neighbours of their descriptors,
+    Lowe's `ratio` test on top when below 1."""
+
+    samples: int = 5000
+    sampler: str = "voxel"
+    ratio: float = 1.0
+
+    def __post_init__(self) -> None:
+        if int(self.samples) < 3:
+            raise ValueError(f"dense samples={self.samples}: expected a whole number >= 3")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"dense sampler={self.sampler!r}: expected one of {', '.join(SAMPLERS)}")
+        if not 0.0 < float(self.ratio) <= 1.0:
+            raise ValueError(f"dense ratio={self.ratio}: expected a value in (0, 1] (1: no ratio test)")
+        self.samples, self.ratio = int(self.samples), float(self.ratio)
+
+
+def dense_candidates(
+    src: CacheEntry, ref: CacheEntry, settings: DenseSettings
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Two entries with their dense points, descriptors and scores -> the dense candidates: source
+    points (C, 3), reference points (C, 3) row by row and their descriptor similarity (C,), from a
+    deterministic sample of each scan (`DenseSettings`)."""
+    chosen = []
+    for entry in (src, ref):
+        if entry.dense_points is None or entry.dense_descriptors is None:
+            raise ValueError("dense candidates need entries described with keep_dense=True")
+        chosen.append(
+            sample_points(entry.dense_points, settings.samples, settings.sampler, entry.dense_scores)
+        )
+    pairs, similarity = mutual_nearest_descriptors(
+        src.dense_descriptors[chosen[0]], ref.dense_descriptors[chosen[1]], settings.ratio
+    )
+    src_points = src.dense_points[chosen[0][pairs[:, 0]]].astype(np.float64)
+    ref_points = ref.dense_points[chosen[1][pairs[:, 1]]].astype(np.float64)
+    return src_points, ref_points, similarity
+
+
+@dataclass
+class Candidates:
+    """The correspondences a pose is solved from: src (K, 3), ref (K, 3) row by row, weights (K,)
+    >= 0 (assignment probability or descriptor similarity), and `from_matcher`: the first that many
+    rows are the matcher's (a union lists the matcher's rows first)."""
+
+    src: np.ndarray
+    ref: np.ndarray
+    weights: np.ndarray
+    from_matcher: int
+
+    def __len__(self) -> int:
+        return len(self.src)
+
+
+CANDIDATE_SOURCES = ("matcher", "dense", "union")
 
 
 def _batch(entry: CacheEntry, num_keypoints: int, device: torch.device) -> dict[str, Tensor]:
@@ -212,8 +267,15 @@ def _batch(entry: CacheEntry, num_keypoints: int, device: torch.device) -> dict[
 class DFGATRegistration:
     """A loaded bundle (`dfgat.weights.load_weights`) as a registration method.
 
-    describe(scan) -> CacheEntry; match(src, ref) -> MatchSet; register(src_scan, ref_scan) ->
-    (RegistrationResult mapping src into ref, MatchSet). Scans are (N, 3) in their sensor's frame.
+    describe(scan) -> CacheEntry; match(src, ref) -> MatchSet; pose(matches, src, ref) ->
+    RegistrationResult; register(src_scan, ref_scan) -> (RegistrationResult mapping src into ref,
+    MatchSet). Scans are (N, 3) in their sensor's frame.
+
+    Where the pose's candidates come from (`candidates`): 'matcher' (the `pose_matches` most
+    confident assignment rows), 'dense' (mutual nearest neighbours of the backbone's dense
+    descriptors over a deterministic sample of each scan, `dense`), or 'union' (both, the matcher's
+    rows first). Which solver picks among them (`solver`): 'ransac' or 'robin_gnc'
+    (`dfgat.geometry.solvers`), with `inlier_distance` as a candidate's inlier bound.
     """
 
     def __init__(
@@ -226,7 +288,15 @@ class DFGATRegistration:
         match_threshold: float | None = None,
         fine_radius: float = 2.0,
         fine_distances: tuple[float, ...] = (0.3, 0.3),
+        candidates: str = "union",
+        solver: str = "ransac",
+        dense: DenseSettings | None = None,
+        ransac_confidence: float = 0.999,
+        noise_bound: float | None = None,
+        max_patches: int = 256,
     ):
+        # what `variant` rebuilds from
+        self._options = {k: v for k, v in locals().items() if k not in ("self", "weights", "__class__")}
         self.weights = weights
         self.device = resolve_device(device)
         self.backbone = weights.backbone.to(self.device).eval()
@@ -242,11 +312,10 @@ class DFGATRegistration:
             inference["match_threshold"] if match_threshold is None else match_threshold
         )
         self.pose_matches = int(pose_matches)
-        # a match is an inlier of a pose within 2 voxels of the backbone's grid (0.6 m at 0.3 m):
-        # keypoints sit on that grid, so their noise scales with it
-        self.inlier_distance = float(
-            2.0 * self.backbone.first_voxel_size if inlier_distance is None else inlier_distance
-        )
+        # a match is an inlier of a pose within 2 voxels of the backbone's grid (1.0 m at 0.5 m):
+        # keypoints and dense points sit on that grid, so their noise scales with it
+        voxel = self.backbone.first_voxel_size
+        self.inlier_distance = float(2.0 * voxel if inlier_distance is None else inlier_distance)
         self.ransac_iterations = int(ransac_iterations)
         if isinstance(fine_distances, (int, float)) or not fine_distances:
             raise ValueError(f"fine_distances={fine_distances!r}: expected a non-empty list of distances (m)")
@@ -256,10 +325,31 @@ class DFGATRegistration:
             raise ValueError(f"fine_distances={list(fine_distances)}: every distance must be positive (m)")
         self.fine_radius = float(fine_radius)
         self.fine_distances = tuple(float(d) for d in fine_distances)
+        if candidates not in CANDIDATE_SOURCES:
+            raise ValueError(f"candidates={candidates!r}: expected one of {', '.join(CANDIDATE_SOURCES)}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver={solver!r}: expected one of {', '.join(SOLVERS)}")
+        if not 0.0 < ransac_confidence < 1.0:
+            raise ValueError(f"ransac_confidence={ransac_confidence}: expected a probability in (0, 1)")
+        if max_patches < 1:
+            raise ValueError(f"max_patches={max_patches}: expected a whole number >= 1")
+        self.candidates = candidates
+        self.dense = dense or DenseSettings()
+        self.max_patches = int(max_patches)
+        self.solver: PoseSolver = build_solver(
+            solver,
+            self.inlier_distance,
+            iterations=self.ransac_iterations,
+            confidence=float(ransac_confidence),
+            # KISS-Matcher's noise bound is its voxel size; the backbone's grid is ours
+            noise_bound=float(voxel if noise_bound is None else noise_bound),
+        )
+        self.min_inliers = MIN_POSE_INLIERS if candidates == "matcher" else MIN_DENSE_INLIERS
         self.needs = encoder_needs(self.matcher.encoder)
 
     def describe(self, scan_xyz: np.ndarray, timings: dict[str, float] | None = None) -> CacheEntry:
-        """One scan (N, 3) -> its keypoints with what the matcher's encoder reads."""
+        """One scan (N, 3) -> its keypoints with what the matcher's encoder reads (and its dense
+        points, descriptors and scores when the pose stage reads them)."""
         return entry_from_scan(
             self.backbone,
             np.asarray(scan_xyz, dtype=np.float32),
@@ -272,8 +362,19 @@ class DFGATRegistration:
 
     @property
     def keeps_dense(self) -> bool:
-        """Whether `pose` wants the entries' dense points and descriptors (the fine stage is on)."""
-        return self.fine_radius > 0
+        """Whether `pose` wants the entries' dense points and descriptors (dense candidates or the
+        fine stage)."""
+        return self.fine_radius > 0 or self.candidates != "matcher"
+
+    def variant(self, **changes: Any) -> DFGATRegistration:
+        """The same networks with other pose settings (e.g. candidates='dense', solver='robin_gnc')."""
+        return DFGATRegistration(self.weights, **{**self._options, **changes})
+
+    def untrusted_reasons(
+        self, result: RegistrationResult, src_scan: np.ndarray, ref_scan: np.ndarray
+    ) -> list[str]:
+        """Why this pipeline's `result` for these scans cannot be trusted (empty when it can)."""
+        return untrusted_reasons(result, src_scan, ref_scan, self.backbone.first_voxel_size, self.min_inliers)
 
     @torch.no_grad()
     def match(self, src: CacheEntry, ref: CacheEntry) -> MatchSet:
@@ -307,49 +408,110 @@ class DFGATRegistration:
             )
         return found
 
+    def pose_candidates(
+        self, matches: MatchSet | None, src: CacheEntry | None = None, ref: CacheEntry | None = None
+    ) -> Candidates:
+        """The candidates the pose is solved from (class docstring): the matcher's rows, the dense
+        correspondences of the two entries, or both with the matcher's first."""
+        parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        if self.candidates in ("matcher", "union"):
+            if matches is None:
+                raise ValueError(f"candidates={self.candidates!r} needs the matcher's matches")
+            pairs = matches.candidates
+            parts.append(
+                (
+                    matches.src_keypoints[pairs[:, 0]].astype(np.float64),
+                    matches.ref_keypoints[pairs[:, 1]].astype(np.float64),
+                    np.asarray(matches.candidate_confidence, dtype=np.float64),
+                )
+            )
+        from_matcher = len(parts[0][0]) if parts else 0
+        if self.candidates in ("dense", "union"):
+            assert src is not None and ref is not None  # checked by pose()
+            parts.append(dense_candidates(src, ref, self.dense))
+        return Candidates(
+            np.concatenate([p[0] for p in parts]).reshape(-1, 3),
+            np.concatenate([p[1] for p in parts]).reshape(-1, 3),
+            np.concatenate([p[2] for p in parts]),
+            from_matcher,
+        )
+
     def pose(
-        self, matches: MatchSet, src: CacheEntry | None = None, ref: CacheEntry | None = None
+        self, matches: MatchSet | None, src: CacheEntry | None = None, ref: CacheEntry | None = None
     ) -> RegistrationResult:
-        """The src -> ref pose of a pair's matches, in three stages: RANSAC over the candidates
-        (`ransac_on_candidates`), one weighted Kabsch over every row's and every column's best real
-        match that is an inlier of RANSAC's pose (`refit_on_best_matches`; chosen on the synthetic val
-        split: 13.6 -> 10.5 cm, 0.47 -> 0.35 deg), then the fine stage when it is on
-        (`refine_on_dense_patches`, module docstring): `src` and `ref` must then be the entries
-        `describe` made for this pair (they carry the dense points), else ValueError. The result's
-        fitness and inlier RMSE are RANSAC's, over the candidates; its timings: 'pose' (RANSAC and
-        the refit) and 'fine'."""
+        """The src -> ref pose of a pair, in four stages:
+        1. the candidates (`pose_candidates`; timing 'dense_match' for the dense ones);
+        2. the solver over them, then one weighted Kabsch refit on its inliers, kept when it loses
+           no inlier (timing 'pose');
+        3. with the matcher's candidates alone: one weighted Kabsch over every row's and every
+           column's best real match that is an inlier (`refit_on_best_matches`; chosen on the
+           synthetic val split: 13.6 -> 10.5 cm, 0.47 -> 0.35 deg);
+        4. the fine stage when it is on (`refine_on_dense_patches`, module docstring; timing
+           'fine'): patches around the inlier correspondences, at most `max_patches` of them.
+        `src` and `ref` must be the entries `describe` made for this pair when the dense points are
+        read (dense candidates, or the fine stage), else ValueError; `matches` may be None with
+        candidates='dense' (the matcher then plays no part). The result's fitness, inlier RMSE and
+        num_inliers are over the candidates, under the solver's pose."""
         if self.keeps_dense and any(e is None or e.dense_points is None for e in (src, ref)):
             raise ValueError(
-                "the fine stage needs the entries `describe` made for this pair (with their dense "
-                "points): pass pose(matches, src, ref), or build the pipeline with fine_radius=0"
+                "dense candidates and the fine stage need the entries `describe` made for this pair "
+                "(with their dense points): pass pose(matches, src, ref), or build the pipeline with "
+                "candidates='matcher' and fine_radius=0"
             )
-        result = ransac_on_candidates(matches, self.inlier_distance, self.ransac_iterations)
+        timings: dict[str, float] = {}
         start = time.perf_counter()
-        src_kp, ref_kp = matches.src_keypoints.astype(np.float64), matches.ref_keypoints.astype(np.float64)
-        # a pair where RANSAC found no inlier keeps its pose, without refit or fine stage
-        best_inliers = np.zeros((0, 2), dtype=np.int64)
-        if result.fitness > 0:
-            result.transformation, best_inliers = refit_on_best_matches(
+        found = self.pose_candidates(matches, src, ref)
+        if self.candidates != "matcher":
+            timings["dense_match"] = time.perf_counter() - start
+        start = time.perf_counter()
+        transformation, inliers = np.eye(4), np.zeros(len(found), dtype=bool)
+        if len(found) >= 3:
+            src_cloud = src.dense_points if self.candidates != "matcher" and src is not None else None
+            ref_cloud = ref.dense_points if self.candidates != "matcher" and ref is not None else None
+            solved = self.solver.solve(found.src, found.ref, src_cloud, ref_cloud)
+            transformation, inliers = solved.transformation, solved.inliers
+            if inliers.sum() >= 3 and found.weights[inliers].sum() > 0:
+                refit = weighted_kabsch(found.src[inliers], found.ref[inliers], found.weights[inliers])
+                refit_inliers = self._inliers(refit, found)
+                if refit_inliers.sum() >= inliers.sum():
+                    transformation, inliers = refit, refit_inliers
+        fitness = float(inliers.mean()) if len(found) else 0.0
+        residual = np.linalg.norm(apply(transformation, found.src) - found.ref, axis=1)
+        rmse = float(np.sqrt(np.mean(residual[inliers] ** 2))) if inliers.any() else 0.0
+        num_matches = len(matches.mutual) if matches is not None else len(found)
+        result = RegistrationResult(transformation, fitness, rmse, num_matches, timings)
+        result.num_inliers, result.num_candidates = int(inliers.sum()), len(found)
+        # the patch pairs of the fine stage: inlier correspondences, the most confident first
+        centres = np.flatnonzero(inliers)
+        centres = centres[np.argsort(-found.weights[centres], kind="stable")][: self.max_patches]
+        src_centres, ref_centres = found.src[centres], found.ref[centres]
+        if self.candidates == "matcher" and fitness > 0 and matches is not None:
+            src_kp = matches.src_keypoints.astype(np.float64)
+            ref_kp = matches.ref_keypoints.astype(np.float64)
+            result.transformation, best = refit_on_best_matches(
                 result.transformation, src_kp, ref_kp, matches.probability, self.inlier_distance
             )
-        registered = len(best_inliers) >= 3
-        result.timings["pose"] += time.perf_counter() - start
-        if self.keeps_dense and registered:
+            src_centres, ref_centres = src_kp[best[:, 0]], ref_kp[best[:, 1]]
+        timings["pose"] = time.perf_counter() - start
+        # a pair with fewer than 3 inliers keeps its pose, without fine stage
+        if self.fine_radius > 0 and len(src_centres) >= 3:
             assert src is not None and ref is not None  # checked above
             start = time.perf_counter()
             result.transformation = refine_on_dense_patches(
                 result.transformation,
                 src,
                 ref,
-                src_kp,
-                ref_kp,
-                best_inliers,
+                src_centres,
+                ref_centres,
                 self.fine_radius,
                 self.fine_distances,
             )
-            result.timings["fine"] = time.perf_counter() - start
-        result.num_matches = len(matches.mutual)
+            timings["fine"] = time.perf_counter() - start
         return result
+
+    def _inliers(self, transformation: np.ndarray, found: Candidates) -> np.ndarray:
+        residual = np.linalg.norm(apply(transformation, found.src) - found.ref, axis=1)
+        return residual < self.inlier_distance
 
     def register(
         self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool = False

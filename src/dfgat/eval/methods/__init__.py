@@ -16,7 +16,7 @@ from dfgat.eval.methods.base import (
     register_method,
 )
 
-BUILT_IN = ("icp_identity", "fpfh_ransac", "kiss_matcher", "keypoints_ransac", "learned_matcher")
+BUILT_IN = ("icp_identity", "fpfh_ransac", "kiss_matcher", "keypoints_ransac", "dense", "learned_matcher")
 for _module in BUILT_IN:
     import_module(f"{__name__}.{_module}")
 

@@ -85,12 +85,14 @@ class BenchmarkMethod(ABC):
     """One method, or a family that shares its work (a pose and its ICP-refined variant).
 
     labels: the rows it can produce, name -> table label, in table order. needs_keypoints: whether
-    `run` reads the backbone's keypoint entries of the PairContext. requires_pipeline: the learned
+    `run` reads the backbone's keypoint entries of the PairContext; needs_dense: whether it reads
+    their dense points, descriptors and scores too. requires_pipeline: the learned
     pipeline ('dfgat' or 'mdgat') it cannot run without, None if it needs none. A benchmark builds
     one instance per family with `wanted`, the rows it asked for."""
 
     labels: ClassVar[dict[str, str]]
     needs_keypoints: ClassVar[bool] = False
+    needs_dense: ClassVar[bool] = False
     requires_pipeline: ClassVar[str | None] = None
 
     def __init__(self, wanted: Collection[str]):
