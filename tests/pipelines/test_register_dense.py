@@ -85,12 +85,13 @@ def test_the_union_lists_the_matchers_rows_first(weights):
         src.xyz, ref.xyz, candidates[:2], confidence[:2], candidates, confidence, np.zeros((9, 9))
     )
     union = DFGATRegistration(weights, candidates="union", pose_matches=0).pose_candidates(matches, src, ref)
-    dense_src, dense_ref, similarity = dense_candidates(src, ref, DenseSettings())
+    dense_src, dense_ref, similarity, src_sample, _ = dense_candidates(src, ref, DenseSettings())
     assert union.from_matcher == 5 and len(union) == 5 + len(dense_src)
     assert np.array_equal(union.src[:5], src.xyz[candidates[:, 0]].astype(np.float64))
     assert np.array_equal(union.ref[:5], ref.xyz[candidates[:, 1]].astype(np.float64))
     assert np.array_equal(union.weights[:5], confidence)
     assert np.array_equal(union.src[5:], dense_src) and np.array_equal(union.weights[5:], similarity)
+    assert np.array_equal(union.src_cloud, src_sample) and len(src_sample) == 600
     only_matcher = DFGATRegistration(weights, candidates="matcher").pose_candidates(matches)
     assert len(only_matcher) == 5 and only_matcher.from_matcher == 5
     with pytest.raises(ValueError, match="candidates='union' needs the matcher's matches"):

@@ -109,32 +109,44 @@ def sample_points(
 
 
 def mutual_nearest_descriptors(
-    src_descriptors: np.ndarray, ref_descriptors: np.ndarray, ratio: float = 1.0
+    src_descriptors: np.ndarray, ref_descriptors: np.ndarray, ratio: float = 1.0, chunk: int = 1024
 ) -> tuple[np.ndarray, np.ndarray]:
     """src_descriptors (A, D), ref_descriptors (B, D), both L2-normalised -> (pairs (P, 2) of
     (src, ref) row indices that are each other's nearest neighbour in descriptor space, their
     cosine similarity (P,)), in src order.
 
     `ratio` < 1 also applies Lowe's test on the source side: the nearest neighbour's descriptor
-    distance must be below `ratio` times the second nearest's (1: off). Similarities are float64
-    dot products, so the pairs do not depend on the BLAS's thread count."""
-    src = np.asarray(src_descriptors, dtype=np.float64)
-    ref = np.asarray(ref_descriptors, dtype=np.float64)
-    if len(src) == 0 or len(ref) == 0:
+    distance must be below `ratio` times the second nearest's (1: off). The similarities are float64
+    dot products over `chunk` source rows at a time (the whole (A, B) matrix of a 5,000-point
+    sample would be 200 MB). Float64, because OpenBLAS's float32 product takes another kernel on
+    one thread than on two, and its last-bit differences would flip near-ties between runs; its
+    float64 product gives the same bits (tests/geometry/test_dense_matching.py checks the pairs and
+    similarities for 1 and 2 threads)."""
+    src = np.ascontiguousarray(src_descriptors, dtype=np.float64)
+    ref_t = np.ascontiguousarray(np.asarray(ref_descriptors, dtype=np.float64).T)  # (D, B)
+    count, others = len(src), ref_t.shape[1]
+    if count == 0 or others == 0:
         return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
-    similarity = src @ ref.T  # (A, B)
-    best_ref = similarity.argmax(axis=1)
-    best = similarity[np.arange(len(src)), best_ref]
-    # mutual: no source row beats this one in its best column (column maxima are a fast reduction,
-    # column argmaxes over a row-major matrix are not); ties fall to the lowest source index
-    column_best = similarity.max(axis=0)
+    best_ref = np.empty(count, dtype=np.int64)
+    best = np.empty(count, dtype=np.float64)
+    second = np.full(count, -np.inf, dtype=np.float64)
+    column_best = np.full(others, -np.inf, dtype=np.float64)
+    for start in range(0, count, chunk):
+        similarity = src[start : start + chunk] @ ref_t  # (chunk, B)
+        rows = np.arange(len(similarity))
+        best_ref[start : start + chunk] = similarity.argmax(axis=1)
+        best[start : start + chunk] = similarity[rows, best_ref[start : start + chunk]]
+        # column maxima are a fast reduction, column argmaxes over a row-major matrix are not
+        np.maximum(column_best, similarity.max(axis=0), out=column_best)
+        if ratio < 1.0 and others > 1:
+            second[start : start + chunk] = -np.partition(-similarity, 1, axis=1)[:, 1]
+    # mutual: no source row beats this one in its best column; ties fall to the lowest source index
     mutual = best >= column_best[best_ref]
-    first_of_column = np.full(len(ref), len(src), dtype=np.int64)
+    first_of_column = np.full(others, count, dtype=np.int64)
     rows = np.flatnonzero(mutual)
     np.minimum.at(first_of_column, best_ref[rows], rows)
     mutual[rows] = first_of_column[best_ref[rows]] == rows
-    if ratio < 1.0 and len(ref) > 1:
-        second = -np.partition(-similarity, 1, axis=1)[:, 1]
+    if ratio < 1.0 and others > 1:
         nearest = np.sqrt(np.maximum(2.0 - 2.0 * best, 0.0))
         runner_up = np.sqrt(np.maximum(2.0 - 2.0 * second, 0.0))
         mutual &= nearest < ratio * runner_up

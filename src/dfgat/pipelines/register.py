@@ -222,35 +222,38 @@ class DenseSettings:
 
 def dense_candidates(
     src: CacheEntry, ref: CacheEntry, settings: DenseSettings
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Two entries with their dense points, descriptors and scores -> the dense candidates: source
     points (C, 3), reference points (C, 3) row by row and their descriptor similarity (C,), from a
-    deterministic sample of each scan (`DenseSettings`)."""
+    deterministic sample of each scan (`DenseSettings`); and the two samples' points (S, 3), (T, 3)
+    (the solver scores a pose by their overlap)."""
     chosen = []
     for entry in (src, ref):
         if entry.dense_points is None or entry.dense_descriptors is None:
             raise ValueError("dense candidates need entries described with keep_dense=True")
-        chosen.append(
-            sample_points(entry.dense_points, settings.samples, settings.sampler, entry.dense_scores)
-        )
+        chosen.append(sample_points(entry.dense_points, settings.samples, settings.sampler, entry.dense_scores))
     pairs, similarity = mutual_nearest_descriptors(
         src.dense_descriptors[chosen[0]], ref.dense_descriptors[chosen[1]], settings.ratio
     )
-    src_points = src.dense_points[chosen[0][pairs[:, 0]]].astype(np.float64)
-    ref_points = ref.dense_points[chosen[1][pairs[:, 1]]].astype(np.float64)
-    return src_points, ref_points, similarity
+    src_sample = src.dense_points[chosen[0]].astype(np.float64)
+    ref_sample = ref.dense_points[chosen[1]].astype(np.float64)
+    return src_sample[pairs[:, 0]], ref_sample[pairs[:, 1]], similarity, src_sample, ref_sample
 
 
 @dataclass
 class Candidates:
     """The correspondences a pose is solved from: src (K, 3), ref (K, 3) row by row, weights (K,)
     >= 0 (assignment probability or descriptor similarity), and `from_matcher`: the first that many
-    rows are the matcher's (a union lists the matcher's rows first)."""
+    rows are the matcher's (a union lists the matcher's rows first). src_cloud (S, 3), ref_cloud
+    (T, 3): the dense samples the candidates were taken among, for the solver's overlap score (None
+    with the matcher's candidates alone: the matched keypoints serve)."""
 
     src: np.ndarray
     ref: np.ndarray
     weights: np.ndarray
     from_matcher: int
+    src_cloud: np.ndarray | None = None
+    ref_cloud: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.src)
@@ -426,14 +429,19 @@ class DFGATRegistration:
                 )
             )
         from_matcher = len(parts[0][0]) if parts else 0
+        clouds: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         if self.candidates in ("dense", "union"):
-            assert src is not None and ref is not None  # checked by pose()
-            parts.append(dense_candidates(src, ref, self.dense))
+            if src is None or ref is None:
+                raise ValueError(f"candidates={self.candidates!r} needs the two described entries")
+            *dense, src_cloud, ref_cloud = dense_candidates(src, ref, self.dense)
+            parts.append(tuple(dense))
+            clouds = (src_cloud, ref_cloud)
         return Candidates(
             np.concatenate([p[0] for p in parts]).reshape(-1, 3),
             np.concatenate([p[1] for p in parts]).reshape(-1, 3),
             np.concatenate([p[2] for p in parts]),
             from_matcher,
+            *clouds,
         )
 
     def pose(
@@ -466,9 +474,7 @@ class DFGATRegistration:
         start = time.perf_counter()
         transformation, inliers = np.eye(4), np.zeros(len(found), dtype=bool)
         if len(found) >= 3:
-            src_cloud = src.dense_points if self.candidates != "matcher" and src is not None else None
-            ref_cloud = ref.dense_points if self.candidates != "matcher" and ref is not None else None
-            solved = self.solver.solve(found.src, found.ref, src_cloud, ref_cloud)
+            solved = self.solver.solve(found.src, found.ref, found.src_cloud, found.ref_cloud)
             transformation, inliers = solved.transformation, solved.inliers
             if inliers.sum() >= 3 and found.weights[inliers].sum() > 0:
                 refit = weighted_kabsch(found.src[inliers], found.ref[inliers], found.weights[inliers])
