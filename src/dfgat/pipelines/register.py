@@ -231,7 +231,9 @@ def dense_candidates(
     for entry in (src, ref):
         if entry.dense_points is None or entry.dense_descriptors is None:
             raise ValueError("dense candidates need entries described with keep_dense=True")
-        chosen.append(sample_points(entry.dense_points, settings.samples, settings.sampler, entry.dense_scores))
+        chosen.append(
+            sample_points(entry.dense_points, settings.samples, settings.sampler, entry.dense_scores)
+        )
     pairs, similarity = mutual_nearest_descriptors(
         src.dense_descriptors[chosen[0]], ref.dense_descriptors[chosen[1]], settings.ratio
     )
