@@ -25,7 +25,7 @@ only filters them; it is not ICP (no nearest neighbours in space, no iteration t
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
@@ -339,7 +339,8 @@ class DFGATRegistration:
         if max_patches < 1:
             raise ValueError(f"max_patches={max_patches}: expected a whole number >= 1")
         self.candidates = candidates
-        self.dense = dense or DenseSettings()
+        # a copy: variants built from these options must not share (and change) one settings object
+        self.dense = replace(dense) if dense is not None else DenseSettings()
         self.max_patches = int(max_patches)
         self.solver: PoseSolver = build_solver(
             solver,
