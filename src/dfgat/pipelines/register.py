@@ -454,11 +454,13 @@ class DFGATRegistration:
         1. the candidates (`pose_candidates`; timing 'dense_match' for the dense ones);
         2. the solver over them, then one weighted Kabsch refit on its inliers, kept when it loses
            no inlier (timing 'pose');
-        3. with the matcher's candidates alone: one weighted Kabsch over every row's and every
-           column's best real match that is an inlier (`refit_on_best_matches`; chosen on the
-           synthetic val split: 13.6 -> 10.5 cm, 0.47 -> 0.35 deg);
+        3. with the matcher's candidates (alone or in the union): one weighted Kabsch over every
+           row's and every column's best real match that is an inlier (`refit_on_best_matches`: it
+           averages the keypoints' grid noise; chosen on the synthetic val split, for the matcher
+           alone and again for the union);
         4. the fine stage when it is on (`refine_on_dense_patches`, module docstring; timing
-           'fine'): patches around the inlier correspondences, at most `max_patches` of them.
+           'fine'): patches around the inlier correspondences (the refit's keypoint matches, then
+           at most `max_patches` of the solver's inliers, the most confident first).
         `src` and `ref` must be the entries `describe` made for this pair when the dense points are
         read (dense candidates, or the fine stage), else ValueError; `matches` may be None with
         candidates='dense' (the matcher then plays no part). The result's fitness, inlier RMSE and
@@ -494,13 +496,17 @@ class DFGATRegistration:
         centres = np.flatnonzero(inliers)
         centres = centres[np.argsort(-found.weights[centres], kind="stable")][: self.max_patches]
         src_centres, ref_centres = found.src[centres], found.ref[centres]
-        if self.candidates == "matcher" and fitness > 0 and matches is not None:
+        if self.candidates in ("matcher", "union") and fitness > 0 and matches is not None:
             src_kp = matches.src_keypoints.astype(np.float64)
             ref_kp = matches.ref_keypoints.astype(np.float64)
             result.transformation, best = refit_on_best_matches(
                 result.transformation, src_kp, ref_kp, matches.probability, self.inlier_distance
             )
-            src_centres, ref_centres = src_kp[best[:, 0]], ref_kp[best[:, 1]]
+            if self.candidates == "matcher":
+                src_centres, ref_centres = src_kp[best[:, 0]], ref_kp[best[:, 1]]
+            else:
+                src_centres = np.concatenate([src_kp[best[:, 0]], src_centres])
+                ref_centres = np.concatenate([ref_kp[best[:, 1]], ref_centres])
         timings["pose"] = time.perf_counter() - start
         # a pair with fewer than 3 inliers keeps its pose, without fine stage
         if self.fine_radius > 0 and len(src_centres) >= 3:
