@@ -79,6 +79,13 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--warmup", type=int, default=5, help="steps before the timed ones")
     parser.add_argument("--steps", type=int, default=45, help="timed steps")
     parser.add_argument("--loss-steps", type=int, default=50, help="first steps whose losses are compared")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch_threads of every run, both trees (0: each experiment's own setting); 1 by default, "
+        "so that a second process on a 2-core machine does not stall torch's threads",
+    )
     parser.add_argument("--data", default="synthetic_mini", help="the synthetic data config")
     parser.add_argument("--prepare", action="store_true", help="build the data, pairs and cache if missing")
     parser.add_argument("--out", default=str(REPO / "logs" / "bench" / "train_throughput"))
@@ -180,6 +187,7 @@ def measure(args: argparse.Namespace, name: str, label: str, tree: Path) -> dict
         f"protocol={PROTOCOL}",
         f"trainer.max_steps={args.warmup + args.steps}",
         *COMMON,
+        *([f"torch_threads={args.threads}"] if args.threads else []),
         timer,
         f"hydra.run.dir={folder}",
     ]

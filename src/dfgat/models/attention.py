@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 
@@ -25,45 +26,50 @@ def topk_attention(
     query: (B, H, M, D), key: (B, H, N, D), value: (B, H, N, D), key_mask: (B, N) bool | None
     -> out: (B, H, M, D), weights: (B, H, M, N) dense attention weights if `return_weights` else None.
 
-    The top-k is real: the k largest logits and their values are gathered and the softmax runs over
-    those k only. `topk=None` or `topk >= N` is full attention. Padded keys are never attended to, so
-    for a batch element with fewer than k real keys the effective k is its number of real keys.
+    The top-k is real: the k largest logits are chosen and the softmax runs over those k only (every
+    other key gets weight exactly 0). `topk=None` or `topk >= N` is full attention. Padded keys are
+    never attended to, so for a batch element with fewer than k real keys the effective k is its
+    number of real keys.
+
+    How: the chosen keys become an additive mask (0 kept, finfo.min dropped) of one fused
+    `scaled_dot_product_attention`, whose backward is a dense matmul. Gathering each query's k values
+    instead, (B, H, M, k, D), costs a scatter into a (B, H, M, N, D) gradient in the backward pass:
+    five times slower at K = 256 on a CPU (bench/train_throughput.py).
     """
     if topk is not None and topk < 1:
         raise ValueError(f"topk must be None or at least 1, got {topk}")
-    d = query.shape[-1]
-    logits = torch.einsum("bhmd,bhnd->bhmn", query, key) / d**0.5
-    # finfo.min rather than -inf: a query whose every key is padded (empty cloud) gets finite
-    # weights instead of a NaN softmax.
-    masked = torch.finfo(logits.dtype).min
     if key_mask is not None and bool(key_mask.all()):
-        key_mask = None  # no padding: masking would only copy the logits
-    if key_mask is not None:
-        logits = logits.masked_fill(~key_mask[:, None, None, :], masked)
-
-    n = key.shape[2]
-    if topk is None or topk >= n:
-        weights = torch.softmax(logits, dim=-1)
-        out = torch.einsum("bhmn,bhnd->bhmd", weights, value)
-        return out, (weights if return_weights else None)
-
-    # unsorted: the softmax and the weighted sum do not care about order, and sorting costs a third
-    top_logits, top_index = torch.topk(logits, topk, dim=-1, sorted=False)  # (B, H, M, k)
-    b, h, m, k = top_index.shape
-    if key_mask is not None:
-        # Padded keys can still be among the k when a cloud has fewer than k real keys.
-        top_valid = torch.gather(key_mask[:, None, None, :].expand(b, h, m, n), 3, top_index)
-        top_logits = top_logits.masked_fill(~top_valid, masked)
-    top_weights = torch.softmax(top_logits, dim=-1)  # (B, H, M, k)
-    # Gather each query's k values: (B, H, M, k, D), then weight and sum over k.
-    gathered = torch.gather(
-        value[:, :, None, :, :].expand(b, h, m, n, d), 3, top_index[..., None].expand(b, h, m, k, d)
-    )
-    out = torch.einsum("bhmk,bhmkd->bhmd", top_weights, gathered)
+        key_mask = None  # no padding: masking would only cost time
+    keep = None if key_mask is None else key_mask[:, None, None, :]  # (B, 1, 1, N)
+    if topk is not None and topk < key.shape[2]:
+        keep = topk_keys(query, key, topk, key_mask)  # (B, H, M, N)
+    # finfo.min rather than -inf: a query whose every key is padded (empty cloud) gets finite,
+    # uniform weights instead of a NaN softmax.
+    bias = None
+    if keep is not None:
+        bias = torch.zeros(keep.shape, dtype=query.dtype, device=query.device)
+        bias.masked_fill_(~keep, torch.finfo(query.dtype).min)
+    out = F.scaled_dot_product_attention(query, key, value, attn_mask=bias)
     if not return_weights:
         return out, None
-    dense = torch.zeros_like(logits).scatter(3, top_index, top_weights)
-    return out, dense
+    logits = torch.einsum("bhmd,bhnd->bhmn", query, key) / query.shape[-1] ** 0.5
+    return out, torch.softmax(logits if bias is None else logits + bias, dim=-1)
+
+
+@torch.no_grad()
+def topk_keys(query: Tensor, key: Tensor, topk: int, key_mask: Tensor | None = None) -> Tensor:
+    """query: (B, H, M, D), key: (B, H, N, D), key_mask: (B, N) bool | None -> (B, H, M, N) bool, True
+    at each query's `topk` highest-logit real keys (padded keys are never True).
+
+    A choice of indices, without gradient: the logits that train are computed by the attention."""
+    logits = torch.einsum("bhmd,bhnd->bhmn", query, key) / query.shape[-1] ** 0.5
+    if key_mask is not None:
+        logits = logits.masked_fill(~key_mask[:, None, None, :], torch.finfo(logits.dtype).min)
+    # unsorted: only the set matters, and sorting costs a third
+    top_index = torch.topk(logits, topk, dim=-1, sorted=False).indices  # (B, H, M, k)
+    keep = torch.zeros(logits.shape, dtype=torch.bool, device=logits.device).scatter_(3, top_index, True)
+    # padded keys can still be among the k when a cloud has fewer than k real keys
+    return keep if key_mask is None else keep & key_mask[:, None, None, :]
 
 
 class DynamicMultiHeadAttention(nn.Module):
