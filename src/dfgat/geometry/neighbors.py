@@ -43,11 +43,13 @@ def radius_neighbors(
     radius: float,
     max_neighbors: int,
     trees: list[cKDTree] | None = None,
+    workers: int = -1,
 ) -> np.ndarray:
     """Stacked queries (Q, 3) and supports (S, 3) -> (Q, max_neighbors) int64 indices into the
     stacked supports, nearest first, padded with the shadow index S. Each query only sees the
     supports of its own cloud. `trees`: the supports' per-cloud KD-trees (`cloud_trees`), when the
-    caller already has them."""
+    caller already has them. `workers`: threads of the tree queries (-1 = every core; 1 where the
+    caller already runs one per core, e.g. in a DataLoader worker: same result)."""
     if trees is None:
         trees = cloud_trees(supports, support_lengths)
     neighbors = np.full((len(queries), max_neighbors), len(supports), dtype=np.int64)
@@ -57,7 +59,10 @@ def radius_neighbors(
             k = min(max_neighbors, num_supports)
             # workers=-1: the queries are split over every core (same result, about half the time on 2)
             _, index = tree.query(
-                queries[query_start : query_start + num_queries], k=k, distance_upper_bound=radius, workers=-1
+                queries[query_start : query_start + num_queries],
+                k=k,
+                distance_upper_bound=radius,
+                workers=workers,
             )
             index = index.reshape(num_queries, k)
             valid = index < num_supports
@@ -107,12 +112,14 @@ def build_pyramid(
     num_levels: int,
     radius_factor: float = 2.5,
     max_neighbors: int | list[int] = 32,
+    workers: int = -1,
 ) -> list[PyramidLevel]:
     """Stacked clouds (N, 3) with lengths (B,) -> the KPConv pyramid, level 0 = the input points.
 
     Level l has voxel size first_voxel_size * 2^l (level 0 is taken as already subsampled);
     neighbours within radius_factor voxels of that level; pooling gathers a coarser point's
-    neighbours in the finer level, upsampling takes the nearest coarser point.
+    neighbours in the finer level, upsampling takes the nearest coarser point. `workers`: threads of
+    the neighbour searches (see `radius_neighbors`).
     """
     if isinstance(max_neighbors, int):
         max_neighbors = [max_neighbors] * num_levels
@@ -131,20 +138,24 @@ def build_pyramid(
     for level in range(num_levels):
         radius = radius_factor * first_voxel_size * 2**level
         pts, lens = level_points[level], level_lengths[level]
-        neighbors = radius_neighbors(pts, pts, lens, lens, radius, max_neighbors[level], trees[level])
+        neighbors = radius_neighbors(
+            pts, pts, lens, lens, radius, max_neighbors[level], trees[level], workers
+        )
         pools = upsamples = None
         if level + 1 < num_levels:
             coarse, coarse_lens = level_points[level + 1], level_lengths[level + 1]
             pools = torch.from_numpy(
-                radius_neighbors(coarse, pts, coarse_lens, lens, radius, max_neighbors[level], trees[level])
+                radius_neighbors(
+                    coarse, pts, coarse_lens, lens, radius, max_neighbors[level], trees[level], workers
+                )
             )
             # a point's own coarse voxel holds a centroid at most a voxel diagonal away, which bounds
             # the nearest-neighbour search exactly (and prunes most of the tree)
             reach = 1.01 * np.sqrt(3.0) * first_voxel_size * 2 ** (level + 1)
-            nearest = radius_neighbors(pts, coarse, lens, coarse_lens, reach, 1, trees[level + 1])
+            nearest = radius_neighbors(pts, coarse, lens, coarse_lens, reach, 1, trees[level + 1], workers)
             missed = np.flatnonzero(nearest[:, 0] == len(coarse))
             if len(missed):  # float32 rounding far from the origin: search those without the bound
-                retry = radius_neighbors(pts, coarse, lens, coarse_lens, np.inf, 1, trees[level + 1])
+                retry = radius_neighbors(pts, coarse, lens, coarse_lens, np.inf, 1, trees[level + 1], workers)
                 nearest[missed] = retry[missed]
             upsamples = torch.from_numpy(nearest)
         pyramid.append(

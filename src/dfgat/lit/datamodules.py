@@ -40,8 +40,17 @@ class PyramidCollate:
         batch: dict[str, Any] = collate_pairs(items)
         points = torch.cat([batch["src_points"], batch["ref_points"]]).numpy()
         lengths = torch.cat([batch["src_lengths"], batch["ref_lengths"]]).numpy()
+        # in a loader worker the workers already share the cores: one search thread each saves
+        # starting two threads per search (about 15 % of a pyramid; the same neighbours)
+        workers = 1 if torch.utils.data.get_worker_info() is not None else -1
         batch["features"], batch["pyramid"] = prepare_batch(
-            points, lengths, self.first_voxel_size, self.num_levels, self.radius_factor, self.max_neighbors
+            points,
+            lengths,
+            self.first_voxel_size,
+            self.num_levels,
+            self.radius_factor,
+            self.max_neighbors,
+            workers,
         )
         return batch
 

@@ -40,15 +40,12 @@ def topk_attention(
         raise ValueError(f"topk must be None or at least 1, got {topk}")
     if key_mask is not None and bool(key_mask.all()):
         key_mask = None  # no padding: masking would only cost time
-    keep = None if key_mask is None else key_mask[:, None, None, :]  # (B, 1, 1, N)
     if topk is not None and topk < key.shape[2]:
-        keep = topk_keys(query, key, topk, key_mask)  # (B, H, M, N)
-    # finfo.min rather than -inf: a query whose every key is padded (empty cloud) gets finite,
-    # uniform weights instead of a NaN softmax.
-    bias = None
-    if keep is not None:
-        bias = torch.zeros(keep.shape, dtype=query.dtype, device=query.device)
-        bias.masked_fill_(~keep, torch.finfo(query.dtype).min)
+        bias = topk_bias(query, key, topk, key_mask)  # (B, H, M, N)
+    elif key_mask is not None:
+        bias = _key_bias(key_mask, query.dtype)  # (B, 1, 1, N)
+    else:
+        bias = None
     out = F.scaled_dot_product_attention(query, key, value, attn_mask=bias)
     if not return_weights:
         return out, None
@@ -56,20 +53,31 @@ def topk_attention(
     return out, torch.softmax(logits if bias is None else logits + bias, dim=-1)
 
 
-@torch.no_grad()
-def topk_keys(query: Tensor, key: Tensor, topk: int, key_mask: Tensor | None = None) -> Tensor:
-    """query: (B, H, M, D), key: (B, H, N, D), key_mask: (B, N) bool | None -> (B, H, M, N) bool, True
-    at each query's `topk` highest-logit real keys (padded keys are never True).
+def _key_bias(key_mask: Tensor, dtype: torch.dtype) -> Tensor:
+    """key_mask: (B, N) bool -> (B, 1, 1, N): 0 at real keys, finfo.min at padded ones.
 
-    A choice of indices, without gradient: the logits that train are computed by the attention."""
+    finfo.min rather than -inf: a query whose every key is padded (empty cloud) gets finite, uniform
+    weights instead of a NaN softmax."""
+    bias = torch.zeros(key_mask.shape, dtype=dtype, device=key_mask.device)
+    return bias.masked_fill_(~key_mask, torch.finfo(dtype).min)[:, None, None, :]
+
+
+@torch.no_grad()
+def topk_bias(query: Tensor, key: Tensor, topk: int, key_mask: Tensor | None = None) -> Tensor:
+    """query: (B, H, M, D), key: (B, H, N, D), key_mask: (B, N) bool | None -> (B, H, M, N) additive
+    attention mask: 0 at each query's `topk` highest-logit real keys, finfo.min elsewhere.
+
+    A choice of keys, without gradient: the logits that train are computed by the attention."""
     logits = torch.einsum("bhmd,bhnd->bhmn", query, key) / query.shape[-1] ** 0.5
+    dropped = torch.finfo(logits.dtype).min
     if key_mask is not None:
-        logits = logits.masked_fill(~key_mask[:, None, None, :], torch.finfo(logits.dtype).min)
+        logits.masked_fill_(~key_mask[:, None, None, :], dropped)
     # unsorted: only the set matters, and sorting costs a third
     top_index = torch.topk(logits, topk, dim=-1, sorted=False).indices  # (B, H, M, k)
-    keep = torch.zeros(logits.shape, dtype=torch.bool, device=logits.device).scatter_(3, top_index, True)
-    # padded keys can still be among the k when a cloud has fewer than k real keys
-    return keep if key_mask is None else keep & key_mask[:, None, None, :]
+    bias = torch.full_like(logits, dropped).scatter_(3, top_index, 0.0)
+    if key_mask is not None:  # padded keys are among the k when a cloud has fewer than k real keys
+        bias.masked_fill_(~key_mask[:, None, None, :], dropped)
+    return bias.to(query.dtype)
 
 
 class DynamicMultiHeadAttention(nn.Module):

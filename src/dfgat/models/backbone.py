@@ -36,8 +36,10 @@ def prepare_batch(
     num_levels: int,
     radius_factor: float = 2.5,
     max_neighbors: int | list[int] = 32,
+    workers: int = -1,
 ) -> tuple[Tensor, list[PyramidLevel]]:
     """Stacked clouds points: (N, 3), lengths: (B,) -> features: (N, 1) ones, pyramid (CPU tensors).
+    `workers`: threads of the neighbour searches (`dfgat.geometry.neighbors.radius_neighbors`).
 
     `points` are taken as already voxelised at `first_voxel_size` (level 0 = the input points).
     Move the result with `features.to(device)` and `[level.to(device) for level in pyramid]`.
@@ -48,7 +50,9 @@ def prepare_batch(
     points = np.asarray(points, dtype=np.float32)
     if lengths.sum() != len(points):
         raise ValueError(f"lengths sum to {lengths.sum()} but there are {len(points)} points")
-    pyramid = build_pyramid(points, lengths, first_voxel_size, num_levels, radius_factor, max_neighbors)
+    pyramid = build_pyramid(
+        points, lengths, first_voxel_size, num_levels, radius_factor, max_neighbors, workers
+    )
     return torch.ones(len(points), 1), pyramid
 
 
