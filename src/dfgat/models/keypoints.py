@@ -13,7 +13,13 @@ from torch import Tensor
 
 
 def _numpy(values: np.ndarray | Tensor) -> np.ndarray:
-    return values.detach().cpu().numpy() if isinstance(values, Tensor) else np.asarray(values)
+    """A tensor (of any float width: bfloat16 under autocast has no numpy type) or array -> array."""
+    if not isinstance(values, Tensor):
+        return np.asarray(values)
+    values = values.detach()
+    if values.dtype in (torch.bfloat16, torch.float16):
+        values = values.float()  # exact: every bfloat16 / float16 value is a float32 value
+    return values.cpu().numpy()
 
 
 def local_max_candidates(points: np.ndarray, features: np.ndarray, radius: float) -> np.ndarray:
