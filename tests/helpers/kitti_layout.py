@@ -65,13 +65,15 @@ def tiny_pair_datamodule(
     num_levels: int = 3,
     max_neighbors: int | list[int] = 24,
     num_frames: int = 10,
+    num_points: int = 12000,
 ):
-    """A straight drive of `num_frames` scans through random points, its pair lists by `protocol`
-    (ICP off for speed), and the backbone's KittiPairDataModule on them."""
+    """A straight drive of `num_frames` scans through `num_points` random points (each scan sees
+    nearly all), its pair lists by `protocol` (ICP off for speed), and the backbone's
+    KittiPairDataModule on them."""
     from dfgat.data.pairs import PairProtocol, build_pair_lists
     from dfgat.lit.datamodules import KittiPairDataModule
 
-    world = np.random.default_rng(0).uniform([-30, -30, -2], [40, 40, 6], size=(12000, 3))
+    world = np.random.default_rng(0).uniform([-30, -30, -2], [40, 40, 6], size=(num_points, 3))
     write_sequence(tmp_path / "kitti", 0, world, straight_drive(num_frames, step=1.0))
     build_pair_lists(
         tmp_path / "kitti",

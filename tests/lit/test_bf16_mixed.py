@@ -20,8 +20,8 @@ from helpers.matcher import compose, tiny_overrides, write_fake_cache
 STEPS = 3
 # the shipped backbone's grid (experiment=backbone_transfer and experiment=joint)
 GRID = {"voxel_size": 0.5, "num_levels": 5, "max_neighbors": [32, 40, 40, 40, 40]}
-# a narrower backbone of the same layout: bfloat16 matmuls are emulated on CPUs without AVX-512 BF16,
-# and the full width takes minutes a step there
+# a narrower backbone of the same layout, on sparse scans: bfloat16 batched matmuls run as loops of
+# small ones on CPUs without AVX-512 BF16 (about 10 s a step of two 12,000-point scans at full width)
 SMALL = ["model.backbone.base_channels=8"]
 
 
@@ -65,7 +65,9 @@ def fit_a_few_steps(cfg, model: L.LightningModule, datamodule) -> StepRecorder:
 def watch_sinkhorn(model: L.LightningModule) -> list[tuple[torch.dtype, torch.dtype]]:
     """(scores dtype, log-assignment dtype) of every Sinkhorn call of the model's matcher."""
     calls: list[tuple[torch.dtype, torch.dtype]] = []
-    model.matcher.sinkhorn.register_forward_hook(lambda _, args, out: calls.append((args[0].dtype, out.dtype)))
+    model.matcher.sinkhorn.register_forward_hook(
+        lambda _, args, out: calls.append((args[0].dtype, out.dtype))
+    )
     return calls
 
 
@@ -77,7 +79,7 @@ def assert_autocast_reached_sinkhorn_which_stayed_float32(calls) -> None:
 
 @pytest.fixture(scope="module")
 def pairs(tmp_path_factory):
-    module = tiny_pair_datamodule(tmp_path_factory.mktemp("bf16_pairs"), PROTOCOL, **GRID)
+    module = tiny_pair_datamodule(tmp_path_factory.mktemp("bf16_pairs"), PROTOCOL, num_points=3000, **GRID)
     module.setup("fit")
     return module
 
@@ -101,7 +103,9 @@ def test_joint_module_trains_in_bf16_mixed(pairs, tmp_path):
 
 
 def test_matcher_trains_in_bf16_mixed(tmp_path):
-    protocol = PairProtocol.from_config(OmegaConf.to_container(compose_config("train").protocol, resolve=True))
+    protocol = PairProtocol.from_config(
+        OmegaConf.to_container(compose_config("train").protocol, resolve=True)
+    )
     fake_cache = write_fake_cache(tmp_path / "cache", protocol)
     cfg = compose(
         ["experiment=demo", "trainer.precision=bf16-mixed", *tiny_overrides(fake_cache)], output_dir=tmp_path
