@@ -86,6 +86,13 @@ def parse_args() -> argparse.Namespace:
         help="torch_threads of every run, both trees (0: each experiment's own setting); 1 by default, "
         "so that a second process on a 2-core machine does not stall torch's threads",
     )
+    parser.add_argument(
+        "--noise-seed",
+        type=int,
+        metavar="SEED",
+        help="also train this tree with seed=SEED: the loss curves' seed-to-seed spread, the yardstick "
+        "of whether two trees' curves overlap (e.g. --steps 295 --noise-seed 1: 300-step curves)",
+    )
     parser.add_argument("--data", default="synthetic_mini", help="the synthetic data config")
     parser.add_argument("--prepare", action="store_true", help="build the data, pairs and cache if missing")
     parser.add_argument("--out", default=str(REPO / "logs" / "bench" / "train_throughput"))
@@ -171,7 +178,7 @@ def worktree(rev: str, out: Path) -> tuple[str, Path]:
     return short, path
 
 
-def measure(args: argparse.Namespace, name: str, label: str, tree: Path) -> dict:
+def measure(args: argparse.Namespace, name: str, label: str, tree: Path, extra: tuple[str, ...] = ()) -> dict:
     """One network trained by one tree's entry point -> the timer's record."""
     module, overrides = NETWORKS[name]
     folder = Path(args.out) / label / name
@@ -189,6 +196,7 @@ def measure(args: argparse.Namespace, name: str, label: str, tree: Path) -> dict
         *COMMON,
         *([f"torch_threads={args.threads}"] if args.threads else []),
         timer,
+        *extra,
         f"hydra.run.dir={folder}",
     ]
     load = os.getloadavg()[0]
@@ -241,6 +249,31 @@ def loss_comparison(name: str, ours: dict, theirs: dict, steps: int) -> float:
     return worst
 
 
+WINDOW = 25  # steps per window of the loss-curve comparison
+
+
+def window_means(result: dict, steps: int) -> list[float]:
+    losses = [step["loss"] for step in result["steps"][:steps]]
+    return [statistics.fmean(losses[i : i + WINDOW]) for i in range(0, len(losses) - WINDOW + 1, WINDOW)]
+
+
+def curve_comparison(
+    name: str, results: dict[str, dict], base: str, new: str, noise: str, steps: int
+) -> None:
+    """The loss curves in windows of WINDOW steps: the two trees' difference beside the seed-to-seed one."""
+    curves = {label: window_means(results[label], steps) for label in (base, new, noise)}
+    trees = [abs(a - b) for a, b in zip(curves[new], curves[base])]
+    seeds = [abs(a - b) for a, b in zip(curves[noise], curves[new])]
+    print(f"{name}: mean loss per {WINDOW} steps (first {steps} steps)")
+    print(f"  {base:>14}: " + " ".join(f"{v:.4f}" for v in curves[base]))
+    print(f"  {new:>14}: " + " ".join(f"{v:.4f}" for v in curves[new]))
+    print(f"  {noise:>14}: " + " ".join(f"{v:.4f}" for v in curves[noise]))
+    print(
+        f"  |trees| mean {statistics.fmean(trees):.4f} max {max(trees):.4f};"
+        f" |seeds| mean {statistics.fmean(seeds):.4f} max {max(seeds):.4f}"
+    )
+
+
 def main() -> None:
     args = parse_args()
     names = [name.strip() for name in args.networks.split(",") if name.strip()]
@@ -282,6 +315,12 @@ def main() -> None:
     print(f"\nseeded losses, {base} vs {new} (acceptance: within 1e-4 relative)")
     for name in names:
         loss_comparison(name, results[name][new], results[name][base], args.loss_steps)
+    if args.noise_seed is not None:
+        print(f"\nloss curves, {base} vs {new}, beside {new} with seed={args.noise_seed}")
+        for name in names:
+            curve_comparison(
+                name, results[name], base, new, f"{this} seed={args.noise_seed}", args.warmup + args.steps
+            )
     print()
     for name in names:
         before = summary(results[name][base], args.warmup)["steps_per_s"]
