@@ -94,7 +94,24 @@ def parse_args() -> argparse.Namespace:
         "of whether two trees' curves overlap (e.g. --steps 295 --noise-seed 1: 300-step curves)",
     )
     parser.add_argument("--data", default="synthetic_mini", help="the synthetic data config")
+    parser.add_argument(
+        "--data-dir", default=str(REPO / "data"), help="where the data, pairs and cache are (paths.data_dir)"
+    )
+    parser.add_argument(
+        "--override",
+        action="append",
+        default=[],
+        metavar="[NETWORKS:]KEY=VALUE",
+        help="a Hydra override for every run, or for the comma-separated networks before a colon "
+        "(e.g. trainer=gpu, backbone,joint:datamodule.voxel_size=0); repeatable",
+    )
+    parser.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print each run's command and compose its config; train nothing",
+    )
     parser.add_argument("--prepare", action="store_true", help="build the data, pairs and cache if missing")
+    parser.add_argument("--prepare-only", action="store_true", help="build what is missing, then stop")
     parser.add_argument("--out", default=str(REPO / "logs" / "bench" / "train_throughput"))
     parser.add_argument("--python", default=sys.executable, help="the interpreter that runs both trees")
     return parser.parse_args()
@@ -121,7 +138,7 @@ def tree_env(tree: Path) -> dict[str, str]:
 
 def prepare(args: argparse.Namespace) -> None:
     """The data, the dense pairs and the keypoint cache the runs read; built where missing."""
-    data_dir = REPO / "data"
+    data_dir = Path(args.data_dir)
     pairs = data_dir / "pairs" / args.data / PROTOCOL
     cache = data_dir / "cache" / args.data / PROTOCOL / CACHE_NAME
     stages = [
@@ -150,7 +167,7 @@ def prepare(args: argparse.Namespace) -> None:
             continue
         if not args.prepare:
             raise SystemExit(f"train_throughput: {marker} is missing; run with --prepare to build it")
-        print(f"[bench] building {marker.relative_to(REPO)} ({module})", flush=True)
+        print(f"[bench] building {marker} ({module})", flush=True)
         log = Path(args.out) / "prepare" / f"{module.rsplit('.', 1)[-1]}.log"
         run(
             [args.python, "-m", module, *overrides, f"hydra.run.dir={log.parent / module}"],
@@ -178,27 +195,70 @@ def worktree(rev: str, out: Path) -> tuple[str, Path]:
     return short, path
 
 
+def network_overrides(args: argparse.Namespace, name: str) -> list[str]:
+    """The --override entries that apply to network `name`."""
+    chosen = []
+    for entry in args.override:
+        head, colon, rest = entry.partition(":")
+        if colon and "=" not in head:
+            if name in {n.strip() for n in head.split(",")}:
+                chosen.append(rest)
+        else:
+            chosen.append(entry)
+    return chosen
+
+
+def run_overrides(
+    args: argparse.Namespace, name: str, record: Path, extra: tuple[str, ...] = ()
+) -> list[str]:
+    """Every Hydra override of one measured run, the timer's included."""
+    return [
+        *NETWORKS[name][1],
+        f"data={args.data}",
+        f"protocol={PROTOCOL}",
+        f"paths.data_dir={args.data_dir}",
+        f"trainer.max_steps={args.warmup + args.steps}",
+        *COMMON,
+        *([f"torch_threads={args.threads}"] if args.threads else []),
+        f"+callbacks.step_timer={{_target_:step_timer.StepTimer,out:'{record}'}}",
+        *network_overrides(args, name),
+        *extra,
+    ]
+
+
+def compose_run(module: str, overrides: list[str]) -> None:
+    """Compose one run's config as its entry point would (this tree's configs): a wrong override
+    fails here, before any GPU time is spent."""
+    from hydra import compose, initialize_config_dir
+
+    from dfgat.cli.common import config_dir
+
+    config_name = {"dfgat.cli.train": "train", "dfgat.cli.train_backbone": "train_backbone"}[module]
+    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+        cfg = compose(config_name=config_name, overrides=overrides)
+    print(
+        f"  composed: {config_name}, tags {list(cfg.tags)}, trainer.accelerator={cfg.trainer.accelerator}, "
+        f"precision={cfg.trainer.precision}, data.root={cfg.data.root}"
+    )
+
+
 def measure(args: argparse.Namespace, name: str, label: str, tree: Path, extra: tuple[str, ...] = ()) -> dict:
     """One network trained by one tree's entry point -> the timer's record."""
-    module, overrides = NETWORKS[name]
+    module = NETWORKS[name][0]
     folder = Path(args.out) / label / name
     record = folder / "steps.json"
-    record.unlink(missing_ok=True)
-    timer = f"+callbacks.step_timer={{_target_:step_timer.StepTimer,out:'{record}'}}"
     command = [
         args.python,
         "-m",
         module,
-        *overrides,
-        f"data={args.data}",
-        f"protocol={PROTOCOL}",
-        f"trainer.max_steps={args.warmup + args.steps}",
-        *COMMON,
-        *([f"torch_threads={args.threads}"] if args.threads else []),
-        timer,
-        *extra,
+        *run_overrides(args, name, record, extra),
         f"hydra.run.dir={folder}",
     ]
+    if args.dry_run:
+        print("  " + " ".join(f"'{part}'" if "{" in part or " " in part else part for part in command))
+        compose_run(module, command[3:])
+        return {}
+    record.unlink(missing_ok=True)
     load = os.getloadavg()[0]
     start = time.perf_counter()
     run(command, tree_env(tree), folder / "run.log")
@@ -283,7 +343,16 @@ def main() -> None:
     if args.warmup + args.steps < args.loss_steps:
         args.loss_steps = args.warmup + args.steps
     out = Path(args.out)
+    if args.dry_run:
+        sys.path.insert(0, str(REPO / "src"))
+        print(f"[bench] dry run: the commands of {', '.join(names)}, each config composed")
+        for name in names:
+            measure(args, name, "this", REPO)
+        return
+    args.prepare = args.prepare or args.prepare_only
     prepare(args)
+    if args.prepare_only:
+        return
     head = subprocess.run(
         ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
     )

@@ -5,21 +5,36 @@ releases). RANSAC over given correspondences is dfgat's own deterministic one: `
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
-import open3d as o3d
 from scipy.spatial import cKDTree
 
 from dfgat.geometry.ransac import RansacResult, batched_kabsch
 from dfgat.geometry.se3 import apply
 
-registration = o3d.pipelines.registration
+if TYPE_CHECKING:
+    import open3d
 
 
-def to_open3d(xyz: np.ndarray) -> o3d.geometry.PointCloud:
+def _open3d() -> ModuleType:
+    """Open3D, imported where it is called: the datasets import this module, and training on scans
+    voxelised beforehand (datamodule.voxel_size=0, scripts/gpu_check.sh on an image without Open3D)
+    never calls it."""
+    import open3d
+
+    return open3d
+
+
+def _registration() -> ModuleType:
+    return _open3d().pipelines.registration
+
+
+def to_open3d(xyz: np.ndarray) -> open3d.geometry.PointCloud:
     """xyz: (N, 3) -> a legacy Open3D cloud (float64 inside)."""
-    cloud = o3d.geometry.PointCloud()
-    cloud.points = o3d.utility.Vector3dVector(np.asarray(xyz, dtype=np.float64))
+    cloud = _open3d().geometry.PointCloud()
+    cloud.points = _open3d().utility.Vector3dVector(np.asarray(xyz, dtype=np.float64))
     return cloud
 
 
@@ -56,23 +71,23 @@ def icp(
     source = to_open3d(voxel_downsample(source_xyz, voxel_size))
     target = to_open3d(voxel_downsample(target_xyz, voxel_size))
     if method == "point_to_point":
-        estimation = registration.TransformationEstimationPointToPoint(with_scaling=False)
+        estimation = _registration().TransformationEstimationPointToPoint(with_scaling=False)
     elif method == "point_to_plane":
         normal_radius = max(3.0 * voxel_size, 0.3)
         for cloud in (source, target):
             cloud.estimate_normals(
-                search_param=o3d.geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=30)
+                search_param=_open3d().geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=30)
             )
-        estimation = registration.TransformationEstimationPointToPlane()
+        estimation = _registration().TransformationEstimationPointToPlane()
     else:
         raise ValueError(f"icp method {method!r}: expected 'point_to_point' or 'point_to_plane'")
-    result = registration.registration_icp(
+    result = _registration().registration_icp(
         source=source,
         target=target,
         max_correspondence_distance=max_correspondence_distance,
         init=np.asarray(init, dtype=np.float64),
         estimation_method=estimation,
-        criteria=registration.ICPConvergenceCriteria(
+        criteria=_registration().ICPConvergenceCriteria(
             relative_fitness=relative_fitness, relative_rmse=relative_rmse, max_iteration=max_iteration
         ),
     )
@@ -128,16 +143,16 @@ def _ransac_settings(distance: float, max_iteration: int, confidence: float, see
     """Open3D's RANSAC keyword arguments: point-to-point estimation from 3 samples,
     edge-length (0.9) and distance checkers, the convergence criteria. Seeds Open3D's generator."""
     if seed is not None:
-        o3d.utility.random.seed(seed)
+        _open3d().utility.random.seed(seed)
     return {
         "max_correspondence_distance": distance,
-        "estimation_method": registration.TransformationEstimationPointToPoint(with_scaling=False),
+        "estimation_method": _registration().TransformationEstimationPointToPoint(with_scaling=False),
         "ransac_n": 3,
         "checkers": [
-            registration.CorrespondenceCheckerBasedOnEdgeLength(similarity_threshold=0.9),
-            registration.CorrespondenceCheckerBasedOnDistance(distance_threshold=distance),
+            _registration().CorrespondenceCheckerBasedOnEdgeLength(similarity_threshold=0.9),
+            _registration().CorrespondenceCheckerBasedOnDistance(distance_threshold=distance),
         ],
-        "criteria": registration.RANSACConvergenceCriteria(
+        "criteria": _registration().RANSACConvergenceCriteria(
             max_iteration=max_iteration, confidence=confidence
         ),
     }
@@ -167,10 +182,10 @@ def ransac_on_features(
     src_xyz: (N, 3), ref_xyz: (M, 3) voxelised, src_features: (N, F), ref_features: (M, F)."""
     wrapped = []
     for feature_rows in (src_features, ref_features):
-        feature = registration.Feature()
+        feature = _registration().Feature()
         feature.data = np.asarray(feature_rows, dtype=np.float64).T
         wrapped.append(feature)
-    result = registration.registration_ransac_based_on_feature_matching(
+    result = _registration().registration_ransac_based_on_feature_matching(
         source=to_open3d(src_xyz),
         target=to_open3d(ref_xyz),
         source_feature=wrapped[0],
