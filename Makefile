@@ -6,7 +6,7 @@ TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.dfgat-installed
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-full demo demo-train bench lint format clean
+.PHONY: help install test test-full demo demo-train bench bench-train lint format clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "} {printf "  make %-10s %s\n", $$1, $$2}'
@@ -36,6 +36,9 @@ demo-train: install ## the demo with the backbone and the matcher trained from s
 
 bench: install ## DFGAT vs FPFH + RANSAC latency side by side (needs dfgat-synth and dfgat-pairs first)
 	$(PY) bench/registration_speed.py
+
+bench-train: install ## training steps/s of each network by phase, against 13d3e99 side by side (about 10 min; builds its data once)
+	$(PY) bench/train_throughput.py --prepare --against $(or $(AGAINST),13d3e99)
 
 lint: install ## ruff checks, and the layers of pyproject.toml's [tool.importlinter] contracts
 	$(VENV)/bin/ruff check src tests bench
