@@ -57,7 +57,7 @@ def radius_neighbors(
     for num_queries, num_supports, tree in zip(query_lengths.tolist(), support_lengths.tolist(), trees):
         if num_queries and num_supports:
             k = min(max_neighbors, num_supports)
-            # workers=-1: the queries are split over every core (same result, about half the time on 2)
+            # workers=-1 (default): the queries split over every core (same result, half the time on 2)
             _, index = tree.query(
                 queries[query_start : query_start + num_queries],
                 k=k,
