@@ -322,6 +322,9 @@ def curve_comparison(
 ) -> None:
     """The loss curves in windows of WINDOW steps: the two trees' difference beside the seed-to-seed one."""
     curves = {label: window_means(results[label], steps) for label in (base, new, noise)}
+    if not curves[base]:
+        print(f"{name}: fewer than {WINDOW} steps, no curve to compare")
+        return
     trees = [abs(a - b) for a, b in zip(curves[new], curves[base])]
     seeds = [abs(a - b) for a, b in zip(curves[noise], curves[new])]
     print(f"{name}: mean loss per {WINDOW} steps (first {steps} steps)")
@@ -373,6 +376,11 @@ def main() -> None:
         for label, tree in trees:
             print(f"[bench] {name}: {label}", flush=True)
             results[name][label] = measure(args, name, label, tree)
+        if args.noise_seed is not None:
+            noise = f"{this} seed={args.noise_seed}"
+            print(f"[bench] {name}: {noise}", flush=True)
+            extra = (f"seed={args.noise_seed}",)
+            results[name][noise] = measure(args, name, f"{this}_seed{args.noise_seed}", REPO, extra)
         rows = [
             (label, summary(results[name][label], args.warmup), results[name][label]) for label, _ in trees
         ]
