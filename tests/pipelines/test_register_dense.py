@@ -148,3 +148,23 @@ def test_unrelated_real_scans_are_refused_and_a_real_pair_is_trusted(weights):
     assert pipeline.untrusted_reasons(result, src_scan, ref_scan) == []
     rte, rre = transform_errors(result.transformation, pair.transform)
     assert rte < 0.5 and rre < 1.0, (rte, rre)
+
+
+@pytest.mark.skipif(not DEV.is_dir(), reason="../shared/data/real/dev is not present")
+def test_the_dense_rows_of_the_benchmark_register_a_real_pair_with_their_own_solver(weights):
+    from dfgat.data.pair_folder import ScanFolder
+    from dfgat.eval.benchmark import RegistrationBenchmark
+
+    folder = ScanFolder(DEV / "kitti_raw_city_2")
+    pair = folder.pairs[0]
+    src_scan, ref_scan = (folder.read_scan(i).xyz for i in (pair.src_frame, pair.ref_frame))
+    # the DFGAT pipeline with the matcher's candidates alone: the dense rows still get dense entries
+    pipeline = DFGATRegistration(weights, candidates="matcher", fine_radius=0.0)
+    benchmark = RegistrationBenchmark(["dense_ransac", "dense_robin"], dfgat=pipeline)
+    records = benchmark.evaluate_pair(src_scan, ref_scan, pair.transform, 1, pair.src_frame, pair.ref_frame)
+    assert [r.method for r in records] == ["dense_ransac", "dense_robin"]
+    for record in records:
+        assert record.success, (record.method, record.rte_cm, record.rre_deg)
+        # a dense row's time is describing (voxelise, backbone) plus its own stages, no keypoint stage
+        assert {"backbone", "dense_match", "pose"} <= set(record.timings)
+        assert "gat" not in record.timings and "keypoints" not in record.timings

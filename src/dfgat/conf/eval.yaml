@@ -25,7 +25,7 @@ backbone_ckpt: null # a dfgat-train-backbone checkpoint in place of the bundle's
 matcher_ckpt: null  # a dfgat-train checkpoint in place of the bundle's matcher (trained on that backbone's cache)
 mdgat_ckpt: null    # a dfgat-train checkpoint with model/encoder=mdgat: the MDGAT-style row (skipped without)
 num_keypoints: null # keypoints per scan; null = the bundle's (256)
-methods: [icp_identity, fpfh_ransac, fpfh_ransac_icp, kiss_matcher, keypoints_ransac, dense_ransac, mdgat, dfgat, dfgat_icp]  # kiss_matcher: skipped unless kiss-matcher is installed; dense_robin on request
+methods: [icp_identity, fpfh_ransac, fpfh_ransac_icp, kiss_matcher, keypoints_ransac, mdgat, dfgat, dfgat_icp]  # kiss_matcher: skipped unless kiss-matcher is installed; dense_ransac, dense_robin on request (DFGAT's default pose already uses the dense matches)
 method_modules: []  # modules of your own methods (a registered BenchmarkMethod each), imported first
 split: test
 num_pairs: null     # the first N pairs of the split; null = all
