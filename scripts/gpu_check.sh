@@ -35,7 +35,7 @@ registration=(
 case "$mode" in
   --pack)
     "$python" bench/train_throughput.py --prepare-only
-    "$python" scripts/gpu_check_pack.py --data-dir data --out "$pack"
+    PYTHONPATH=$PWD/src "$python" scripts/gpu_check_pack.py --data-dir data --out "$pack"
     ;;
   --dry-run)
     echo "[gpu_check] on the CPU machine: $python scripts/gpu_check_pack.py --data-dir data --out $pack"
