@@ -176,15 +176,19 @@ def prepare(args: argparse.Namespace) -> None:
         )
 
 
-def worktree(rev: str, out: Path) -> tuple[str, Path]:
-    """A detached git worktree of `rev` under `out` (reused when it exists) -> (short hash, path)."""
+WORKTREES = REPO / "logs" / "bench" / "worktrees"
+
+
+def worktree(rev: str) -> tuple[str, Path]:
+    """A detached git worktree of `rev` in logs/bench/worktrees/ (made once, reused by later runs;
+    `git worktree remove logs/bench/worktrees/<hash>` drops it) -> (short hash, path)."""
     sha = subprocess.run(
         ["git", "-C", str(REPO), "rev-parse", "--short", f"{rev}^{{commit}}"], capture_output=True, text=True
     )
     if sha.returncode:
         raise SystemExit(f"train_throughput: {rev!r} is not a commit of {REPO}")
     short = sha.stdout.strip()
-    path = out / "worktrees" / short
+    path = WORKTREES / short
     if not (path / "src" / "dfgat").is_dir():
         subprocess.run(["git", "-C", str(REPO), "worktree", "prune"], check=True)
         subprocess.run(
@@ -365,7 +369,7 @@ def main() -> None:
     this = f"{head.stdout.strip() or 'this'}{'+' if dirty.stdout.strip() else ''}"
     trees = [(this, REPO)]
     if args.against:
-        rev, path = worktree(args.against, out)
+        rev, path = worktree(args.against)
         trees.insert(0, (rev, path))
     print(
         f"[bench] {len(names)} networks x {len(trees)} trees, {args.warmup} warm-up + {args.steps} timed steps"
