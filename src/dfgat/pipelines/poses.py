@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from dfgat.geometry.ransac import ransac_on_correspondences
 from dfgat.geometry.registration import icp, weighted_kabsch
 from dfgat.geometry.se3 import apply
+from dfgat.geometry.solvers import PoseSolver, RansacSolver
 
 
 @dataclass
@@ -40,6 +40,31 @@ def _inlier_statistics(
     return inliers, float(inliers.mean()) if len(residual) else 0.0, rmse
 
 
+def solve_and_refit(
+    solver: PoseSolver,
+    src_xyz: np.ndarray,
+    ref_xyz: np.ndarray,
+    weights: np.ndarray,
+    src_cloud: np.ndarray | None = None,
+    ref_cloud: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Candidates src_xyz (K, 3), ref_xyz (K, 3) row by row with weights (K,) >= 0 -> (the src -> ref
+    pose (4, 4), its inliers (K,) within the solver's distance, their RMSE): the solver's pose (the
+    clouds, when given, are what it scores overlap on), then one weighted Kabsch refit on its
+    inliers, kept when it loses no inlier. Fewer than 3 candidates give the identity."""
+    src_xyz = np.asarray(src_xyz, dtype=np.float64)
+    transform = np.eye(4)
+    if len(src_xyz) >= 3:
+        transform = solver.solve(src_xyz, ref_xyz, src_cloud, ref_cloud).transformation
+        inliers, fitness, _ = _inlier_statistics(src_xyz, ref_xyz, transform, solver.distance)
+        if inliers.sum() >= 3 and weights[inliers].sum() > 0:
+            refit = weighted_kabsch(src_xyz[inliers], ref_xyz[inliers], weights[inliers])
+            if _inlier_statistics(src_xyz, ref_xyz, refit, solver.distance)[1] >= fitness:
+                transform = refit
+    inliers, _, rmse = _inlier_statistics(src_xyz, ref_xyz, transform, solver.distance)
+    return transform, inliers, rmse
+
+
 def pose_from_matches(
     src_xyz: np.ndarray,
     ref_xyz: np.ndarray,
@@ -62,15 +87,8 @@ def pose_from_matches(
     if method == "kabsch":
         transform = weighted_kabsch(src_xyz, ref_xyz, weights)
     elif method == "ransac":
-        pairs = np.stack([np.arange(num_matches), np.arange(num_matches)], axis=1)
-        transform = ransac_on_correspondences(
-            src_xyz, ref_xyz, pairs, distance=inlier_distance, max_iteration=ransac_iterations
-        ).transformation
-        inliers, fitness, _ = _inlier_statistics(src_xyz, ref_xyz, transform, inlier_distance)
-        if inliers.sum() >= 3 and weights[inliers].sum() > 0:
-            refit = weighted_kabsch(src_xyz[inliers], ref_xyz[inliers], weights[inliers])
-            if _inlier_statistics(src_xyz, ref_xyz, refit, inlier_distance)[1] >= fitness:
-                transform = refit
+        solver = RansacSolver(distance=inlier_distance, iterations=ransac_iterations)
+        transform, _, _ = solve_and_refit(solver, src_xyz, ref_xyz, weights)
     else:
         raise ValueError(f"pose method {method!r}: expected 'ransac' or 'kabsch'")
     _, fitness, rmse = _inlier_statistics(src_xyz, ref_xyz, transform, inlier_distance)

@@ -46,6 +46,7 @@ from dfgat.pipelines.poses import (
     dense_patch_matches,
     refine_with_dense_matches,
     refine_with_icp,
+    solve_and_refit,
 )
 from dfgat.weights import Weights
 
@@ -54,8 +55,8 @@ LARGE_COORDINATE_M = 1.0e4
 # a pose resting on fewer inlier candidates, or scans with fewer occupied voxels, is not to be
 # trusted: random poses of unrelated scans reach a few chance inliers among the matcher's 128
 # candidates, real pairs 30+ (MIN_POSE_INLIERS); the dense candidates are several hundred, so chance
-# gathers more of them (MIN_DENSE_INLIERS, calibrated in tests/pipelines/test_register_dense.py and
-# docs/benchmarks.md on unrelated real scans)
+# gathers more of them (MIN_DENSE_INLIERS, calibrated by bench/untrusted_calibration.py on real
+# pairs and unrelated real scans: docs/benchmarks.md)
 MIN_POSE_INLIERS = 10
 MIN_DENSE_INLIERS = 15
 MIN_VOXELS = 200
@@ -477,18 +478,10 @@ class DFGATRegistration:
         if self.candidates != "matcher":
             timings["dense_match"] = time.perf_counter() - start
         start = time.perf_counter()
-        transformation, inliers = np.eye(4), np.zeros(len(found), dtype=bool)
-        if len(found) >= 3:
-            solved = self.solver.solve(found.src, found.ref, found.src_cloud, found.ref_cloud)
-            transformation, inliers = solved.transformation, solved.inliers
-            if inliers.sum() >= 3 and found.weights[inliers].sum() > 0:
-                refit = weighted_kabsch(found.src[inliers], found.ref[inliers], found.weights[inliers])
-                refit_inliers = self._inliers(refit, found)
-                if refit_inliers.sum() >= inliers.sum():
-                    transformation, inliers = refit, refit_inliers
+        transformation, inliers, rmse = solve_and_refit(
+            self.solver, found.src, found.ref, found.weights, found.src_cloud, found.ref_cloud
+        )
         fitness = float(inliers.mean()) if len(found) else 0.0
-        residual = np.linalg.norm(apply(transformation, found.src) - found.ref, axis=1)
-        rmse = float(np.sqrt(np.mean(residual[inliers] ** 2))) if inliers.any() else 0.0
         num_matches = len(matches.mutual) if matches is not None else len(found)
         result = RegistrationResult(transformation, fitness, rmse, num_matches, timings)
         result.num_inliers, result.num_candidates = int(inliers.sum()), len(found)
@@ -523,10 +516,6 @@ class DFGATRegistration:
             )
             timings["fine"] = time.perf_counter() - start
         return result
-
-    def _inliers(self, transformation: np.ndarray, found: Candidates) -> np.ndarray:
-        residual = np.linalg.norm(apply(transformation, found.src) - found.ref, axis=1)
-        return residual < self.inlier_distance
 
     def register(
         self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool = False
