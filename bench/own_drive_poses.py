@@ -28,7 +28,7 @@ from dfgat.geometry.se3 import invert
 from dfgat.metrics.registration import transform_errors
 
 DEV = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real" / "dev"
-PROTOCOL = Path(__file__).resolve().parents[1] / "src" / "dfgat" / "conf" / "protocol" / "own_drive.yaml"
+PROTOCOL = Path(__file__).resolve().parents[1] / "conf" / "protocol" / "own_drive.yaml"
 
 
 def shipped_pairs(folder: Path, min_fitness: float) -> list[tuple[int, int, np.ndarray]]:

@@ -4,7 +4,7 @@ from hydra import compose, initialize_config_dir
 
 from helpers.paths import REPO
 
-CONFIG_DIR = str(REPO / "src" / "dfgat" / "conf")
+CONFIG_DIR = str(REPO / "conf")
 
 
 def compose_config(config_name: str, overrides: list[str] | None = None):

@@ -13,9 +13,12 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+import dfgat.conf
+
 log = logging.getLogger("dfgat")
-# the configs ship inside the package (package data), so any install finds them
-PACKAGE_CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
+# the configs are the package dfgat.conf (conf/ at the top of the repository, installed with the
+# code by setup.py), so a checkout and a wheel find them alike
+PACKAGE_CONFIG_DIR = Path(dfgat.conf.__file__).resolve().parent
 
 
 def config_dir() -> str:

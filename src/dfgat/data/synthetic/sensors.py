@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+import dfgat.conf
+
 
 @dataclass(frozen=True)
 class SensorModel:
@@ -46,7 +48,7 @@ class SensorModel:
 # The presets are the sensor configs shipped in conf/sensor/ (one copy: a preset is a YAML file, so a
 # user's own sensor is one more file); the configs that combine presets (`choices`, `defaults`) are
 # not presets themselves.
-SENSOR_CONFIG_DIR = Path(__file__).resolve().parents[2] / "conf" / "sensor"
+SENSOR_CONFIG_DIR = Path(dfgat.conf.__file__).resolve().parent / "sensor"
 
 
 def _read_presets(folder: Path) -> dict[str, dict[str, Any]]:
