@@ -28,11 +28,11 @@ test: install ## the test suite (slow-marked tests excluded), minutes on a 2-cor
 test-full: install ## every test, the slow ones included
 	$(PY) -m pytest -q
 
-demo: install ## the main job: synthetic test drives, DFGAT (shipped weights) vs FPFH + RANSAC, report (about 3 min)
-	@bash scripts/demo.sh
+demo: install ## the main job: synthetic test drives, DFGAT (shipped weights) vs FPFH + RANSAC, report (about 5 min)
+	$(VENV)/bin/dfgat-recipe recipe=demo
 
 demo-train: install ## the demo with the backbone and the matcher trained from scratch (about 30 min on 2 cores)
-	@bash scripts/demo.sh --train
+	$(VENV)/bin/dfgat-recipe recipe=demo_train
 
 bench: install ## DFGAT vs FPFH + RANSAC latency side by side (needs dfgat-synth and dfgat-pairs first)
 	$(PY) bench/registration_speed.py

@@ -3,7 +3,7 @@ relative poses, for a synthetic drive imported as a user's folder (its true pose
 import): median and 90th percentile RTE (cm) and RRE (deg) per split.
     python bench/own_pairs_vs_truth.py data/synthetic_os0_drive data/pairs/own_os0_drive/own_finetune
 With --write-poses FILE it only writes the drive's true LiDAR poses as a "SLAM poses" file (KITTI
-rows, scan 0's frame) for `POSES=FILE bash scripts/finetune.sh` where KISS-ICP drifts too far:
+rows, scan 0's frame) for `dfgat-recipe recipe=finetune data.poses=FILE ...` where KISS-ICP drifts too far:
     python bench/own_pairs_vs_truth.py data/synthetic_os0_indoor --write-poses logs/os0_indoor_slam_poses.txt
 """
 

@@ -273,7 +273,7 @@ def test_shipped_weights_load_and_have_a_model_card():
     weights = load_weights()
     assert weights.inference["num_keypoints"] == 256
     card = MODEL_CARD.read_text()
-    for needed in ("scripts/train_weights.sh", "Training data", "Known limits", "success"):
+    for needed in ("dfgat-recipe recipe=shipped_weights", "Training data", "Known limits", "success"):
         assert needed in card
 
 

@@ -10,8 +10,8 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 
 from dfgat.checkpoints import CheckpointError
-from dfgat.cli.training import start_from_weights
 from dfgat.weights import load_weights, starting_network
+from dfgat.workflow.training import start_from_weights
 from helpers.configs import compose_config
 
 
@@ -49,7 +49,7 @@ def test_another_architecture_is_refused_by_the_setting_that_differs():
 
 
 def test_train_false_needs_a_checkpoint_or_starting_weights(tmp_path):
-    from dfgat.cli.training import train
+    from dfgat.workflow.training import train
 
     cfg = compose_config("train", ["experiment=joint", "train=false", "init_weights=null"])
     HydraConfig.instance().set_config(cfg)

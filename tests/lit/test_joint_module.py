@@ -10,9 +10,9 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import open_dict
 
-from dfgat.cli.training import start_from_weights
 from dfgat.models.backbone import load_backbone
 from dfgat.weights import load_weights, matcher_from_checkpoint
+from dfgat.workflow.training import start_from_weights
 from helpers.configs import compose_config
 from helpers.kitti_layout import TINY_PROTOCOL as PROTOCOL
 from helpers.kitti_layout import tiny_pair_datamodule

@@ -351,7 +351,7 @@ def test_checkpoint_loads_weights_only_rebuilds_and_resumes(fake_cache, tmp_path
 
 def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
     from dfgat.cli.test_matcher import evaluate
-    from dfgat.cli.training import train
+    from dfgat.workflow.training import train
 
     run = tmp_path / "train"
     overrides = tiny_overrides(fake_cache) + [
@@ -368,7 +368,7 @@ def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
 
     # fine-tuning starts a fresh module from that checkpoint's matcher, and refuses another architecture
     from dfgat.checkpoints import CheckpointError
-    from dfgat.cli.training import start_from_weights
+    from dfgat.workflow.training import start_from_weights
 
     fresh = instantiate(compose(overrides).model)
     trained = torch.load(checkpoint, map_location="cpu", weights_only=True)["state_dict"]

@@ -205,7 +205,7 @@ def test_killed_extraction_resumes(synthetic_mini, checkpoints, tmp_path):
 
 
 def test_training_refuses_a_corrupt_checkpoint_before_any_work(tmp_path):
-    from dfgat.cli.training import check_checkpoint
+    from dfgat.workflow.training import check_checkpoint
 
     (tmp_path / "last.ckpt").write_bytes(b"PK\x03\x04 truncated")
     with pytest.raises(CheckpointError, match=r"ckpt_path=.*last\.ckpt: not a readable checkpoint"):

@@ -1,5 +1,6 @@
-"""What every entry point shares: where the configs are, the usage `--help` prints, and printing the
-resolved config."""
+"""What every entry point shares: where the configs are, the usage `--help` prints, and how a user error
+ends a run (one line, exit status 2). What a job does at its start lives in dfgat.workflow.job (the
+recipes run the same jobs); it is re-exported here for the entry points."""
 
 from __future__ import annotations
 
@@ -14,6 +15,18 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 import dfgat.conf
+from dfgat.workflow.job import optional_count, print_config, required_value, save_run_info
+
+__all__ = [
+    "config_dir",
+    "log",
+    "optional_count",
+    "print_config",
+    "required_value",
+    "reports_user_errors",
+    "save_run_info",
+    "usage",
+]
 
 log = logging.getLogger("dfgat")
 # the configs are the package dfgat.conf (conf/ at the top of the repository, installed with the
@@ -45,39 +58,6 @@ def usage(config_name: str) -> str:
 
 
 OmegaConf.register_new_resolver("dfgat_usage", usage, replace=True)
-
-
-def print_config(cfg: DictConfig, keys: tuple[str, ...] | None = None) -> None:
-    """Print the resolved config tree (or the named top-level keys) with rich."""
-    from rich import print as rich_print
-    from rich.tree import Tree
-
-    tree = Tree("config", guide_style="dim")
-    for key in keys or tuple(cfg.keys()):
-        if key in cfg:
-            value = cfg[key]
-            text = OmegaConf.to_yaml(value, resolve=True) if isinstance(value, DictConfig) else str(value)
-            tree.add(f"[bold]{key}[/bold]").add(text.rstrip())
-    rich_print(tree)
-
-
-def save_run_info(cfg: DictConfig, output_dir: str | Path) -> None:
-    """Record what made this output folder: the resolved config and the git revision."""
-    import subprocess
-
-    output_dir = Path(output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    (output_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    try:
-        revision = subprocess.run(
-            ["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        revision = ""
-    (output_dir / "git_revision.txt").write_text((revision or "unknown") + "\n")
 
 
 def user_error_types() -> tuple[type[BaseException], ...]:
@@ -121,22 +101,3 @@ def one_line(error: BaseException) -> str:
     if isinstance(error, OSError) and error.filename is None and error.strerror:
         message = f"{error.strerror} (errno {error.errno}) while writing or reading; {message}"
     return message or type(error).__name__
-
-
-def optional_count(cfg: DictConfig, key: str) -> int | None:
-    """cfg[key] as a positive whole number, or None when it is null or 0; anything else is refused by
-    name before any work is done (e.g. `num_pairs=abc`)."""
-    value = OmegaConf.select(cfg, key, throw_on_missing=True)
-    if value is None or value == 0:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ValueError(f"{key}={value!r}: expected a positive whole number or null")
-    return int(value)
-
-
-def required_value(cfg: DictConfig, key: str, hint: str) -> Any:
-    """cfg[key], or a ValueError saying how to give it when it is unset (`???` or null)."""
-    value = OmegaConf.select(cfg, key, default=None, throw_on_missing=False)
-    if value is None or OmegaConf.is_missing(cfg, key):
-        raise ValueError(f"{key} is not set: {hint}")
-    return value

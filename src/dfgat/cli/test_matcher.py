@@ -11,7 +11,7 @@ import hydra
 from omegaconf import DictConfig
 
 from dfgat.cli.common import config_dir, log, print_config, reports_user_errors, save_run_info
-from dfgat.cli.training import instantiate_list, read_ckpt_path
+from dfgat.workflow.training import instantiate_list, read_ckpt_path
 
 # DFGAT paper, Table 1 (KITTI), in percent
 PAPER_MATCHING = {"precision": 80.4, "accuracy": 90.2, "recall": 76.1, "f1": 78.2}

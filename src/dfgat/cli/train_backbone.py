@@ -6,7 +6,7 @@ import hydra
 from omegaconf import DictConfig
 
 from dfgat.cli.common import config_dir, reports_user_errors
-from dfgat.cli.training import optimized_metric, train
+from dfgat.workflow.training import optimized_metric, train
 
 
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="train_backbone")

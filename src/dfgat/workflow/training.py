@@ -1,4 +1,4 @@
-"""The fit-then-test loop every training entry point shares (dfgat-train-backbone, dfgat-train)."""
+"""The fit-then-test loop every training job shares (dfgat-train-backbone, dfgat-train, the recipes)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from dfgat.cli.common import log, print_config, save_run_info
+from dfgat.workflow.job import log, print_config, save_run_info
 
 
 def instantiate_list(section: DictConfig | None) -> list[Any]:

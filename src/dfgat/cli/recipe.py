@@ -1,0 +1,56 @@
+"""dfgat-recipe: run a recipe (conf/recipe/<name>.yaml), a resumable chain of dfgat stages."""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from dfgat.cli.common import config_dir, one_line, usage, user_error_types
+from dfgat.cli.eval import evaluate
+from dfgat.workflow.recipe import STAGES, Stage
+
+# interim: the evaluation loop still lives in cli/eval.py
+STAGES.setdefault("evaluate", Stage(evaluate, config="eval", command="dfgat-eval", on_device=True))
+
+
+def recipe_names() -> list[str]:
+    return sorted(path.stem for path in (Path(config_dir()) / "recipe").glob("*.yaml"))
+
+
+def compose_recipe(overrides: list[str]):
+    """The recipe config of `overrides` (recipe=<name> and its settings), composed by Hydra."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=config_dir(), version_base="1.3", job_name="recipe"):
+        return compose(config_name="recipe", overrides=overrides, return_hydra_config=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from dfgat.workflow.recipe import run_recipe
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if {"-h", "--help"} & set(args):
+        print(usage("recipe") + "\nrecipes: " + ", ".join(recipe_names()))
+        return 0
+    dry_run = "--dry-run" in args
+    overrides = [arg for arg in args if arg != "--dry-run"]
+    try:
+        recipe = compose_recipe(overrides)
+        run_recipe(recipe, config_dir(), dry_run=dry_run)
+    except (*user_error_types(), HydraException, OmegaConfBaseException) as error:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            raise
+        print(f"dfgat-recipe: error: {one_line(error)} (HYDRA_FULL_ERROR=1 shows where)", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

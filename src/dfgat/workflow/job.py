@@ -1,0 +1,64 @@
+"""What every dfgat job does at its start, whichever entry point or recipe runs it: print the resolved
+config, record what made its run folder, read the count and path settings it cannot run without."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger("dfgat")
+
+
+def print_config(cfg: DictConfig, keys: tuple[str, ...] | None = None) -> None:
+    """Print the resolved config tree (or the named top-level keys) with rich."""
+    from rich import print as rich_print
+    from rich.tree import Tree
+
+    tree = Tree("config", guide_style="dim")
+    for key in keys or tuple(cfg.keys()):
+        if key in cfg:
+            value = cfg[key]
+            text = OmegaConf.to_yaml(value, resolve=True) if isinstance(value, DictConfig) else str(value)
+            tree.add(f"[bold]{key}[/bold]").add(text.rstrip())
+    rich_print(tree)
+
+
+def save_run_info(cfg: DictConfig, output_dir: str | Path) -> None:
+    """Record what made this output folder: the resolved config and the git revision."""
+    import subprocess
+
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    (output_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    try:
+        revision = subprocess.run(
+            ["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        revision = ""
+    (output_dir / "git_revision.txt").write_text((revision or "unknown") + "\n")
+
+
+def optional_count(cfg: DictConfig, key: str) -> int | None:
+    """cfg[key] as a positive whole number, or None when it is null or 0; anything else is refused by
+    name before any work is done (e.g. `num_pairs=abc`)."""
+    value = OmegaConf.select(cfg, key, throw_on_missing=True)
+    if value is None or value == 0:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{key}={value!r}: expected a positive whole number or null")
+    return int(value)
+
+
+def required_value(cfg: DictConfig, key: str, hint: str) -> Any:
+    """cfg[key], or a ValueError saying how to give it when it is unset (`???` or null)."""
+    value = OmegaConf.select(cfg, key, default=None, throw_on_missing=False)
+    if value is None or OmegaConf.is_missing(cfg, key):
+        raise ValueError(f"{key} is not set: {hint}")
+    return value

@@ -1,0 +1,398 @@
+"""Recipes: chains of dfgat stages composed by Hydra (conf/recipe.yaml, conf/recipe/<name>.yaml), run in
+one process as resumable steps.
+
+A recipe names its run folder (`runs`) and its steps, in order; each step runs one stage into
+`runs/<step>` (or `runs/<dir>`):
+
+    steps:
+      backbone:                                   # the step's name and, by default, its folder
+        stage: train_backbone                     # a stage of STAGES
+        overrides: [experiment=backbone_demo, data=synthetic_demo]   # the stage command's overrides
+      extract:
+        stage: extract
+        overrides: [data=synthetic_demo, cache_name=demo_train]
+        checkpoints: {ckpt_path: backbone/last}   # a setting given a checkpoint of an earlier step
+      bundle:
+        stage: bundle                             # a stage without a Hydra config: its options
+        checkpoints: {backbone: backbone/last, matcher: matcher/best}
+        out: ${runs}/weights.pt
+
+Every step with a Hydra config is the same job its entry point runs (`dfgat-<command> <overrides>
+hydra.run.dir=<folder>`): the same config, outputs, logs and journals. What the recipe adds:
+- the device chosen once: `trainer=gpu` reaches every training stage, and extraction and evaluation
+  run on `device` (cuda when the trainer is not the CPU one);
+- the checkpoint a step hands on, chosen by a rule in code (dfgat.workflow.handover: best or last);
+- resuming: a finished training or bundle step is skipped, a killed training run resumes from its
+  last.ckpt, and the data and evaluation stages skip their own finished work (their manifests,
+  fingerprints and journals);
+- refusing a changed setting: each step folder records the settings it was made with
+  (<runs>/.recipe/<step>.json), and a rerun whose step settings differ is refused before anything runs.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from dfgat.files import atomic_write_text, describe_differences, settings_differences
+from dfgat.workflow.handover import chosen_checkpoint
+from dfgat.workflow.job import log
+
+STEP_RECORDS = ".recipe"  # <runs>/.recipe/<step>.json: each step's settings and state (dfgat-report skips it)
+LEGACY_DONE_MARKER = "done"  # what the shell scripts that recipes replaced left in a finished training run
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A kind of step. A Hydra stage runs `task` on the composed `config` (a root config of conf/), as
+    the entry point `command` does; a plain stage calls `task(options)`."""
+
+    task: Callable[[Any], Any]
+    config: str | None = None
+    command: str | None = None
+    trains: bool = False  # takes `trainer=`; resumes from its last.ckpt; skipped once finished
+    on_device: bool = False  # takes `device=`
+    skip_when_done: bool = False
+
+
+def _synthesise(cfg: DictConfig) -> Any:
+    from dfgat.workflow.job import print_config
+    from dfgat.workflow.stages import synthesise
+
+    print_config(cfg, ("data", "sensor"))
+    return synthesise(cfg)
+
+
+def _pairs(cfg: DictConfig) -> Any:
+    from dfgat.workflow.job import print_config
+    from dfgat.workflow.stages import build_pairs
+
+    print_config(cfg, ("data", "protocol", "paths"))
+    return build_pairs(cfg)
+
+
+def _extract(cfg: DictConfig) -> Any:
+    from dfgat.workflow.job import print_config
+    from dfgat.workflow.stages import extract_keypoints
+
+    print_config(cfg, ("data", "protocol", "ckpt_path", "cache_dir", "headings", "settings"))
+    return extract_keypoints(cfg)
+
+
+def _train(cfg: DictConfig) -> Any:
+    from dfgat.workflow.training import train
+
+    return train(cfg)
+
+
+def _bundle(options: Mapping[str, Any]) -> Path:
+    """A weights bundle of a backbone and a matcher checkpoint (python -m dfgat.weights export)."""
+    from dfgat.weights import export_weights
+
+    metadata = {key: options[key] for key in ("data", "commands") if options.get(key)}
+    inference = (
+        {}
+        if options.get("keypoint_radius") is None
+        else {"keypoint_radius": float(options["keypoint_radius"])}
+    )
+    path = export_weights(
+        options["backbone"], options["matcher"], options["out"], inference=inference, metadata=metadata
+    )
+    log.info("wrote %s (%.1f MiB)", path, path.stat().st_size / 2**20)
+    return path
+
+
+def _report(options: Mapping[str, Any]) -> dict:
+    """dfgat-report of a folder of runs: the tables printed, the files written."""
+    from dfgat.report import build_report
+
+    result = build_report(options["of"], out=options.get("out"), title=options.get("heading"))
+    for path in result["paths"].values():
+        log.info("report: %s", path)
+    return result
+
+
+STAGES: dict[str, Stage] = {
+    "synthesise": Stage(_synthesise, config="synth", command="dfgat-synth"),
+    "pairs": Stage(_pairs, config="pairs", command="dfgat-pairs"),
+    "train_backbone": Stage(
+        _train, config="train_backbone", command="dfgat-train-backbone", trains=True, skip_when_done=True
+    ),
+    "extract": Stage(_extract, config="extract", command="dfgat-extract", on_device=True),
+    "train_matcher": Stage(_train, config="train", command="dfgat-train", trains=True, skip_when_done=True),
+    "bundle": Stage(_bundle, skip_when_done=True),
+    "report": Stage(_report),
+}
+
+
+@dataclass
+class Step:
+    """One step of a recipe, its settings resolved (the recipe's config with every interpolation)."""
+
+    name: str
+    stage: str
+    folder: Path
+    record: Path
+    overrides: list[str] = field(default_factory=list)
+    checkpoints: dict[str, str] = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)
+    title: str = ""
+    multirun: bool = False  # a Hydra sweep (the step's overrides hold comma lists): jobs in folder/<n>
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """What the step's outputs depend on: compared with the record of an earlier run."""
+        return {
+            "stage": self.stage,
+            "overrides": self.overrides,
+            "checkpoints": self.checkpoints,
+            "options": self.options,
+            **({"multirun": True} if self.multirun else {}),
+        }
+
+
+def recipe_steps(recipe: DictConfig) -> list[Step]:
+    """The steps of a composed recipe config, in order, with the recipe-wide settings (trainer,
+    device, extra overrides) applied; unknown stages and malformed steps are refused by name."""
+    # the settings left `???` for the user (Hydra's node and the trainer option belong to the jobs)
+    own = {
+        key: OmegaConf.to_container(recipe, resolve=False)[key]
+        for key in recipe
+        if key not in ("hydra", "trainer")
+    }
+    missing = sorted(_unset(own))
+    if missing:
+        given = " ".join(f"{key}=..." for key in missing)
+        raise ValueError(
+            f"recipe {recipe.get('name')!r} needs {', '.join(missing)}: e.g. dfgat-recipe recipe={recipe.get('name')} {given}"
+        )
+    if not recipe.get("steps"):
+        raise ValueError(f"recipe {recipe.get('name')!r} has no steps")
+    runs = Path(str(recipe.runs))
+    # the recipe's `trainer` option (conf/trainer), handed to every training step by name
+    trainer = str(OmegaConf.select(recipe, "hydra.runtime.choices.trainer", default=None) or "cpu")
+    device = recipe.get("device") or ("cpu" if trainer == "cpu" else "cuda")
+    extra = [str(value) for key in ("common", "overrides") for value in recipe.get(key) or []]
+    steps = []
+    for name, entry in recipe.steps.items():
+        if entry is None:  # a step switched off (recipe.steps.<name>=null)
+            continue
+        body = OmegaConf.to_container(entry, resolve=True)
+        stage_name = body.pop("stage", None)
+        if stage_name not in STAGES:
+            raise ValueError(
+                f"recipe step {name!r}: stage={stage_name!r}; expected one of {', '.join(STAGES)}"
+            )
+        stage = STAGES[stage_name]
+        folder = runs / str(body.pop("dir", name))
+        record = runs / STEP_RECORDS / f"{name}.json"
+        title = str(body.pop("title", ""))
+        multirun = bool(body.pop("multirun", False))
+        # a value interpolated from a null setting reads `key=None`: Hydra's null is `key=null`
+        overrides = [_null_spelt(str(value)) for value in body.pop("overrides", None) or []]
+        checkpoints = {str(key): str(value) for key, value in (body.pop("checkpoints", None) or {}).items()}
+        for key, reference in checkpoints.items():
+            if reference.count("/") != 1:
+                raise ValueError(
+                    f"recipe step {name!r}: checkpoints.{key}={reference!r}; expected <step>/<best|last>"
+                )
+        if stage.config is None:
+            steps.append(
+                Step(name, stage_name, folder, record, checkpoints=checkpoints, options=body, title=title)
+            )
+            continue
+        if body:
+            raise ValueError(f"recipe step {name!r} ({stage_name}): unknown keys {sorted(body)}")
+        # the recipe-wide settings come first, so that a step's own overrides win
+        chosen = list(extra)
+        if stage.trains and trainer != "cpu":
+            chosen.append(f"trainer={trainer}")
+        if stage.on_device and device != "cpu":
+            chosen.append(f"device={device}")
+        steps.append(
+            Step(
+                name,
+                stage_name,
+                folder,
+                record,
+                overrides=chosen + overrides,
+                checkpoints=checkpoints,
+                title=title,
+                multirun=multirun,
+            )
+        )
+    return steps
+
+
+def _unset(tree: Any, prefix: str = "") -> list[str]:
+    """The keys of an unresolved config tree whose value is Hydra's `???`."""
+    if isinstance(tree, dict):
+        return [key for name, value in tree.items() for key in _unset(value, f"{prefix}{name}.")]
+    return [prefix[:-1]] if tree == "???" else []
+
+
+def _null_spelt(override: str) -> str:
+    return override[: -len("None")] + "null" if override.endswith("=None") else override
+
+
+def _stored(step: Step) -> dict[str, Any] | None:
+    path = step.record
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path}: unreadable step record ({error}); remove it to redo the step") from error
+
+
+def check_settings(steps: list[Step]) -> None:
+    """Refuse, before anything runs, a step whose folder was made with other settings."""
+    for step in steps:
+        stored = _stored(step)
+        if stored is None:
+            continue
+        before, now = stored.get("settings", {}), step.settings
+        differences = settings_differences(before, now)
+        if "overrides" in differences:  # name the overrides that changed, not both whole lists
+            old, new = before.get("overrides") or [], now["overrides"]
+            differences["overrides"] = (
+                [value for value in old if value not in new] or old,
+                [value for value in new if value not in old] or new,
+            )
+        if differences:
+            raise ValueError(
+                f"{step.folder}: recipe step {step.name!r} was made with other settings "
+                f"({describe_differences(differences)}; stored = the folder's, now = this run's); "
+                f"give the recipe another runs= folder, or remove {step.folder} to redo it"
+            )
+
+
+def is_done(step: Step) -> bool:
+    stored = _stored(step)
+    if stored is not None:
+        return bool(stored.get("done"))
+    return (step.folder / LEGACY_DONE_MARKER).is_file()
+
+
+def _record(step: Step, done: bool, seconds: float | None = None) -> None:
+    step.record.parent.mkdir(parents=True, exist_ok=True)
+    record = {"step": step.name, "folder": str(step.folder), "settings": step.settings, "done": done}
+    if seconds is not None:
+        record["seconds"] = round(seconds, 1)
+    atomic_write_text(step.record, json.dumps(record, indent=2) + "\n")
+
+
+def _resolved_checkpoints(step: Step, steps: list[Step]) -> dict[str, str]:
+    folders = {earlier.name: earlier.folder for earlier in steps}
+    resolved = {}
+    for key, reference in step.checkpoints.items():
+        source, rule = reference.split("/")
+        if source not in folders:
+            raise ValueError(
+                f"recipe step {step.name!r}: checkpoints.{key} names step {source!r}, which the recipe does not have"
+            )
+        resolved[key] = str(chosen_checkpoint(folders[source], rule))
+    return resolved
+
+
+def hydra_overrides(step: Step, checkpoints: Mapping[str, str]) -> list[str]:
+    """The overrides of the step's job as its entry point would take them, resume included."""
+    stage = STAGES[step.stage]
+    overrides = list(step.overrides) + [f"{key}={value}" for key, value in checkpoints.items()]
+    if stage.trains:
+        last = step.folder / "checkpoints" / "last.ckpt"
+        if last.is_file() and not step.multirun:  # a killed sweep starts again from its first job
+            overrides.append(f"ckpt_path={last}")
+        overrides.append("callbacks.progress_bar=null")
+    if step.multirun:
+        return overrides + [f"hydra.sweep.dir={step.folder}"]
+    return overrides + [f"hydra.run.dir={step.folder}"]
+
+
+def command_line(step: Step, checkpoints: Mapping[str, str] | None = None) -> str:
+    """The step as one shell command (what --dry-run prints)."""
+    stage = STAGES[step.stage]
+    if stage.config is None:
+        options = {
+            **step.options,
+            **{key: f"<{ref}>" for key, ref in step.checkpoints.items()},
+            **(checkpoints or {}),
+        }
+        return f"{step.stage} " + " ".join(
+            f"{key}={shlex.quote(str(value))}" for key, value in options.items()
+        )
+    references = checkpoints or {key: f"<{ref}>" for key, ref in step.checkpoints.items()}
+    return " ".join(
+        [str(stage.command)] + [shlex.quote(value) for value in hydra_overrides(step, references)]
+    )
+
+
+def run_hydra_job(
+    config_dir: str,
+    config_name: str,
+    task: Callable[[DictConfig], Any],
+    overrides: list[str],
+    multirun: bool = False,
+) -> Any:
+    """One job as `@hydra.main` runs it (config composed, run folder and .hydra/ written, logging set
+    up, the task's exception raised here), in this process."""
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=config_dir, version_base="1.3", job_name=config_name):
+            hydra = GlobalHydra.instance().hydra
+            if multirun:
+                returns = hydra.multirun(config_name=config_name, task_function=task, overrides=overrides)
+                # every job's exception is raised here, as with one run
+                return [job.return_value for batch in returns for job in batch]
+            return hydra.run(config_name=config_name, task_function=task, overrides=overrides).return_value
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def run_recipe(
+    recipe: DictConfig, config_dir: str, dry_run: bool = False, echo: Callable[[str], None] = print
+) -> list[Step]:
+    """Run the steps of a composed recipe config (see the module docstring); returns the steps."""
+    name = str(recipe.get("name") or "recipe")
+    steps = recipe_steps(recipe)
+    check_settings(steps)
+    start = time.monotonic()
+
+    def stamp(message: str) -> None:
+        echo(f"[{name}] {message} ({time.monotonic() - start:.0f} s)")
+
+    for number, step in enumerate(steps, start=1):
+        stage = STAGES[step.stage]
+        heading = f"{number}/{len(steps)} {step.name}" + (f": {step.title}" if step.title else "")
+        if dry_run:
+            echo(f"[{name}] {heading}\n  {command_line(step)}")
+            continue
+        if stage.skip_when_done and is_done(step):
+            stamp(f"{heading} (finished before, skipped)")
+            continue
+        stamp(heading)
+        began = time.monotonic()
+        checkpoints = _resolved_checkpoints(step, steps)
+        _record(step, done=False)
+        if stage.config is None:
+            stage.task({**step.options, **checkpoints})
+        else:
+            run_hydra_job(
+                config_dir, stage.config, stage.task, hydra_overrides(step, checkpoints), step.multirun
+            )
+        _record(step, done=True, seconds=time.monotonic() - began)
+    if not dry_run:
+        stamp("done")
+        if recipe.get("done_message"):
+            echo(f"[{name}] {recipe.done_message}")
+    return steps
