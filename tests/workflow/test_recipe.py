@@ -47,7 +47,10 @@ def test_every_step_of_every_recipe_composes_as_its_command(name):
         if stage.config is None:
             continue
         handed_on = [f"{key}=/runs/{reference}.ckpt" for key, reference in step.checkpoints.items()]
-        cfg = compose_config(stage.config, step.overrides + handed_on)
+        overrides = step.overrides
+        if step.multirun:  # a sweep's job: the first value of each swept setting
+            overrides = [o.split(",")[0] if "=" in o and "[" not in o else o for o in overrides]
+        cfg = compose_config(stage.config, overrides + handed_on)
         assert cfg.task_name, (name, step.name)
 
 

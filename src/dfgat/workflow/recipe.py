@@ -45,6 +45,11 @@ from dfgat.files import atomic_write_text, describe_differences, settings_differ
 from dfgat.workflow.handover import chosen_checkpoint
 from dfgat.workflow.job import log
 
+# `${concat:[a, b],${more}}`: one list of overrides from several (a recipe's own and its user's)
+OmegaConf.register_new_resolver(
+    "concat", lambda *lists: [item for items in lists for item in items], replace=True
+)
+
 STEP_RECORDS = ".recipe"  # <runs>/.recipe/<step>.json: each step's settings and state (dfgat-report skips it)
 LEGACY_DONE_MARKER = "done"  # what the shell scripts that recipes replaced left in a finished training run
 
@@ -329,9 +334,8 @@ def command_line(step: Step, checkpoints: Mapping[str, str] | None = None) -> st
             f"{key}={shlex.quote(str(value))}" for key, value in options.items()
         )
     references = checkpoints or {key: f"<{ref}>" for key, ref in step.checkpoints.items()}
-    return " ".join(
-        [str(stage.command)] + [shlex.quote(value) for value in hydra_overrides(step, references)]
-    )
+    command = [str(stage.command)] + (["-m"] if step.multirun else [])
+    return " ".join(command + [shlex.quote(value) for value in hydra_overrides(step, references)])
 
 
 def run_hydra_job(

@@ -1,0 +1,175 @@
+"""Behaviour unchanged: the same figures from this tree and from another commit, side by side.
+
+    python bench/behaviour_check.py --against 8cf8145           # about 20 minutes on 2 cores
+    python bench/behaviour_check.py --against 8cf8145 --skip-demo
+
+For each tree (a git worktree of REV, and this checkout), in its own folder under --out, with the
+tree's own code (PYTHONPATH=<tree>/src) and configs:
+  demo      what `make demo` runs (scripts/demo.sh where the tree has it, else dfgat-recipe recipe=demo):
+            the synthetic test drives, their pairs, dfgat-eval of every default method;
+  eval      dfgat-eval on the first --pairs synthetic test pairs, every source at a random heading,
+            with the dense and keypoint rows;
+  register  dfgat-register on the two real HDL-64E scans in ../shared/data/real/hdl64 (skipped
+            when absent).
+Then every per-pair CSV is compared column by column, timing columns (time_*) left out, and the two
+transforms of dfgat-register bit by bit. Exit status 1 when anything differs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_HDL64 = REPO.parent / "shared" / "data" / "real" / "hdl64" / "velodyne"
+WORKTREES = REPO / "logs" / "bench" / "worktrees"
+VENV_BIN = Path(sys.executable).parent
+
+
+def worktree(rev: str) -> tuple[str, Path]:
+    """A detached git worktree of `rev` (made once under logs/bench/worktrees/, reused)."""
+    short = subprocess.run(
+        ["git", "-C", str(REPO), "rev-parse", "--short", rev], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    path = WORKTREES / short
+    if not path.is_dir():
+        WORKTREES.mkdir(parents=True, exist_ok=True)
+        subprocess.run(["git", "-C", str(REPO), "worktree", "prune"], check=True)
+        subprocess.run(
+            ["git", "-C", str(REPO), "worktree", "add", "--detach", "--force", str(path), short], check=True
+        )
+    return short, path
+
+
+def tree_env(tree: Path) -> dict[str, str]:
+    env = dict(os.environ, PYTHONPATH=str(tree / "src"), DFGAT_BIN=str(VENV_BIN), OMP_NUM_THREADS="1")
+    env.pop("DFGAT_HOME", None)
+    if (tree / "conf" / "eval.yaml").is_file():  # the configs at the top level (else inside src/dfgat)
+        env["DFGAT_CONFIG_DIR"] = str(tree / "conf")
+    return env
+
+
+def run(command: list[str], cwd: Path, env: dict[str, str], log: Path) -> None:
+    start = time.monotonic()
+    with log.open("a") as out:
+        out.write(f"$ {' '.join(command)}\n")
+        out.flush()
+        done = subprocess.run(command, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT)
+    print(f"  {' '.join(command[:4])} ... ({time.monotonic() - start:.0f} s)", flush=True)
+    if done.returncode != 0:
+        raise SystemExit(
+            f"behaviour_check: {command[:4]} failed in {cwd} (exit {done.returncode}): see {log}"
+        )
+
+
+def figures(tree: Path, folder: Path, pairs: int, demo: bool) -> None:
+    """Run the demo, the turned evaluation and dfgat-register of `tree` into `folder`."""
+    folder.mkdir(parents=True, exist_ok=True)
+    env, log, python = tree_env(tree), folder / "commands.log", sys.executable
+    if demo:
+        demo_script = tree / "scripts" / "demo.sh"
+        if demo_script.is_file():
+            run(["bash", str(demo_script)], folder, env, log)
+        else:
+            run([python, "-m", "dfgat.cli.recipe", "recipe=demo"], folder, env, log)
+    else:  # the turned evaluation needs the demo's test drives and pairs
+        run(
+            [python, "-m", "dfgat.cli.synth", "data=synthetic_demo", "data.sequences=[8,9,10]"],
+            folder,
+            env,
+            log,
+        )
+        run([python, "-m", "dfgat.cli.pairs", "data=synthetic_demo", "splits=[test]"], folder, env, log)
+    methods = "methods=[fpfh_ransac,keypoints_ransac,dense_ransac,dfgat,dfgat_icp]"
+    eval_command = [
+        "data=synthetic_demo",
+        f"num_pairs={pairs}",
+        "robustness=true",
+        methods,
+        "torch_threads=1",
+    ]
+    run([python, "-m", "dfgat.cli.eval", *eval_command, "hydra.run.dir=logs/eval_turned"], folder, env, log)
+    scans = sorted(SHARED_HDL64.glob("*.bin"))
+    if len(scans) >= 2:
+        out = folder / "logs" / "register" / "pose"
+        register = [python, "-m", "dfgat.cli.register", str(scans[1]), str(scans[0]), "--threads", "1"]
+        run([*register, "--out", str(out), "--force"], folder, env, log)
+
+
+def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    with path.open() as handle:
+        reader = csv.DictReader(handle)
+        return list(reader.fieldnames or []), list(reader)
+
+
+def compare_csv(name: str, before: Path, after: Path) -> bool:
+    (columns_a, rows_a), (columns_b, rows_b) = read_rows(before), read_rows(after)
+    kept = [c for c in columns_a if not c.startswith("time")]
+    if [c for c in columns_b if not c.startswith("time")] != kept or len(rows_a) != len(rows_b):
+        print(
+            f"{name}: DIFFERENT layout ({len(rows_a)} vs {len(rows_b)} rows; columns {kept} vs {columns_b})"
+        )
+        return False
+    differing = [(i, c) for i, (a, b) in enumerate(zip(rows_a, rows_b)) for c in kept if a[c] != b[c]]
+    if differing:
+        i, c = differing[0]
+        print(
+            f"{name}: DIFFERENT in {len(differing)} cells, first: row {i} {c}: {rows_a[i][c]} vs {rows_b[i][c]}"
+        )
+        return False
+    print(f"{name}: same ({len(rows_a)} rows x {len(kept)} non-timing columns)")
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--against", required=True, metavar="REV", help="the commit to compare with")
+    parser.add_argument("--out", default=str(REPO / "logs" / "behaviour"), help="where both trees run")
+    parser.add_argument("--pairs", type=int, default=10, help="pairs of the turned evaluation")
+    parser.add_argument("--skip-demo", action="store_true", help="leave make demo's evaluation out")
+    args = parser.parse_args(argv)
+    short, tree = worktree(args.against)
+    head = subprocess.run(
+        ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
+    out = Path(args.out)
+    sides = {"before": (tree, out / f"before_{short}"), "after": (REPO, out / f"after_{head}")}
+    for label, (source, folder) in sides.items():
+        print(f"[behaviour] {label}: {source}", flush=True)
+        figures(source, folder, args.pairs, demo=not args.skip_demo)
+    (_, before), (_, after) = sides["before"], sides["after"]
+    same = True
+    if not args.skip_demo:
+        same &= compare_csv(
+            "make demo, pairs.csv", before / "logs/demo/eval/pairs.csv", after / "logs/demo/eval/pairs.csv"
+        )
+    same &= compare_csv(
+        f"dfgat-eval {args.pairs} turned pairs, pairs.csv",
+        before / "logs/eval_turned/pairs.csv",
+        after / "logs/eval_turned/pairs.csv",
+    )
+    poses = [side / "logs/register/pose.npy" for side in (before, after)]
+    if all(p.is_file() for p in poses):
+        a, b = (np.load(p) for p in poses)
+        identical = bool(np.array_equal(a, b))
+        print(
+            f"dfgat-register on the real HDL-64E pair: {'same transform, bit for bit' if identical else f'DIFFERENT (max {np.abs(a - b).max():.3g})'}"
+        )
+        same &= identical
+    else:
+        print("dfgat-register on the real HDL-64E pair: skipped (../shared/data/real/hdl64 absent)")
+    print(f"[behaviour] {short} -> {head}: {'unchanged' if same else 'CHANGED'}")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
