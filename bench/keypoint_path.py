@@ -26,12 +26,10 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from dfgat.cli.common import config_dir
-from dfgat.cli.eval import read_eval_pairs
 from dfgat.data.keypoint_cache import CacheEntry
-from dfgat.eval.benchmark import ground_truth_after_turn, random_heading
+from dfgat.eval.runner import BenchmarkPairs, read_eval_pairs
 from dfgat.geometry.dense_matching import voxel_grid_sample
 from dfgat.geometry.registration import voxel_downsample
-from dfgat.geometry.se3 import apply
 from dfgat.metrics.keypoints import keypoint_repeatability
 from dfgat.metrics.registration import matched_inlier_ratio, transform_errors
 from dfgat.models.keypoints import select_keypoints
@@ -76,17 +74,11 @@ def main(overrides: list[str]) -> None:
     radius = float(weights.inference["keypoint_radius"])
     rows: dict[tuple[str, int], list[tuple]] = {}
     start = time.perf_counter()
-    for pair in pairs:
-        sequence = dataset[pair.sequence]
-        src = sequence.read_scan(pair.src_frame).xyz.astype(np.float64)
-        ref = sequence.read_scan(pair.ref_frame).xyz.astype(np.float64)
+    for pair in BenchmarkPairs(dataset, pairs, int(cfg.seed), bool(cfg.robustness)):
         truth = pair.transform
-        if cfg.robustness:
-            turn = random_heading(int(cfg.seed), pair.sequence, pair.src_frame)
-            src, truth = apply(turn, src), ground_truth_after_turn(truth, turn)
         scans = []
-        for scan in (src, ref):
-            points = voxel_downsample(scan.astype(np.float32), weights.backbone.first_voxel_size)
+        for scan in (pair.src, pair.ref):
+            points = voxel_downsample(scan, weights.backbone.first_voxel_size)
             scans.append((points, describe_voxels(weights.backbone, points)))
         for count in COUNTS:
             for sampler in ("detector", "voxel"):

@@ -1,4 +1,5 @@
-"""Registration speed: DFGAT end to end against Open3D FPFH + RANSAC on the same pairs, side by side.
+"""Registration speed: DFGAT end to end against Open3D FPFH + RANSAC on the same pairs, side by side
+(dfgat-eval's dfgat and fpfh_ransac rows, through its runner `dfgat.eval.runner`).
 
     python bench/registration_speed.py                 # 10 synthetic standard test pairs, this CPU
     python bench/registration_speed.py --pairs 30 --threads 2
@@ -101,9 +102,9 @@ def main() -> int:
 
     from dfgat.data.kitti import KittiOdometry
     from dfgat.data.pairs import pair_list_path, read_pair_list
-    from dfgat.geometry.features import fpfh_features
-    from dfgat.geometry.registration import ransac_on_features, voxel_downsample
-    from dfgat.metrics.registration import transform_errors
+    from dfgat.eval.benchmark import RegistrationBenchmark
+    from dfgat.eval.runner import BenchmarkPairs
+    from dfgat.geometry.registration import voxel_downsample
     from dfgat.models.backbone import KPConvBackbone
     from dfgat.pipelines.register import DFGATRegistration
     from dfgat.weights import load_weights
@@ -126,38 +127,29 @@ def main() -> int:
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {args.threads} threads"
     print(f"device: {name}; {len(pairs)} pairs of {pair_list}; weights {weights.path}")
 
-    # ---- end to end, the same pairs for both methods
+    # ---- end to end, the same pairs for both methods (dfgat-eval's rows, its default settings)
+    benchmark = RegistrationBenchmark(["fpfh_ransac", "dfgat"], dfgat=pipeline)
     dfgat_stages: list[dict[str, float]] = []
     fpfh_stages: list[dict[str, float]] = []
     dfgat_ok, fpfh_ok = [], []
     first = None
+    scan_pairs = BenchmarkPairs(dataset, pairs)
     for index, pair in enumerate(pairs):
-        sequence = dataset[pair.sequence]
         start = time.perf_counter()
-        src = sequence.read_scan(pair.src_frame).xyz.astype(np.float32)
-        ref = sequence.read_scan(pair.ref_frame).xyz.astype(np.float32)
+        scans = scan_pairs.read(pair)
         read_s = time.perf_counter() - start
         if first is None:
-            first = (src, ref)
-            pipeline.register(src, ref)  # warm-up, not counted
+            first = (scans.src, scans.ref)
+            pipeline.register(scans.src, scans.ref)  # warm-up, not counted
         synchronise(device)
-        result, _ = pipeline.register(src, ref)
+        fpfh, dfgat = benchmark.evaluate_pair(scans.src, scans.ref, scans.transform, *scans.ids)
         synchronise(device)
-        dfgat_stages.append({"read": read_s, **result.timings})
-        rte, rre = transform_errors(result.transformation, pair.transform)
-        dfgat_ok.append(rte < 2.0 and rre < 5.0)
-
-        start = time.perf_counter()
-        downs = [voxel_downsample(scan, 0.3) for scan in (src, ref)]
-        features = [fpfh_features(down, 0.3) for down in downs]
-        describe_s = time.perf_counter() - start
-        start = time.perf_counter()
-        ransac = ransac_on_features(*downs, *features, 0.3, 100_000, seed=index)
+        dfgat_stages.append({"read": read_s, **dfgat.timings})
+        dfgat_ok.append(dfgat.success)
         fpfh_stages.append(
-            {"read": read_s, "voxelise+normals+fpfh": describe_s, "ransac": time.perf_counter() - start}
+            {"read": read_s, "voxelise+normals+fpfh": fpfh.timings["fpfh"], "ransac": fpfh.timings["ransac"]}
         )
-        rte, rre = transform_errors(ransac.transformation, pair.transform)
-        fpfh_ok.append(rte < 2.0 and rre < 5.0)
+        fpfh_ok.append(fpfh.success)
         print(
             f"pair {index + 1}/{len(pairs)}: DFGAT {sum(dfgat_stages[-1].values()):.2f} s "
             f"({'ok' if dfgat_ok[-1] else 'fail'}), FPFH + RANSAC {sum(fpfh_stages[-1].values()):.2f} s "

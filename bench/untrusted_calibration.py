@@ -17,8 +17,7 @@ import numpy as np
 import torch
 
 from dfgat.data.pair_folder import PairFolderDataset
-from dfgat.eval.benchmark import ground_truth_after_turn, random_heading
-from dfgat.geometry.se3 import apply
+from dfgat.eval.runner import BenchmarkPairs
 from dfgat.metrics.registration import transform_errors
 from dfgat.pipelines.register import DFGATRegistration
 from dfgat.weights import load_weights
@@ -37,12 +36,10 @@ def main() -> None:
     dataset = PairFolderDataset(args.root, 0.3, args.pairs)
     pipeline = DFGATRegistration(load_weights())
     registered, failed, unrelated = [], [], []
-    for pair in dataset.pairs():
-        sequence = dataset[pair.sequence]
-        turn = random_heading(args.seed, pair.sequence, pair.src_frame)
-        src = apply(turn, sequence.read_scan(pair.src_frame).xyz.astype(np.float64))
-        result, _ = pipeline.register(src, sequence.read_scan(pair.ref_frame).xyz.astype(np.float64))
-        rte, rre = transform_errors(result.transformation, ground_truth_after_turn(pair.transform, turn))
+    # the real pairs as dfgat-eval robustness=true turns them (the same seeded headings)
+    for pair in BenchmarkPairs(dataset, dataset.pairs(), args.seed, robustness=True):
+        result, _ = pipeline.register(pair.src.astype(np.float64), pair.ref.astype(np.float64))
+        rte, rre = transform_errors(result.transformation, pair.transform)
         (registered if rte < 2.0 and rre < 5.0 else failed).append(result.num_inliers)
     rng = np.random.default_rng(args.seed)
     sets = len(dataset.set_names)

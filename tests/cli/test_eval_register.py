@@ -17,13 +17,12 @@ from dfgat.cli.register import read_transform, transform_paths, write_transform
 from dfgat.eval.benchmark import (
     PairRecord,
     ThresholdRecord,
-    ground_truth_after_turn,
     matching_values,
     pair_record,
-    random_heading,
     summarise,
     threshold_summary,
 )
+from dfgat.eval.runner import ground_truth_after_turn, random_heading
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
 from dfgat.metrics.registration import CM_PER_M, is_success, transform_errors
 from dfgat.models.backbone import KPConvBackbone

@@ -85,9 +85,15 @@ def test_a_method_that_needs_what_the_benchmark_lacks_is_refused_by_name(registr
             raise AssertionError("never run")
 
     assert needs_weights(["toy_keypoints"])
-    with pytest.raises(ValueError, match=r"methods \['toy_keypoints'\] need the backbone's keypoints"):
+    with pytest.raises(
+        ValueError, match=r"methods \['toy_keypoints'\] cannot run: needs the backbone's keypoints"
+    ):
         RegistrationBenchmark(["toy_keypoints"])
-    with pytest.raises(ValueError, match=r"methods \['dfgat_icp', 'keypoints_ransac'\] need DFGAT weights"):
+    with pytest.raises(
+        ValueError,
+        match=r"methods \['dfgat_icp'\] cannot run: needs DFGAT weights; "
+        r"methods \['keypoints_ransac'\] cannot run: needs the backbone's keypoints",
+    ):
         RegistrationBenchmark(["keypoints_ransac", "dfgat_icp"])
     with pytest.raises(ValueError, match=r"unknown methods \['sift'\]"):
         RegistrationBenchmark(["sift"])
@@ -95,7 +101,7 @@ def test_a_method_that_needs_what_the_benchmark_lacks_is_refused_by_name(registr
 
 def test_a_users_method_module_is_imported_by_name(registry, tmp_path, monkeypatch):
     """dfgat-eval method_modules=[my_methods] methods=[my_identity]: the user's file registers it."""
-    from dfgat.cli.eval import import_method_modules
+    from dfgat.eval.runner import import_method_modules
 
     (tmp_path / "my_methods.py").write_text(
         "import numpy as np\n"

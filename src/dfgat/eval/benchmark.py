@@ -13,7 +13,8 @@ per module of `dfgat.eval.methods`:
 - mdgat: FPFH of the same keypoints through a matcher trained with the `mdgat` encoder.
 - dfgat, dfgat_icp: the DFGAT matcher, then ICP.
 Each scan is described once per pair and shared by the keypoint methods; a method's time is the sum
-of the stages it uses (reading the files excluded).
+of the stages it uses (reading the files excluded). The pairs, their headings, the journal and the
+summary files are the runner's (`dfgat.eval.runner`).
 
 Matching metrics (Table 1) exist for the keypoint methods: their matches scored against the
 ground-truth assignment of their keypoints (mutual nearest neighbours within `match_radius`).
@@ -23,15 +24,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
 from dfgat.data.keypoint_cache import CacheEntry
-from dfgat.data.transforms import PairAugmentation
-from dfgat.eval.methods import METHOD_CLASSES, METHODS, BenchmarkMethod, BenchmarkSettings, PairContext
+from dfgat.eval.methods import (
+    METHOD_CLASSES,
+    METHODS,
+    BenchmarkMethod,
+    BenchmarkSettings,
+    KeypointSource,
+    MethodInputs,
+    PairContext,
+)
 from dfgat.eval.methods.learned_matcher import LearnedMatcherMethod
 from dfgat.eval.records import (
     REPEATABILITY_FIELDS,
@@ -41,10 +49,10 @@ from dfgat.eval.records import (
     pair_record,
     repeatability_values,
 )
-from dfgat.geometry.se3 import invert
 from dfgat.metrics.matching import f1_score
 from dfgat.metrics.registration import feature_match_recall, mean_std
-from dfgat.pipelines.extract import entry_from_scan
+from dfgat.models.backbone import KPConvBackbone
+from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan
 from dfgat.pipelines.register import DFGATRegistration
 
 # the rows a learned matcher produces (dfgat-eval loads weights for them)
@@ -54,14 +62,13 @@ __all__ = [
     "MATCHER_METHODS",
     "METHODS",
     "REPEATABILITY_FIELDS",
+    "BackboneKeypoints",
     "BenchmarkSettings",
     "PairRecord",
     "RegistrationBenchmark",
     "ThresholdRecord",
-    "ground_truth_after_turn",
     "matching_values",
     "pair_record",
-    "random_heading",
     "record_rows",
     "repeatability_values",
     "summarise",
@@ -69,17 +76,41 @@ __all__ = [
 ]
 
 
-def random_heading(seed: int, sequence: int, frame: int, roll_pitch_deg: float = 2.0) -> np.ndarray:
-    """(4, 4): a seeded turn about the sensor, yaw over the full circle, roll and pitch of up to
-    `roll_pitch_deg` (the robustness setting: loop closures, not only consecutive driving)."""
-    turn = PairAugmentation(yaw_range_deg=180.0, roll_pitch_range_deg=roll_pitch_deg)
-    return turn.random_rotation(np.random.default_rng([seed, 7919, sequence, frame]))
+@dataclass
+class BackboneKeypoints:
+    """A backbone alone as the benchmark's keypoint source (training's real-pairs validation, before
+    any matcher): its top keypoints by `settings` and their descriptors, no encoder inputs."""
+
+    backbone: KPConvBackbone
+    settings: ExtractionSettings
+    device: torch.device | str = "cpu"
+
+    def describe(
+        self,
+        scan_xyz: np.ndarray,
+        timings: dict[str, float] | None = None,
+        needs: set[str] | frozenset[str] | None = None,
+        keep_dense: bool | None = None,
+    ) -> CacheEntry:
+        """One scan (N, 3) -> its entry (the optional arrays only when `needs` names them)."""
+        return entry_from_scan(
+            self.backbone,
+            np.asarray(scan_xyz, dtype=np.float32),
+            self.settings,
+            self.device,
+            set() if needs is None else needs,
+            timings,
+            keep_dense=bool(keep_dense),
+        )
 
 
 class RegistrationBenchmark:
     """Runs `methods` (registered names, see METHODS) on pairs. `dfgat`: the DFGAT pipeline (its
     backbone also serves the keypoint rows); `mdgat`: a pipeline whose matcher has the mdgat encoder
-    (same backbone keypoints). Confidence-threshold rows gather in `threshold_records`."""
+    (same backbone keypoints); `keypoints`: what describes the scans for the keypoint rows (default:
+    the DFGAT pipeline, else the MDGAT-style one). A method that cannot run with these
+    (`BenchmarkMethod.cannot_run`) is refused by name. Confidence-threshold rows gather in
+    `threshold_records`."""
 
     def __init__(
         self,
@@ -87,6 +118,7 @@ class RegistrationBenchmark:
         dfgat: DFGATRegistration | None = None,
         mdgat: DFGATRegistration | None = None,
         settings: BenchmarkSettings | None = None,
+        keypoints: KeypointSource | None = None,
     ):
         self.methods = list(methods)
         unknown = [m for m in self.methods if m not in METHOD_CLASSES]
@@ -94,7 +126,9 @@ class RegistrationBenchmark:
             raise ValueError(f"unknown methods {unknown}: expected some of {list(METHODS)}")
         self.dfgat, self.mdgat = dfgat, mdgat
         self.pipelines = {name: p for name, p in (("dfgat", dfgat), ("mdgat", mdgat)) if p is not None}
-        self._check_pipelines()
+        self.keypoints: KeypointSource | None = keypoints or dfgat or mdgat
+        self.inputs = MethodInputs(frozenset(self.pipelines), keypoints=self.keypoints is not None)
+        self._refuse_what_cannot_run()
         # one instance per family, in registry order: records come out in the tables' order
         families = dict.fromkeys(METHOD_CLASSES[m] for m in METHOD_CLASSES if m in self.methods)
         self.runners: list[BenchmarkMethod] = [family(self.methods) for family in families]
@@ -105,38 +139,23 @@ class RegistrationBenchmark:
         self.settings = settings or BenchmarkSettings()
         self.threshold_records: list[ThresholdRecord] = []
 
-    def _check_pipelines(self) -> None:
-        """Every wanted method's pipeline is loaded, and a keypoint method has a backbone."""
-        wanted = [METHOD_CLASSES[m] for m in self.methods]
-        requiring = {
-            pipeline: sorted(m for m, cls in zip(self.methods, wanted) if cls.requires_pipeline == pipeline)
-            for pipeline in {cls.requires_pipeline for cls in wanted} - {None}
-        }
-        if requiring.get("dfgat") and self.dfgat is None:
-            raise ValueError(f"methods {requiring['dfgat']} need DFGAT weights")
-        if requiring.get("mdgat") and self.mdgat is None:
-            raise ValueError("method 'mdgat' needs a matcher trained with model/encoder=mdgat (mdgat_ckpt)")
-        for pipeline, names in requiring.items():
-            if pipeline not in ("dfgat", "mdgat"):
-                raise ValueError(f"methods {names} need a {pipeline!r} pipeline: expected 'dfgat' or 'mdgat'")
-        needs_keypoints = sorted(m for m, cls in zip(self.methods, wanted) if cls.needs_keypoints)
-        if needs_keypoints and not self.pipelines:
-            raise ValueError(f"methods {needs_keypoints} need the backbone's keypoints: DFGAT weights")
+    def _refuse_what_cannot_run(self) -> None:
+        """Every wanted method can run with this benchmark's inputs; else the methods by reason."""
+        reasons: dict[str, list[str]] = {}
+        for name in self.methods:
+            reason = METHOD_CLASSES[name].cannot_run(self.inputs)
+            if reason is not None:
+                reasons.setdefault(reason, []).append(name)
+        if reasons:
+            raise ValueError(
+                "; ".join(f"methods {sorted(names)} cannot run: {why}" for why, names in reasons.items())
+            )
 
     def _describe(self, scan: np.ndarray, timings: dict[str, float]) -> CacheEntry:
         """One scan -> its keypoints with what both matchers' encoders read; adds to `timings`."""
-        pipeline = self.dfgat or self.mdgat
-        assert pipeline is not None
+        assert self.keypoints is not None  # a keypoint method can run
         stage: dict[str, float] = {}
-        entry = entry_from_scan(
-            pipeline.backbone,
-            np.asarray(scan, dtype=np.float32),
-            pipeline.settings,
-            pipeline.device,
-            self.needs,
-            stage,
-            keep_dense=self.keep_dense,
-        )
+        entry = self.keypoints.describe(scan, stage, needs=self.needs, keep_dense=self.keep_dense)
         for key, value in stage.items():
             timings[key] = timings.get(key, 0.0) + value
         return entry
@@ -152,7 +171,9 @@ class RegistrationBenchmark:
     ) -> list[PairRecord]:
         """Two scans (N, 3), (M, 3) and the src -> ref ground truth (4, 4) -> one record per method."""
         ids = (sequence, src_frame, ref_frame)
-        pair = PairContext(src_scan, ref_scan, transform_gt, ids, self.settings, self.pipelines)
+        pair = PairContext(
+            src_scan, ref_scan, transform_gt, ids, self.settings, self.pipelines, self.keypoints
+        )
         records: list[PairRecord] = []
         for runner in self.runners:
             # described when the first keypoint method comes, so a pair without one never runs the
@@ -251,8 +272,3 @@ def record_rows(records: Sequence[PairRecord]) -> list[dict[str, Any]]:
         row.update({f"time_{k}_s": v for k, v in timings.items()})
         rows.append(row)
     return rows
-
-
-def ground_truth_after_turn(transform_gt: np.ndarray, src_turn: np.ndarray) -> np.ndarray:
-    """The src -> ref ground truth once the source scan is turned: src' = R src, so T' = T inv(R)."""
-    return transform_gt @ invert(src_turn)

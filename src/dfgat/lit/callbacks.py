@@ -174,11 +174,17 @@ class RealPairsValidation(L.Callback):
     root: a scan folder with a pairs file or a folder of such drives (`dfgat.data.pair_folder`, e.g.
     the shared real dev drives); pairs with ICP fitness under `min_fitness` are left out and at most
     `max_pairs_per_set` per drive kept, evenly spaced. Each pair: the backbone's top keypoints of both
-    scans, RANSAC over their descriptor matches (D3Feat's protocol, as the module's own validation),
-    the source turned to a seeded random heading when `robustness`. Logs real/success (%),
-    real/repeatability (%, one-way at 0.5 m), real/inlier_ratio (%). A missing root is warned about
-    once and skipped, so a config that names the shared drives runs anywhere.
+    scans, RANSAC over their descriptor matches (D3Feat's protocol, as the module's own validation:
+    the benchmark's keypoints_ransac row), the source turned to its seeded random heading when
+    `robustness`. The pairs, headings and figures are dfgat-eval's (`dfgat.eval.runner`): the same
+    `seed` turns the same pairs the same way as `dfgat-eval data=real_dev robustness=true seed=...`.
+    Logs real/success (%), real/repeatability (%, one-way at 0.5 m), real/inlier_ratio (%, the
+    mutual matches within 1 m). A missing root is warned about once and skipped, so a config that
+    names the shared drives runs anywhere.
     """
+
+    # the benchmark row it runs: the backbone's keypoints and RANSAC, nothing trained after them
+    method = "keypoints_ransac"
 
     def __init__(
         self,
@@ -191,6 +197,7 @@ class RealPairsValidation(L.Callback):
         ransac_distance: float = 1.0,
         ransac_iterations: int = 50_000,
         robustness: bool = True,
+        seed: int = 0,
     ):
         self.root = Path(root).expanduser()
         self.every_n_epochs = every_n_epochs
@@ -201,6 +208,7 @@ class RealPairsValidation(L.Callback):
         self.ransac_distance = ransac_distance
         self.ransac_iterations = ransac_iterations
         self.robustness = robustness
+        self.seed = seed
         self._dataset: Any = None
         self._warned = False
 
@@ -211,46 +219,39 @@ class RealPairsValidation(L.Callback):
             self._dataset = PairFolderDataset(self.root, self.min_fitness, self.max_pairs_per_set)
         return self._dataset
 
+    def benchmark_pairs(self) -> Any:
+        """The pairs as the runner reads them (`dfgat.eval.runner.BenchmarkPairs`): the sources turned
+        by dfgat-eval's heading generator under `seed` when `robustness`."""
+        from dfgat.eval.runner import BenchmarkPairs
+
+        dataset = self._pairs()
+        return BenchmarkPairs(dataset, dataset.pairs(), self.seed, self.robustness)
+
     def evaluate(self, backbone: torch.nn.Module) -> dict[str, float]:
         """The backbone (eval mode) on the pairs -> {'real/success', 'real/repeatability',
         'real/inlier_ratio'} in percent."""
-        from dfgat.metrics.keypoints import keypoint_repeatability
-        from dfgat.metrics.registration import pose_error
-        from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan, heading_rotation
-        from dfgat.pipelines.keypoint_registration import match_and_register
+        from dfgat.eval.benchmark import (
+            BackboneKeypoints,
+            BenchmarkSettings,
+            RegistrationBenchmark,
+            summarise,
+        )
+        from dfgat.eval.runner import evaluate_pairs
+        from dfgat.pipelines.extract import ExtractionSettings
 
-        dataset = self._pairs()
-        settings = ExtractionSettings(num_keypoints=self.num_keypoints, keypoint_radius=self.keypoint_radius)
-        device = next(backbone.parameters()).device
-        success, repeatability, inliers = [], [], []
-        for pair in dataset.pairs():
-            drive = dataset[pair.sequence]
-            turn = (
-                heading_rotation(settings, pair.sequence, pair.src_frame, 1) if self.robustness else np.eye(4)
-            )
-            src_xyz = drive.read_scan(pair.src_frame).xyz.astype(np.float64)
-            src_xyz = (src_xyz @ turn[:3, :3].T + turn[:3, 3]).astype(np.float32)
-            ref_xyz = drive.read_scan(pair.ref_frame).xyz.astype(np.float32)
-            truth = pair.transform @ np.linalg.inv(turn)  # the turned source into the reference
-            src = entry_from_scan(backbone, src_xyz, settings, device, needs=set())
-            ref = entry_from_scan(backbone, ref_xyz, settings, device, needs=set())
-            result = match_and_register(
-                src.xyz,
-                src.descriptors,
-                ref.xyz,
-                ref.descriptors,
-                truth,
-                ransac_distance=self.ransac_distance,
-                ransac_iterations=self.ransac_iterations,
-            )
-            success.append(pose_error(result.transform, truth).success)
-            repeatability.append(keypoint_repeatability(src.xyz, ref.xyz, truth))
-            inliers.append(result.inlier_ratio)
-        return {
-            "real/success": 100.0 * float(np.mean(success)),
-            "real/repeatability": 100.0 * float(np.nanmean(repeatability)),
-            "real/inlier_ratio": 100.0 * float(np.nanmean(inliers)),
-        }
+        keypoints = BackboneKeypoints(
+            backbone,
+            ExtractionSettings(num_keypoints=self.num_keypoints, keypoint_radius=self.keypoint_radius),
+            next(backbone.parameters()).device,
+        )
+        settings = BenchmarkSettings(
+            keypoint_ransac_distance=self.ransac_distance,
+            keypoint_ransac_iterations=self.ransac_iterations,
+            seed=self.seed,
+        )
+        benchmark = RegistrationBenchmark([self.method], settings=settings, keypoints=keypoints)
+        figures = summarise(evaluate_pairs(self.benchmark_pairs(), benchmark).records)[self.method]
+        return {f"real/{name}": figures[name] for name in ("success", "repeatability", "inlier_ratio")}
 
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         backbone = getattr(pl_module, "backbone", None)

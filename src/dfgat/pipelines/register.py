@@ -354,17 +354,25 @@ class DFGATRegistration:
         self.min_inliers = MIN_POSE_INLIERS if candidates == "matcher" else MIN_DENSE_INLIERS
         self.needs = encoder_needs(self.matcher.encoder)
 
-    def describe(self, scan_xyz: np.ndarray, timings: dict[str, float] | None = None) -> CacheEntry:
+    def describe(
+        self,
+        scan_xyz: np.ndarray,
+        timings: dict[str, float] | None = None,
+        needs: set[str] | frozenset[str] | None = None,
+        keep_dense: bool | None = None,
+    ) -> CacheEntry:
         """One scan (N, 3) -> its keypoints with what the matcher's encoder reads (and its dense
-        points, descriptors and scores when the pose stage reads them)."""
+        points, descriptors and scores when the pose stage reads them). `needs` and `keep_dense`
+        widen that for other readers of the same entries (the benchmark's other rows); None: this
+        pipeline's own."""
         return entry_from_scan(
             self.backbone,
             np.asarray(scan_xyz, dtype=np.float32),
             self.settings,
             self.device,
-            self.needs,
+            self.needs if needs is None else needs,
             timings,
-            keep_dense=self.keeps_dense,
+            keep_dense=self.keeps_dense if keep_dense is None else keep_dense,
         )
 
     @property

@@ -11,7 +11,9 @@ A new method (a peer's, a user's) is one class in one file:
             return [pair.record("identity", RegistrationResult(np.eye(4), 0.0, 0.0, 0))]
 
 Importing its module adds "identity" to METHODS after the methods already registered; the tables
-list methods in that order. The registry, not a list kept elsewhere, is what dfgat-eval accepts.
+list methods in that order. The registry, not a list kept elsewhere, is what dfgat-eval accepts, and
+each class's `cannot_run` (a pipeline it needs, an optional package) decides whether it runs: the
+runner (`dfgat.eval.runner`) knows no method by name.
 """
 
 from __future__ import annotations
@@ -19,14 +21,45 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
 from dfgat.data.keypoint_cache import CacheEntry
 from dfgat.eval.records import PairRecord, ThresholdRecord, pair_record
+from dfgat.models.backbone import KPConvBackbone
 from dfgat.pipelines.poses import RegistrationResult, refine_with_icp
 from dfgat.pipelines.register import DFGATRegistration
+
+# what a missing learned pipeline takes, by name (BenchmarkMethod.requires_pipeline)
+PIPELINE_SOURCES = {
+    "dfgat": "DFGAT weights",
+    "mdgat": "a matcher trained with model/encoder=mdgat (mdgat_ckpt=<a dfgat-train checkpoint>)",
+}
+
+
+class KeypointSource(Protocol):
+    """What describes a pair's scans for the keypoint methods: a DFGATRegistration, or a backbone
+    alone (`dfgat.eval.benchmark.BackboneKeypoints`, training's real-pairs validation)."""
+
+    backbone: KPConvBackbone
+
+    def describe(
+        self,
+        scan_xyz: np.ndarray,
+        timings: dict[str, float] | None = None,
+        needs: set[str] | frozenset[str] | None = None,
+        keep_dense: bool | None = None,
+    ) -> CacheEntry: ...
+
+
+@dataclass(frozen=True)
+class MethodInputs:
+    """What a benchmark offers its methods: the learned pipelines it has ('dfgat', 'mdgat') and
+    whether it describes scans into backbone keypoints."""
+
+    pipelines: frozenset[str] = frozenset()
+    keypoints: bool = False
 
 
 @dataclass
@@ -50,7 +83,8 @@ class PairContext:
     """One pair as every method sees it, with the work they share done once.
 
     src_scan (N, 3), ref_scan (M, 3); transform_gt (4, 4) maps src into ref; ids: (sequence,
-    src_frame, ref_frame). pipelines: the loaded learned pipelines by name ('dfgat', 'mdgat').
+    src_frame, ref_frame). pipelines: the loaded learned pipelines by name ('dfgat', 'mdgat');
+    keypoints: what describes the scans (None without a backbone).
     When a method that needs keypoints runs: src_entry, ref_entry are the two scans described once by
     the backbone (keypoints with what the matchers' encoders read), describe_timings the seconds of
     those stages, both scans summed, and repeatability the PairRecord's repeatability fields of those
@@ -63,6 +97,7 @@ class PairContext:
     ids: tuple[int, int, int]
     settings: BenchmarkSettings
     pipelines: Mapping[str, DFGATRegistration]
+    keypoints: KeypointSource | None = None
     src_entry: CacheEntry | None = None
     ref_entry: CacheEntry | None = None
     describe_timings: dict[str, float] = field(default_factory=dict)
@@ -97,6 +132,17 @@ class BenchmarkMethod(ABC):
 
     def __init__(self, wanted: Collection[str]):
         self.wanted = tuple(name for name in self.labels if name in wanted)
+
+    @classmethod
+    def cannot_run(cls, inputs: MethodInputs) -> str | None:
+        """Why this method cannot run with `inputs` (a pipeline it needs, the backbone's keypoints),
+        or None when it can. A method with an optional package extends it with that check."""
+        if cls.requires_pipeline is not None and cls.requires_pipeline not in inputs.pipelines:
+            name = cls.requires_pipeline
+            return f"needs {PIPELINE_SOURCES.get(name, f'a {name!r} pipeline, which no benchmark builds')}"
+        if cls.needs_keypoints and not inputs.keypoints:
+            return "needs the backbone's keypoints (DFGAT weights)"
+        return None
 
     @abstractmethod
     def run(self, pair: PairContext) -> list[PairRecord]:

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from dfgat.eval.methods.base import BenchmarkMethod, PairContext, register_method
+from dfgat.eval.methods.base import BenchmarkMethod, MethodInputs, PairContext, register_method
+from dfgat.eval.methods.kiss_matcher import kiss_matcher_missing
 from dfgat.eval.records import PairRecord
 from dfgat.pipelines.register import DFGATRegistration
 
@@ -55,3 +56,7 @@ class DenseRansac(DenseMethod):
 class DenseRobin(DenseMethod):
     labels = {"dense_robin": "Dense descriptors + ROBIN/GNC"}
     solver = "robin_gnc"
+
+    @classmethod
+    def cannot_run(cls, inputs: MethodInputs) -> str | None:
+        return super().cannot_run(inputs) or kiss_matcher_missing()

@@ -15,14 +15,13 @@ from dfgat.pipelines.poses import RegistrationResult
 @register_method
 class KeypointsRansac(BenchmarkMethod):
     labels = {"keypoints_ransac": "Backbone keypoints + RANSAC"}
+    # the keypoints are the benchmark's backbone's, and so is the default RANSAC distance (its grid)
     needs_keypoints = True
-    # the keypoints are DFGAT's backbone's, and so is the default RANSAC distance (its grid)
-    requires_pipeline = "dfgat"
 
     def run(self, pair: PairContext) -> list[PairRecord]:
         cfg, src, ref = pair.settings, pair.src_entry, pair.ref_entry
-        assert src is not None and ref is not None  # needs_keypoints: the benchmark described them
-        first_voxel_size = pair.pipelines["dfgat"].backbone.first_voxel_size
+        assert src is not None and ref is not None and pair.keypoints is not None  # needs_keypoints
+        first_voxel_size = pair.keypoints.backbone.first_voxel_size
         start = time.perf_counter()
         keypoints = match_and_register(
             src.xyz,
