@@ -91,8 +91,8 @@ def test_a_method_that_needs_what_the_benchmark_lacks_is_refused_by_name(registr
         RegistrationBenchmark(["toy_keypoints"])
     with pytest.raises(
         ValueError,
-        match=r"methods \['dfgat_icp'\] cannot run: needs DFGAT weights; "
-        r"methods \['keypoints_ransac'\] cannot run: needs the backbone's keypoints",
+        match=r"methods \['keypoints_ransac'\] cannot run: needs the backbone's keypoints .*; "
+        r"methods \['dfgat_icp'\] cannot run: needs DFGAT weights",
     ):
         RegistrationBenchmark(["keypoints_ransac", "dfgat_icp"])
     with pytest.raises(ValueError, match=r"unknown methods \['sift'\]"):

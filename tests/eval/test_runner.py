@@ -98,14 +98,16 @@ def test_real_pairs_validation_turns_the_same_pairs_as_dfgat_eval(registry, tmp_
     callback = RealPairsValidation(root, max_pairs_per_set=None, min_fitness=0.3, robustness=True, seed=SEED)
     validated = list(callback.benchmark_pairs())
     assert [p.ids for p in validated] == [ids for ids, *_ in seen] and len(seen) == 4
-    for pair, (_, src, ref, truth) in zip(validated, seen):
+    dataset = callback._pairs()
+    for pair, listed, (_, src, ref, truth) in zip(validated, dataset.pairs(), seen):
         assert np.array_equal(pair.src, src) and np.array_equal(pair.ref, ref)
         assert np.array_equal(pair.transform, truth)
         # a real turn (not the identity), dfgat-eval's generator, and the ground truth follows it
         assert np.array_equal(pair.turn, random_heading(SEED, pair.ids[0], pair.ids[1]))
         assert transform_errors(pair.turn, np.eye(4))[1] > 1.0
-        raw = callback._pairs()[pair.ids[0]].read_scan(pair.ids[1]).xyz
-        assert np.allclose(apply(pair.transform, pair.src.astype(np.float64)), apply(truth, raw), atol=1e-3)
+        raw = dataset[pair.ids[0]].read_scan(pair.ids[1]).xyz
+        turned_into_ref = apply(pair.transform, pair.src.astype(np.float64))
+        assert np.allclose(turned_into_ref, apply(listed.transform, raw.astype(np.float64)), atol=1e-4)
     other = RealPairsValidation(root, max_pairs_per_set=None, robustness=True, seed=SEED + 1)
     assert not np.allclose(next(iter(other.benchmark_pairs())).turn, validated[0].turn)
 
