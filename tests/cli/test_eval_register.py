@@ -432,8 +432,8 @@ def eval_config(root, pairs_dir, output_dir, *extra):
 
 
 def test_eval_prints_the_three_tables_and_resumes(synthetic_mini, tmp_path, capsys):
-    from dfgat.cli.eval import evaluate
     from dfgat.data.pairs import PairProtocol, build_pair_lists
+    from dfgat.workflow.stages import evaluate
 
     pairs_dir = tmp_path / "pairs"
     cfg = eval_config(synthetic_mini, pairs_dir, tmp_path / "run")

@@ -161,7 +161,7 @@ def test_eval_on_a_folder_of_drives_reports_each_drive(tmp_path, capsys):
     from omegaconf import open_dict
 
     from conftest import compose_config
-    from dfgat.cli.eval import evaluate
+    from dfgat.workflow.stages import evaluate
 
     for name in ("drive_a", "drive_b"):
         poses = _drive(tmp_path / "sets" / name, num_scans=3)

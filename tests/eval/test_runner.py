@@ -77,7 +77,7 @@ def register_recorder(seen: list) -> None:
 
 
 def dfgat_eval(root: Path, output_dir: Path, *overrides: str) -> dict:
-    from dfgat.cli.eval import evaluate
+    from dfgat.workflow.stages import evaluate
 
     cfg = compose_config("eval", ["data=folder", f"data.root={root}", "data.min_fitness=0.3", *overrides])
     with open_dict(cfg):

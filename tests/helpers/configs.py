@@ -2,6 +2,7 @@
 
 from hydra import compose, initialize_config_dir
 
+import dfgat.cli.common  # noqa: F401  (registers the resolver of hydra.help, as every command does)
 from helpers.paths import REPO
 
 CONFIG_DIR = str(REPO / "conf")

@@ -17,7 +17,6 @@ import torch
 import yaml
 from omegaconf import OmegaConf
 
-import dfgat.cli.recipe  # noqa: F401  (interim: registers the evaluate stage)
 from dfgat.checkpoints import CheckpointError
 from dfgat.data.pairs import PairProtocol
 from dfgat.workflow.handover import chosen_checkpoint

@@ -8,11 +8,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dfgat.cli.common import config_dir, one_line, usage, user_error_types
-from dfgat.cli.eval import evaluate
-from dfgat.workflow.recipe import STAGES, Stage
-
-# interim: the evaluation loop still lives in cli/eval.py
-STAGES.setdefault("evaluate", Stage(evaluate, config="eval", command="dfgat-eval", on_device=True))
 
 
 def recipe_names() -> list[str]:

@@ -97,6 +97,12 @@ def _train(cfg: DictConfig) -> Any:
     return train(cfg)
 
 
+def _evaluate(cfg: DictConfig) -> Any:
+    from dfgat.workflow.stages import evaluate
+
+    return evaluate(cfg)
+
+
 def _bundle(options: Mapping[str, Any]) -> Path:
     """A weights bundle of a backbone and a matcher checkpoint (python -m dfgat.weights export)."""
     from dfgat.weights import export_weights
@@ -132,6 +138,7 @@ STAGES: dict[str, Stage] = {
     ),
     "extract": Stage(_extract, config="extract", command="dfgat-extract", on_device=True),
     "train_matcher": Stage(_train, config="train", command="dfgat-train", trains=True, skip_when_done=True),
+    "evaluate": Stage(_evaluate, config="eval", command="dfgat-eval", on_device=True),
     "bundle": Stage(_bundle, skip_when_done=True),
     "report": Stage(_report),
 }
