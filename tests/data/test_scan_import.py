@@ -23,7 +23,7 @@ from dfgat.data.scan_import import (
     read_pose_file,
     read_timestamps,
 )
-from dfgat.files import SettingsMismatchError
+from dfgat.files.settings import SettingsMismatchError
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 from helpers.configs import compose_config
 

@@ -18,7 +18,7 @@ from dfgat.cli.common import (
     reports_user_errors,
     save_run_info,
 )
-from dfgat.files import Journal
+from dfgat.files.journal import Journal
 
 JOURNAL = "records.jsonl"
 # what an evaluation writes into its folder (moved aside together by other_settings=set_aside)
@@ -266,7 +266,7 @@ def _evaluate(cfg: DictConfig) -> dict[str, Any]:
         threshold_summary,
     )
     from dfgat.eval.methods import needs_weights
-    from dfgat.files import atomic_write_text
+    from dfgat.files.atomic import atomic_write_text
     from dfgat.geometry.kiss_matcher import kiss_matcher_available
     from dfgat.geometry.se3 import apply
     from dfgat.report.tables import write_rows

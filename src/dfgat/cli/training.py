@@ -47,7 +47,7 @@ def start_from_weights(model: Any, path: str) -> str:
     JointModule). The config must build those architectures: a difference is refused by name.
     Returns the networks' names ("backbone", "matcher" or "backbone and matcher")."""
     from dfgat.checkpoints import CheckpointError
-    from dfgat.files import describe_differences, settings_differences
+    from dfgat.files.settings import describe_differences, settings_differences
     from dfgat.weights import starting_network
 
     names = [name for name in ("backbone", "matcher") if hasattr(model, name)]

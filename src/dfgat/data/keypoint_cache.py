@@ -22,12 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from dfgat.files import (
-    atomic_output,
-    atomic_write_text,
-    describe_differences,
-    settings_differences,
-)
+from dfgat.files.atomic import atomic_output, atomic_write_text
+from dfgat.files.settings import describe_differences, settings_differences
 
 MANIFEST = "manifest.json"
 ARRAYS = ("xyz", "scores", "descriptors", "fpfh", "patches", "global_feature", "rotation")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from dfgat.data.io import PointCloud, PointCloudError, read_points
-from dfgat.files import atomic_write_text
+from dfgat.files.atomic import atomic_write_text
 from dfgat.geometry.se3 import invert
 
 

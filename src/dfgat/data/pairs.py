@@ -30,7 +30,8 @@ import numpy as np
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.kitti import KittiOdometry, KittiSequence
 from dfgat.data.pair_files import find_pairs_file, read_pairs_file
-from dfgat.files import Journal, atomic_output
+from dfgat.files.atomic import atomic_output
+from dfgat.files.journal import Journal
 from dfgat.geometry.registration import icp, voxel_overlap
 from dfgat.geometry.se3 import invert, rotation_angle_deg
 

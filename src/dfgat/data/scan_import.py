@@ -35,13 +35,8 @@ from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.io import SUPPORTED_EXTENSIONS, PointCloudError, read_points
 from dfgat.data.kitti import write_calibration, write_poses, write_times
 from dfgat.data.pair_files import PairFileError, read_pairs_file
-from dfgat.files import (
-    SettingsMismatchError,
-    atomic_write_bytes,
-    atomic_write_text,
-    describe_differences,
-    settings_differences,
-)
+from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
+from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
 from dfgat.geometry.se3 import invert
 
 log = logging.getLogger(__name__)

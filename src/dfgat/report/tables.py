@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dfgat.files import atomic_output
+from dfgat.files.atomic import atomic_output
 from dfgat.report.collect import Job
 
 MISSING = "–"

@@ -31,13 +31,8 @@ from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import Scene, build_scene
 from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence, with_presets
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
-from dfgat.files import (
-    SettingsMismatchError,
-    atomic_write_bytes,
-    atomic_write_text,
-    describe_differences,
-    settings_differences,
-)
+from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
+from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 
 GENERATOR_VERSION = 1

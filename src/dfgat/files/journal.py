@@ -1,7 +1,5 @@
-"""Files that lose nothing: outputs written to a temporary beside the target and renamed onto it at
-the end (a kill or a full disk leaves the old file or none, never half of one), errors that name the
-file (a full disk's OSError names none by itself), and the one journal class every resumable job
-uses, with an explicit policy when it finds another run's settings."""
+"""The one journal class every resumable job uses, with an explicit policy when it finds another
+run's settings."""
 
 from __future__ import annotations
 
@@ -10,73 +8,10 @@ import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
-
-@contextmanager
-def names_file_on_error(path: str | Path) -> Iterator[None]:
-    """Re-raise an OSError raised in the block without a file name (ENOSPC, EIO from a write) as one
-    that names `path`."""
-    try:
-        yield
-    except OSError as error:
-        if error.filename is not None:
-            raise
-        raise OSError(
-            error.errno, f"could not write {path} ({error.strerror or error})", str(path)
-        ) from error
-
-
-@contextmanager
-def atomic_output(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Iterator[IO]:
-    """Open a temporary file `.NAME.tmp` beside `path` for writing; when the block ends without error
-    it is flushed to disk and renamed onto `path`, otherwise removed and the error re-raised (an
-    OSError naming `path`)."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.tmp")
-    try:
-        with names_file_on_error(path):
-            with open(temporary, mode, **open_kwargs) as handle:
-                yield handle
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
-
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    with atomic_output(path, "wb") as handle:
-        handle.write(data)
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    with atomic_output(path, "w", encoding="utf-8") as handle:
-        handle.write(text)
-
-
-class SettingsMismatchError(ValueError):
-    """A resumable store (a journal, a manifest) was written with other settings than this run's."""
-
-
-def settings_differences(stored: dict[str, Any], requested: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
-    """The entries on which two settings mappings disagree -> {key: (stored, requested)}."""
-    return {
-        key: (stored.get(key), requested.get(key))
-        for key in sorted(set(stored) | set(requested))
-        if stored.get(key) != requested.get(key)
-    }
-
-
-def describe_differences(differences: dict[str, tuple[Any, Any]], limit: int = 300) -> str:
-    """'key: stored X, now Y; ...' with each value cut to `limit` characters."""
-
-    def short(value: Any) -> str:
-        text = repr(value)
-        return text if len(text) <= limit else text[:limit] + "..."
-
-    return "; ".join(f"{key}: stored {short(a)}, now {short(b)}" for key, (a, b) in differences.items())
-
+from dfgat.files.atomic import names_file_on_error
+from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
 
 # What a resumable store does when it finds another run's settings:
 #   refuse     stop with SettingsMismatchError naming the entries that differ (the default);

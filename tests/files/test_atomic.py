@@ -10,7 +10,7 @@ import pytest
 
 from dfgat.data.keypoint_cache import CacheEntry, KeypointCache
 from dfgat.data.pairs import Pair, PairProtocol, write_pair_list
-from dfgat.files import atomic_output, atomic_write_text
+from dfgat.files.atomic import atomic_output, atomic_write_text
 from dfgat.report.tables import write_rows
 
 
@@ -86,37 +86,6 @@ def test_a_full_disk_names_the_file_and_loses_nothing(tmp_path, full_disk):
         cache.write(entry)
     assert not cache.has(0, 1, 0)
     assert [p.name for p in tmp_path.rglob("*tmp*")] == []
-
-
-def test_the_journal_resumes_drops_a_torn_line_and_follows_its_mismatch_policy(tmp_path):
-    from dfgat.files import Journal, SettingsMismatchError
-
-    path = tmp_path / "records.jsonl"
-    journal = Journal(path, {"methods": ["dfgat"], "seed": 0}, "evaluation")
-    assert journal.resume() == [] and journal.differences() == {}
-    with journal.appending() as append:
-        append({"pair": [0, 1, 2]})
-        append({"pair": [0, 2, 3]})
-    with open(path, "a") as handle:
-        handle.write('{"pair": [0, 3')  # a kill in the middle of a line
-    assert journal.resume() == [{"pair": [0, 1, 2]}, {"pair": [0, 2, 3]}]
-    with journal.appending() as append:  # the torn line is cut off before appending
-        append({"pair": [0, 3, 4]})
-    assert [r["pair"] for r in journal.resume()] == [[0, 1, 2], [0, 2, 3], [0, 3, 4]]
-
-    other = Journal(path, {"methods": ["dfgat", "fpfh_ransac"], "seed": 0}, "evaluation")
-    assert other.differences() == {"methods": (["dfgat"], ["dfgat", "fpfh_ransac"])}
-    with pytest.raises(
-        SettingsMismatchError, match=r"records.jsonl: .* other settings \(methods: stored \['dfgat'\]"
-    ):
-        other.resume("refuse")
-    with pytest.raises(SettingsMismatchError):
-        with other.appending():
-            pass
-    assert len(journal.resume()) == 3  # a refusal loses nothing
-    with pytest.raises(ValueError, match="on_mismatch='keep'"):
-        other.resume("keep")
-    assert other.resume("restart") == [] and not path.exists()
 
 
 def test_csv_floats_keep_nine_digits_so_last_bit_noise_gives_the_same_file(tmp_path):

@@ -1,0 +1,53 @@
+"""Files that lose nothing: outputs written to a temporary beside the target and renamed onto it at
+the end (a kill or a full disk leaves the old file or none, never half of one), and errors that name
+the file (a full disk's OSError names none by itself)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+
+@contextmanager
+def names_file_on_error(path: str | Path) -> Iterator[None]:
+    """Re-raise an OSError raised in the block without a file name (ENOSPC, EIO from a write) as one
+    that names `path`."""
+    try:
+        yield
+    except OSError as error:
+        if error.filename is not None:
+            raise
+        raise OSError(
+            error.errno, f"could not write {path} ({error.strerror or error})", str(path)
+        ) from error
+
+
+@contextmanager
+def atomic_output(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Iterator[IO]:
+    """Open a temporary file `.NAME.tmp` beside `path` for writing; when the block ends without error
+    it is flushed to disk and renamed onto `path`, otherwise removed and the error re-raised (an
+    OSError naming `path`)."""
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.tmp")
+    try:
+        with names_file_on_error(path):
+            with open(temporary, mode, **open_kwargs) as handle:
+                yield handle
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    with atomic_output(path, "wb") as handle:
+        handle.write(data)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    with atomic_output(path, "w", encoding="utf-8") as handle:
+        handle.write(text)

@@ -1,0 +1,29 @@
+"""Comparing the settings a resumable store (a journal, a cache manifest) was written with to this
+run's, and saying how they differ in one line."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class SettingsMismatchError(ValueError):
+    """A resumable store (a journal, a manifest) was written with other settings than this run's."""
+
+
+def settings_differences(stored: dict[str, Any], requested: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+    """The entries on which two settings mappings disagree -> {key: (stored, requested)}."""
+    return {
+        key: (stored.get(key), requested.get(key))
+        for key in sorted(set(stored) | set(requested))
+        if stored.get(key) != requested.get(key)
+    }
+
+
+def describe_differences(differences: dict[str, tuple[Any, Any]], limit: int = 300) -> str:
+    """'key: stored X, now Y; ...' with each value cut to `limit` characters."""
+
+    def short(value: Any) -> str:
+        text = repr(value)
+        return text if len(text) <= limit else text[:limit] + "..."
+
+    return "; ".join(f"{key}: stored {short(a)}, now {short(b)}" for key, (a, b) in differences.items())
