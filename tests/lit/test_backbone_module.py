@@ -6,7 +6,8 @@ import torch
 
 from dfgat.lit.backbone_module import BackboneModule
 from dfgat.losses.descriptor import CircleLoss, DescriptorDetectionLoss
-from dfgat.models.backbone import KPConvBackbone, load_backbone
+from dfgat.models.backbone import KPConvBackbone
+from dfgat.weights import load_backbone
 from helpers.kitti_layout import TINY_PROTOCOL as PROTOCOL
 from helpers.kitti_layout import tiny_pair_datamodule
 from helpers.paths import SHARED_REAL

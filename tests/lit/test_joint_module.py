@@ -11,8 +11,7 @@ from hydra.utils import instantiate
 from omegaconf import open_dict
 
 from dfgat.cli.training import start_from_weights
-from dfgat.models.backbone import load_backbone
-from dfgat.weights import load_weights, matcher_from_checkpoint
+from dfgat.weights import load_backbone, load_weights, matcher_from_checkpoint
 from helpers.configs import compose_config
 from helpers.kitti_layout import TINY_PROTOCOL as PROTOCOL
 from helpers.kitti_layout import tiny_pair_datamodule

@@ -15,8 +15,9 @@ from dfgat.data.keypoint_cache import KeypointCache, KeypointCacheError
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import Pair, read_pair_list
 from dfgat.geometry.se3 import apply, invert
-from dfgat.models.backbone import KPConvBackbone, load_backbone
+from dfgat.models.backbone import KPConvBackbone
 from dfgat.pipelines.extract import ExtractionSettings, build_cache
+from dfgat.weights import load_backbone
 from helpers.configs import CONFIG_DIR
 
 TINY = {"base_channels": 8, "num_levels": 3, "descriptor_dim": 16, "max_neighbors": 24}
@@ -217,8 +218,7 @@ def test_training_refuses_a_corrupt_checkpoint_before_any_work(tmp_path):
 
 def test_the_shipped_weights_file_gives_its_backbone():
     """extract.yaml's ckpt_path takes a weights bundle too: its backbone, in float32."""
-    from dfgat.models.backbone import load_backbone
-    from dfgat.weights import DEFAULT_WEIGHTS, load_weights
+    from dfgat.weights import DEFAULT_WEIGHTS, load_backbone, load_weights
 
     backbone, shipped = load_backbone(DEFAULT_WEIGHTS), load_weights().backbone
     assert backbone.config == shipped.config

@@ -36,9 +36,8 @@ OUTPUTS = (
 def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
     """The DFGAT pipeline (bundle, with its backbone or matcher replaced when asked) and the
     MDGAT-style one (the same backbone with an mdgat-encoder matcher), or None."""
-    from dfgat.models.backbone import load_backbone
     from dfgat.pipelines.register import DenseSettings, DFGATRegistration, resolve_device
-    from dfgat.weights import Weights, load_weights, matcher_from_checkpoint
+    from dfgat.weights import Weights, load_backbone, load_weights, matcher_from_checkpoint
 
     bundle = load_weights(cfg.weights, device=resolve_device(cfg.device))
     backbone = load_backbone(cfg.backbone_ckpt) if cfg.backbone_ckpt else bundle.backbone

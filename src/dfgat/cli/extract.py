@@ -23,8 +23,8 @@ def extract(cfg: DictConfig) -> dict:
     from hydra.core.hydra_config import HydraConfig
 
     from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
-    from dfgat.models.backbone import load_backbone
     from dfgat.pipelines.extract import ExtractionSettings, build_cache
+    from dfgat.weights import load_backbone
 
     checkpoint = required_value(
         cfg, "ckpt_path", "pass ckpt_path=<a dfgat-train-backbone checkpoint or a weights file>"

@@ -6,15 +6,16 @@ in its geometry): stacked clouds -> features of ones `(N, 1)` and the `build_pyr
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dfgat.checkpoints import CheckpointError, build_recorded, read_checkpoint
+from dfgat.checkpoints import CheckpointError, build_recorded
 from dfgat.geometry.neighbors import PyramidLevel, build_pyramid
 from dfgat.models.kpconv import (
     KPConvBlock,
@@ -242,32 +243,35 @@ class KPConvBackbone(nn.Module):
         }
 
 
-def load_backbone(path: str | Path, config: dict | None = None, map_location: str = "cpu") -> KPConvBackbone:
-    """A trained backbone from a Lightning checkpoint of `BackboneModule`, a weights file holding
-    {"backbone_config", "state_dict"}, or a dfgat weights bundle (its backbone). `config` (KPConvBackbone's arguments) is needed only when the
-    file does not record its own."""
-    path = Path(path).expanduser()
-    checkpoint = read_checkpoint(path, "checkpoint", map_location)
+def backbone_from_state(
+    checkpoint: Any, source: str | Path, config: Mapping[str, Any] | None = None
+) -> KPConvBackbone:
+    """A trained backbone, in eval mode, from what a file held (read by `dfgat.weights.load_backbone`):
+    a Lightning checkpoint of `BackboneModule`, a weights file holding {"backbone_config",
+    "state_dict"}, or a dfgat weights bundle (its backbone). `config` (KPConvBackbone's arguments) is
+    needed only when the file does not record its own; `source` names the file in CheckpointError."""
     if isinstance(checkpoint, dict) and "backbone_state" in checkpoint:  # a dfgat weights bundle
         state = {
             k: v.float() if v.is_floating_point() else v for k, v in checkpoint["backbone_state"].items()
         }
         checkpoint = {"backbone_config": checkpoint.get("backbone_config"), "state_dict": state}
     if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
-        raise CheckpointError(f"{path}: no 'state_dict' inside; expected a dfgat backbone checkpoint")
+        raise CheckpointError(f"{source}: no 'state_dict' inside; expected a dfgat backbone checkpoint")
     config = checkpoint.get("backbone_config") or config
     if config is None:
         raise CheckpointError(
-            f"{path}: records no backbone_config; pass the backbone's config (model/backbone=...)"
+            f"{source}: records no backbone_config; pass the backbone's config (model/backbone=...)"
         )
     state = checkpoint["state_dict"]
     if any(key.startswith("backbone.") for key in state):
         state = {
             key[len("backbone.") :]: value for key, value in state.items() if key.startswith("backbone.")
         }
-    backbone = build_recorded(path, KPConvBackbone, config, "backbone_config")
+    backbone = build_recorded(source, KPConvBackbone, config, "backbone_config")
     try:
         backbone.load_state_dict(state)
     except RuntimeError as error:
-        raise CheckpointError(f"{path}: weights do not fit the backbone config {config} ({error})") from error
+        raise CheckpointError(
+            f"{source}: weights do not fit the backbone config {config} ({error})"
+        ) from error
     return backbone.eval()

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from torch import Tensor, nn
 
+from dfgat.checkpoints import CheckpointError, build_recorded, require_keys
 from dfgat.models.attention import DynamicGraphAttentionNetwork
 from dfgat.models.encoders import build_encoder, plain_config
 from dfgat.models.sinkhorn import Sinkhorn
@@ -126,3 +128,23 @@ def build_matcher(config: Mapping[str, Any]) -> DFGATMatcher:
     return DFGATMatcher(
         build_encoder(config["encoder"]), gnn, Sinkhorn(config["sinkhorn_iterations"]), config["width"]
     )
+
+
+def matcher_from_state(checkpoint: Any, source: str | Path) -> DFGATMatcher:
+    """A trained matcher, in eval mode, from what a MatcherModule checkpoint (dfgat-train) held (read
+    by `dfgat.weights.matcher_from_checkpoint`); `source` names the file in CheckpointError."""
+    if not isinstance(checkpoint, dict) or "matcher_config" not in checkpoint:
+        raise CheckpointError(
+            f"{source}: records no matcher_config; expected a checkpoint written by dfgat-train (MatcherModule)"
+        )
+    require_keys(source, checkpoint, ("matcher_config", "state_dict"), "matcher checkpoint")
+    matcher = build_recorded(
+        source, lambda **config: build_matcher(config), checkpoint["matcher_config"], "matcher_config"
+    )
+    prefix = "matcher."
+    state = {k[len(prefix) :]: v for k, v in checkpoint["state_dict"].items() if k.startswith(prefix)}
+    try:
+        matcher.load_state_dict(state)
+    except RuntimeError as error:
+        raise CheckpointError(f"{source}: weights do not fit its matcher_config ({error})") from error
+    return matcher.eval()

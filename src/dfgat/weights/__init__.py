@@ -1,5 +1,10 @@
-"""The weights that ship with dfgat, and the bundle format: one file holding a backbone and a
-matcher with the configs that rebuild them and the inference settings they were trained with.
+"""The weights that ship with dfgat, the bundle format (one file holding a backbone and a matcher
+with the configs that rebuild them and the inference settings they were trained with), and the
+networks built from a file: a bundle, a backbone checkpoint, a matcher checkpoint.
+
+Every file here is read once, by `dfgat.checkpoints.read_checkpoint`; what it held is handed to the
+constructors that take a record already read (`backbone_from_state`, `matcher_from_state`,
+`weights_from_bundle`), so models/ reads no file.
 
 Float tensors are stored in float16 (half the size; the networks run in float32 after loading).
 A bundle loads with torch's weights-only unpickler, so a downloaded one cannot run code.
@@ -16,8 +21,8 @@ from typing import Any
 import torch
 
 from dfgat.checkpoints import CheckpointError, build_recorded, file_sha1, read_checkpoint, require_keys
-from dfgat.models.backbone import KPConvBackbone, load_backbone
-from dfgat.models.matcher import DFGATMatcher, build_matcher
+from dfgat.models.backbone import KPConvBackbone, backbone_from_state
+from dfgat.models.matcher import DFGATMatcher, build_matcher, matcher_from_state
 
 FORMAT = "dfgat-weights/1"
 BUNDLE_KEYS = ("backbone_config", "matcher_config", "backbone_state", "matcher_state")
@@ -48,51 +53,44 @@ def _float(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
 
 
+def load_backbone(
+    path: str | Path, config: Mapping[str, Any] | None = None, map_location: str = "cpu"
+) -> KPConvBackbone:
+    """A trained backbone in eval mode from a file: a BackboneModule checkpoint (dfgat-train-backbone),
+    a weights file holding {"backbone_config", "state_dict"}, or a weights bundle (its backbone).
+    `config` (KPConvBackbone's arguments) is needed only when the file does not record its own."""
+    path = Path(path).expanduser()
+    return backbone_from_state(read_checkpoint(path, "checkpoint", map_location), path, config)
+
+
 def matcher_from_checkpoint(path: str | Path) -> tuple[DFGATMatcher, dict[str, Any]]:
     """A MatcherModule checkpoint (dfgat-train) -> (matcher in eval mode, its hyper-parameters)."""
     path = Path(path).expanduser()
     checkpoint = read_checkpoint(path, "matcher checkpoint")
-    if not isinstance(checkpoint, dict) or "matcher_config" not in checkpoint:
-        raise CheckpointError(
-            f"{path}: records no matcher_config; expected a checkpoint written by dfgat-train (MatcherModule)"
-        )
-    require_keys(path, checkpoint, ("matcher_config", "state_dict"), "matcher checkpoint")
-    matcher = build_recorded(
-        path, lambda **config: build_matcher(config), checkpoint["matcher_config"], "matcher_config"
-    )
-    state = {k[len("matcher.") :]: v for k, v in checkpoint["state_dict"].items() if k.startswith("matcher.")}
-    try:
-        matcher.load_state_dict(state)
-    except RuntimeError as error:
-        raise CheckpointError(f"{path}: weights do not fit its matcher_config ({error})") from error
-    return matcher.eval(), dict(checkpoint.get("hyper_parameters", {}))
+    return matcher_from_state(checkpoint, path), dict(checkpoint.get("hyper_parameters", {}))
 
 
-def training_progress(path: str | Path) -> dict[str, int]:
-    """A Lightning checkpoint -> {"epoch": last epoch index, "global_step": optimiser steps}; {} for
-    a weights file that records neither."""
-    return _progress(read_checkpoint(Path(path).expanduser(), "checkpoint"))
-
-
-def _progress(checkpoint: Any) -> dict[str, int]:
-    """training_progress of a checkpoint already read."""
+def training_progress(checkpoint: Any) -> dict[str, int]:
+    """A Lightning checkpoint already read -> {"epoch": last epoch index, "global_step": optimiser
+    steps}; {} for a weights file that records neither."""
     if not isinstance(checkpoint, dict):
         return {}
     return {key: int(checkpoint[key]) for key in ("epoch", "global_step") if key in checkpoint}
 
 
-def _backbone_record(path: Path) -> dict[str, Any]:
-    """The bundle metadata that says which backbone checkpoint it holds: its file name, SHA-1 and
-    training progress; for an earlier bundle (a new matcher on its backbone), that bundle's own
-    record of the checkpoint the backbone was trained as, plus the bundle's SHA-1."""
-    source, sha1 = read_checkpoint(path, "backbone checkpoint"), file_sha1(path)
+def _backbone_record(source: Any, path: Path) -> dict[str, Any]:
+    """The bundle metadata that says which backbone checkpoint it holds (`source`: what the file at
+    `path` held): its file name, SHA-1 and training progress; for an earlier bundle (a new matcher on
+    its backbone), that bundle's own record of the checkpoint the backbone was trained as, plus the
+    bundle's SHA-1."""
+    sha1 = file_sha1(path)
     if isinstance(source, dict) and source.get("format") == FORMAT:
         metadata = source.get("metadata", {})
         return {
             **{key: value for key, value in metadata.items() if key.startswith("backbone_")},
             "backbone_bundle_sha1": sha1,
         }
-    progress = {f"backbone_{key}": value for key, value in _progress(source).items()}
+    progress = {f"backbone_{key}": value for key, value in training_progress(source).items()}
     return {"backbone_checkpoint": path.name, "backbone_sha1": sha1, **progress}
 
 
@@ -106,8 +104,11 @@ def export_weights(
     """A backbone checkpoint (or an earlier bundle, whose backbone is taken) and a matcher checkpoint
     -> one bundle at `out` (float16 weights)."""
     backbone_path, matcher_path, out = Path(backbone_path), Path(matcher_path), Path(out)
-    backbone = load_backbone(backbone_path)
-    matcher, hparams = matcher_from_checkpoint(matcher_path)
+    backbone_source = read_checkpoint(backbone_path, "checkpoint")
+    backbone = backbone_from_state(backbone_source, backbone_path)
+    matcher_source = read_checkpoint(matcher_path, "matcher checkpoint")
+    matcher = matcher_from_state(matcher_source, matcher_path)
+    hparams = dict(matcher_source.get("hyper_parameters", {}))
     settings = {**DEFAULT_INFERENCE, **dict(inference or {})}
     if "match_threshold" in hparams and not (inference and "match_threshold" in inference):
         settings["match_threshold"] = float(hparams["match_threshold"])
@@ -120,11 +121,11 @@ def export_weights(
         "inference": settings,
         "metadata": {
             "created": datetime.date.today().isoformat(),
-            **_backbone_record(backbone_path),
+            **_backbone_record(backbone_source, backbone_path),
             "matcher_checkpoint": matcher_path.name,
             "matcher_sha1": file_sha1(matcher_path),
             # how far the matcher was trained: Lightning checkpoints record it
-            **{f"matcher_{key}": int(value) for key, value in training_progress(matcher_path).items()},
+            **{f"matcher_{key}": int(value) for key, value in training_progress(matcher_source).items()},
             **dict(metadata or {}),
         },
     }
@@ -144,10 +145,10 @@ def starting_network(path: str | Path, network: str) -> torch.nn.Module:
         raise ValueError(f"network={network!r}: expected 'backbone' or 'matcher'")
     record = read_checkpoint(path, "weights bundle or checkpoint")
     if isinstance(record, dict) and record.get("format") == FORMAT:
-        return getattr(load_weights(path), network)
+        return getattr(weights_from_bundle(record, path), network)
     if network == "backbone":
-        return load_backbone(path)
-    return matcher_from_checkpoint(path)[0]
+        return backbone_from_state(record, path)
+    return matcher_from_state(record, path)
 
 
 def load_weights(path: str | Path | None = None, device: torch.device | str = "cpu") -> Weights:
@@ -157,7 +158,11 @@ def load_weights(path: str | Path | None = None, device: torch.device | str = "c
         raise CheckpointError(
             f"{path}: no such weights file (the shipped weights are missing: reinstall dfgat)"
         )
-    bundle = read_checkpoint(path, "dfgat weights file")
+    return weights_from_bundle(read_checkpoint(path, "dfgat weights file"), path, device)
+
+
+def weights_from_bundle(bundle: Any, path: Path, device: torch.device | str = "cpu") -> Weights:
+    """What a bundle file at `path` held -> Weights, networks in float32 eval mode on `device`."""
     if not isinstance(bundle, dict) or bundle.get("format") != FORMAT:
         found = bundle.get("format") if isinstance(bundle, dict) else type(bundle).__name__
         raise CheckpointError(
