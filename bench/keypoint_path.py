@@ -27,7 +27,7 @@ from hydra import compose, initialize_config_dir
 
 from dfgat.cli.common import config_dir
 from dfgat.cli.eval import read_eval_pairs
-from dfgat.data.keypoint_cache import CacheEntry
+from dfgat.data.described_scan import DescribedScan
 from dfgat.eval.benchmark import ground_truth_after_turn, random_heading
 from dfgat.geometry.dense_matching import voxel_grid_sample
 from dfgat.geometry.registration import voxel_downsample
@@ -35,26 +35,22 @@ from dfgat.geometry.se3 import apply
 from dfgat.metrics.keypoints import keypoint_repeatability
 from dfgat.metrics.registration import matched_inlier_ratio, transform_errors
 from dfgat.models.keypoints import select_keypoints
-from dfgat.pipelines.extract import describe_voxels
+from dfgat.pipelines.describe import describe_voxels
 from dfgat.pipelines.register import DFGATRegistration
 from dfgat.weights import load_weights
 
 COUNTS = (256, 512, 1024)
 
 
-def entry(points: np.ndarray, described: dict, keep: np.ndarray) -> CacheEntry:
+def entry(points: np.ndarray, described: dict, keep: np.ndarray) -> DescribedScan:
     """A described scan restricted to the points `keep` as its keypoints (the dense arrays kept)."""
-    return CacheEntry(
-        sequence=-1,
-        frame=-1,
-        heading=0,
+    return DescribedScan(
         xyz=points[keep].astype(np.float32),
         scores=described["scores"][keep].astype(np.float32),
         descriptors=described["descriptors"][keep].astype(np.float32),
         fpfh=np.zeros((len(keep), 33), dtype=np.float32),
         patches=np.zeros((len(keep), 32, 3), dtype=np.float32),
         global_feature=described["global_feature"].astype(np.float32),
-        rotation=np.eye(4),
         dense_points=points,
         dense_descriptors=described["descriptors"],
         dense_scores=described["scores"],

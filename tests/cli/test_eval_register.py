@@ -524,12 +524,12 @@ def test_the_fine_stage_needs_the_dense_entries_and_sane_settings():
     pairs = np.stack([np.arange(64), np.arange(64)], axis=1)
     matches = MatchSet(src, ref, pairs, np.ones(64), pairs, np.ones(64), log_assignment)
     keypoints_only = {"candidates": "matcher"}
-    with pytest.raises(ValueError, match="the fine stage need the entries"):
+    with pytest.raises(ValueError, match="the fine stage need the described scans"):
         DFGATRegistration(weights, **keypoints_only).pose(matches)
-    with pytest.raises(ValueError, match="dense candidates and the fine stage need the entries"):
+    with pytest.raises(ValueError, match="dense candidates and the fine stage need the described scans"):
         DFGATRegistration(weights, candidates="dense", fine_radius=0.0).pose(matches)
     hopeless = MatchSet(src, ref[::-1].copy(), pairs[:2], np.ones(2), pairs[:2], np.ones(2), log_assignment)
-    with pytest.raises(ValueError, match="the fine stage need the entries"):
+    with pytest.raises(ValueError, match="the fine stage need the described scans"):
         # refused whatever the pair, not only when it registers
         DFGATRegistration(weights, **keypoints_only).pose(hopeless)
     coarse = DFGATRegistration(weights, fine_radius=0.0, **keypoints_only).pose(matches)

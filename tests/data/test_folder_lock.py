@@ -36,7 +36,7 @@ def test_synth_and_pairs_refuse_a_folder_another_run_writes(tmp_path):
 
 def test_extract_refuses_a_cache_folder_another_extraction_writes(tmp_path):
     from dfgat.models.backbone import KPConvBackbone
-    from dfgat.pipelines.extract import ExtractionSettings, build_cache
+    from dfgat.pipelines.training_cache import ExtractionSettings, build_cache
 
     checkpoint = tmp_path / "backbone.pt"
     checkpoint.write_bytes(b"not read: the lock is taken first")

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dfgat.data.keypoint_cache import CacheEntry
+from dfgat.data.described_scan import DescribedScan
 from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes
 from dfgat.metrics.registration import transform_errors
 from dfgat.pipelines.register import (
@@ -24,17 +24,13 @@ DEV = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real" / 
 
 def entry(points, descriptors, scores=None):
     count = len(points)
-    return CacheEntry(
-        sequence=-1,
-        frame=-1,
-        heading=0,
+    return DescribedScan(
         xyz=points[:8].astype(np.float32),
         scores=np.ones(8, dtype=np.float32),
         descriptors=descriptors[:8].astype(np.float32),
         fpfh=np.zeros((8, 33), dtype=np.float32),
         patches=np.zeros((8, 4, 3), dtype=np.float32),
         global_feature=np.zeros(4, dtype=np.float32),
-        rotation=np.eye(4),
         dense_points=points.astype(np.float32),
         dense_descriptors=descriptors.astype(np.float32),
         dense_scores=np.ones(count, dtype=np.float32) if scores is None else scores,

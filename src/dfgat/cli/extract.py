@@ -23,7 +23,7 @@ def extract(cfg: DictConfig) -> dict:
     from hydra.core.hydra_config import HydraConfig
 
     from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
-    from dfgat.pipelines.extract import ExtractionSettings, build_cache
+    from dfgat.pipelines.training_cache import ExtractionSettings, build_cache
     from dfgat.weights import load_backbone
 
     checkpoint = required_value(

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from dfgat.data.described_scan import DescribedScan
 from dfgat.files.atomic import atomic_output, atomic_write_text
 from dfgat.files.settings import describe_differences, settings_differences
 
@@ -40,31 +41,19 @@ class KeypointCacheError(ValueError):
     """A cache that belongs to another checkpoint or other settings, or a damaged entry."""
 
 
-@dataclass
-class CacheEntry:
-    """One frame at one heading. K keypoints, D descriptor channels, P patch points, G global channels.
+@dataclass(kw_only=True)
+class CacheEntry(DescribedScan):
+    """One frame at one heading: the scan turned by `rotation` about its sensor, described.
 
-    xyz: (K, 3) in the rotated scan's frame; scores: (K,); descriptors: (K, D) L2-normalised;
-    fpfh: (K, 33); patches: (K, P, 3) neighbours minus their keypoint; global_feature: (G,);
-    rotation: (4, 4) the turn applied to the recorded scan (points_rotated = R points).
-    dense_points: (V, 3), dense_descriptors: (V, D), dense_scores: (V,): every voxelised point with
-    its descriptor and detection score, kept only for registration's dense stages (None otherwise;
-    never written to the cache).
+    sequence, frame: the recorded scan; heading: which of its cached turns (0 = as recorded);
+    rotation: (4, 4) the turn applied to the recorded scan (points_rotated = R points), so xyz is in
+    the rotated scan's frame. The described arrays are those of `DescribedScan`.
     """
 
     sequence: int
     frame: int
     heading: int
-    xyz: np.ndarray
-    scores: np.ndarray
-    descriptors: np.ndarray
-    fpfh: np.ndarray
-    patches: np.ndarray
-    global_feature: np.ndarray
     rotation: np.ndarray
-    dense_points: np.ndarray | None = None
-    dense_descriptors: np.ndarray | None = None
-    dense_scores: np.ndarray | None = None
 
 
 class KeypointCache:
@@ -152,4 +141,4 @@ class KeypointCache:
             raise KeypointCacheError(
                 f"{path}: damaged cache entry ({error}); delete it and re-run `dfgat-extract`"
             ) from error
-        return CacheEntry(sequence, frame, heading, **arrays)
+        return CacheEntry(sequence=sequence, frame=frame, heading=heading, **arrays)

@@ -20,32 +20,12 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import Tensor
 from torch.utils.data import Dataset
 
-from dfgat.data.keypoint_cache import CacheEntry, KeypointCache
+from dfgat.data.described_scan import keypoint_tensors, pad_clouds
+from dfgat.data.keypoint_cache import KeypointCache
 from dfgat.data.pairs import Pair
 from dfgat.geometry.se3 import invert
-
-# per-keypoint arrays of a cache entry, padded to K by the collate
-KEYPOINT_ARRAYS = ("xyz", "scores", "descriptors", "fpfh", "patches")
-
-
-def entry_tensors(entry: CacheEntry, num_keypoints: int) -> dict[str, Tensor]:
-    """One cache entry -> float32 tensors with at most `num_keypoints` keypoints (the best scored).
-
-    -> xyz: (K', 3), scores: (K',), descriptors: (K', D), fpfh: (K', 33), patches: (K', P, 3),
-    global_feature: (G,), with K' = min(K_entry, num_keypoints); kept keypoints stay in cache order.
-    """
-    keep = slice(None)
-    if len(entry.scores) > num_keypoints:
-        keep = np.sort(np.argsort(-entry.scores, kind="stable")[:num_keypoints])
-    tensors = {
-        name: torch.from_numpy(np.ascontiguousarray(getattr(entry, name)[keep], dtype=np.float32))
-        for name in KEYPOINT_ARRAYS
-    }
-    tensors["global_feature"] = torch.from_numpy(np.ascontiguousarray(entry.global_feature, dtype=np.float32))
-    return tensors
 
 
 class KeypointPairDataset(Dataset):
@@ -54,7 +34,7 @@ class KeypointPairDataset(Dataset):
     random_headings: draw the heading of src and of ref independently among the split's `num_headings`
     cached ones (from torch's generator, which the DataLoader seeds per worker and epoch); otherwise
     use `src_heading` and `ref_heading` (0 = as recorded). Each item:
-    src, ref: dicts of entry_tensors; transform: (4, 4) float32 mapping src into ref (T' of the module
+    src, ref: dicts of keypoint_tensors; transform: (4, 4) float32 mapping src into ref (T' of the module
     docstring); sequence, src_frame, ref_frame, src_heading, ref_heading: ints.
     """
 
@@ -97,8 +77,8 @@ class KeypointPairDataset(Dataset):
         ref = self.cache.read(pair.sequence, pair.ref_frame, ref_heading)
         transform = ref.rotation.astype(np.float64) @ pair.transform @ invert(src.rotation.astype(np.float64))
         return {
-            "src": entry_tensors(src, self.num_keypoints),
-            "ref": entry_tensors(ref, self.num_keypoints),
+            "src": keypoint_tensors(src, self.num_keypoints),
+            "ref": keypoint_tensors(ref, self.num_keypoints),
             "transform": torch.from_numpy(transform.astype(np.float32)),
             "sequence": pair.sequence,
             "src_frame": pair.src_frame,
@@ -106,22 +86,6 @@ class KeypointPairDataset(Dataset):
             "src_heading": src_heading,
             "ref_heading": ref_heading,
         }
-
-
-def pad_clouds(clouds: list[dict[str, Tensor]], num_keypoints: int) -> dict[str, Tensor]:
-    """B clouds of K_b <= num_keypoints keypoints -> zero-padded (B, K, ...) tensors and mask (B, K)."""
-    batch = len(clouds)
-    padded: dict[str, Tensor] = {}
-    for name in KEYPOINT_ARRAYS:
-        first = clouds[0][name]
-        out = first.new_zeros((batch, num_keypoints, *first.shape[1:]))
-        for b, cloud in enumerate(clouds):
-            out[b, : len(cloud[name])] = cloud[name]
-        padded[name] = out
-    padded["global_feature"] = torch.stack([cloud["global_feature"] for cloud in clouds])
-    lengths = torch.tensor([len(cloud["xyz"]) for cloud in clouds])
-    padded["mask"] = torch.arange(num_keypoints)[None, :] < lengths[:, None]
-    return padded
 
 
 class PadCollate:

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dfgat.data.keypoint_cache import CacheEntry
+from dfgat.data.described_scan import DescribedScan
 from dfgat.data.transforms import PairAugmentation
 from dfgat.eval.methods import METHOD_CLASSES, METHODS, BenchmarkMethod, BenchmarkSettings, PairContext
 from dfgat.eval.methods.learned_matcher import LearnedMatcherMethod
@@ -44,7 +44,7 @@ from dfgat.eval.records import (
 from dfgat.geometry.se3 import invert
 from dfgat.metrics.matching import f1_score
 from dfgat.metrics.registration import feature_match_recall, mean_std
-from dfgat.pipelines.extract import entry_from_scan
+from dfgat.pipelines.describe import describe_scan
 from dfgat.pipelines.register import DFGATRegistration
 
 # the rows a learned matcher produces (dfgat-eval loads weights for them)
@@ -123,12 +123,12 @@ class RegistrationBenchmark:
         if needs_keypoints and not self.pipelines:
             raise ValueError(f"methods {needs_keypoints} need the backbone's keypoints: DFGAT weights")
 
-    def _describe(self, scan: np.ndarray, timings: dict[str, float]) -> CacheEntry:
+    def _describe(self, scan: np.ndarray, timings: dict[str, float]) -> DescribedScan:
         """One scan -> its keypoints with what both matchers' encoders read; adds to `timings`."""
         pipeline = self.dfgat or self.mdgat
         assert pipeline is not None
         stage: dict[str, float] = {}
-        entry = entry_from_scan(
+        entry = describe_scan(
             pipeline.backbone,
             np.asarray(scan, dtype=np.float32),
             pipeline.settings,

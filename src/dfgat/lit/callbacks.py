@@ -216,8 +216,9 @@ class RealPairsValidation(L.Callback):
         'real/inlier_ratio'} in percent."""
         from dfgat.metrics.keypoints import keypoint_repeatability
         from dfgat.metrics.registration import pose_error
-        from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan, heading_rotation
+        from dfgat.pipelines.describe import describe_scan
         from dfgat.pipelines.keypoint_registration import match_and_register
+        from dfgat.pipelines.training_cache import ExtractionSettings, heading_rotation
 
         dataset = self._pairs()
         settings = ExtractionSettings(num_keypoints=self.num_keypoints, keypoint_radius=self.keypoint_radius)
@@ -232,8 +233,8 @@ class RealPairsValidation(L.Callback):
             src_xyz = (src_xyz @ turn[:3, :3].T + turn[:3, 3]).astype(np.float32)
             ref_xyz = drive.read_scan(pair.ref_frame).xyz.astype(np.float32)
             truth = pair.transform @ np.linalg.inv(turn)  # the turned source into the reference
-            src = entry_from_scan(backbone, src_xyz, settings, device, needs=set())
-            ref = entry_from_scan(backbone, ref_xyz, settings, device, needs=set())
+            src = describe_scan(backbone, src_xyz, settings, device, needs=set())
+            ref = describe_scan(backbone, ref_xyz, settings, device, needs=set())
             result = match_and_register(
                 src.xyz,
                 src.descriptors,

@@ -33,14 +33,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dfgat.data.keypoint_cache import CacheEntry
-from dfgat.data.keypoint_dataset import entry_tensors, pad_clouds
+from dfgat.data.described_scan import DescribedScan, keypoint_tensors, pad_clouds
 from dfgat.geometry.dense_matching import SAMPLERS, mutual_nearest_descriptors, sample_points
 from dfgat.geometry.registration import weighted_kabsch
 from dfgat.geometry.se3 import apply
 from dfgat.geometry.solvers import SOLVERS, PoseSolver, build_solver
 from dfgat.models.assignment import extract_matches
-from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan
+from dfgat.pipelines.describe import DescriptionSettings, describe_scan
 from dfgat.pipelines.poses import (
     RegistrationResult,
     dense_patch_matches,
@@ -174,17 +173,17 @@ def refit_on_best_matches(
 
 def refine_on_dense_patches(
     transformation: np.ndarray,
-    src: CacheEntry,
-    ref: CacheEntry,
+    src: DescribedScan,
+    ref: DescribedScan,
     src_centres: np.ndarray,
     ref_centres: np.ndarray,
     fine_radius: float,
     fine_distances: tuple[float, ...],
 ) -> np.ndarray:
-    """The fine stage (module docstring): a pose (4, 4), the two entries with their dense points and
-    descriptors, and the centres (P, 3), (P, 3) of the patch pairs (inlier correspondences of the
-    pose, row by row) -> the pose (4, 4) refitted on the dense matches inside those patches, one
-    round per distance."""
+    """The fine stage (module docstring): a pose (4, 4), the two described scans with their dense
+    points and descriptors, and the centres (P, 3), (P, 3) of the patch pairs (inlier correspondences
+    of the pose, row by row) -> the pose (4, 4) refitted on the dense matches inside those patches,
+    one round per distance."""
     centres = np.unique(np.concatenate([src_centres, ref_centres], axis=1), axis=0)
     dense_pairs, similarity = dense_patch_matches(
         src.dense_points,
@@ -222,19 +221,17 @@ class DenseSettings:
 
 
 def dense_candidates(
-    src: CacheEntry, ref: CacheEntry, settings: DenseSettings
+    src: DescribedScan, ref: DescribedScan, settings: DenseSettings
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Two entries with their dense points, descriptors and scores -> the dense candidates: source
+    """Two described scans with their dense points, descriptors and scores -> the dense candidates: source
     points (C, 3), reference points (C, 3) row by row and their descriptor similarity (C,), from a
     deterministic sample of each scan (`DenseSettings`); and the two samples' points (S, 3), (T, 3)
     (the solver scores a pose by their overlap)."""
     chosen = []
-    for entry in (src, ref):
-        if entry.dense_points is None or entry.dense_descriptors is None:
-            raise ValueError("dense candidates need entries described with keep_dense=True")
-        chosen.append(
-            sample_points(entry.dense_points, settings.samples, settings.sampler, entry.dense_scores)
-        )
+    for scan in (src, ref):
+        if scan.dense_points is None or scan.dense_descriptors is None:
+            raise ValueError("dense candidates need scans described with keep_dense=True")
+        chosen.append(sample_points(scan.dense_points, settings.samples, settings.sampler, scan.dense_scores))
     pairs, similarity = mutual_nearest_descriptors(
         src.dense_descriptors[chosen[0]], ref.dense_descriptors[chosen[1]], settings.ratio
     )
@@ -265,15 +262,15 @@ class Candidates:
 CANDIDATE_SOURCES = ("matcher", "dense", "union")
 
 
-def _batch(entry: CacheEntry, num_keypoints: int, device: torch.device) -> dict[str, Tensor]:
-    count = min(len(entry.xyz), num_keypoints)
-    return {k: v.to(device) for k, v in pad_clouds([entry_tensors(entry, num_keypoints)], count).items()}
+def _batch(scan: DescribedScan, num_keypoints: int, device: torch.device) -> dict[str, Tensor]:
+    count = min(len(scan.xyz), num_keypoints)
+    return {k: v.to(device) for k, v in pad_clouds([keypoint_tensors(scan, num_keypoints)], count).items()}
 
 
 class DFGATRegistration:
     """A loaded bundle (`dfgat.weights.load_weights`) as a registration method.
 
-    describe(scan) -> CacheEntry; match(src, ref) -> MatchSet; pose(matches, src, ref) ->
+    describe(scan) -> DescribedScan; match(src, ref) -> MatchSet; pose(matches, src, ref) ->
     RegistrationResult; register(src_scan, ref_scan) -> (RegistrationResult mapping src into ref,
     MatchSet). Scans are (N, 3) in their sensor's frame.
 
@@ -309,7 +306,7 @@ class DFGATRegistration:
         self.matcher = weights.matcher.to(self.device).eval()
         inference = weights.inference
         self.num_keypoints = int(inference["num_keypoints"])
-        self.settings = ExtractionSettings(
+        self.settings = DescriptionSettings(
             num_keypoints=self.num_keypoints,
             keypoint_radius=float(inference["keypoint_radius"]),
             patch_size=int(inference["patch_size"]),
@@ -354,10 +351,10 @@ class DFGATRegistration:
         self.min_inliers = MIN_POSE_INLIERS if candidates == "matcher" else MIN_DENSE_INLIERS
         self.needs = encoder_needs(self.matcher.encoder)
 
-    def describe(self, scan_xyz: np.ndarray, timings: dict[str, float] | None = None) -> CacheEntry:
+    def describe(self, scan_xyz: np.ndarray, timings: dict[str, float] | None = None) -> DescribedScan:
         """One scan (N, 3) -> its keypoints with what the matcher's encoder reads (and its dense
         points, descriptors and scores when the pose stage reads them)."""
-        return entry_from_scan(
+        return describe_scan(
             self.backbone,
             np.asarray(scan_xyz, dtype=np.float32),
             self.settings,
@@ -369,7 +366,7 @@ class DFGATRegistration:
 
     @property
     def keeps_dense(self) -> bool:
-        """Whether `pose` wants the entries' dense points and descriptors (dense candidates or the
+        """Whether `pose` wants the described scans' dense points and descriptors (dense candidates or the
         fine stage)."""
         return self.fine_radius > 0 or self.candidates != "matcher"
 
@@ -384,7 +381,7 @@ class DFGATRegistration:
         return untrusted_reasons(result, src_scan, ref_scan, self.backbone.first_voxel_size, self.min_inliers)
 
     @torch.no_grad()
-    def match(self, src: CacheEntry, ref: CacheEntry) -> MatchSet:
+    def match(self, src: DescribedScan, ref: DescribedScan) -> MatchSet:
         timings: dict[str, float] = {}
         start = time.perf_counter()
         src_batch = _batch(src, self.num_keypoints, self.device)
@@ -416,10 +413,10 @@ class DFGATRegistration:
         return found
 
     def pose_candidates(
-        self, matches: MatchSet | None, src: CacheEntry | None = None, ref: CacheEntry | None = None
+        self, matches: MatchSet | None, src: DescribedScan | None = None, ref: DescribedScan | None = None
     ) -> Candidates:
         """The candidates the pose is solved from (class docstring): the matcher's rows, the dense
-        correspondences of the two entries, or both with the matcher's first."""
+        correspondences of the two described scans, or both with the matcher's first."""
         parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         if self.candidates in ("matcher", "union"):
             if matches is None:
@@ -436,7 +433,7 @@ class DFGATRegistration:
         clouds: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
         if self.candidates in ("dense", "union"):
             if src is None or ref is None:
-                raise ValueError(f"candidates={self.candidates!r} needs the two described entries")
+                raise ValueError(f"candidates={self.candidates!r} needs the two described scans")
             *dense, src_cloud, ref_cloud = dense_candidates(src, ref, self.dense)
             parts.append(tuple(dense))
             clouds = (src_cloud, ref_cloud)
@@ -449,7 +446,7 @@ class DFGATRegistration:
         )
 
     def pose(
-        self, matches: MatchSet | None, src: CacheEntry | None = None, ref: CacheEntry | None = None
+        self, matches: MatchSet | None, src: DescribedScan | None = None, ref: DescribedScan | None = None
     ) -> RegistrationResult:
         """The src -> ref pose of a pair, in four stages:
         1. the candidates (`pose_candidates`; timing 'dense_match' for the dense ones);
@@ -462,13 +459,13 @@ class DFGATRegistration:
         4. the fine stage when it is on (`refine_on_dense_patches`, module docstring; timing
            'fine'): patches around the inlier correspondences (the refit's keypoint matches, then
            at most `max_patches` of the solver's inliers, the most confident first).
-        `src` and `ref` must be the entries `describe` made for this pair when the dense points are
+        `src` and `ref` must be the described scans `describe` made for this pair when the dense points are
         read (dense candidates, or the fine stage), else ValueError; `matches` may be None with
         candidates='dense' (the matcher then plays no part). The result's fitness, inlier RMSE and
         num_inliers are over the candidates, under the solver's pose."""
         if self.keeps_dense and any(e is None or e.dense_points is None for e in (src, ref)):
             raise ValueError(
-                "dense candidates and the fine stage need the entries `describe` made for this pair "
+                "dense candidates and the fine stage need the described scans `describe` made for this pair "
                 "(with their dense points): pass pose(matches, src, ref), or build the pipeline with "
                 "candidates='matcher' and fine_radius=0"
             )
@@ -543,14 +540,14 @@ class DFGATRegistration:
         self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool
     ) -> tuple[RegistrationResult, MatchSet]:
         timings: dict[str, float] = {}
-        entries = []
+        scans = []
         for scan in (src_scan, ref_scan):
             stage: dict[str, float] = {}
-            entries.append(self.describe(scan, stage))
+            scans.append(self.describe(scan, stage))
             for key, value in stage.items():
                 timings[key] = timings.get(key, 0.0) + value
-        matches = self.match(*entries)
-        result = self.pose(matches, *entries)
+        matches = self.match(*scans)
+        result = self.pose(matches, *scans)
         result.timings = {**timings, **matches.timings, **result.timings}
         if refine:
             result = refine_with_icp(result, src_scan, ref_scan, voxel_size=self.backbone.first_voxel_size)

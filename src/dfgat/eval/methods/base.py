@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from dfgat.data.keypoint_cache import CacheEntry
+from dfgat.data.described_scan import DescribedScan
 from dfgat.eval.records import PairRecord, ThresholdRecord, pair_record
 from dfgat.pipelines.poses import RegistrationResult, refine_with_icp
 from dfgat.pipelines.register import DFGATRegistration
@@ -63,8 +63,8 @@ class PairContext:
     ids: tuple[int, int, int]
     settings: BenchmarkSettings
     pipelines: Mapping[str, DFGATRegistration]
-    src_entry: CacheEntry | None = None
-    ref_entry: CacheEntry | None = None
+    src_entry: DescribedScan | None = None
+    ref_entry: DescribedScan | None = None
     describe_timings: dict[str, float] = field(default_factory=dict)
     repeatability: dict[str, float] = field(default_factory=dict)
     threshold_records: list[ThresholdRecord] = field(default_factory=list)

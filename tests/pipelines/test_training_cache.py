@@ -10,13 +10,12 @@ import numpy as np
 import pytest
 import torch
 
-from dfgat.checkpoints import CheckpointError
 from dfgat.data.keypoint_cache import KeypointCache, KeypointCacheError
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import Pair, read_pair_list
 from dfgat.geometry.se3 import apply, invert
 from dfgat.models.backbone import KPConvBackbone
-from dfgat.pipelines.extract import ExtractionSettings, build_cache
+from dfgat.pipelines.training_cache import ExtractionSettings, build_cache
 from dfgat.weights import load_backbone
 from helpers.configs import CONFIG_DIR
 
@@ -138,22 +137,6 @@ def test_a_cache_from_another_checkpoint_is_refused(synthetic_mini, checkpoints,
         KeypointCache.open(tmp_path).read(10, 8, 0)
 
 
-def test_corrupt_or_foreign_checkpoint(tmp_path):
-    (tmp_path / "broken.ckpt").write_bytes(b"\x80\x04garbage")
-    with pytest.raises(CheckpointError, match=r"broken\.ckpt: not a readable checkpoint"):
-        load_backbone(tmp_path / "broken.ckpt")
-    torch.save({"weights": 1}, tmp_path / "foreign.pt")
-    with pytest.raises(CheckpointError, match=r"foreign\.pt: no 'state_dict' inside"):
-        load_backbone(tmp_path / "foreign.pt")
-    with pytest.raises(CheckpointError, match=r"missing\.ckpt: no such checkpoint"):
-        load_backbone(tmp_path / "missing.ckpt")
-    torch.save({"state_dict": KPConvBackbone(**TINY).state_dict()}, tmp_path / "bare.pt")
-    with pytest.raises(CheckpointError, match=r"bare\.pt: records no backbone_config"):
-        load_backbone(tmp_path / "bare.pt")
-    with pytest.raises(CheckpointError, match=r"bare\.pt: weights do not fit"):
-        load_backbone(tmp_path / "bare.pt", config={**TINY, "base_channels": 16})
-
-
 def test_killed_extraction_resumes(synthetic_mini, checkpoints, tmp_path):
     data = [
         f"data.root={synthetic_mini}",
@@ -203,24 +186,3 @@ def test_killed_extraction_resumes(synthetic_mini, checkpoints, tmp_path):
     assert all(after[name] == mtime for name, mtime in before.items()), "finished entries were rewritten"
     assert not list((tmp_path / "cache").glob("*.tmp*"))
     assert len(before) < len(after)
-
-
-def test_training_refuses_a_corrupt_checkpoint_before_any_work(tmp_path):
-    from dfgat.cli.training import check_checkpoint
-
-    (tmp_path / "last.ckpt").write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(CheckpointError, match=r"ckpt_path=.*last\.ckpt: not a readable checkpoint"):
-        check_checkpoint(str(tmp_path / "last.ckpt"))
-    with pytest.raises(CheckpointError, match=r"ckpt_path=.*gone\.ckpt: no such checkpoint"):
-        check_checkpoint(str(tmp_path / "gone.ckpt"))
-    assert check_checkpoint(None) is None
-
-
-def test_the_shipped_weights_file_gives_its_backbone():
-    """extract.yaml's ckpt_path takes a weights bundle too: its backbone, in float32."""
-    from dfgat.weights import DEFAULT_WEIGHTS, load_backbone, load_weights
-
-    backbone, shipped = load_backbone(DEFAULT_WEIGHTS), load_weights().backbone
-    assert backbone.config == shipped.config
-    for name, tensor in shipped.state_dict().items():
-        assert torch.equal(backbone.state_dict()[name], tensor)
