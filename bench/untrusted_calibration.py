@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dfgat.data.pair_folder import PairFolderDataset
+from dfgat.data.scan_folders import PairFolderDataset
 from dfgat.eval.benchmark import ground_truth_after_turn, random_heading
 from dfgat.geometry.se3 import apply
 from dfgat.metrics.registration import transform_errors

@@ -1,4 +1,4 @@
-# Scan folders with their own ground-truth pairs (dfgat.data.pair_folder): one drive (DIR/velodyne/ or
+# Scan folders with their own ground-truth pairs (dfgat.data.scan_folders): one drive (DIR/velodyne/ or
 # scans in DIR, and DIR/pairs.jsonl | pairs.csv | pairs.tsv) or a folder of such drives, evaluated
 # per drive and overall. Any format read_points reads; pairs rows `i j T_i_j` (scan j -> scan i).
 #   dfgat-eval data=folder data.root=/data/my_drives

@@ -350,7 +350,7 @@ def test_checkpoint_loads_weights_only_rebuilds_and_resumes(fake_cache, tmp_path
 
 
 def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
-    from dfgat.cli.test_matcher import evaluate
+    from dfgat.cli.matcher_metrics import evaluate
     from dfgat.cli.training import train
 
     run = tmp_path / "train"

@@ -113,7 +113,7 @@ def test_pose_settings_are_checked_by_name(weights):
 
 
 def read_dev_scan(drive, index):
-    from dfgat.data.pair_folder import ScanFolder
+    from dfgat.data.scan_folders import ScanFolder
 
     return ScanFolder(DEV / drive).read_scan(index).xyz.astype(np.float64)
 
@@ -133,7 +133,7 @@ def test_unrelated_real_scans_are_refused_and_a_real_pair_is_trusted(weights):
         reasons = pipeline.untrusted_reasons(result, src_scan, ref_scan)
         assert any("inlier correspondences" in r for r in reasons), (result.num_inliers, reasons)
     # two scans of one drive a few metres apart: trusted, and right
-    from dfgat.data.pair_folder import ScanFolder
+    from dfgat.data.scan_folders import ScanFolder
 
     folder = ScanFolder(DEV / "mulls_kitti16")
     pair = folder.pairs[0]
@@ -148,7 +148,7 @@ def test_unrelated_real_scans_are_refused_and_a_real_pair_is_trusted(weights):
 
 @pytest.mark.skipif(not DEV.is_dir(), reason="../shared/data/real/dev is not present")
 def test_the_dense_rows_of_the_benchmark_register_a_real_pair_with_their_own_solver(weights):
-    from dfgat.data.pair_folder import ScanFolder
+    from dfgat.data.scan_folders import ScanFolder
     from dfgat.eval.benchmark import RegistrationBenchmark
 
     folder = ScanFolder(DEV / "kitti_raw_city_2")

@@ -181,10 +181,10 @@ def print_report(output_dir: Path, title: str) -> None:
 def read_eval_pairs(cfg: DictConfig) -> tuple[Any, list[Any]]:
     """The dataset the scans come from and the full pair list to evaluate (before num_pairs):
     a KITTI-layout root with the protocol's pair lists, or (data.type=folder) scan folders with
-    their own pairs files (`dfgat.data.pair_folder`)."""
+    their own pairs files (`dfgat.data.scan_folders`)."""
     from dfgat.data.kitti import KittiOdometry
-    from dfgat.data.pair_folder import PairFolderDataset
     from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
+    from dfgat.data.scan_folders import PairFolderDataset
 
     if cfg.data.get("type", "kitti") == "folder":
         dataset = PairFolderDataset(

@@ -4,7 +4,7 @@ A pair (sequence, ref_frame i, src_frame j) carries T_ij, the transform that map
 into the reference scan i's LiDAR frame, refined by ICP from the raw poses when the protocol asks.
 
 Partners are chosen from the poses by the protocol's rule, or, for a drive whose ground-truth pairs
-the user gave (a pairs file in its sequence folder, `dfgat.data.pair_files`), are those pairs. A
+the user gave (a pairs file in its sequence folder, `dfgat.data.ground_truth_pairs`), are those pairs. A
 protocol's `time_split` cuts one drive into splits by time: a split keeps the pairs whose two frames
 both lie in its share of the drive (e.g. train on the first 65 %, test on the last 25 %).
 
@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 
 from dfgat.data.folder_lock import holds_folder_lock
+from dfgat.data.ground_truth_pairs import find_pairs_file, read_pairs_file
 from dfgat.data.kitti import KittiOdometry, KittiSequence
-from dfgat.data.pair_files import find_pairs_file, read_pairs_file
 from dfgat.files.atomic import atomic_output
 from dfgat.files.journal import Journal
 from dfgat.geometry.registration import icp, voxel_overlap

@@ -32,9 +32,9 @@ import numpy as np
 
 from dfgat.checkpoints import file_sha1
 from dfgat.data.folder_lock import holds_folder_lock
+from dfgat.data.ground_truth_pairs import PairFileError, read_pairs_file
 from dfgat.data.io import SUPPORTED_EXTENSIONS, PointCloudError, read_points
 from dfgat.data.kitti import write_calibration, write_poses, write_times
-from dfgat.data.pair_files import PairFileError, read_pairs_file
 from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
 from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
 from dfgat.geometry.se3 import invert
@@ -228,7 +228,7 @@ def import_scan_folder(
     converted are kept, and a complete import with the same source and settings is reused; another
     source or settings are refused by name. Poses: the user's file when given (one pose per scan,
     re-expressed in the first scan's frame), else KISS-ICP odometry, else none when the user gives
-    ground-truth `pairs` (a pairs file, `dfgat.data.pair_files`; copied beside the scans, every row
+    ground-truth `pairs` (a pairs file, `dfgat.data.ground_truth_pairs`; copied beside the scans, every row
     checked first). Returns a summary."""
     from tqdm import tqdm
 

@@ -171,7 +171,7 @@ class RealPairsValidation(L.Callback):
     logs the figures beside the synthetic ones, so the training log holds both (issue 12's model
     selection: the default monitor stays synthetic, `monitor=real/success` selects on these).
 
-    root: a scan folder with a pairs file or a folder of such drives (`dfgat.data.pair_folder`, e.g.
+    root: a scan folder with a pairs file or a folder of such drives (`dfgat.data.scan_folders`, e.g.
     the shared real dev drives); pairs with ICP fitness under `min_fitness` are left out and at most
     `max_pairs_per_set` per drive kept, evenly spaced. Each pair: the backbone's top keypoints of both
     scans, RANSAC over their descriptor matches (D3Feat's protocol, as the module's own validation),
@@ -205,7 +205,7 @@ class RealPairsValidation(L.Callback):
         self._warned = False
 
     def _pairs(self) -> Any:
-        from dfgat.data.pair_folder import PairFolderDataset
+        from dfgat.data.scan_folders import PairFolderDataset
 
         if self._dataset is None:
             self._dataset = PairFolderDataset(self.root, self.min_fitness, self.max_pairs_per_set)

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dfgat.data.ground_truth_pairs import PAIR_FILE_NAMES, PairFileError, find_pairs_file, read_pairs_file
 from dfgat.data.io import SUPPORTED_EXTENSIONS, PointCloud, read_points
-from dfgat.data.pair_files import PAIR_FILE_NAMES, PairFileError, find_pairs_file, read_pairs_file
 from dfgat.data.pairs import Pair
 
 __all__ = ["PAIR_FILE_NAMES", "PairFileError", "PairFolderDataset", "ScanFolder", "find_pairs_file"]

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dfgat.data.pair_folder import PairFileError, PairFolderDataset, ScanFolder
+from dfgat.data.scan_folders import PairFileError, PairFolderDataset, ScanFolder
 from dfgat.geometry.se3 import apply
 from helpers.paths import SHARED_REAL
 
