@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dfgat.data.pair_folder import PairFolderDataset
+from dfgat.data.scan_folders import PairFolderDataset
 from dfgat.eval.runner import BenchmarkPairs
 from dfgat.metrics.registration import transform_errors
 from dfgat.pipelines.register import DFGATRegistration

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dfgat.data.keypoint_cache import CacheEntry
+from dfgat.data.described_scan import DescribedScan
 from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes
 from dfgat.metrics.registration import transform_errors
 from dfgat.pipelines.register import (
@@ -24,17 +24,13 @@ DEV = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real" / 
 
 def entry(points, descriptors, scores=None):
     count = len(points)
-    return CacheEntry(
-        sequence=-1,
-        frame=-1,
-        heading=0,
+    return DescribedScan(
         xyz=points[:8].astype(np.float32),
         scores=np.ones(8, dtype=np.float32),
         descriptors=descriptors[:8].astype(np.float32),
         fpfh=np.zeros((8, 33), dtype=np.float32),
         patches=np.zeros((8, 4, 3), dtype=np.float32),
         global_feature=np.zeros(4, dtype=np.float32),
-        rotation=np.eye(4),
         dense_points=points.astype(np.float32),
         dense_descriptors=descriptors.astype(np.float32),
         dense_scores=np.ones(count, dtype=np.float32) if scores is None else scores,
@@ -117,7 +113,7 @@ def test_pose_settings_are_checked_by_name(weights):
 
 
 def read_dev_scan(drive, index):
-    from dfgat.data.pair_folder import ScanFolder
+    from dfgat.data.scan_folders import ScanFolder
 
     return ScanFolder(DEV / drive).read_scan(index).xyz.astype(np.float64)
 
@@ -137,7 +133,7 @@ def test_unrelated_real_scans_are_refused_and_a_real_pair_is_trusted(weights):
         reasons = pipeline.untrusted_reasons(result, src_scan, ref_scan)
         assert any("inlier correspondences" in r for r in reasons), (result.num_inliers, reasons)
     # two scans of one drive a few metres apart: trusted, and right
-    from dfgat.data.pair_folder import ScanFolder
+    from dfgat.data.scan_folders import ScanFolder
 
     folder = ScanFolder(DEV / "mulls_kitti16")
     pair = folder.pairs[0]
@@ -152,7 +148,7 @@ def test_unrelated_real_scans_are_refused_and_a_real_pair_is_trusted(weights):
 
 @pytest.mark.skipif(not DEV.is_dir(), reason="../shared/data/real/dev is not present")
 def test_the_dense_rows_of_the_benchmark_register_a_real_pair_with_their_own_solver(weights):
-    from dfgat.data.pair_folder import ScanFolder
+    from dfgat.data.scan_folders import ScanFolder
     from dfgat.eval.benchmark import RegistrationBenchmark
 
     folder = ScanFolder(DEV / "kitti_raw_city_2")

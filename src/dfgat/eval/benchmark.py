@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dfgat.data.keypoint_cache import CacheEntry
+from dfgat.data.described_scan import DescribedScan
 from dfgat.eval.methods import (
     METHOD_CLASSES,
     METHODS,
@@ -52,7 +52,7 @@ from dfgat.eval.records import (
 from dfgat.metrics.matching import f1_score
 from dfgat.metrics.registration import feature_match_recall, mean_std
 from dfgat.models.backbone import KPConvBackbone
-from dfgat.pipelines.extract import ExtractionSettings, entry_from_scan
+from dfgat.pipelines.describe import DescriptionSettings, describe_scan
 from dfgat.pipelines.register import DFGATRegistration
 
 # the rows a learned matcher produces (dfgat-eval loads weights for them)
@@ -82,7 +82,7 @@ class BackboneKeypoints:
     any matcher): its top keypoints by `settings` and their descriptors, no encoder inputs."""
 
     backbone: KPConvBackbone
-    settings: ExtractionSettings
+    settings: DescriptionSettings
     device: torch.device | str = "cpu"
 
     def describe(
@@ -91,9 +91,9 @@ class BackboneKeypoints:
         timings: dict[str, float] | None = None,
         needs: set[str] | frozenset[str] | None = None,
         keep_dense: bool | None = None,
-    ) -> CacheEntry:
+    ) -> DescribedScan:
         """One scan (N, 3) -> its entry (the optional arrays only when `needs` names them)."""
-        return entry_from_scan(
+        return describe_scan(
             self.backbone,
             np.asarray(scan_xyz, dtype=np.float32),
             self.settings,
@@ -151,7 +151,7 @@ class RegistrationBenchmark:
                 "; ".join(f"methods {sorted(names)} cannot run: {why}" for why, names in reasons.items())
             )
 
-    def _describe(self, scan: np.ndarray, timings: dict[str, float]) -> CacheEntry:
+    def _describe(self, scan: np.ndarray, timings: dict[str, float]) -> DescribedScan:
         """One scan -> its keypoints with what both matchers' encoders read; adds to `timings`."""
         assert self.keypoints is not None  # a keypoint method can run
         stage: dict[str, float] = {}

@@ -1,10 +1,10 @@
 """The one evaluation runner: which pairs, how their scans are read and turned, the pair loop, the
-journal a killed run resumes from, and the summary files. dfgat-eval (`dfgat.cli.eval`, a thin shell
+journal a killed run resumes from, and the summary files. dfgat-eval (`dfgat.workflow.stages.evaluate`,
 over `run_benchmark`), training's real-pairs validation (`dfgat.lit.callbacks.RealPairsValidation`)
 and the bench scripts all evaluate through it, so the same seed gives the same turned pairs.
 
 - `random_heading`: the robustness turn of a source scan, seeded by (seed, sequence, frame). It is an
-  evaluation's test condition; the keypoint cache's extra headings (`dfgat.pipelines.extract.
+  evaluation's test condition; the keypoint cache's extra headings (`dfgat.pipelines.training_cache.
   heading_rotation`) are training augmentation and keep their own generator.
 - `BenchmarkPairs`: a dataset's pairs, read as `ScanPair`s with that turn applied when asked.
 - `evaluate_pairs`: the pair loop over a `RegistrationBenchmark`, skipping pairs a journal holds.
@@ -39,7 +39,7 @@ from dfgat.eval.benchmark import (
     threshold_summary,
 )
 from dfgat.eval.methods import METHOD_CLASSES, MethodInputs, needs_weights
-from dfgat.files import Journal
+from dfgat.files.journal import Journal
 from dfgat.geometry.se3 import apply, invert
 
 log = logging.getLogger(__name__)
@@ -145,10 +145,10 @@ class BenchmarkPairs:
 def read_eval_pairs(cfg: DictConfig) -> tuple[Any, list[Any]]:
     """The dataset the scans come from and the full pair list to evaluate (before num_pairs):
     a KITTI-layout root with the protocol's pair lists, or (data.type=folder) scan folders with
-    their own pairs files (`dfgat.data.pair_folder`)."""
+    their own pairs files (`dfgat.data.scan_folders`)."""
     from dfgat.data.kitti import KittiOdometry
-    from dfgat.data.pair_folder import PairFolderDataset
     from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
+    from dfgat.data.scan_folders import PairFolderDataset
 
     if cfg.data.get("type", "kitti") == "folder":
         dataset = PairFolderDataset(
@@ -258,9 +258,8 @@ def evaluation_inputs(cfg: DictConfig) -> MethodInputs:
 def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
     """The DFGAT pipeline (bundle, with its backbone or matcher replaced when asked) and the
     MDGAT-style one (the same backbone with an mdgat-encoder matcher), or None."""
-    from dfgat.models.backbone import load_backbone
     from dfgat.pipelines.register import DenseSettings, DFGATRegistration, resolve_device
-    from dfgat.weights import Weights, load_weights, matcher_from_checkpoint
+    from dfgat.weights import Weights, load_backbone, load_weights, matcher_from_checkpoint
 
     bundle = load_weights(cfg.weights, device=resolve_device(cfg.device))
     backbone = load_backbone(cfg.backbone_ckpt) if cfg.backbone_ckpt else bundle.backbone
@@ -416,7 +415,7 @@ def run_benchmark(
     The caller keeps other processes out of the folder meanwhile (`dfgat.data.folder_lock`)."""
     import torch
 
-    from dfgat.files import atomic_write_text
+    from dfgat.files.atomic import atomic_write_text
     from dfgat.report import build_report
     from dfgat.report.tables import write_rows
 

@@ -41,7 +41,8 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from dfgat.files import atomic_write_text, describe_differences, settings_differences
+from dfgat.files.atomic import atomic_write_text
+from dfgat.files.settings import describe_differences, settings_differences
 from dfgat.workflow.handover import chosen_checkpoint
 from dfgat.workflow.job import log
 
@@ -62,7 +63,8 @@ class Stage:
     task: Callable[[Any], Any]
     config: str | None = None
     command: str | None = None
-    trains: bool = False  # takes `trainer=`; resumes from its last.ckpt; skipped once finished
+    trains: bool = False  # resumes from its last.ckpt
+    takes_trainer: bool = False  # takes `trainer=` (and runs without a progress bar)
     on_device: bool = False  # takes `device=`
     skip_when_done: bool = False
 
@@ -103,6 +105,12 @@ def _evaluate(cfg: DictConfig) -> Any:
     return evaluate(cfg)
 
 
+def _test_matcher(cfg: DictConfig) -> Any:
+    from dfgat.workflow.matcher_metrics import evaluate
+
+    return evaluate(cfg)
+
+
 def _bundle(options: Mapping[str, Any]) -> Path:
     """A weights bundle of a backbone and a matcher checkpoint (python -m dfgat.weights export)."""
     from dfgat.weights import export_weights
@@ -134,10 +142,24 @@ STAGES: dict[str, Stage] = {
     "synthesise": Stage(_synthesise, config="synth", command="dfgat-synth"),
     "pairs": Stage(_pairs, config="pairs", command="dfgat-pairs"),
     "train_backbone": Stage(
-        _train, config="train_backbone", command="dfgat-train-backbone", trains=True, skip_when_done=True
+        _train,
+        config="train_backbone",
+        command="dfgat-train-backbone",
+        trains=True,
+        takes_trainer=True,
+        skip_when_done=True,
     ),
     "extract": Stage(_extract, config="extract", command="dfgat-extract", on_device=True),
-    "train_matcher": Stage(_train, config="train", command="dfgat-train", trains=True, skip_when_done=True),
+    "train_matcher": Stage(
+        _train, config="train", command="dfgat-train", trains=True, takes_trainer=True, skip_when_done=True
+    ),
+    "test_matcher": Stage(
+        _test_matcher,
+        config="test_matcher",
+        command="dfgat-test-matcher",
+        takes_trainer=True,
+        skip_when_done=True,
+    ),
     "evaluate": Stage(_evaluate, config="eval", command="dfgat-eval", on_device=True),
     "bundle": Stage(_bundle, skip_when_done=True),
     "report": Stage(_report),
@@ -224,7 +246,7 @@ def recipe_steps(recipe: DictConfig) -> list[Step]:
             raise ValueError(f"recipe step {name!r} ({stage_name}): unknown keys {sorted(body)}")
         # the recipe-wide settings come first, so that a step's own overrides win
         chosen = list(extra)
-        if stage.trains and trainer != "cpu":
+        if stage.takes_trainer and trainer != "cpu":
             chosen.append(f"trainer={trainer}")
         if stage.on_device and device != "cpu":
             chosen.append(f"device={device}")
@@ -322,6 +344,7 @@ def hydra_overrides(step: Step, checkpoints: Mapping[str, str]) -> list[str]:
         last = step.folder / "checkpoints" / "last.ckpt"
         if last.is_file() and not step.multirun:  # a killed sweep starts again from its first job
             overrides.append(f"ckpt_path={last}")
+    if stage.takes_trainer:
         overrides.append("callbacks.progress_bar=null")
     if step.multirun:
         return overrides + [f"hydra.sweep.dir={step.folder}"]

@@ -25,7 +25,7 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-from dfgat.data.keypoint_cache import CacheEntry
+from dfgat.data.described_scan import DescribedScan
 from dfgat.eval.records import PairRecord, ThresholdRecord, pair_record
 from dfgat.models.backbone import KPConvBackbone
 from dfgat.pipelines.poses import RegistrationResult, refine_with_icp
@@ -50,7 +50,7 @@ class KeypointSource(Protocol):
         timings: dict[str, float] | None = None,
         needs: set[str] | frozenset[str] | None = None,
         keep_dense: bool | None = None,
-    ) -> CacheEntry: ...
+    ) -> DescribedScan: ...
 
 
 @dataclass(frozen=True)
@@ -98,8 +98,8 @@ class PairContext:
     settings: BenchmarkSettings
     pipelines: Mapping[str, DFGATRegistration]
     keypoints: KeypointSource | None = None
-    src_entry: CacheEntry | None = None
-    ref_entry: CacheEntry | None = None
+    src_entry: DescribedScan | None = None
+    ref_entry: DescribedScan | None = None
     describe_timings: dict[str, float] = field(default_factory=dict)
     repeatability: dict[str, float] = field(default_factory=dict)
     threshold_records: list[ThresholdRecord] = field(default_factory=list)

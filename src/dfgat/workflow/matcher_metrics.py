@@ -1,5 +1,5 @@
-"""dfgat-test-matcher: test a trained matcher checkpoint on the keypoint cache and print Table 1's
-matching metrics (the registration benchmark on scans is dfgat-eval)."""
+"""dfgat-test-matcher's job: a trained matcher checkpoint tested on the keypoint cache, with Table 1's
+matching metrics printed (the registration benchmark on scans is dfgat-eval)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig
 
-from dfgat.cli.common import config_dir, log, print_config, reports_user_errors, save_run_info
+from dfgat.workflow.job import log, print_config, save_run_info
 from dfgat.workflow.training import instantiate_list, read_ckpt_path
 
 # DFGAT paper, Table 1 (KITTI), in percent
@@ -116,13 +115,3 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     )
     log.info("outputs in %s", output_dir)
     return metrics
-
-
-@hydra.main(version_base="1.3", config_path=config_dir(), config_name="test_matcher")
-@reports_user_errors("dfgat-test-matcher")
-def main(cfg: DictConfig) -> dict[str, float]:
-    return evaluate(cfg)
-
-
-if __name__ == "__main__":
-    main()

@@ -1,0 +1,20 @@
+"""dfgat-test-matcher: test a trained matcher checkpoint on the keypoint cache and print Table 1's
+matching metrics (a thin shell over dfgat.workflow.matcher_metrics.evaluate)."""
+
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from dfgat.cli.common import config_dir, reports_user_errors
+from dfgat.workflow.matcher_metrics import evaluate
+
+
+@hydra.main(version_base="1.3", config_path=config_dir(), config_name="test_matcher")
+@reports_user_errors("dfgat-test-matcher")
+def main(cfg: DictConfig) -> dict[str, float]:
+    return evaluate(cfg)
+
+
+if __name__ == "__main__":
+    main()
