@@ -54,14 +54,62 @@ def test_help_prints_the_usage_comments_of_the_root_config(root):
     assert compose_config(root).hydra.help.header == text
 
 
-def test_the_configs_are_found_inside_the_package(monkeypatch, tmp_path):
+def test_the_configs_are_found_inside_the_package(monkeypatch):
     from dfgat.cli.common import PACKAGE_CONFIG_DIR, config_dir
 
     monkeypatch.delenv("DFGAT_CONFIG_DIR", raising=False)
     assert config_dir() == str(PACKAGE_CONFIG_DIR) and PACKAGE_CONFIG_DIR == Path(CONFIG_DIR)
-    (tmp_path / "synth.yaml").write_text("task_name: synth\n")
+
+
+def test_the_shipped_configs_missing_are_named(monkeypatch, tmp_path):
+    import dfgat.cli.common as common
+
+    monkeypatch.setattr(common, "PACKAGE_CONFIG_DIR", tmp_path)
+    with pytest.raises(FileNotFoundError, match="configs were not found"):
+        common.config_dir()
+
+
+def test_a_user_config_folder_joins_the_search_path(monkeypatch, tmp_path):
+    """DFGAT_CONFIG_DIR adds options (data=my_drive) and replaces shipped files of the same name,
+    while every shipped option still composes."""
+    import dfgat.cli.common  # noqa: F401  (registers the search-path plugin)
+
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "my_drive.yaml").write_text(
+        "defaults:\n  - folder\n  - _self_\nname: my_drive\nroot: /data/my_drive\n"
+    )
+    (tmp_path / "ground_truth").mkdir()
+    (tmp_path / "ground_truth" / "mutual.yaml").write_text(
+        "rule: mutual\nradius: 0.75\nmin_positive_share: 0.1\n"
+    )
     monkeypatch.setenv("DFGAT_CONFIG_DIR", str(tmp_path))
-    assert config_dir() == str(tmp_path.resolve())
+    cfg = compose_config("eval", ["data=my_drive"])
+    assert (cfg.data.name, cfg.data.type, cfg.data.root) == ("my_drive", "folder", "/data/my_drive")
+    assert cfg.ground_truth.radius == 0.75  # the user's file of a shipped name wins
+    assert compose_config("eval", ["data=kitti"]).data.name == "kitti"
+    assert compose_config("train", ["experiment=demo"]).task_name == "train"
+    monkeypatch.setenv("DFGAT_CONFIG_DIR", str(tmp_path / "absent"))
+    with pytest.raises(FileNotFoundError, match="DFGAT_CONFIG_DIR"):
+        compose_config("eval")
+
+
+def test_a_user_config_folder_reaches_the_commands(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "my_drive.yaml").write_text("defaults:\n  - folder\n  - _self_\nname: my_drive\n")
+    env = {**os.environ, "DFGAT_CONFIG_DIR": str(tmp_path)}
+    job = subprocess.run(
+        [sys.executable, "-m", "dfgat.cli.eval", "data=my_drive", "data.root=/x", "--cfg", "job"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert job.returncode == 0, job.stderr
+    assert "name: my_drive" in job.stdout
 
 
 # group -> (the root config that uses it, how an option of it is selected there)

@@ -11,6 +11,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from hydra.core.config_search_path import ConfigSearchPath
+from hydra.core.plugins import Plugins
+from hydra.plugins.search_path_plugin import SearchPathPlugin
 from omegaconf import DictConfig, OmegaConf
 
 import dfgat.conf
@@ -22,15 +25,39 @@ PACKAGE_CONFIG_DIR = Path(dfgat.conf.__file__).resolve().parent
 
 
 def config_dir() -> str:
-    """The Hydra config folder: $DFGAT_CONFIG_DIR when set, else the configs installed with dfgat."""
-    candidates = [os.environ.get("DFGAT_CONFIG_DIR"), PACKAGE_CONFIG_DIR]
-    for candidate in candidates:
-        if candidate and (Path(candidate) / "synth.yaml").is_file():
-            return str(Path(candidate).resolve())
-    raise FileNotFoundError(
-        f"dfgat's Hydra configs were not found in {PACKAGE_CONFIG_DIR}: reinstall dfgat, or set "
-        "DFGAT_CONFIG_DIR to a folder of dfgat configs"
-    )
+    """The Hydra config folder every command composes from: the configs installed with dfgat."""
+    if not (PACKAGE_CONFIG_DIR / "synth.yaml").is_file():
+        raise FileNotFoundError(
+            f"dfgat's Hydra configs were not found in {PACKAGE_CONFIG_DIR}: reinstall dfgat"
+        )
+    return str(PACKAGE_CONFIG_DIR)
+
+
+def user_config_dir() -> Path | None:
+    """$DFGAT_CONFIG_DIR: a folder of the user's own configs, searched before the shipped ones (its
+    files add options and groups, or replace a shipped file of the same name); None when unset."""
+    setting = os.environ.get("DFGAT_CONFIG_DIR")
+    if not setting:
+        return None
+    folder = Path(setting).expanduser().resolve()
+    if not folder.is_dir():
+        raise FileNotFoundError(f"DFGAT_CONFIG_DIR={setting}: no such folder (a folder of your own configs)")
+    return folder
+
+
+class UserConfigSearchPath(SearchPathPlugin):
+    """Puts $DFGAT_CONFIG_DIR on Hydra's search path just before the shipped configs, for every
+    command and for Hydra's compose API alike."""
+
+    def manipulate_search_path(self, search_path: ConfigSearchPath) -> None:
+        folder = user_config_dir()
+        if folder is not None and folder != PACKAGE_CONFIG_DIR:
+            search_path.prepend(provider="dfgat-user", path=f"file://{folder}", anchor="main")
+
+
+# registered by hand (Hydra finds plugins only in its hydra_plugins namespace); every entry point
+# imports this module before Hydra builds its search path
+Plugins.instance().register(UserConfigSearchPath)
 
 
 def usage(config_name: str) -> str:
