@@ -7,7 +7,7 @@
 #   MIX=mixed    (default; the shipped weights) data=synthetic_mixed sensor=mixed, protocol=transfer:
 #                11 street drives of five sensors, 592 train pairs, 12 matcher epochs
 #   MIX=indoor   the candidate: data=synthetic_indoor_mix sensor=randomized_indoor,
-#                protocol=transfer_indoor_mix: 22 domain-randomised street drives and 8 indoor storeys,
+#                protocol=transfer: 22 domain-randomised street drives and 8 indoor storeys,
 #                2,524 train pairs, 10 matcher epochs (run folders under logs/transfer_indoor)
 #   TRAINER=gpu  the same recipe on a GPU (conf/trainer/gpu.yaml: bf16); give a longer BACKBONE_MAX_TIME
 #                or more epochs there, e.g. MIX=indoor TRAINER=gpu bash scripts/train_transfer.sh OUT 00:02:00:00
@@ -17,7 +17,7 @@ max_time=${2:-00:01:10:00}
 bin=${DFGAT_BIN:-.venv/bin}
 case "${MIX:-mixed}" in
   mixed) data=synthetic_mixed; sensor=mixed; protocol=transfer; epochs=12; default_runs=logs/transfer ;;
-  indoor) data=synthetic_indoor_mix; sensor=randomized_indoor; protocol=transfer_indoor_mix; epochs=10
+  indoor) data=synthetic_indoor_mix; sensor=randomized_indoor; protocol=transfer; epochs=10
           default_runs=logs/transfer_indoor ;;
   *) echo "MIX=${MIX}: expected mixed or indoor" >&2; exit 2 ;;
 esac

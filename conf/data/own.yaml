@@ -20,4 +20,6 @@ odometry:                 # KISS-ICP: voxel = max_range / 100 unless voxel_size 
   min_range: 0.5
   voxel_size: null
 min_points: 100           # a scan with fewer valid points is refused by name
-sequences: [0]
+sequences: [0]             # the imported drive is sequence 00 of `root`
+splits:                    # its one split (protocol=own_finetune cuts the drive into train, val, test by time)
+  all: [0]

@@ -3,6 +3,10 @@
 name: synthetic
 root: ${paths.data_dir}/synthetic
 sequences: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+splits:  # KITTI odometry's usual split of its 11 sequences (protocol=dfgat and mdgat bring their papers')
+  train: [0, 1, 2, 3, 4, 5]
+  val: [6, 7]
+  test: [8, 9, 10]
 generator:
   seed: 0
   frames_per_sequence: 300

@@ -9,6 +9,8 @@ defaults:
 name: synthetic_os0_drive
 root: ${paths.data_dir}/synthetic_os0_drive
 sequences: [0]
+splits:  # one drive (protocol=own_finetune cuts it by time)
+  all: [0]
 generator:
   seed: 7
   frames_per_sequence: 240

@@ -11,6 +11,8 @@ defaults:
 name: synthetic_os0_indoor
 root: ${paths.data_dir}/synthetic_os0_indoor
 sequences: [0]
+splits:  # one drive (protocol=own_finetune cuts it by time)
+  all: [0]
 generator:
   seed: 7
   frames_per_sequence: 240

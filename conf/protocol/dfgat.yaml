@@ -1,5 +1,6 @@
 # The DFGAT paper: pairs at least 10 m apart with more than 30 % overlap; a pair is dropped when ICP
-# fails or fewer than 1000 voxels match.
+# fails or fewer than 1000 voxels match. The paper's own split of KITTI's 11 sequences is part of its
+# protocol, so it replaces the data's splits.
 defaults:
   - standard
   - _self_

@@ -1,4 +1,5 @@
-# MDGAT's released code: one random partner per frame within 0-11 m, raw poses (no ICP).
+# MDGAT's released code: one random partner per frame within 0-11 m, raw poses (no ICP). Its own split
+# of KITTI's 11 sequences is part of its protocol, so it replaces the data's splits.
 defaults:
   - standard
   - _self_

@@ -1,11 +1,12 @@
-# Pairs of your own drive (data=own, sequence 00 of its KITTI root; the one split `all`): one random
+# Pairs of your own drive (data=own, sequence 00 of its KITTI root), every sequence of the data in the
+# one split `all`: one random
 # partner 3-30 m ahead of every 3rd scan, ICP-refined from the odometry's (or your poses file's)
 # relative pose. A pair is dropped, and counted, when ICP fits badly, when it has to move the pose
 # more than odometry can be off (drift, a failed ICP), or when the scans overlap too little.
 #   dfgat-pairs data=own data.scans=DIR protocol=own_drive
 name: own_drive
 splits:
-  all: [0]
+  all: ${data.sequences}
 partner: random_within
 min_distance: 3.0
 max_distance: 30.0

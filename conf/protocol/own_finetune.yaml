@@ -6,10 +6,10 @@
 #   dfgat-pairs data=own data.scans=DIR data.drive=lab protocol=own_finetune
 #   bash scripts/finetune.sh DIR lab      # the whole recipe: pairs, eval before, fine-tune, eval after
 name: own_finetune
-splits:
-  train: [0]
-  val: [0]
-  test: [0]
+splits:  # every sequence of the data (your drive's one) in each split, cut by time_split
+  train: ${data.sequences}
+  val: ${data.sequences}
+  test: ${data.sequences}
 time_split:
   train: [0.0, 0.65]
   val: [0.65, 0.75]

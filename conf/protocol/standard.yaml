@@ -1,10 +1,7 @@
 # FCGF / D3Feat / Predator / GeoTransformer: for each frame, the last frame before the first one more
 # than 10 m away within the next 100 frames, hopping past the partner; ICP-refined ground truth.
 name: standard
-splits:
-  train: [0, 1, 2, 3, 4, 5]
-  val: [6, 7]
-  test: [8, 9, 10]
+splits: ${data.splits}  # the data's own: which sequences train, validate and test (conf/data)
 partner: last_within
 min_distance: 10.0
 max_distance: null

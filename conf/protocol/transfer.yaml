@@ -1,6 +1,8 @@
 # Many more training pairs than `standard`, over the baselines real use meets: one random partner per
-# frame (every 3rd frame) 3-30 m ahead, ICP-refined. Validation and test keep `standard`'s drives.
+# frame (every 3rd frame) 3-30 m ahead, ICP-refined. The splits are the data's (conf/data).
 #   dfgat-pairs data=synthetic_mixed protocol=transfer 'splits=[train,val]'
+#   dfgat-pairs data=synthetic_random protocol=transfer        # 22 drives: 00-15 train, 16-18 val, 19-21 test
+#   dfgat-pairs data=synthetic_indoor_mix protocol=transfer    # 30 drives, street and indoor
 defaults:
   - standard
   - _self_

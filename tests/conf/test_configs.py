@@ -157,6 +157,29 @@ def test_each_experiment_composes_for_its_command_only(command, experiment):
         compose_config(other, [f"experiment={experiment}"])
 
 
+def test_the_splits_come_with_the_data():
+    """A data config says which of its sequences train, validate and test; a protocol brings only its
+    pairing rules, except the papers' protocols, whose own KITTI split is part of the protocol."""
+
+    def splits(*overrides):
+        return OmegaConf.to_container(compose_config("pairs", list(overrides)).protocol.splits, resolve=True)
+
+    assert splits() == {"train": [0, 1, 2, 3, 4, 5], "val": [6, 7], "test": [8, 9, 10]}
+    assert splits("data=synthetic_random", "protocol=transfer") == {
+        "train": list(range(16)),
+        "val": [16, 17, 18],
+        "test": [19, 20, 21],
+    }
+    assert splits("data=synthetic_indoor_mix", "protocol=transfer")["test"] == [19, 20, 21, 29]
+    assert splits("data=synthetic_mixed", "protocol=dfgat") == {
+        "train": [0, 1, 2, 3, 4, 5, 6, 7, 9],
+        "val": [8],
+        "test": [10],
+    }
+    assert splits("data=own", "protocol=own_drive") == {"all": [0]}
+    assert splits("data=own", "protocol=own_finetune") == {"train": [0], "val": [0], "test": [0]}
+
+
 def test_config_typo_is_named():
     with pytest.raises(ConfigCompositionException, match=r"rooot"):
         compose_config("pairs", ["data.rooot=/x"])

@@ -159,7 +159,9 @@ def test_a_pair_whose_starting_pose_is_wrong_is_dropped_and_counted(user_drive, 
     np.savetxt(tmp_path / "poses.txt", corrupted[:, :3, :4].reshape(-1, 12))
     out = tmp_path / "own"
     import_scan_folder(folder, out, poses=tmp_path / "poses.txt", progress=False)
-    config = OmegaConf.to_container(compose_config("pairs", ["protocol=own_drive"]).protocol, resolve=True)
+    config = OmegaConf.to_container(
+        compose_config("pairs", ["data=own", "protocol=own_drive"]).protocol, resolve=True
+    )
     protocol = PairProtocol.from_config({**config, "frame_stride": 1, "min_distance": 2.0, "seed": 3})
     summary = build_pair_lists(out, protocol, tmp_path / "pairs", num_workers=1, progress=False)
     pairs = read_pair_list(pair_list_path(tmp_path / "pairs", "all"), protocol=protocol, split="all")
@@ -176,7 +178,9 @@ def test_a_pair_whose_starting_pose_is_wrong_is_dropped_and_counted(user_drive, 
 
 
 def _own_finetune(**changes) -> PairProtocol:
-    config = OmegaConf.to_container(compose_config("pairs", ["protocol=own_finetune"]).protocol, resolve=True)
+    config = OmegaConf.to_container(
+        compose_config("pairs", ["data=own", "protocol=own_finetune"]).protocol, resolve=True
+    )
     return PairProtocol.from_config({**config, **changes})
 
 
@@ -202,7 +206,9 @@ def test_a_time_split_keeps_each_split_inside_its_share_of_the_drive(user_drive,
     with pytest.raises(ValueError, match=r"time_split names split 'tset'"):
         _own_finetune(time_split={"tset": [0.5, 1.0]})
     # protocols without a time split keep the fingerprint they had before time splits existed
-    own_drive = OmegaConf.to_container(compose_config("pairs", ["protocol=own_drive"]).protocol, resolve=True)
+    own_drive = OmegaConf.to_container(
+        compose_config("pairs", ["data=own", "protocol=own_drive"]).protocol, resolve=True
+    )
     assert "time_split" not in PairProtocol.from_config(own_drive).to_dict()
 
 
