@@ -62,7 +62,7 @@ class IcpSettings:
 
 @dataclass(frozen=True)
 class PairProtocol:
-    """The rules of one pair protocol (REFERENCE.md section 4)."""
+    """The rules of one pair protocol."""
 
     name: str
     splits: Mapping[str, Sequence[int]]

@@ -4,8 +4,8 @@ per (method, pair), summarised in the layouts of the paper's Tables 1-3.
 Methods (keys of METHODS, in the tables' order) are registered BenchmarkMethod classes, one family
 per module of `dfgat.eval.methods`:
 - icp_identity: point-to-plane ICP started from the identity (a sanity row: it fails at 10 m).
-- fpfh_ransac, fpfh_ransac_icp: Open3D FPFH (normals oriented towards the sensor) + RANSAC
-  (REFERENCE 6), then ICP.
+- fpfh_ransac, fpfh_ransac_icp: Open3D FPFH (normals oriented towards the sensor) + RANSAC,
+  then ICP.
 - kiss_matcher: KISS-Matcher (the optional kiss-matcher package; faster-PFH, ROBIN, GNC-TLS).
 - keypoints_ransac: the backbone's top keypoints, mutual nearest descriptors, RANSAC (D3Feat).
 - dense_ransac, dense_robin: the backbone's dense descriptors over a deterministic sample of each

@@ -1,4 +1,4 @@
-"""FPFH descriptors on Open3D (REFERENCE section 6); the RANSAC that matches them is in
+"""FPFH descriptors on Open3D; the RANSAC that matches them is in
 `dfgat.geometry.registration`.
 
 Normals are oriented towards the sensor (a LiDAR scan's origin) before FPFH: Open3D leaves their

@@ -177,7 +177,7 @@ def ransac_on_features(
     confidence: float = 0.999,
     seed: int | None = 0,
 ) -> RansacResult:
-    """Open3D's feature-matching RANSAC with REFERENCE 6's settings (mutual filter, 1.5 voxels).
+    """Open3D's feature-matching RANSAC with the settings of the usual baseline (mutual filter, 1.5 voxels).
 
     src_xyz: (N, 3), ref_xyz: (M, 3) voxelised, src_features: (N, F), ref_features: (M, F)."""
     wrapped = []

@@ -168,7 +168,7 @@ def _log_image(logger: Logger, tag: str, image: np.ndarray, trainer: L.Trainer) 
 
 class RealPairsValidation(L.Callback):
     """Registers real pairs with the backbone being trained at every `every_n_epochs`-th validation and
-    logs the figures beside the synthetic ones, so the training log holds both (issue 12's model
+    logs the figures beside the synthetic ones, so the training log holds both (model
     selection: the default monitor stays synthetic, `monitor=real/success` selects on these).
 
     root: a scan folder with a pairs file or a folder of such drives (`dfgat.data.pair_folder`, e.g.

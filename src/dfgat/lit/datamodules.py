@@ -41,7 +41,7 @@ class PyramidCollate:
         points = torch.cat([batch["src_points"], batch["ref_points"]]).numpy()
         lengths = torch.cat([batch["src_lengths"], batch["ref_lengths"]]).numpy()
         # in a loader worker the workers already share the cores: one search thread each saves
-        # starting two threads per search (0.13 instead of 0.16 s a batch here; the same neighbours)
+        # starting two threads per search (faster a batch, the same neighbours; docs/benchmarks.md)
         workers = 1 if torch.utils.data.get_worker_info() is not None else -1
         batch["features"], batch["pyramid"] = prepare_batch(
             points,

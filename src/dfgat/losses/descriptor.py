@@ -1,4 +1,4 @@
-"""Backbone training losses (REFERENCE 1.1): ground-truth correspondences, circle and contrastive
+"""Backbone training losses: ground-truth correspondences, circle and contrastive
 descriptor losses, D3Feat's detection loss, and their weighted sum.
 
 Everything works on one (src, ref) pair; a trainer averages over the pairs of a batch. K sampled

@@ -1,7 +1,7 @@
 """The three matching losses on Z = log P (the ground truth they compare with:
 `dfgat.models.assignment.ground_truth_assignment`).
 
-Conventions (REFERENCE sections 1.7 and 2): Z is `(B, M+1, N+1)`, row M / column N being the dustbins.
+Conventions: Z is `(B, M+1, N+1)`, row M / column N being the dustbins.
 `gt_rows: (B, M)` holds each query keypoint's ground-truth column in 0..N (N = dustbin) and
 `gt_cols: (B, N)` each support keypoint's ground-truth row in 0..M (M = dustbin). Masks are
 `(B, M)` / `(B, N)` bool, True = real keypoint; padded rows/columns never enter a loss. Every loss is
@@ -49,7 +49,7 @@ def _gap_rows(
 
 
 class GapLoss(nn.Module):
-    """Gap loss (DFGAT default), REFERENCE section 2: (mean_i L_i + mean_j L_j) / 2, batch mean.
+    """Gap loss (DFGAT default): (mean_i L_i + mean_j L_j) / 2, batch mean.
 
     The column half is the row half of Z^T with gt_cols, so every column is compared with its own
     positive Z[h(j), j] (not MDGAT's row-major positives) and swapping src and ref leaves the loss unchanged.
@@ -137,7 +137,7 @@ def _triplet_rows(
 
 
 class TripletLoss(nn.Module):
-    """Hardest-negative triplet loss on Z over matched rows and matched columns (REFERENCE section 2).
+    """Hardest-negative triplet loss on Z over matched rows and matched columns.
 
     Per pair: the mean of max(0, margin + Z[i, n*] - Z[i, g(i)]) over matched rows and of the column
     analogue over matched columns, taken together (n* = best other column or row, dustbin included);

@@ -1,6 +1,6 @@
 """Keypoint repeatability: how often a detector fires on the same place in two scans.
 
-D3Feat's definition (REFERENCE section 9): the N best keypoints of each scan; a source keypoint is
+D3Feat's definition: the N best keypoints of each scan; a source keypoint is
 repeated when the nearest reference keypoint, after the ground-truth transform, lies within `radius`
 (0.5 m on KITTI); divided by N. One-way, no mutual check. The mutual figure is stricter: the two must
 also be each other's nearest neighbour (a one-to-one pairing), the share of keypoints a matcher can

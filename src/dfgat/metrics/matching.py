@@ -1,4 +1,4 @@
-"""Matching precision, accuracy, recall and F1 (REFERENCE section 5, MDGAT's definitions).
+"""Matching precision, accuracy, recall and F1 (MDGAT's definitions).
 
 Per pair, over its real query keypoints i, with prediction m(i) and ground truth g(i):
 valid(i) = m(i) is not none; TP(i) = valid(i) and m(i) = g(i); TN(i) = not valid(i) and g(i) is none;

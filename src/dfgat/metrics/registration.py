@@ -1,6 +1,6 @@
 """Registration metrics: RTE in cm, RRE in degrees, success, inlier ratio and feature-match recall.
 
-Success (registration recall) = RTE < 2 m and RRE < 5 degrees (REFERENCE section 5). Errors are
+Success (registration recall) = RTE < 2 m and RRE < 5 degrees. Errors are
 reported both over the successful pairs (as the papers do) and over all pairs. Units are part of the
 contract: RRE is never in radians, RTE is stored in metres and reported in centimetres.
 
@@ -26,7 +26,7 @@ from dfgat.geometry.se3 import rotation_angle_deg
 SUCCESS_RTE_M = 2.0
 SUCCESS_RRE_DEG = 5.0
 CM_PER_M = 100.0
-# feature-match recall: the fraction of pairs whose matches hold at least 5 % inliers (REFERENCE 5)
+# feature-match recall: the fraction of pairs whose matches hold at least 5 % inliers
 MIN_INLIER_RATIO = 0.05
 
 Values = TypeVar("Values", float, np.ndarray, Tensor)

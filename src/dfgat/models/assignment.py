@@ -1,5 +1,5 @@
 """Operations on the assignment between two keypoint sets: the ground truth it is trained towards and the
-matches read from it (REFERENCE 1.7). Losses, metrics, pipelines and training all use them.
+matches read from it. Losses, metrics, pipelines and training all use them.
 
 Conventions: the log-assignment Z is `(B, M+1, N+1)`, row M / column N being the dustbins.
 `gt_rows: (B, M)` holds each query keypoint's ground-truth column in 0..N (N = dustbin) and
@@ -27,7 +27,7 @@ def with_dustbin(mask: Tensor) -> Tensor:
     return torch.cat([mask, mask.new_ones(mask.shape[0], 1)], dim=1)
 
 
-# how a keypoint's ground-truth partner is chosen (REFERENCE 2 and 9):
+# how a keypoint's ground-truth partner is chosen:
 #   mutual  i and j are each other's nearest keypoint under the pose, closer than the radius (dfgat's
 #           default: a one-to-one assignment, what the Sinkhorn layer can represent)
 #   mdgat   each side on its own: j is i's nearest keypoint within the radius, whoever j's nearest is
@@ -112,7 +112,7 @@ def extract_matches(
     src_mask: Tensor | None = None,
     ref_mask: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
-    """Mutual argmax over the full (M+1) x (N+1) matrix, dustbins included (REFERENCE 1.7).
+    """Mutual argmax over the full (M+1) x (N+1) matrix, dustbins included.
 
     log_assignment: (B, M+1, N+1), src_mask: (B, M), ref_mask: (B, N)
     -> matches_q: (B, M) long in 0..N-1 or -1, confidence: (B, M) = exp(Z[i, matches_q[i]]), 0 if none.

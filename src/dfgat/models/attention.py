@@ -1,4 +1,4 @@
-"""Dynamic graph attention (REFERENCE 1.5): multi-head attention where each query keeps its top-k keys.
+"""Dynamic graph attention: multi-head attention where each query keeps its top-k keys.
 
 Descriptors are channels-last everywhere in this module: `(B, M, C)` for the source cloud (src) and
 `(B, N, C)` for the reference cloud (ref), with padding masks `(B, M)` / `(B, N)` (True = real point).

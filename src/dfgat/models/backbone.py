@@ -59,7 +59,7 @@ def prepare_batch(
 def detection_scores(
     features: Tensor, neighbors: Tensor | NeighborChunks, lengths: Tensor | None = None
 ) -> Tensor:
-    """D3Feat's detection score (REFERENCE 1.1). features: (N, D) raw, neighbors: (N, H) radius
+    """D3Feat's detection score. features: (N, D) raw, neighbors: (N, H) radius
     neighbours in the same points (shadow = N) or their chunks, lengths: (B,) cloud sizes or None
     (one cloud) -> (N,).
 

@@ -1,4 +1,4 @@
-"""Keypoint and descriptor encoders (REFERENCE 1.3-1.4): what the graph network starts from.
+"""Keypoint and descriptor encoders: what the graph network starts from.
 
 Every encoder is called the same way, `encoder(cloud) -> (B, K, width)`, on one cloud's padded,
 channels-last keypoint tensors (a mapping, as `KeypointPairDataModule` serves them):

@@ -1,4 +1,4 @@
-"""The DFGAT matcher: encoder -> dynamic graph attention -> scores -> Sinkhorn (REFERENCE 1.3-1.6).
+"""The DFGAT matcher: encoder -> dynamic graph attention -> scores -> Sinkhorn.
 
 Pair naming: src is the source cloud (M keypoints), ref the reference (N keypoints), and the
 ground-truth transform maps src into ref (a batch's keys `src` and `ref` hold them).

@@ -1,4 +1,4 @@
-"""Log-domain optimal transport with a learnable dustbin (REFERENCE 1.6), batched with padding masks."""
+"""Log-domain optimal transport with a learnable dustbin, batched with padding masks."""
 
 from __future__ import annotations
 

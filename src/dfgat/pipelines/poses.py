@@ -144,8 +144,8 @@ def refine_with_dense_matches(
     Each round keeps the correspondences whose residual under the current pose is below its distance
     and refits a weighted Kabsch on them. The pose stays when fewer than `min_correspondences`
     survive: a handful of survivors means the coarse pose is poor, and a few clustered points can fit
-    a wild rotation (measured: 3 deg coarse errors turned into 9-42 deg with 4-9 survivors, where a
-    good pair keeps hundreds)."""
+    a wild rotation, where a good pair keeps hundreds (docs/benchmarks.md, "Notes moved from the
+    code")."""
     used = 0
     src = src_points[pairs[:, 0]].astype(np.float64)
     ref = ref_points[pairs[:, 1]].astype(np.float64)

@@ -1,5 +1,5 @@
 """fpfh_ransac, fpfh_ransac_icp: Open3D FPFH of the voxelised scans (normals oriented towards the
-sensor) and RANSAC on the feature matches (REFERENCE 6), then ICP from RANSAC's pose. Both rows share
+sensor) and RANSAC on the feature matches, then ICP from RANSAC's pose. Both rows share
 the features and the RANSAC pose; the ICP row's time includes them."""
 
 from __future__ import annotations
