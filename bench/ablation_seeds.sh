@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# An ablation sweep with 3 seeds (issue 13), Table 6 (losses) by default: the synthetic data and its
+# An ablation sweep with 3 seeds, Table 6 (losses) by default: the synthetic data and its
 # standard pairs, the shipped backbone's keypoint cache (cache_name=shipped), then
 # `dfgat-train -m experiment=<sweep> seed=0,1,2` (3 seeds of each setting, one job after the other) and dfgat-report, whose
 # seeds table gives mean +/- std per setting and marks differences beyond 2 std. About 70 minutes on

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Does more training data make the matcher match (issue 13)? The demo matcher (width 64, 5 layers,
+# Does more training data make the matcher match? The demo matcher (width 64, 5 layers,
 # 128 keypoints, SuperGlue loss) trained on the dense protocol (every frame of the synthetic train
 # drives with a partner within 0-11 m and one 5-30 m away: 3,514 pairs instead of standard's 134),
 # on the shipped backbone's keypoints, then tested on standard's test pairs, the same cache entries

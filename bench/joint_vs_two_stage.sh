@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# experiment=joint against the two-stage recipe on the same pairs (issue 13): the shipped weights
+# experiment=joint against the two-stage recipe on the same pairs: the shipped weights
 # (backbone and matcher trained apart), the joint fine-tune, the joint fine-tune with the backbone's
 # batch-norm statistics frozen, and the control that trains the matcher alone (backbone frozen), each
 # run EPOCHS epochs on synthetic_demo's standard train pairs from the shipped weights; then the joint

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Table 1 (matching) and the registration figures of a weights bundle (default: the shipped one) on
-# synthetic_demo, as issue 13's acceptance reads them: the paper's protocol (MDGAT's pairs, one random
+# synthetic_demo, as the matcher's targets read them: the paper's protocol (MDGAT's pairs, one random
 # partner within 0-11 m per frame of sequence 10; ground-truth rule mdgat with its 10 % positive-share
 # filter), the mutual rule on the same pairs, and the standard test split (sequences 08-10, mutual
 # rule, registration success / RTE / RRE of DFGAT without ICP). About 8 minutes on 2 CPU cores.

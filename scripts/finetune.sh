@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Fine-tune dfgat on your own drive (README, "Register scans from your own sensor"): a folder of
+# Fine-tune dfgat on your own drive (docs/own_sensor.md): a folder of
 # consecutive scans in, fine-tuned weights and a before/after report out. Every stage resumes or is
 # skipped when its output exists, so a killed run is started again with the same command.
 #   bash scripts/finetune.sh SCANS DRIVE [WEIGHTS]

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The shipped matcher's recipe (issue 13): a new matcher on a bundle's backbone. The synthetic
+# The shipped matcher's recipe: a new matcher on a bundle's backbone. The synthetic
 # HDL-64E drives (data=synthetic) and their standard pairs, the backbone's keypoint cache (two
 # headings per train frame), the demo matcher (width 64, 5 layers) on 256 keypoints with the balanced
 # gap loss (model/loss=gap_balanced) for 30 epochs, its best val-F1 checkpoint bundled with the same

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The transfer recipe (issue 12, real transfer): the backbone on a 0.5 m first voxel, trained on the
+# The transfer recipe (real transfer): the backbone on a 0.5 m first voxel, trained on the
 # many 3-30 m pairs of a transfer protocol; keypoint cache; matcher; one bundle. Every stage resumes
 # or is skipped when its output exists.
 #   bash scripts/train_transfer.sh [OUT] [BACKBONE_MAX_TIME]     # e.g. 00:01:10:00 (DD:HH:MM:SS)

@@ -1,6 +1,6 @@
 # One 240-scan street drive scanned by an Ouster OS0-64 (90-degree vertical field of view), a sensor
 # outside the shipped weights' training mix, in a town of its own (generator seed 7): the "new sensor"
-# of the fine-tuning guide (README, "Register scans from your own sensor"). Its scans are imported like
+# of the fine-tuning guide (docs/own_sensor.md). Its scans are imported like
 # a user's folder (data=own), so the fine-tune never reads its true poses.
 #   dfgat-synth data=synthetic_os0_drive sensor=os0_64
 defaults:

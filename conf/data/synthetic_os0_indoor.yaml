@@ -1,7 +1,7 @@
 # One 240-scan walk through an indoor storey (corridors, halls, rooms under a ceiling) scanned by an
 # Ouster OS0-64: a sensor and a kind of place outside the shipped weights' training mix (street drives
 # of five other sensors), built with a seed of its own. The "new sensor" of the fine-tuning guide
-# (README, "Register scans from your own sensor"): its scans are imported like a user's folder
+# (docs/own_sensor.md): its scans are imported like a user's folder
 # (data=own, KISS-ICP odometry), so the fine-tune never reads its true poses; those poses check the
 # evaluation (bench/own_pairs_vs_truth.py, protocol own_finetune on this root).
 #   dfgat-synth data=synthetic_os0_indoor sensor=os0_64

@@ -1,4 +1,4 @@
-# A dense train protocol for the matcher (issue 13): every frame with two random partners, one within
+# A dense train protocol for the matcher: every frame with two random partners, one within
 # 0-11 m (MDGAT's rule) and one 5-30 m away (the baselines real use meets), on standard's splits; about
 # 3,400 train pairs on the synthetic drives instead of standard's 134. The synthetic poses are exact,
 # so no ICP; real data with raw poses: icp.enabled=true.

@@ -1,4 +1,4 @@
-# Velodyne HDL-64E as KITTI mounts it (REFERENCE section 7). The azimuth step follows what a real
+# Velodyne HDL-64E as KITTI mounts it. The azimuth step follows what a real
 # KITTI 10 Hz scan shows (about 2,000 returns per laser per turn, about 124k points), not the
 # 0.08-0.09 degree figure also quoted for the sensor.
 name: hdl64

@@ -1,3 +1,3 @@
-# Gap loss (DFGAT default), REFERENCE section 2.
+# Gap loss (DFGAT default).
 _target_: dfgat.losses.matching.GapLoss
 margin: 0.5

@@ -1,6 +1,6 @@
 # @package _global_
 # Table 5: the dynamic graph attention network with each top-k decay schedule (dfgat, variant1,
-# variant2; REFERENCE 1.5), all at the CPU-sized `demo` settings (width 64, 5 of the schedule's 9
+# variant2), all at the CPU-sized `demo` settings (width 64, 5 of the schedule's 9
 # layers, 128 keypoints: the schedules' k scale with K). One job per schedule, one after the other;
 # each fits, then tests its best checkpoint (test/f1 in <sweep dir>/<job>/csv/version_0/metrics.csv).
 #   dfgat-train -m experiment=ablation_gat                                         # sequential

@@ -1,5 +1,5 @@
 # @package _global_
-# Joint end-to-end training (the paper's future work, issue 13): the backbone fine-tuned through the
+# Joint end-to-end training (the paper's future work): the backbone fine-tuned through the
 # matching loss together with the matcher. Both start from the shipped weights (their architectures:
 # backbone_transfer's backbone_mini at a 0.5 m first voxel; the CPU-sized matcher, width 64, 5 layers,
 # 256 keypoints, SuperGlue loss); keypoints are chosen on the backbone's dense outputs in every step

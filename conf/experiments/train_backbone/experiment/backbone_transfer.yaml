@@ -1,7 +1,7 @@
 # @package _global_
 # The backbone of the shipped weights: `backbone_mini` on a coarser first voxel (0.5 m instead of
 # 0.3 m), whose features transfer from the synthetic scans to real scans of other sensors far better
-# (REFERENCE / issue 12: dense-match RANSAC on the real dev drives 67 % -> 80 % after 10 minutes of
+# (dense-match RANSAC on the real dev drives 67 % -> 80 % after 10 minutes of
 # training), trained on the many 3-30 m pairs of `protocol=transfer`. Radii scale with the voxel.
 #   dfgat-train-backbone experiment=backbone_transfer data=synthetic_mixed protocol=transfer
 defaults:
