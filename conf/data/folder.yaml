@@ -8,5 +8,5 @@ type: folder
 root: ???
 min_fitness: 0.3        # pairs whose recorded ICP fitness (fitness / fit03) is below this are left out
 max_pairs_per_set: null # at most this many pairs per drive, evenly spaced over its list; null = all
-sequences: []            # none: the pairs files say which scans pair
-splits: {}
+sequences: []           # none: the pairs files say which scans pair
+splits: {train: [], val: [], test: []}

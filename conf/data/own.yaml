@@ -21,5 +21,8 @@ odometry:                 # KISS-ICP: voxel = max_range / 100 unless voxel_size 
   voxel_size: null
 min_points: 100           # a scan with fewer valid points is refused by name
 sequences: [0]             # the imported drive is sequence 00 of `root`
-splits:                    # its one split (protocol=own_finetune cuts the drive into train, val, test by time)
-  all: [0]
+splits:                    # one drive in every split (protocol=own_finetune cuts it by time, own_drive
+  all: [0]                 # pairs it in one split `all`)
+  train: [0]
+  val: [0]
+  test: [0]

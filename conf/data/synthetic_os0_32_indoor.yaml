@@ -6,8 +6,11 @@ defaults:
 name: synthetic_os0_32_indoor
 root: ${paths.data_dir}/synthetic_os0_32_indoor
 sequences: [0]
-splits:  # one drive (protocol=own_finetune cuts it by time)
+splits:  # one drive in every split (protocol=own_finetune cuts it by time)
   all: [0]
+  train: [0]
+  val: [0]
+  test: [0]
 generator:
   seed: 11
   frames_per_sequence: 240

@@ -9,8 +9,11 @@ defaults:
 name: synthetic_os0_drive
 root: ${paths.data_dir}/synthetic_os0_drive
 sequences: [0]
-splits:  # one drive (protocol=own_finetune cuts it by time)
+splits:  # one drive in every split (protocol=own_finetune cuts it by time)
   all: [0]
+  train: [0]
+  val: [0]
+  test: [0]
 generator:
   seed: 7
   frames_per_sequence: 240

@@ -1,7 +1,10 @@
 # FCGF / D3Feat / Predator / GeoTransformer: for each frame, the last frame before the first one more
 # than 10 m away within the next 100 frames, hopping past the partner; ICP-refined ground truth.
 name: standard
-splits: ${data.splits}  # the data's own: which sequences train, validate and test (conf/data)
+splits:  # the data's own (conf/data): which sequences train, validate and test
+  train: ${data.splits.train}
+  val: ${data.splits.val}
+  test: ${data.splits.test}
 partner: last_within
 min_distance: 10.0
 max_distance: null

@@ -145,7 +145,7 @@ def test_a_folder_of_sets_numbers_them_in_name_order_and_thins_evenly(tmp_path):
 def test_the_shared_real_dev_drives_read_with_their_fitness_filter():
     dataset = PairFolderDataset(DEV, min_fitness=0.3)
     counts = {dataset.set_names[k]: len(dataset.set_pairs(k)) for k in dataset.set_names}
-    # the README's table: pairs with fitness >= 0.3
+    # the table of docs/benchmarks.md: pairs with fitness >= 0.3
     assert counts == {
         "balm_os0_indoor": 163,
         "kitti_raw_city_1": 12,
