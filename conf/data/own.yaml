@@ -20,4 +20,9 @@ odometry:                 # KISS-ICP: voxel = max_range / 100 unless voxel_size 
   min_range: 0.5
   voxel_size: null
 min_points: 100           # a scan with fewer valid points is refused by name
-sequences: [0]
+sequences: [0]             # the imported drive is sequence 00 of `root`
+splits:                    # one drive in every split (protocol=own_finetune cuts it by time, own_drive
+  all: [0]                 # pairs it in one split `all`)
+  train: [0]
+  val: [0]
+  test: [0]

@@ -19,7 +19,7 @@ mixes:
   indoor:  # 2,524 train pairs; the keypoint cache takes about 70 minutes here
     data: synthetic_indoor_mix
     sensor: randomized_indoor
-    protocol: transfer_indoor_mix
+    protocol: transfer
     matcher_epochs: 10
     runs: transfer_indoor
 steps:

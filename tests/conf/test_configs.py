@@ -16,12 +16,14 @@ from helpers.configs import CONFIG_DIR, compose_config
 from helpers.kitti_layout import straight_drive, write_sequence
 
 CONF = Path(CONFIG_DIR)
-ROOTS = sorted(p.stem for p in CONF.glob("*.yaml"))
+# the Hydra commands' root configs (recipe.yaml composes recipes, not a job: tests/workflow)
+ROOTS = sorted(p.stem for p in CONF.glob("*.yaml") if p.stem != "recipe")
 # a command's own experiments live under experiments/<command>/experiment/ (its Hydra search path)
 GROUPS = sorted(
     (str(p.parent.relative_to(CONF)), p.stem)
     for p in CONF.rglob("*.yaml")
-    if p.parent != CONF and "experiments" not in p.parts
+    # the recipes compose with recipe.yaml, each of their steps with its command: tests/workflow
+    if p.parent != CONF and "experiments" not in p.parts and "recipe" not in p.parts
 )
 EXPERIMENTS = sorted((p.parts[-3], p.stem) for p in (CONF / "experiments").glob("*/experiment/*.yaml"))
 
@@ -54,14 +56,62 @@ def test_help_prints_the_usage_comments_of_the_root_config(root):
     assert compose_config(root).hydra.help.header == text
 
 
-def test_the_configs_are_found_inside_the_package(monkeypatch, tmp_path):
+def test_the_configs_are_found_inside_the_package(monkeypatch):
     from dfgat.cli.common import PACKAGE_CONFIG_DIR, config_dir
 
     monkeypatch.delenv("DFGAT_CONFIG_DIR", raising=False)
     assert config_dir() == str(PACKAGE_CONFIG_DIR) and PACKAGE_CONFIG_DIR == Path(CONFIG_DIR)
-    (tmp_path / "synth.yaml").write_text("task_name: synth\n")
+
+
+def test_the_shipped_configs_missing_are_named(monkeypatch, tmp_path):
+    import dfgat.cli.common as common
+
+    monkeypatch.setattr(common, "PACKAGE_CONFIG_DIR", tmp_path)
+    with pytest.raises(FileNotFoundError, match="configs were not found"):
+        common.config_dir()
+
+
+def test_a_user_config_folder_joins_the_search_path(monkeypatch, tmp_path):
+    """DFGAT_CONFIG_DIR adds options (data=my_drive) and replaces shipped files of the same name,
+    while every shipped option still composes."""
+    import dfgat.cli.common  # noqa: F401  (registers the search-path plugin)
+
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "my_drive.yaml").write_text(
+        "defaults:\n  - folder\n  - _self_\nname: my_drive\nroot: /data/my_drive\n"
+    )
+    (tmp_path / "ground_truth").mkdir()
+    (tmp_path / "ground_truth" / "mutual.yaml").write_text(
+        "rule: mutual\nradius: 0.75\nmin_positive_share: 0.1\n"
+    )
     monkeypatch.setenv("DFGAT_CONFIG_DIR", str(tmp_path))
-    assert config_dir() == str(tmp_path.resolve())
+    cfg = compose_config("eval", ["data=my_drive"])
+    assert (cfg.data.name, cfg.data.type, cfg.data.root) == ("my_drive", "folder", "/data/my_drive")
+    assert cfg.ground_truth.radius == 0.75  # the user's file of a shipped name wins
+    assert compose_config("eval", ["data=kitti"]).data.name == "kitti"
+    assert compose_config("train", ["experiment=demo"]).task_name == "train"
+    monkeypatch.setenv("DFGAT_CONFIG_DIR", str(tmp_path / "absent"))
+    with pytest.raises(FileNotFoundError, match="DFGAT_CONFIG_DIR"):
+        compose_config("eval")
+
+
+def test_a_user_config_folder_reaches_the_commands(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "my_drive.yaml").write_text("defaults:\n  - folder\n  - _self_\nname: my_drive\n")
+    env = {**os.environ, "DFGAT_CONFIG_DIR": str(tmp_path)}
+    job = subprocess.run(
+        [sys.executable, "-m", "dfgat.cli.eval", "data=my_drive", "data.root=/x", "--cfg", "job"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert job.returncode == 0, job.stderr
+    assert "name: my_drive" in job.stdout
 
 
 # group -> (the root config that uses it, how an option of it is selected there)
@@ -107,6 +157,29 @@ def test_each_experiment_composes_for_its_command_only(command, experiment):
     other = {"train": "train_backbone", "train_backbone": "train"}[command]
     with pytest.raises(ConfigCompositionException, match=f"Could not find 'experiment/{experiment}'"):
         compose_config(other, [f"experiment={experiment}"])
+
+
+def test_the_splits_come_with_the_data():
+    """A data config says which of its sequences train, validate and test; a protocol brings only its
+    pairing rules, except the papers' protocols, whose own KITTI split is part of the protocol."""
+
+    def splits(*overrides):
+        return OmegaConf.to_container(compose_config("pairs", list(overrides)).protocol.splits, resolve=True)
+
+    assert splits() == {"train": [0, 1, 2, 3, 4, 5], "val": [6, 7], "test": [8, 9, 10]}
+    assert splits("data=synthetic_random", "protocol=transfer") == {
+        "train": list(range(16)),
+        "val": [16, 17, 18],
+        "test": [19, 20, 21],
+    }
+    assert splits("data=synthetic_indoor_mix", "protocol=transfer")["test"] == [19, 20, 21, 29]
+    assert splits("data=synthetic_mixed", "protocol=dfgat") == {
+        "train": [0, 1, 2, 3, 4, 5, 6, 7, 9],
+        "val": [8],
+        "test": [10],
+    }
+    assert splits("data=own", "protocol=own_drive") == {"all": [0]}
+    assert splits("data=own", "protocol=own_finetune") == {"train": [0], "val": [0], "test": [0]}
 
 
 def test_config_typo_is_named():

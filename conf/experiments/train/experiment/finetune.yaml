@@ -2,7 +2,7 @@
 # Fine-tune the shipped matcher (or `init_weights=<bundle or dfgat-train checkpoint>`) on the keypoint
 # cache of your own drive, extracted by the fine-tuned backbone (cache_name=finetune): the shipped
 # architecture (width 64, 5 layers, 256 keypoints, SuperGlue loss), a tenth of the learning rate.
-# About 3 minutes on 2 CPU cores for ~150 train pairs. scripts/finetune.sh runs it with the other stages.
+# About 3 minutes on 2 CPU cores for ~150 train pairs. dfgat-recipe recipe=finetune runs it with the other stages.
 #   dfgat-train experiment=finetune data.drive=lab
 defaults:
   - demo

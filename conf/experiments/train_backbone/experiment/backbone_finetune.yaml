@@ -2,7 +2,7 @@
 # Fine-tune the shipped backbone (or `init_weights=<bundle or checkpoint>`) on your own drive: the
 # shipped architecture (backbone_transfer), the train part of protocol=own_finetune (the first 65 % of
 # the drive), a tenth of the from-scratch learning rate, a few epochs. About 10 minutes on 2 CPU
-# cores for a 200-scan drive (~150 train pairs). scripts/finetune.sh runs it with the other stages.
+# cores for a 200-scan drive (~150 train pairs). dfgat-recipe recipe=finetune runs it with the other stages.
 #   dfgat-train-backbone experiment=backbone_finetune data.drive=lab
 #   dfgat-train-backbone experiment=backbone_finetune data.drive=lab init_weights=logs/finetune/lab/weights.pt
 defaults:
