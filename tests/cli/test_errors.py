@@ -90,3 +90,128 @@ def test_commands_refuse_bad_arguments_before_any_work(tmp_path):
     missing = run("dfgat-pairs", "data.root=nowhere", "hydra.run.dir=run3", cwd=tmp_path)
     assert missing.returncode == 2 and "Traceback" not in missing.stderr
     assert "nowhere" in missing.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# what Hydra refuses before the job runs, and a refused run leaving its folder as it was
+
+
+@pytest.mark.parametrize(
+    ("command", "override", "expected"),
+    [
+        (
+            "dfgat-eval",
+            "num_pair=2",
+            "num_pair=2: the eval config has no key or group 'num_pair' (did you mean num_pairs?)",
+        ),
+        ("dfgat-eval", "settings.icp_distanc=1", "(did you mean settings.icp_distance"),
+        (
+            "dfgat-eval",
+            "protocol=standrd",
+            "protocol=standrd: no such option in the config group protocol (did you mean protocol=standard?)",
+        ),
+        (
+            "dfgat-synth",
+            "sensor=hdl65",
+            "sensor=hdl65: no such option in the config group sensor (did you mean sensor=hdl64?)",
+        ),
+        ("dfgat-pairs", "num_workers=[", "num_workers=[: not an override Hydra can read"),
+        (
+            "dfgat-eval",
+            "hydra.run.dir=/dev/null/run",
+            "Not a directory: '/dev/null/run' (while setting up the run folder",
+        ),
+    ],
+)
+def test_hydra_refusals_are_one_line_with_exit_status_2(command, override, expected, tmp_path):
+    """Before: Hydra's 6-17 lines and exit status 1, a traceback for a run folder it cannot make."""
+    refused = run(command, override, cwd=tmp_path)
+    assert refused.returncode == 2, refused.stderr
+    assert refused.stderr.startswith(f"{command}: error: ") and refused.stderr.count("\n") == 1, (
+        refused.stderr
+    )
+    assert expected in refused.stderr
+    assert not list(tmp_path.iterdir())  # nothing made, not even a run folder
+
+
+def test_hydra_full_error_still_gives_the_traceback_and_help_still_works(tmp_path):
+    env = {**os.environ, "HYDRA_FULL_ERROR": "1"}
+    full = subprocess.run(
+        [str(BIN / "dfgat-eval"), "num_pair=2"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=120,
+    )
+    assert full.returncode == 1 and "Traceback" in full.stderr and "ConfigCompositionException" in full.stderr
+    shown = run("dfgat-eval", "--cfg", "job", "num_pairs=3", cwd=tmp_path)
+    assert shown.returncode == 0 and "num_pairs: 3" in shown.stdout
+    helped = run("dfgat-eval", "--help", cwd=tmp_path)
+    assert helped.returncode == 0 and "dfgat-eval: the registration benchmark" in helped.stdout
+
+
+@pytest.fixture(scope="module")
+def one_drive(tmp_path_factory) -> list[str]:
+    """Twelve synthetic scans of sequence 10 and their pair lists (one test pair): the overrides of a
+    dfgat-eval on them."""
+    from dfgat.data.pairs import PairProtocol, build_pair_lists
+    from dfgat.data.synthetic.generate import generate_dataset
+    from helpers.configs import compose_config
+
+    root = tmp_path_factory.mktemp("one_drive")
+    synth = compose_config("synth", ["data=synthetic_mini"])
+    generate_dataset(
+        root=root / "data",
+        sequences=[10],
+        frames_per_sequence=12,
+        seed=int(synth.data.generator.seed),
+        sensor_cfg=OmegaConf.to_container(synth.sensor, resolve=True),
+        scene_cfg=OmegaConf.to_container(synth.data.generator.scene, resolve=True),
+        motion_skew=False,
+        progress=False,
+    )
+    overrides = [
+        "data=synthetic_mini",
+        f"data.root={root / 'data'}",
+        f"paths.pairs_dir={root / 'pairs'}",
+        "protocol.splits={train:[10],val:[10],test:[10]}",
+        "torch_threads=1",
+    ]
+    protocol = compose_config("eval", overrides).protocol
+    build_pair_lists(
+        root / "data",
+        PairProtocol.from_config(OmegaConf.to_container(protocol, resolve=True)),
+        root / "pairs",
+        num_workers=1,
+        progress=False,
+        splits=["test"],
+    )
+    return overrides
+
+
+def folder_bytes(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_a_refused_eval_leaves_the_run_folder_byte_identical(one_drive, tmp_path):
+    """Before: Hydra rewrote .hydra/overrides.yaml before the settings were checked, so the finished
+    run was then reported under the refused run's settings."""
+    from dfgat.data.folder_lock import folder_lock
+
+    folder = tmp_path / "run"
+    done = run("dfgat-eval", *one_drive, "methods=[icp_identity]", f"hydra.run.dir={folder}", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "methods=[icp_identity]" in (folder / ".hydra" / "overrides.yaml").read_text()
+    before = folder_bytes(folder)
+    assert {".hydra/config.yaml", ".hydra/hydra.yaml", "records.jsonl", "summary.json"} <= set(before)
+    other = run("dfgat-eval", *one_drive, "methods=[dfgat]", f"hydra.run.dir={folder}", cwd=tmp_path)
+    assert other.returncode == 2 and "other settings" in other.stderr and other.stderr.count("\n") == 1
+    assert folder_bytes(folder) == before
+    with folder_lock(folder, "a test"):
+        before = folder_bytes(folder)
+        busy = run(
+            "dfgat-eval", *one_drive, "methods=[icp_identity]", f"hydra.run.dir={folder}", cwd=tmp_path
+        )
+        assert busy.returncode == 2 and "in use by a test" in busy.stderr, busy.stderr
+        assert folder_bytes(folder) == before

@@ -228,7 +228,7 @@ def test_a_bundle_missing_an_entry_or_with_a_bad_config_is_refused_by_name(tmp_p
         register_main(
             [str(scan), str(scan), "--weights", str(tmp_path / "typo.pt"), "--out", str(tmp_path / "o/")]
         )
-        == 1
+        == 2
     )
     error = capsys.readouterr().err
     assert "typo.pt: its backbone_config is not valid" in error and "Traceback" not in error
@@ -285,13 +285,14 @@ def test_register_rejects_bad_input_by_name(tmp_path, capsys):
     np.save(tmp_path / "tiny.npy", np.random.default_rng(0).normal(size=(50, 3)).astype(np.float32))
     (tmp_path / "scan.las").write_bytes(b"LASF")
     for name in ("empty.bin", "tiny.npy", "scan.las", "missing.bin"):
-        assert register_main([str(tmp_path / name), str(tmp_path / "tiny.npy")]) == 1
+        assert register_main([str(tmp_path / name), str(tmp_path / "tiny.npy")]) == 2
         error = capsys.readouterr().err
         assert name in error, error
+        assert error.startswith("dfgat-register: error: ") and error.count("\n") == 1, error
     if not torch.cuda.is_available():
-        assert register_main([str(tmp_path / "tiny.npy")] * 2 + ["--device", "cuda"]) == 1
+        assert register_main([str(tmp_path / "tiny.npy")] * 2 + ["--device", "cuda"]) == 2
         assert "device='cuda': this torch build sees no CUDA GPU" in capsys.readouterr().err
-    assert register_main([str(tmp_path / "tiny.npy")] * 2 + ["--fine-radius", "-1"]) == 1
+    assert register_main([str(tmp_path / "tiny.npy")] * 2 + ["--fine-radius", "-1"]) == 2
     assert "--fine-radius -1.0: expected a radius in metres >= 0" in capsys.readouterr().err
     (tmp_path / "gt.txt").write_text("1 2 3\n")
     with pytest.raises(ValueError, match="gt.txt: holds"):
@@ -310,7 +311,7 @@ def test_register_outputs_never_destroy_and_are_checked_before_any_work(tmp_path
         (["--threads", "-1"], "--threads -1: expected a whole number >= 1"),
     ]
     for extra, message in cases:
-        assert register_main([str(scan), str(scan), *extra]) == 1
+        assert register_main([str(scan), str(scan), *extra]) == 2
         assert message in capsys.readouterr().err
     assert (tmp_path / "pose.txt").read_text() == "earlier result\n"
     assert np.load(scan).shape == (10, 3)
@@ -331,7 +332,7 @@ def test_register_says_when_a_pose_cannot_be_trusted(tmp_path, capsys):
         out = tmp_path / name.replace(".npy", "_pose")
         code = register_main([str(tmp_path / name), str(tmp_path / "other.npy"), "--out", str(out)])
         error = capsys.readouterr().err
-        assert code == 2, error
+        assert code == 3, error  # 2 is a user error's
         assert "registered: false" in error and ("voxels" in error or "inlier correspondences" in error)
         assert not out.with_suffix(".txt").exists()
 

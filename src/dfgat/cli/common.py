@@ -8,7 +8,7 @@ import functools
 import logging
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +18,13 @@ from hydra.plugins.search_path_plugin import SearchPathPlugin
 from omegaconf import DictConfig, OmegaConf
 
 import dfgat.conf
-from dfgat.workflow.job import optional_count, print_config, required_value, save_run_info
+from dfgat.workflow.job import (
+    optional_count,
+    print_config,
+    required_value,
+    save_hydra_record,
+    save_run_info,
+)
 
 __all__ = [
     "config_dir",
@@ -26,6 +32,7 @@ __all__ = [
     "optional_count",
     "print_config",
     "required_value",
+    "reports_hydra_errors",
     "reports_user_errors",
     "save_run_info",
     "usage",
@@ -100,26 +107,165 @@ def user_error_types() -> tuple[type[BaseException], ...]:
     return (ValueError, OSError, MissingMandatoryValue, InstantiationException, FolderInUseError)
 
 
+# Hydra prints its own errors (composition, a run folder it cannot write) on several lines with exit
+# status 1, unless HYDRA_FULL_ERROR=1, when it raises them: an entry point sets it for Hydra and prints
+# the error on one line itself. The mark tells our HYDRA_FULL_ERROR=1 from the user's (who wants the
+# traceback), in the processes a run starts (DDP) too.
+FULL_ERROR = "HYDRA_FULL_ERROR"
+FULL_ERROR_SET_BY_DFGAT = "DFGAT_SET_HYDRA_FULL_ERROR"
+
+
+def user_wants_tracebacks() -> bool:
+    """HYDRA_FULL_ERROR=1 set by the user: every error raised with its traceback."""
+    return os.environ.get(FULL_ERROR) == "1" and os.environ.get(FULL_ERROR_SET_BY_DFGAT) != "1"
+
+
 def reports_user_errors(command: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Decorator for an entry point's task function: a user error ends the run with exit status 2 and
-    one line `<command>: error: <message>` on stderr (Hydra would print a traceback)."""
+    one line `<command>: error: <message>` on stderr (Hydra would print a traceback). A run that was
+    not refused gets Hydra's record of it (.hydra/, which Hydra no longer writes before the job), if
+    its job has not written it already."""
 
     def decorate(function: Callable[..., Any]) -> Callable[..., Any]:
         @functools.wraps(function)
         def task(cfg: DictConfig) -> Any:
             try:
-                return function(cfg)
+                result = function(cfg)
             except user_error_types() as error:
-                if os.environ.get("HYDRA_FULL_ERROR") == "1":
+                if user_wants_tracebacks():
                     raise
                 print(
                     f"{command}: error: {one_line(error)} (HYDRA_FULL_ERROR=1 shows where)", file=sys.stderr
                 )
                 raise SystemExit(2) from error
+            except BaseException:  # a bug or a kill: the record says what was running
+                save_hydra_record(cfg)
+                raise
+            save_hydra_record(cfg)
+            return result
 
         return task
 
     return decorate
+
+
+def reports_hydra_errors(
+    command: str, config_name: str
+) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Decorator for an entry point's `@hydra.main` function: what Hydra refuses before the job runs
+    (a key or group that is not there, an override it cannot parse, a run folder it cannot write) ends
+    the run like a user error: one line naming the override and its near matches, exit status 2.
+    `--help`, `--cfg`, `-m` sweeps and the user's HYDRA_FULL_ERROR=1 work as with Hydra alone."""
+
+    def decorate(hydra_main: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(hydra_main)
+        def main(*args: Any, **kwargs: Any) -> Any:
+            if user_wants_tracebacks():
+                return hydra_main(*args, **kwargs)
+            earlier = {name: os.environ.get(name) for name in (FULL_ERROR, FULL_ERROR_SET_BY_DFGAT)}
+            os.environ[FULL_ERROR] = os.environ[FULL_ERROR_SET_BY_DFGAT] = "1"
+            try:
+                return hydra_main(*args, **kwargs)
+            except BrokenPipeError:  # the output's reader has gone (`dfgat-eval --help | head`)
+                raise
+            except hydra_user_error_types() as error:
+                print(f"{command}: error: {hydra_error_message(error, config_name)}", file=sys.stderr)
+                raise SystemExit(2) from None
+            finally:
+                for name, value in earlier.items():
+                    if value is None:
+                        os.environ.pop(name, None)
+                    else:
+                        os.environ[name] = value
+
+        return main
+
+    return decorate
+
+
+def hydra_user_error_types() -> tuple[type[BaseException], ...]:
+    """What Hydra raises for a bad command line or run folder (the job's own user errors have ended
+    the run already, in `reports_user_errors`)."""
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    return (HydraException, OmegaConfBaseException, OSError)
+
+
+def hydra_error_message(error: BaseException, config_name: str) -> str:
+    """One line for what Hydra refused: the override, what is wrong with it, the near matches."""
+    import re
+
+    from hydra.errors import MissingConfigException, OverrideParseException
+
+    if isinstance(error, OverrideParseException):
+        return f"{error.override}: not an override Hydra can read ({one_line(error).split(' See ')[0]})"
+    if isinstance(error, MissingConfigException) and error.options is not None and error.missing_cfg_file:
+        group, _, option = str(error.missing_cfg_file).rpartition("/")
+        near = near_matches(option, error.options)
+        return (
+            f"{group}={option}: no such option in the config group {group}"
+            + (f" (did you mean {' or '.join(f'{group}={n}' for n in near)}?)" if near else "")
+            + f"; its options: {', '.join(error.options)}"
+        )
+    text = str(error)
+    not_there = re.match(r"Could not override '([^']+)'", text)
+    if not_there:
+        key = not_there.group(1)
+        given = next((a for a in sys.argv[1:] if a.split("=", 1)[0].lstrip("~+") == key), key)
+        near = near_matches(key, config_keys(config_name))
+        return (
+            f"{given}: the {config_name} config has no key or group {key!r}"
+            + (f" (did you mean {' or '.join(near)}?)" if near else "")
+            + f"; +{key}=... adds one"
+        )
+    if isinstance(error, OSError):
+        # the job's own OSErrors are reported in the job: this one is Hydra's, setting up the run
+        return (
+            one_line(error) + " (while setting up the run folder: hydra.run.dir, or hydra.sweep.dir with -m)"
+        )
+    # Hydra's long messages end with where it looked; the first lines say what is wrong
+    cause = error.__cause__
+    first = " ".join(text.split("\n\n", 1)[0].split())
+    return first + (f": {one_line(cause)}" if cause is not None and str(cause) not in text else "")
+
+
+def near_matches(word: str, candidates: Sequence[str]) -> list[str]:
+    """The candidates closest to a mistyped word (at most three, best first)."""
+    import difflib
+
+    last = word.rsplit(".", 1)[-1]
+    close = difflib.get_close_matches(word, candidates, n=3, cutoff=0.7)
+    # a key that exists under another parent (sensor -> data.sensor)
+    elsewhere = [c for c in candidates if c.rsplit(".", 1)[-1] == last and c != word]
+    return list(dict.fromkeys(close + elsewhere))[:3]
+
+
+def config_keys(config_name: str) -> list[str]:
+    """Every key of a command's composed config, dotted (hydra.* left out), and its config groups."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+            cfg = compose(config_name=config_name, return_hydra_config=True)
+    except Exception:  # the near matches are a courtesy: the error is reported without them
+        return []
+    finally:
+        GlobalHydra.instance().clear()
+    keys = list(cfg.hydra.runtime.choices.keys())
+
+    def walk(node: Any, prefix: str) -> None:
+        for key in node.keys() if isinstance(node, DictConfig) else ():
+            path = f"{prefix}{key}"
+            if path == "hydra":
+                continue
+            keys.append(path)
+            walk(node._get_node(key), path + ".")
+
+    walk(cfg, "")
+    return list(dict.fromkeys(str(k) for k in keys))
 
 
 def one_line(error: BaseException) -> str:

@@ -9,10 +9,11 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from dfgat.cli.common import config_dir, reports_user_errors
+from dfgat.cli.common import config_dir, reports_hydra_errors, reports_user_errors
 from dfgat.workflow.stages import evaluate
 
 
+@reports_hydra_errors("dfgat-eval", "eval")
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="eval")
 @reports_user_errors("dfgat-eval")
 def main(cfg: DictConfig) -> dict[str, Any]:

@@ -5,10 +5,11 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from dfgat.cli.common import config_dir, print_config, reports_user_errors
+from dfgat.cli.common import config_dir, print_config, reports_hydra_errors, reports_user_errors
 from dfgat.workflow.stages import extract_keypoints
 
 
+@reports_hydra_errors("dfgat-extract", "extract")
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="extract")
 @reports_user_errors("dfgat-extract")
 def main(cfg: DictConfig) -> None:

@@ -6,10 +6,11 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from dfgat.cli.common import config_dir, reports_user_errors
+from dfgat.cli.common import config_dir, reports_hydra_errors, reports_user_errors
 from dfgat.workflow.matcher_metrics import evaluate
 
 
+@reports_hydra_errors("dfgat-test-matcher", "test_matcher")
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="test_matcher")
 @reports_user_errors("dfgat-test-matcher")
 def main(cfg: DictConfig) -> dict[str, float]:

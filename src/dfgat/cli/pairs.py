@@ -5,10 +5,11 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from dfgat.cli.common import config_dir, print_config, reports_user_errors
+from dfgat.cli.common import config_dir, print_config, reports_hydra_errors, reports_user_errors
 from dfgat.workflow.stages import build_pairs
 
 
+@reports_hydra_errors("dfgat-pairs", "pairs")
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="pairs")
 @reports_user_errors("dfgat-pairs")
 def main(cfg: DictConfig) -> None:

@@ -5,9 +5,9 @@ time per stage. --out writes it as PREFIX.txt (4x4), PREFIX.npy and PREFIX.kitti
 12-value row; --out DIR/ writes DIR/transform.*); --gt adds RTE/RRE against a reference transform;
 --png draws the aligned clouds from above with the matches (green correct, red wrong under --gt,
 grey without). Existing files are kept unless --force, inputs are never written over, and all
-outputs are checked before any work. Exit 0: registered; 1: bad input; 2: a pose that cannot be
-trusted (too few voxels or inlier correspondences: the reason is printed and no file is
-written).
+outputs are checked before any work. Exit 0: registered; 2: bad input (one line `dfgat-register:
+error: ...`, as every dfgat command); 3: a pose that cannot be trusted (too few voxels or inlier
+correspondences: the reason is printed and no file is written).
 """
 
 from __future__ import annotations
@@ -243,8 +243,13 @@ def register(args: argparse.Namespace) -> dict:
     return out
 
 
+# the exit status of a registration whose pose cannot be trusted (2 is a user error's, as everywhere)
+UNTRUSTED_EXIT = 3
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from dfgat.checkpoints import CheckpointError
+    from dfgat.cli.common import one_line, user_wants_tracebacks
     from dfgat.data.io import PointCloudError
 
     args = parse_args(argv)
@@ -252,9 +257,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = register(args)
     except (PointCloudError, CheckpointError, ValueError, OSError) as error:
         # OSError: a missing, unreadable (permission) or unwritable (full disk) file, named in it
-        print(f"dfgat-register: {error}", file=sys.stderr)
-        return 1
-    return 0 if out["registered"] else 2
+        if user_wants_tracebacks():
+            raise
+        print(f"dfgat-register: error: {one_line(error)}", file=sys.stderr)
+        return 2
+    return 0 if out["registered"] else UNTRUSTED_EXIT
 
 
 if __name__ == "__main__":

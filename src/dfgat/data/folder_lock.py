@@ -52,7 +52,13 @@ def folder_lock(folder: str | Path, what: str) -> Iterator[Path]:
         started = datetime.datetime.now().isoformat(timespec="seconds")
         handle.write(f"{what} (pid {os.getpid()}, since {started}: {' '.join(sys.argv[:1])})")
         handle.flush()
-        yield folder
+        try:
+            yield folder
+        finally:
+            # emptied while still held: a run that took the lock and then refused the folder leaves
+            # the lock file as it found it after an earlier run (empty)
+            handle.seek(0)
+            handle.truncate()
     finally:
         handle.close()  # closing releases the lock
 

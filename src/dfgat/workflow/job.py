@@ -26,13 +26,42 @@ def print_config(cfg: DictConfig, keys: tuple[str, ...] | None = None) -> None:
     rich_print(tree)
 
 
+def save_hydra_record(cfg: DictConfig) -> None:
+    """What Hydra itself would have written into `<run folder>/.hydra/` (config.yaml, hydra.yaml,
+    overrides.yaml), written by the job once its checks have passed: conf/hydra/default.yaml turns
+    Hydra's own writing off (`output_subdir: null`), which happens before the job runs, so that a
+    refused run leaves an earlier run's record, and dfgat-report's labels, as they were. Nothing
+    outside a Hydra job."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from dfgat.files.atomic import atomic_write_text
+
+    if not HydraConfig.initialized():
+        return
+    hydra_cfg = HydraConfig.get()
+    task_cfg = OmegaConf.masked_copy(cfg, [key for key in cfg if key != "hydra"])
+    record = Path(hydra_cfg.runtime.output_dir) / HYDRA_RECORD
+    record.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(record / "config.yaml", OmegaConf.to_yaml(task_cfg))
+    atomic_write_text(record / "hydra.yaml", OmegaConf.to_yaml({"hydra": hydra_cfg}))
+    atomic_write_text(record / "overrides.yaml", OmegaConf.to_yaml(hydra_cfg.overrides.task))
+
+
+# the folder of a run that holds Hydra's record of it (Hydra's own default name)
+HYDRA_RECORD = ".hydra"
+
+
 def save_run_info(cfg: DictConfig, output_dir: str | Path) -> None:
-    """Record what made this output folder: the resolved config and the git revision."""
+    """Record what made this output folder: the resolved config, the git revision and Hydra's record
+    of the run (`save_hydra_record`). Called once the job's checks have passed."""
     import subprocess
+
+    from dfgat.files.atomic import atomic_write_text
 
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
-    (output_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    save_hydra_record(cfg)
+    atomic_write_text(output_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     try:
         revision = subprocess.run(
             ["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"],
@@ -42,7 +71,7 @@ def save_run_info(cfg: DictConfig, output_dir: str | Path) -> None:
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         revision = ""
-    (output_dir / "git_revision.txt").write_text((revision or "unknown") + "\n")
+    atomic_write_text(output_dir / "git_revision.txt", (revision or "unknown") + "\n")
 
 
 def optional_count(cfg: DictConfig, key: str) -> int | None:

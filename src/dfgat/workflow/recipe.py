@@ -375,20 +375,31 @@ def run_hydra_job(
     overrides: list[str],
     multirun: bool = False,
 ) -> Any:
-    """One job as `@hydra.main` runs it (config composed, run folder and .hydra/ written, logging set
-    up, the task's exception raised here), in this process."""
+    """One job as `@hydra.main` runs it (config composed, run folder made, logging set up, .hydra/
+    written once the task has run, the task's exception raised here), in this process."""
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
+
+    from dfgat.workflow.job import save_hydra_record
+
+    def recorded_task(cfg: DictConfig) -> Any:
+        result = task(cfg)
+        save_hydra_record(cfg)  # what Hydra no longer writes before the job (conf/hydra/default.yaml)
+        return result
 
     GlobalHydra.instance().clear()
     try:
         with initialize_config_dir(config_dir=config_dir, version_base="1.3", job_name=config_name):
             hydra = GlobalHydra.instance().hydra
             if multirun:
-                returns = hydra.multirun(config_name=config_name, task_function=task, overrides=overrides)
+                returns = hydra.multirun(
+                    config_name=config_name, task_function=recorded_task, overrides=overrides
+                )
                 # every job's exception is raised here, as with one run
                 return [job.return_value for batch in returns for job in batch]
-            return hydra.run(config_name=config_name, task_function=task, overrides=overrides).return_value
+            return hydra.run(
+                config_name=config_name, task_function=recorded_task, overrides=overrides
+            ).return_value
     finally:
         GlobalHydra.instance().clear()
 
