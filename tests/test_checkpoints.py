@@ -30,7 +30,9 @@ def test_a_missing_truncated_or_code_running_file_is_refused_by_name(tmp_path):
     with pytest.raises(CheckpointError, match=r"cut\.ckpt: not a readable checkpoint \("):
         read_checkpoint(tmp_path / "cut.ckpt")
     torch.save({"state_dict": {}, "payload": RunsCode()}, tmp_path / "evil.ckpt")
-    with pytest.raises(CheckpointError, match=r"evil\.ckpt: not a readable checkpoint .*[Ww]eights only"):
+    with pytest.raises(
+        CheckpointError, match=r"evil\.ckpt: refused: it holds a pickled Python object \(\w+\.system\)"
+    ):
         read_checkpoint(tmp_path / "evil.ckpt")
     torch.save({"state_dict": {"w": torch.ones(2)}}, tmp_path / "fine.ckpt")
     assert torch.equal(read_checkpoint(tmp_path / "fine.ckpt")["state_dict"]["w"], torch.ones(2))

@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dfgat.checkpoints import CheckpointError, build_recorded
+from dfgat.checkpoints import CheckpointError, Entry, build_recorded, check_entries, check_state_dict
 from dfgat.geometry.neighbors import PyramidLevel, build_pyramid
 from dfgat.models.kpconv import (
     KPConvBlock,
@@ -262,12 +262,14 @@ def backbone_from_state(
         raise CheckpointError(
             f"{source}: records no backbone_config; pass the backbone's config (model/backbone=...)"
         )
+    check_entries(source, checkpoint, {"state_dict": Entry("state"), "backbone_config": Entry("mapping")})
     state = checkpoint["state_dict"]
     if any(key.startswith("backbone.") for key in state):
         state = {
             key[len("backbone.") :]: value for key, value in state.items() if key.startswith("backbone.")
         }
     backbone = build_recorded(source, KPConvBackbone, config, "backbone_config")
+    check_state_dict(source, "state_dict", state, backbone)
     try:
         backbone.load_state_dict(state)
     except RuntimeError as error:

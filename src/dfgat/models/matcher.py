@@ -13,7 +13,14 @@ from typing import Any
 
 from torch import Tensor, nn
 
-from dfgat.checkpoints import CheckpointError, build_recorded, require_keys
+from dfgat.checkpoints import (
+    CheckpointError,
+    Entry,
+    build_recorded,
+    check_entries,
+    check_state_dict,
+    require_keys,
+)
 from dfgat.models.attention import DynamicGraphAttentionNetwork
 from dfgat.models.encoders import build_encoder, plain_config
 from dfgat.models.sinkhorn import Sinkhorn
@@ -138,11 +145,13 @@ def matcher_from_state(checkpoint: Any, source: str | Path) -> DFGATMatcher:
             f"{source}: records no matcher_config; expected a checkpoint written by dfgat-train (MatcherModule)"
         )
     require_keys(source, checkpoint, ("matcher_config", "state_dict"), "matcher checkpoint")
+    check_entries(source, checkpoint, {"state_dict": Entry("state"), "matcher_config": Entry("mapping")})
     matcher = build_recorded(
         source, lambda **config: build_matcher(config), checkpoint["matcher_config"], "matcher_config"
     )
     prefix = "matcher."
     state = {k[len(prefix) :]: v for k, v in checkpoint["state_dict"].items() if k.startswith(prefix)}
+    check_state_dict(source, "state_dict (matcher.*)", state, matcher)
     try:
         matcher.load_state_dict(state)
     except RuntimeError as error:

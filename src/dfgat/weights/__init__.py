@@ -20,7 +20,16 @@ from typing import Any
 
 import torch
 
-from dfgat.checkpoints import CheckpointError, build_recorded, file_sha1, read_checkpoint, require_keys
+from dfgat.checkpoints import (
+    CheckpointError,
+    Entry,
+    build_recorded,
+    check_entries,
+    check_state_dict,
+    file_sha1,
+    read_checkpoint,
+    require_keys,
+)
 from dfgat.models.backbone import KPConvBackbone, backbone_from_state
 from dfgat.models.matcher import DFGATMatcher, build_matcher, matcher_from_state
 
@@ -32,6 +41,22 @@ MODEL_CARD = WEIGHTS_DIR / "MODEL_CARD.md"
 # what the matcher was trained on: keypoints per cloud, the non-maximum suppression radius of their
 # selection, the raw points per patch (PointNet encoder) and the confidence a match needs
 DEFAULT_INFERENCE = {"num_keypoints": 256, "keypoint_radius": 0.9, "patch_size": 32, "match_threshold": 0.0}
+# what every entry of a bundle must be, checked when it is loaded, before any computation
+BUNDLE_SCHEMA = {
+    "format": Entry("text"),
+    "backbone_config": Entry("mapping"),
+    "matcher_config": Entry("mapping"),
+    "backbone_state": Entry("state"),
+    "matcher_state": Entry("state"),
+    "inference": Entry("mapping"),
+    "metadata": Entry("mapping"),
+}
+INFERENCE_SCHEMA = {
+    "num_keypoints": Entry("whole", low=1),
+    "keypoint_radius": Entry("number", low=0.0),
+    "patch_size": Entry("whole", low=1),
+    "match_threshold": Entry("number", low=0.0, high=1.0),  # a match's confidence
+}
 
 
 @dataclass
@@ -170,10 +195,14 @@ def weights_from_bundle(bundle: Any, path: Path, device: torch.device | str = "c
             "build one with `python -m dfgat.weights export --backbone CKPT --matcher CKPT --out FILE`"
         )
     require_keys(path, bundle, BUNDLE_KEYS, "dfgat weights bundle")
+    check_entries(path, bundle, BUNDLE_SCHEMA)
+    check_entries(path, bundle.get("inference", {}), INFERENCE_SCHEMA, where="inference.", closed=True)
     backbone = build_recorded(path, KPConvBackbone, bundle["backbone_config"], "backbone_config")
     matcher = build_recorded(
         path, lambda **config: build_matcher(config), bundle["matcher_config"], "matcher_config"
     )
+    for entry, model in (("backbone_state", backbone), ("matcher_state", matcher)):
+        check_state_dict(path, entry, bundle[entry], model)
     try:
         backbone.load_state_dict(_float(bundle["backbone_state"]))
         matcher.load_state_dict(_float(bundle["matcher_state"]))
