@@ -215,3 +215,26 @@ def test_a_refused_eval_leaves_the_run_folder_byte_identical(one_drive, tmp_path
         )
         assert busy.returncode == 2 and "in use by a test" in busy.stderr, busy.stderr
         assert folder_bytes(folder) == before
+
+
+@pytest.mark.parametrize(
+    ("override", "expected"),
+    [
+        (
+            "data.generator.frames_per_sequence=-3",
+            "data.generator.frames_per_sequence=-3: expected a whole number",
+        ),
+        ("data.sequences=[-1]", "data.sequences=[-1]: -1 is not a sequence number"),
+        ("data.sequences=[10,10]", "data.sequences=[10, 10]: a sequence is named twice"),
+    ],
+)
+def test_synth_checks_its_request_before_writing(override, expected, one_drive, tmp_path):
+    """Before: "negative dimensions are not allowed" and a dataset.json recording -3 frames; a
+    sequences/-1/ folder. Here over an existing dataset, which stays as it was, and into a new root."""
+    existing = Path(next(o for o in one_drive if o.startswith("data.root=")).split("=", 1)[1])
+    before = folder_bytes(existing)
+    for root in (existing, tmp_path / "new"):
+        refused = run("dfgat-synth", "data=synthetic_mini", f"data.root={root}", override, cwd=tmp_path)
+        assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
+        assert refused.stderr.startswith("dfgat-synth: error: ") and expected in refused.stderr
+    assert folder_bytes(existing) == before and not (tmp_path / "new").exists()

@@ -16,11 +16,22 @@ from dfgat.workflow.job import log, optional_count, print_config, required_value
 def synthesise(cfg: DictConfig) -> dict:
     """The embedded synthetic dataset in the KITTI odometry layout (conf/synth.yaml): its sequences
     written under cfg.data.root, or reused when they were written with the same settings."""
-    from dfgat.data.synthetic.generate import generate_dataset
+    from dfgat.data.synthetic.generate import check_generation_request, generate_dataset
     from dfgat.viz.birdseye import render_birds_eye
 
     root = Path(cfg.data.root).resolve()
     generator = cfg.data.generator
+    # by the keys the user set, before anything is written
+    check_generation_request(
+        list(cfg.data.sequences),
+        generator.frames_per_sequence,
+        list(generator.indoor_sequences),
+        keys={
+            "sequences": "data.sequences",
+            "frames_per_sequence": "data.generator.frames_per_sequence",
+            "indoor_sequences": "data.generator.indoor_sequences",
+        },
+    )
     summary = generate_dataset(
         root=root,
         sequences=list(cfg.data.sequences),

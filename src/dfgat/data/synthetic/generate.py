@@ -122,6 +122,47 @@ def _is_complete(root: Path, name: str, entry: dict[str, Any] | None, frames: in
     return scans == frames and all(path.exists() for path in files)
 
 
+def check_generation_request(
+    sequences: Sequence[Any],
+    frames_per_sequence: Any,
+    indoor_sequences: Sequence[Any] = (),
+    keys: Mapping[str, str] | None = None,
+) -> None:
+    """ValueError naming the setting (by `keys`: argument name -> the name the user gave it, e.g.
+    a config key) unless the request is one the generator can write: sequence numbers 0-99 without
+    repeats, at least one of them, and a whole number of frames >= 1. Checked before anything is
+    written (a bad count used to leave a manifest recording it, a bad number its folder)."""
+    keys = {
+        "sequences": "sequences",
+        "frames_per_sequence": "frames_per_sequence",
+        "indoor_sequences": "indoor_sequences",
+        **dict(keys or {}),
+    }
+
+    def whole(value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool)
+
+    if not whole(frames_per_sequence) or frames_per_sequence < 1:
+        raise ValueError(
+            f"{keys['frames_per_sequence']}={frames_per_sequence!r}: expected a whole number of scans >= 1"
+        )
+    for name, numbers in (("sequences", list(sequences)), ("indoor_sequences", list(indoor_sequences))):
+        wrong = [n for n in numbers if not whole(n) or not 0 <= n <= MAX_SEQUENCE]
+        if wrong:
+            raise ValueError(
+                f"{keys[name]}={numbers}: {wrong[0]!r} is not a sequence number; expected whole numbers "
+                f"0-{MAX_SEQUENCE} (the KITTI layout's two-digit folders)"
+            )
+        if len(set(numbers)) != len(numbers):
+            raise ValueError(f"{keys[name]}={numbers}: a sequence is named twice")
+    if not list(sequences):
+        raise ValueError(f"{keys['sequences']}=[]: expected at least one sequence number")
+
+
+# the KITTI odometry layout names its sequences with two digits
+MAX_SEQUENCE = 99
+
+
 @holds_folder_lock("root", "dfgat-synth")
 def generate_dataset(
     root: Path,
@@ -147,6 +188,7 @@ def generate_dataset(
     Holds the root's folder lock meanwhile (a second writer fails fast by name).
     Returns a summary: scans written, seconds, scans per second, points per scan, sequences done/skipped.
     """
+    check_generation_request(sequences, frames_per_sequence, indoor_sequences)
     root = Path(root)
     sensor_cfg = with_presets(_plain(sensor_cfg))  # the manifest names every sensor it can draw
     scene_kwargs = {"extent_m": DEFAULT_EXTENT_M, **_plain(scene_cfg or {})}
