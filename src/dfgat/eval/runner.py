@@ -426,6 +426,8 @@ def run_benchmark(
     import_method_modules(cfg.method_modules)
     methods, skipped = runnable_methods(list(cfg.methods), evaluation_inputs(cfg))
     dataset, pairs = read_eval_pairs(cfg)
+    # the weights next (every bundle entry checked on load), still before anything is written
+    dfgat, mdgat = load_pipelines(cfg) if needs_weights(methods) else (None, None)
     # the journal next: an earlier run with other settings is refused or moved aside before this
     # run writes anything into the folder
     journal_path = output_dir / JOURNAL
@@ -445,7 +447,6 @@ def run_benchmark(
         log.warning("method %s skipped: %s", name, reason)
     if num_pairs:
         pairs = pairs[:num_pairs]
-    dfgat, mdgat = load_pipelines(cfg) if needs_weights(methods) else (None, None)
     settings = BenchmarkSettings(**OmegaConf.to_container(cfg.settings, resolve=True), seed=int(cfg.seed))
     benchmark = RegistrationBenchmark(methods, dfgat, mdgat, settings)
 

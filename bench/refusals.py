@@ -1,0 +1,261 @@
+"""The refusals of issue 25 (items 1-7), each tried the way a user would meet it: one row per probe,
+"refused cleanly" when the command exits with status 2, says why on one line of stderr, and leaves the
+folder or file it was pointed at byte-identical.
+
+    python bench/refusals.py            # about 2 minutes on 2 cores (a 12-scan synthetic drive)
+    python bench/refusals.py --keep     # keep the scratch folder and print where it is
+
+Runs the commands as `python -m dfgat.cli.<command>` with this interpreter, so PYTHONPATH picks the
+code under test. Exit status 0 when every row is refused cleanly, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dfgat.data.folder_lock import LOCK_NAME, folder_lock
+from dfgat.weights import DEFAULT_WEIGHTS
+
+DATA = ["data=synthetic_mini", "protocol.splits={train:[10],val:[10],test:[10]}", "torch_threads=1"]
+
+
+def command(name: str, *arguments: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "HYDRA_FULL_ERROR": "0", "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, "-m", f"dfgat.cli.{name}", *arguments],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=600,
+    )
+
+
+def contents(path: Path) -> dict[str, bytes]:
+    """Every file under `path` (or `path` itself) by its relative name -> its bytes."""
+    if path.is_file():
+        return {path.name: path.read_bytes()}
+    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+@dataclass
+class Probe:
+    item: int
+    name: str
+    run: Callable[[], subprocess.CompletedProcess]
+    watched: Path
+
+
+def verdict(probe: Probe) -> tuple[str, str]:
+    before = contents(probe.watched) if probe.watched.exists() else {}
+    result = probe.run()
+    after = contents(probe.watched) if probe.watched.exists() else {}
+    if before.get(LOCK_NAME) is None and after.get(LOCK_NAME) == b"":
+        after.pop(LOCK_NAME)  # the empty lock file a run leaves in a new folder: no content of its own
+    lines = result.stderr.strip().splitlines()
+    problems = []
+    if result.returncode != 2:
+        problems.append(f"exit {result.returncode}")
+    if len(lines) != 1:
+        problems.append(f"{len(lines)} lines")
+    if after != before:
+        changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
+        problems.append(f"changed {', '.join(changed[:3])}")
+    said = lines[-1] if lines else ""
+    return ("refused cleanly" if not problems else "NOT CLEAN: " + "; ".join(problems)), said
+
+
+def bundle_with(scratch: Path, name: str, change: Callable[[dict], None]) -> Path:
+    bundle = torch.load(DEFAULT_WEIGHTS, weights_only=True)
+    change(bundle)
+    path = scratch / f"{name}.pt"
+    torch.save(bundle, path)
+    return path
+
+
+class RunsCode:
+    def __reduce__(self):
+        return (os.system, ("echo this bundle ran code",))
+
+
+def probes(scratch: Path) -> list[Probe]:
+    root, pairs, run = scratch / "data", scratch / "pairs", scratch / "run"
+    data = [*DATA, f"data.root={root}", f"paths.pairs_dir={pairs}"]
+    scan = root / "sequences" / "10" / "velodyne" / "000000.bin"
+
+    def evaluate(*extra: str, folder: Path = run) -> Callable[[], subprocess.CompletedProcess]:
+        return lambda: command("eval", *data, *extra, f"hydra.run.dir={folder}", cwd=scratch)
+
+    def register(weights: Path, *extra: str) -> Callable[[], subprocess.CompletedProcess]:
+        return lambda: command(
+            "register",
+            str(scan),
+            str(scan),
+            "--weights",
+            str(weights),
+            "--out",
+            str(scratch / "out/"),
+            *extra,
+            cwd=scratch,
+        )
+
+    def while_locked() -> subprocess.CompletedProcess:
+        with folder_lock(run, "bench/refusals.py"):
+            return evaluate("methods=[icp_identity]")()
+
+    def stale_scan() -> subprocess.CompletedProcess:
+        # the scan rewritten at the same size, 3 m along x: the pair list's ground truth is stale
+        original = scan.read_bytes()
+        points = np.frombuffer(original, np.float32).reshape(-1, 4).copy()
+        points[:, 0] += 3.0
+        scan.write_bytes(points.tobytes())
+        try:
+            return evaluate("methods=[icp_identity]", folder=scratch / "stale")()
+        finally:
+            scan.write_bytes(original)
+
+    inference = lambda key, value: lambda b: b["inference"].__setitem__(key, value)  # noqa: E731
+    bundles = {
+        "inference='abc'": lambda b: b.__setitem__("inference", "abc"),
+        "num_keypoints=-5": inference("num_keypoints", -5),
+        "num_keypoints=0": inference("num_keypoints", 0),
+        "num_keypoints='many'": inference("num_keypoints", "many"),
+        "backbone_state=[1,2]": lambda b: b.__setitem__("backbone_state", [1, 2]),
+        "metadata='abc'": lambda b: b.__setitem__("metadata", "abc"),
+        "a code-running pickle": lambda b: b["metadata"].__setitem__("x", RunsCode()),
+        "a state_dict of other shapes": lambda b: b["matcher_state"].__setitem__(
+            next(iter(b["matcher_state"])), torch.zeros(3)
+        ),
+    }
+    found = [
+        Probe(1, "eval, other settings (methods=[dfgat])", evaluate("methods=[dfgat]"), run),
+        Probe(1, "eval, the folder locked by another run", while_locked, run),
+    ]
+    for index, (name, change) in enumerate(bundles.items()):
+        path = bundle_with(scratch, f"bundle{index}", change)
+        found.append(Probe(2, f"register, bundle {name}", register(path), scratch / "out"))
+    weights = bundle_with(scratch, "eval_bundle", inference("num_keypoints", 0))
+    found.append(
+        Probe(
+            2,
+            "eval, bundle num_keypoints=0",
+            evaluate("methods=[dfgat]", f"weights={weights}", folder=scratch / "b"),
+            scratch / "b",
+        )
+    )
+    report = run / "report"
+    found.append(
+        Probe(
+            3,
+            "report over an existing report without --force",
+            lambda: command("report", str(run), "--out", str(report), cwd=scratch),
+            report,
+        )
+    )
+    found += [
+        Probe(4, "eval num_pair=2", evaluate("num_pair=2"), run),
+        Probe(4, "eval protocol=standrd", evaluate("protocol=standrd"), run),
+        Probe(
+            4,
+            "synth sensor=hdl65",
+            lambda: command("synth", *data[:1], f"data.root={root}", "sensor=hdl65", cwd=scratch),
+            root,
+        ),
+        Probe(
+            4, "eval hydra.run.dir unwritable (/dev/null/run)", evaluate(folder=Path("/dev/null/run")), run
+        ),
+        Probe(
+            4,
+            "register, a missing scan",
+            lambda: command("register", "nowhere.bin", str(scan), cwd=scratch),
+            root,
+        ),
+        Probe(5, "eval, a scan rewritten at the same size (x + 3 m)", stale_scan, pairs),
+        Probe(
+            6,
+            "synth data.generator.frames_per_sequence=-3",
+            lambda: command(
+                "synth", *data[:1], f"data.root={root}", "data.generator.frames_per_sequence=-3", cwd=scratch
+            ),
+            root,
+        ),
+        Probe(
+            6,
+            "synth data.sequences=[-1]",
+            lambda: command("synth", *data[:1], f"data.root={root}", "data.sequences=[-1]", cwd=scratch),
+            root,
+        ),
+    ]
+    return found
+
+
+def prepare(scratch: Path) -> None:
+    """A 12-scan drive (sequence 10), its pair lists and one finished evaluation in run/."""
+    root, pairs = scratch / "data", scratch / "pairs"
+    steps = [
+        (
+            "synth",
+            "data=synthetic_mini",
+            f"data.root={root}",
+            "data.sequences=[10]",
+            "data.generator.frames_per_sequence=12",
+            "birds_eye_png=false",
+            f"hydra.run.dir={scratch / 'synth'}",
+        ),
+        (
+            "pairs",
+            *DATA[:2],
+            f"data.root={root}",
+            f"paths.pairs_dir={pairs}",
+            "num_workers=1",
+            f"hydra.run.dir={scratch / 'pairs_run'}",
+        ),
+        (
+            "eval",
+            *DATA,
+            f"data.root={root}",
+            f"paths.pairs_dir={pairs}",
+            "methods=[icp_identity]",
+            f"hydra.run.dir={scratch / 'run'}",
+        ),
+    ]
+    for name, *arguments in steps:
+        done = command(name, *arguments, cwd=scratch)
+        if done.returncode != 0:
+            raise SystemExit(f"preparing: dfgat-{name} failed:\n{done.stderr[-2000:]}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--keep", action="store_true", help="keep the scratch folder")
+    args = parser.parse_args()
+    scratch = Path(tempfile.mkdtemp(prefix="dfgat-refusals-"))
+    try:
+        prepare(scratch)
+        rows = [(probe, *verdict(probe)) for probe in probes(scratch)]
+    finally:
+        if args.keep:
+            print(f"scratch folder: {scratch}")
+        else:
+            shutil.rmtree(scratch, ignore_errors=True)
+    width = max(len(probe.name) for probe, *_ in rows)
+    for probe, outcome, said in rows:
+        print(f"item {probe.item}  {probe.name:<{width}}  {outcome}  | {said[:110]}")
+    clean = sum(outcome == "refused cleanly" for _, outcome, _ in rows)
+    print(f"{clean} of {len(rows)} refused cleanly")
+    return 0 if clean == len(rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
