@@ -105,12 +105,17 @@ def train(cfg: DictConfig) -> dict[str, float]:
     trainer = instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
     try:
         if cfg.get("train", True):
-            trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt_path)
+            # Lightning's own reads of a checkpoint with the weights-only unpickler too: the file
+            # could change after check_checkpoint read it
+            trainer.fit(model=model, datamodule=datamodule, ckpt_path=ckpt_path, weights_only=True)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
         if cfg.get("test", True):
             best = getattr(trainer.checkpoint_callback, "best_model_path", "") or None
             trainer.test(
-                model=model, datamodule=datamodule, ckpt_path=best if cfg.get("train", True) else ckpt_path
+                model=model,
+                datamodule=datamodule,
+                ckpt_path=best if cfg.get("train", True) else ckpt_path,
+                weights_only=True,
             )
             metrics.update({k: float(v) for k, v in trainer.callback_metrics.items()})
     finally:
