@@ -558,3 +558,21 @@ def test_registration_is_identical_on_repeat_and_across_thread_counts(tmp_path):
         torch.set_num_threads(threads)
     assert np.array_equal(poses[1][0], poses[1][1])  # bit-identical on repeat
     assert np.abs(poses[1][0] - poses[2][0]).max() < 1e-6
+
+
+def test_an_export_that_fails_midway_leaves_the_earlier_bundle_whole(tmp_path, monkeypatch):
+    """A full disk (or a kill) while the bundle is written: the earlier file at `out` is kept as it
+    was and no temporary is left beside it."""
+    write_tiny_checkpoints(tmp_path, match_threshold=0.2)
+    out = export_weights(tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", tmp_path / "bundle.pt")
+    before = out.read_bytes()
+
+    def full_disk(obj, handle, *args, **kwargs):
+        handle.write(b"half a bundle")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    with pytest.raises(OSError, match=r"bundle\.pt"):
+        export_weights(tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", out)
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []

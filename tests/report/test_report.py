@@ -289,8 +289,9 @@ def test_missing_and_empty_folders_name_the_path(tmp_path, capsys):
     missing = tmp_path / "no_such_run"
     with pytest.raises(FileNotFoundError, match=re.escape(str(missing))):
         build_report(missing)
-    assert main([str(missing)]) == 1
-    assert str(missing) in capsys.readouterr().err
+    assert main([str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dfgat-report: error: ") and str(missing) in err and err.count("\n") == 1
 
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -327,6 +328,20 @@ def test_console_script_prints_the_table_and_the_written_paths(loss_ablation, tm
     assert "61.2" in printed and "70.5" in printed and "50.2" in printed
     assert str(out / "report.html") in printed and str(out / "training.csv") in printed
     assert "<title>Loss ablation</title>" in (out / "report.html").read_text()
+
+
+def test_an_existing_report_is_replaced_only_with_force(loss_ablation, tmp_path, capsys):
+    out = tmp_path / "report_out"
+    assert main([str(loss_ablation), "--out", str(out), "--title", "First"]) == 0
+    before = {path.name: path.read_bytes() for path in out.iterdir()}
+    capsys.readouterr()
+    assert main([str(loss_ablation), "--out", str(out), "--title", "Second"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"dfgat-report: error: {out} holds a report already; pass --force to replace it\n"
+    assert {path.name: path.read_bytes() for path in out.iterdir()} == before
+    assert main([str(loss_ablation), "--out", str(out), "--title", "Second", "--force"]) == 0
+    assert "<title>Second</title>" in (out / "report.html").read_text()
+    assert not list(out.glob(".*.tmp")), "no temporary left behind"
 
 
 def _browser() -> str | None:

@@ -6,6 +6,7 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 DESCRIPTION = """\
 Read the run folders that dfgat-train, dfgat-train-backbone and dfgat-eval write and report them.
@@ -32,12 +33,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("directory", metavar="DIR", help="a run, a multirun, or a folder holding runs")
     parser.add_argument("--out", metavar="OUT", help="where to write the report (default: DIR/report)")
     parser.add_argument("--title", metavar="TITLE", help="the report's heading (default: from DIR's name)")
+    parser.add_argument("--force", action="store_true", help="replace a report already in OUT")
     return parser.parse_args(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     from rich.console import Console
 
+    from dfgat.cli.common import one_line
     from dfgat.report import ReportError, build_report
     from dfgat.report.tables import to_rich
 
@@ -47,11 +50,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not logging.getLogger().handlers:
         # the skipped-job warnings of dfgat.report.collect, on stderr
         logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
+    out = Path(args.out) if args.out else Path(args.directory) / "report"
+    if (out / "report.md").exists() and not args.force:
+        print(
+            f"dfgat-report: error: {out} holds a report already; pass --force to replace it", file=sys.stderr
+        )
+        return 2
     try:
         result = build_report(args.directory, out=args.out, title=args.title)
     except (OSError, ReportError) as error:
-        print(f"dfgat-report: {error}", file=sys.stderr)
-        return 1
+        print(f"dfgat-report: error: {one_line(error)}", file=sys.stderr)
+        return 2
     for table in result["tables"].values():
         console.print(to_rich(table))
     console.print(f"{len(result['jobs'])} job(s) ({result['layout']}); written:")

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from dfgat.files.atomic import atomic_write_text
 from dfgat.report.collect import collect
 from dfgat.report.html import report_html
 from dfgat.report.plots import build_plots
@@ -41,11 +42,12 @@ def build_report(
         markdown += ["Left out:", "", *(f"- {line}" for line in collection.skipped), ""]
     markdown += [part for table in tables for part in (to_markdown(table), "")]
     paths["markdown"] = out / "report.md"
-    paths["markdown"].write_text("\n".join(markdown))
+    # each file whole or not at all: a full disk leaves the earlier report's file, not a 0-byte one
+    atomic_write_text(paths["markdown"], "\n".join(markdown))
     for table in tables:
         paths[table.name] = write_csv(table, out / f"{table.name}.csv")
     paths["html"] = out / "report.html"
-    paths["html"].write_text(report_html(title, str(directory), tables, plots, collection.skipped))
+    atomic_write_text(paths["html"], report_html(title, str(directory), tables, plots, collection.skipped))
     return {
         "out": out,
         "paths": paths,

@@ -30,6 +30,7 @@ from dfgat.checkpoints import (
     read_checkpoint,
     require_keys,
 )
+from dfgat.files.atomic import atomic_output
 from dfgat.models.backbone import KPConvBackbone, backbone_from_state
 from dfgat.models.matcher import DFGATMatcher, build_matcher, matcher_from_state
 
@@ -155,9 +156,10 @@ def export_weights(
         },
     }
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    torch.save(bundle, tmp)
-    tmp.replace(out)
+    # whole or not at all (synced, the temporary removed on any error): an earlier bundle at `out`
+    # survives a full disk or a kill
+    with atomic_output(out, "wb") as handle:
+        torch.save(bundle, handle)
     return out
 
 
