@@ -156,3 +156,18 @@ def test_a_method_that_cannot_run_is_left_out_by_its_own_answer(registry, tmp_pa
     assert kept == ["icp_identity"] and "keypoints" in skipped["keypoints_ransac"]
     with pytest.raises(ValueError, match=r"methods=\['sift'\]: unknown"):
         runnable_methods(["sift"], MethodInputs())
+
+
+def test_random_headings_cover_the_whole_circle():
+    """The robustness turn's yaw is uniform over +/-180 degrees (a loop closure can face any way):
+    about a ninth of the turns lie beyond +/-160 degrees, and some beyond +/-175."""
+    yaws = np.array(
+        [
+            np.degrees(np.arctan2(r[1, 0], r[0, 0]))
+            for r in (random_heading(0, 8, frame) for frame in range(900))
+        ]
+    )
+    beyond_160 = float(np.mean(np.abs(yaws) > 160.0))
+    assert 0.06 < beyond_160 < 0.17, beyond_160
+    assert np.abs(yaws).max() > 175.0
+    assert abs(float(np.mean(yaws > 0)) - 0.5) < 0.06

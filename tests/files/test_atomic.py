@@ -95,3 +95,15 @@ def test_csv_floats_keep_nine_digits_so_last_bit_noise_gives_the_same_file(tmp_p
     assert first.read_bytes() == second.read_bytes() == b"rte_cm,rre_deg\r\n704.183092,0.0767705407\r\n"
     nan = write_rows(tmp_path / "c.csv", [{"x": float("nan"), "n": 3, "name": "dfgat"}])
     assert nan.read_text().splitlines() == ["x,n,name", ",3,dfgat"]
+
+
+def test_the_new_file_replaces_the_old_one_whole_and_a_reader_of_the_old_one_keeps_it(tmp_path):
+    """The target is renamed onto, never rewritten in place: a reader that opened the earlier file
+    still reads all of it after the write, and the target is a new file (its own inode)."""
+    path = tmp_path / "summary.json"
+    path.write_text("old content " * 1000)
+    with path.open() as reader:
+        inode = path.stat().st_ino
+        atomic_write_text(path, "new")
+        assert reader.read() == "old content " * 1000
+    assert path.read_text() == "new" and path.stat().st_ino != inode

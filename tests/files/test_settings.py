@@ -20,3 +20,12 @@ def test_differences_name_every_disagreeing_entry_and_cut_long_values():
         "only_stored: stored 1, now None"
     )
     assert settings_differences(stored, dict(stored)) == {}
+
+
+def test_an_entry_only_one_side_holds_is_a_difference():
+    """A journal key is compared over every entry either side holds, not only the shared ones: a
+    setting added to (or missing from) a run makes it another run."""
+    stored = {"weights": "shipped", "methods": ["dfgat"]}
+    assert settings_differences(stored, {**stored, "robustness": True}) == {"robustness": (None, True)}
+    assert settings_differences({**stored, "robustness": True}, stored) == {"robustness": (True, None)}
+    assert settings_differences(stored, dict(stored)) == {}

@@ -140,3 +140,20 @@ def test_combined_loss_without_negatives_is_zero_with_finite_gradients():
     assert torch.isfinite(inputs["src_descriptors"].grad).all()
     one = _combined_inputs(8, src[:1], ref[:1], partners[:1])
     assert DescriptorDetectionLoss(ContrastiveLoss())(**one)["loss"] == 0
+
+
+def test_the_circle_loss_of_a_hand_worked_example():
+    """Two correspondences, each with one negative, at the default margins (m_p 0.1, m_n 1.4) and
+    optima (o_p 0.1, o_n 1.4), log scale 10: the positive logits are 10 * 0.2 * 0.2 = 0.4 and
+    10 * 0.4 * 0.4 = 1.6, the negative ones 10 * 0.5 * 0.5 = 2.5 (d 0.9) and 10 * 0.2 * 0.2 = 0.4 (d 1.2);
+    rows softplus(2.9), softplus(2.0), columns softplus(0.8), softplus(4.1), each over 10."""
+    distances = torch.tensor([[0.3, 0.9], [1.2, 0.5]])
+    negatives = torch.tensor([[False, True], [True, False]])
+
+    def softplus(x: float) -> float:
+        return math.log1p(math.exp(x))
+
+    rows = (softplus(2.9) + softplus(2.0)) / 2
+    columns = (softplus(0.8) + softplus(4.1)) / 2
+    expected = (rows + columns) / 2 / 10
+    assert float(CircleLoss()(distances, negatives)) == pytest.approx(expected, rel=1e-6)
