@@ -2,7 +2,9 @@
 # Each of the four wrong one-line changes that once passed every relevant test, applied one at a time
 # (and undone): each must make at least one test fail. Prints one line per change.
 #   bash bench/wrong_changes.sh
+set -u
 cd "$(dirname "$0")/.."
+backup=$(mktemp)
 try() {  # file, python replacement, tests
   cp "$1" "$backup"
   python3 -c "import sys,pathlib; p=pathlib.Path(sys.argv[1]); s=p.read_text(); a,b=sys.argv[2],sys.argv[3]; assert a in s, a; p.write_text(s.replace(a,b,1))" "$1" "$2" "$3"
