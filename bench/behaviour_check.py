@@ -12,7 +12,10 @@ tree's own code (PYTHONPATH=<tree>/src) and configs:
   register  dfgat-register on the two real HDL-64E scans in ../shared/data/real/hdl64 (skipped
             when absent).
 Then every per-pair CSV is compared column by column, timing columns (time_*) left out, and the two
-transforms of dfgat-register bit by bit. Exit status 1 when anything differs.
+transforms of dfgat-register bit by bit. Exit status 1 when anything differs. The rows of --vary
+methods (default kiss_matcher: the KISS-Matcher library's answer changes from call to call within
+one process and one commit) are counted apart and not compared. --compare-only compares the outputs
+an earlier run left in --out.
 """
 
 from __future__ import annotations
@@ -109,7 +112,7 @@ def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
         return list(reader.fieldnames or []), list(reader)
 
 
-def compare_csv(name: str, before: Path, after: Path) -> bool:
+def compare_csv(name: str, before: Path, after: Path, vary: set[str]) -> bool:
     (columns_a, rows_a), (columns_b, rows_b) = read_rows(before), read_rows(after)
     kept = [c for c in columns_a if not c.startswith("time")]
     if [c for c in columns_b if not c.startswith("time")] != kept or len(rows_a) != len(rows_b):
@@ -117,6 +120,17 @@ def compare_csv(name: str, before: Path, after: Path) -> bool:
             f"{name}: DIFFERENT layout ({len(rows_a)} vs {len(rows_b)} rows; columns {kept} vs {columns_b})"
         )
         return False
+    if [a.get("method") for a in rows_a] != [b.get("method") for b in rows_b]:
+        print(f"{name}: DIFFERENT rows (methods or their order)")
+        return False
+    varying = [i for i, a in enumerate(rows_a) if a.get("method") in vary]
+    if varying:
+        cells = sum(rows_a[i][c] != rows_b[i][c] for i in varying for c in kept)
+        print(
+            f"{name}: {len(varying)} rows of {sorted(vary)} not compared ({cells} cells differ; they vary run to run)"
+        )
+    rows_a = [a for a in rows_a if a.get("method") not in vary]
+    rows_b = [b for b in rows_b if b.get("method") not in vary]
     differing = [(i, c) for i, (a, b) in enumerate(zip(rows_a, rows_b)) for c in kept if a[c] != b[c]]
     if differing:
         i, c = differing[0]
@@ -136,6 +150,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(REPO / "logs" / "behaviour"), help="where both trees run")
     parser.add_argument("--pairs", type=int, default=10, help="pairs of the turned evaluation")
     parser.add_argument("--skip-demo", action="store_true", help="leave make demo's evaluation out")
+    parser.add_argument(
+        "--vary", default="kiss_matcher", help="methods whose rows are not compared (comma list)"
+    )
+    parser.add_argument(
+        "--compare-only", action="store_true", help="compare what an earlier run left in --out"
+    )
     args = parser.parse_args(argv)
     short, tree = worktree(args.against)
     head = subprocess.run(
@@ -143,19 +163,25 @@ def main(argv: list[str] | None = None) -> int:
     ).stdout.strip()
     out = Path(args.out)
     sides = {"before": (tree, out / f"before_{short}"), "after": (REPO, out / f"after_{head}")}
+    vary = {name for name in args.vary.split(",") if name}
     for label, (source, folder) in sides.items():
-        print(f"[behaviour] {label}: {source}", flush=True)
-        figures(source, folder, args.pairs, demo=not args.skip_demo)
+        if not args.compare_only:
+            print(f"[behaviour] {label}: {source}", flush=True)
+            figures(source, folder, args.pairs, demo=not args.skip_demo)
     (_, before), (_, after) = sides["before"], sides["after"]
     same = True
     if not args.skip_demo:
         same &= compare_csv(
-            "make demo, pairs.csv", before / "logs/demo/eval/pairs.csv", after / "logs/demo/eval/pairs.csv"
+            "make demo, pairs.csv",
+            before / "logs/demo/eval/pairs.csv",
+            after / "logs/demo/eval/pairs.csv",
+            vary,
         )
     same &= compare_csv(
         f"dfgat-eval {args.pairs} turned pairs, pairs.csv",
         before / "logs/eval_turned/pairs.csv",
         after / "logs/eval_turned/pairs.csv",
+        vary,
     )
     poses = [side / "logs/register/pose.npy" for side in (before, after)]
     if all(p.is_file() for p in poses):
