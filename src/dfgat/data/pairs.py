@@ -9,7 +9,9 @@ protocol's `time_split` cuts one drive into splits by time: a split keeps the pa
 both lie in its share of the drive (e.g. train on the first 65 %, test on the last 25 %).
 
 A pair list is a tab-separated file per split with a commented header naming the protocol and a
-fingerprint of its settings, so a list written under other settings is never silently reused.
+fingerprint of its settings, so a list written under other settings is never silently reused, and the
+content hash of every scan its pairs use, so a scan rewritten since (same name, same size, other
+points) refuses the list by name instead of being evaluated against a stale ground truth.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.ground_truth_pairs import find_pairs_file, read_pairs_file
 from dfgat.data.kitti import KittiOdometry, KittiSequence
 from dfgat.files.atomic import atomic_output
+from dfgat.files.content_hash import CACHE_NAME, ContentHashes
 from dfgat.files.journal import Journal
 from dfgat.geometry.registration import icp, voxel_overlap
 from dfgat.geometry.se3 import invert, rotation_angle_deg
@@ -348,12 +351,56 @@ def data_fingerprint(dataset: KittiOdometry, sequences: Iterable[int]) -> str:
     return digest.hexdigest()[:12]
 
 
-def _header(protocol: PairProtocol, split: str, data: str) -> list[str]:
+def scan_digests(dataset: Any, pairs: Iterable[Any], hashes: ContentHashes) -> dict[str, str]:
+    """The content hash of every scan the pairs use (both frames of each), by the scan's path under
+    the dataset root: what the pairs' ground truth rests on. `dataset`: indexed by a pair's sequence,
+    each item with scan_paths (`KittiOdometry`, `dfgat.data.scan_folders.PairFolderDataset`)."""
+    root = Path(dataset.root)
+    frames = sorted({(pair.sequence, frame) for pair in pairs for frame in (pair.src_frame, pair.ref_frame)})
+    digests = {}
+    for sequence, frame in frames:
+        scan = dataset[sequence].scan_paths[frame]
+        digests[scan.relative_to(root).as_posix()] = hashes.digest(scan)
+    return digests
+
+
+def _check_scans(
+    path: Path, dataset: KittiOdometry, pairs: Sequence[Pair], hashes: ContentHashes
+) -> dict[str, str]:
+    """Refuse a pair list one of whose scans changed since it was built, naming the scan; returns the
+    scans' content hashes now. A list written before content hashes records none: its scans are
+    taken as unchanged when none was modified after the list was written (dfgat-pairs then records
+    their hashes), and a scan modified later refuses it."""
+    digests = scan_digests(dataset, pairs, hashes)
+    recorded = _read_header(path).get("scans")
+    if recorded is None:
+        written = path.stat().st_mtime_ns
+        for name in digests:
+            if (dataset.root / name).stat().st_mtime_ns > written:
+                raise PairListError(
+                    f"{dataset.root / name}: modified after the pair list {path} was written, and that list "
+                    "(from an older dfgat) records no content hashes to tell whether its ground truth still "
+                    "holds. Rebuild it with `dfgat-pairs overwrite=true` (or remove the file)."
+                )
+        return digests
+    recorded_digests = json.loads(recorded)
+    for name, digest in digests.items():
+        if recorded_digests.get(name) != digest:
+            raise PairListError(
+                f"{dataset.root / name}: its content changed since the pair list {path} was built (content "
+                f"hash {digest}, the list recorded {recorded_digests.get(name)}): the ground truth of its "
+                "pairs is stale. Rebuild it with `dfgat-pairs overwrite=true` (or restore the scan)."
+            )
+    return digests
+
+
+def _header(protocol: PairProtocol, split: str, data: str, scans: Mapping[str, str]) -> list[str]:
     return [
         f"# dfgat pair list, format {FORMAT_VERSION}",
         f"# protocol: {protocol.name}",
         f"# fingerprint: {protocol.fingerprint}",
         f"# data: {data}",
+        f"# scans: {json.dumps(dict(scans), sort_keys=True)}",
         f"# split: {split}",
         f"# settings: {json.dumps(protocol.to_dict(), sort_keys=True)}",
         "# transform T (3x4 row-major) maps src_frame points into the ref_frame LiDAR frame",
@@ -362,13 +409,28 @@ def _header(protocol: PairProtocol, split: str, data: str) -> list[str]:
 
 
 def write_pair_list(
-    directory: Path, protocol: PairProtocol, split: str, pairs: Iterable[Pair], data: str
+    directory: Path,
+    protocol: PairProtocol,
+    split: str,
+    pairs: Iterable[Pair],
+    data: str,
+    scans: Mapping[str, str] | None = None,
 ) -> Path:
-    """The pairs of one split -> directory/<split>.tsv with the protocol's header and the fingerprint
-    `data` of the scans and poses they come from (data_fingerprint), written atomically."""
+    """The pairs of one split -> directory/<split>.tsv with the protocol's header, the fingerprint
+    `data` of the scans and poses they come from (data_fingerprint) and the content hashes `scans` of
+    the scans they use (scan_digests; none for a hand-made list), written atomically."""
     path = pair_list_path(directory, split)
-    _write_atomic(path, _header(protocol, split, data) + ["\t".join(pair.to_row()) for pair in pairs])
+    _write_atomic(
+        path, _header(protocol, split, data, scans or {}) + ["\t".join(pair.to_row()) for pair in pairs]
+    )
     return path
+
+
+def _record_scan_digests(path: Path, scans: Mapping[str, str]) -> None:
+    """Add the content hashes to a pair list an older dfgat wrote without them (after its `data` line)."""
+    lines = path.read_text().splitlines()
+    at = next(n for n, line in enumerate(lines) if line.startswith("# data:")) + 1
+    _write_atomic(path, [*lines[:at], f"# scans: {json.dumps(dict(scans), sort_keys=True)}", *lines[at:]])
 
 
 def _read_header(path: Path) -> dict[str, str]:
@@ -405,9 +467,12 @@ def read_pair_list(
     protocol: PairProtocol | None = None,
     split: str | None = None,
     dataset: KittiOdometry | None = None,
+    hashes: ContentHashes | None = None,
 ) -> list[Pair]:
     """Read a pair list; with `protocol` (and `split`), refuse one written under other settings, and
-    with `dataset` too, one built from other scans or poses than the dataset holds now."""
+    with `dataset` too, one built from other scans or poses than the dataset holds now, or one of
+    whose scans changed content since (named; hashed through `hashes`, by default the cache beside
+    the list, which is saved once the scans pass)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: pair list not found; build it with `dfgat-pairs`")
@@ -424,6 +489,10 @@ def read_pair_list(
             if len(values) != len(COLUMNS):
                 raise PairListError(f"{path}:{line_number}: {len(values)} columns, {len(COLUMNS)} expected")
             pairs.append(Pair.from_row(values))
+    if protocol is not None and dataset is not None:
+        hashes = hashes or ContentHashes(path.parent / CACHE_NAME)
+        _check_scans(path, dataset, pairs, hashes)
+        hashes.save()
     return pairs
 
 
@@ -524,6 +593,7 @@ def build_pair_lists(
             f"splits={unknown}: protocol {protocol.name!r} has splits {sorted(protocol.splits)}"
         )
     pending_splits = []
+    hashes = ContentHashes(output_dir / CACHE_NAME)
     data = {split: data_fingerprint(dataset, protocol.splits[split]) for split in splits or protocol.splits}
     for split in splits or protocol.splits:
         path = pair_list_path(output_dir, split)
@@ -532,10 +602,15 @@ def build_pair_lists(
             log.warning("%s: written by an older dfgat without a data fingerprint; building it again", path)
         if path.is_file() and not overwrite and not older:
             _check_header(path, protocol, split, data[split])
-            summary[split] = {"path": str(path), "pairs": len(read_pair_list(path)), "reused": True}
+            reused = read_pair_list(path)
+            scans = _check_scans(path, dataset, reused, hashes)
+            if "scans" not in _read_header(path):
+                _record_scan_digests(path, scans)
+            summary[split] = {"path": str(path), "pairs": len(reused), "reused": True}
         else:
             pending_splits.append(split)
     if not pending_splits:
+        hashes.save()
         return summary
 
     all_jobs = _candidate_jobs(dataset, protocol, pending_splits)
@@ -586,7 +661,9 @@ def build_pair_lists(
                 len(results),
                 ", ".join(f"{count} by {reason}" for reason, count in sorted(dropped_by.items())),
             )
-        path = write_pair_list(output_dir, protocol, split, kept, data[split])
+        path = write_pair_list(
+            output_dir, protocol, split, kept, data[split], scan_digests(dataset, kept, hashes)
+        )
         summary[split] = {
             "path": str(path),
             "pairs": len(kept),
@@ -595,4 +672,5 @@ def build_pair_lists(
             "reused": False,
         }
     journal.remove()
+    hashes.save()
     return summary

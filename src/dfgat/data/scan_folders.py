@@ -28,14 +28,14 @@ __all__ = ["PAIR_FILE_NAMES", "PairFileError", "PairFolderDataset", "ScanFolder"
 
 
 class ScanFolder:
-    """One set: its scans in name order and its ground-truth pairs (`Pair`, sequence = `index`)."""
+    """One set: its scans in name order (scan_paths, as KittiSequence's) and its ground-truth pairs (`Pair`, sequence = `index`)."""
 
     def __init__(self, folder: str | Path, index: int = 0, pairs_file: str | Path | None = None):
         self.folder = Path(folder).expanduser()
         self.index = index
         scan_dir = self.folder / "velodyne" if (self.folder / "velodyne").is_dir() else self.folder
-        self.scans = sorted(p for p in scan_dir.iterdir() if p.suffix.lower() in SUPPORTED_EXTENSIONS)
-        if not self.scans:
+        self.scan_paths = sorted(p for p in scan_dir.iterdir() if p.suffix.lower() in SUPPORTED_EXTENSIONS)
+        if not self.scan_paths:
             raise PairFileError(
                 f"{scan_dir}: no point cloud files ({', '.join(SUPPORTED_EXTENSIONS)}); expected the set's scans"
             )
@@ -52,7 +52,7 @@ class ScanFolder:
                 transform=row.transform,
                 icp_fitness=row.fitness,
             )
-            for row in read_pairs_file(path, num_scans=len(self.scans))
+            for row in read_pairs_file(path, num_scans=len(self.scan_paths))
         ]
 
     @property
@@ -60,10 +60,10 @@ class ScanFolder:
         return self.folder.name
 
     def __len__(self) -> int:
-        return len(self.scans)
+        return len(self.scan_paths)
 
     def read_scan(self, frame: int, min_points: int = 1) -> PointCloud:
-        return read_points(self.scans[frame], min_points=min_points)
+        return read_points(self.scan_paths[frame], min_points=min_points)
 
 
 class PairFolderDataset:

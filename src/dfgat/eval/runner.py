@@ -75,6 +75,9 @@ RESULT_SETTINGS = (
     "seed",
 )
 
+# the checkpoints an evaluation may load besides the weights, keyed in its journal by content hash too
+CHECKPOINTS = ("backbone_ckpt", "matcher_ckpt", "mdgat_ckpt")
+
 PairId = tuple[int, int, int]  # (sequence, src_frame, ref_frame)
 
 
@@ -142,10 +145,20 @@ class BenchmarkPairs:
         return ScanPair(ids, src, ref, ground_truth_after_turn(pair.transform, turn), turn)
 
 
-def read_eval_pairs(cfg: DictConfig) -> tuple[Any, list[Any]]:
+def scan_hash_cache(cfg: DictConfig) -> Path:
+    """Where an evaluation remembers its scans' content hashes: beside the pair lists, or for scan
+    folders (data.type=folder), beside the scans."""
+    from dfgat.files.content_hash import CACHE_NAME
+
+    folder = cfg.data.root if cfg.data.get("type", "kitti") == "folder" else cfg.paths.pairs_dir
+    return Path(folder).expanduser() / CACHE_NAME
+
+
+def read_eval_pairs(cfg: DictConfig, hashes: Any = None) -> tuple[Any, list[Any]]:
     """The dataset the scans come from and the full pair list to evaluate (before num_pairs):
-    a KITTI-layout root with the protocol's pair lists, or (data.type=folder) scan folders with
-    their own pairs files (`dfgat.data.scan_folders`)."""
+    a KITTI-layout root with the protocol's pair lists (refused when one of their scans changed
+    since they were built; hashed through `hashes`, a ContentHashes), or (data.type=folder) scan
+    folders with their own pairs files (`dfgat.data.scan_folders`)."""
     from dfgat.data.kitti import KittiOdometry
     from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
     from dfgat.data.scan_folders import PairFolderDataset
@@ -160,7 +173,7 @@ def read_eval_pairs(cfg: DictConfig) -> tuple[Any, list[Any]]:
         protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
         dataset = KittiOdometry(cfg.data.root)
         path = pair_list_path(cfg.paths.pairs_dir, cfg.split)
-        pairs = read_pair_list(path, protocol=protocol, split=cfg.split, dataset=dataset)
+        pairs = read_pair_list(path, protocol=protocol, split=cfg.split, dataset=dataset, hashes=hashes)
         where = f"the {cfg.split!r} pair list in {cfg.paths.pairs_dir}"
     if not pairs:
         raise ValueError(f"{where}: no pairs to evaluate")
@@ -306,9 +319,25 @@ def load_pipelines(cfg: DictConfig) -> tuple[Any, Any]:
 # The journal
 
 
-def journal_key(cfg: DictConfig, pairs_fingerprint: str) -> dict[str, Any]:
-    """What must agree for a journal to be resumed: weights, data (its root and the full pair list
-    before num_pairs, by content), methods and every setting that changes a result."""
+def given_checkpoints(cfg: DictConfig) -> dict[str, Path | None]:
+    """Each of CHECKPOINTS -> its file, or None when not given (or not there: the methods that
+    would load it are not run)."""
+    paths = {name: Path(cfg[name]).expanduser() if cfg[name] else None for name in CHECKPOINTS}
+    return {name: path if path is not None and path.is_file() else None for name, path in paths.items()}
+
+
+def scans_fingerprint(scan_digests: Mapping[str, str]) -> str:
+    """SHA-1 of the content hashes of a pair list's scans (`dfgat.data.pairs.scan_digests`)."""
+    return hashlib.sha1(json.dumps(dict(scan_digests), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def journal_key(
+    cfg: DictConfig, pairs_fingerprint: str, scans_fingerprint: str | None = None
+) -> dict[str, Any]:
+    """What must agree for a journal to be resumed: weights and checkpoints (paths and content
+    hashes), data (its root, the full pair list before num_pairs and its scans, by content), the
+    methods (as a set: the benchmark runs them in the registry's order whatever order they are
+    given in) and every setting that changes a result."""
     from dfgat.checkpoints import file_sha1
     from dfgat.weights import DEFAULT_WEIGHTS
 
@@ -316,14 +345,42 @@ def journal_key(cfg: DictConfig, pairs_fingerprint: str) -> dict[str, Any]:
     weights = Path(cfg.weights or DEFAULT_WEIGHTS).expanduser()
     return {
         "weights_sha1": file_sha1(weights) if weights.is_file() else None,
+        **{
+            f"{name}_sha1": file_sha1(checkpoint) if checkpoint is not None else None
+            for name, checkpoint in given_checkpoints(cfg).items()
+        },
         "data": cfg.data.name,
         "data_root": str(Path(cfg.data.root).expanduser().resolve()),
         "protocol": cfg.protocol.name,
-        "methods": list(plain["methods"]),
+        "methods": sorted(set(plain["methods"])),
         "pairs": pairs_fingerprint,
+        "scans": scans_fingerprint,
         **{key: plain[key] for key in RESULT_SETTINGS},
         "settings": plain["settings"],
     }
+
+
+def evaluation_journal(
+    cfg: DictConfig, path: Path, dataset: Any, pairs: Sequence[Any], hashes: Any
+) -> Journal:
+    """The journal of an evaluation of `pairs` (their scans hashed through `hashes`, a
+    ContentHashes). Its content hashes (the checkpoints', the scans') were added to the key after
+    journals were first written: an older journal is resumed while those files are older than it
+    (`Journal`), so nothing finished is lost, and refused once one of them was modified since."""
+    from dfgat.data.pairs import scan_digests
+
+    digests = scan_digests(dataset, pairs, hashes)
+    content_hashes = {"scans": [Path(dataset.root) / name for name in digests]}
+    for name, checkpoint in given_checkpoints(cfg).items():
+        if checkpoint is not None:
+            content_hashes[f"{name}_sha1"] = [checkpoint]
+    return Journal(
+        path,
+        journal_key(cfg, pairs_fingerprint(pairs), scans_fingerprint(digests)),
+        "evaluation",
+        unordered=("methods",),
+        content_hashes=content_hashes,
+    )
 
 
 def read_journal(journal: Journal, on_mismatch: str = "refuse") -> dict[PairId, dict[str, list[dict]]]:
@@ -416,6 +473,7 @@ def run_benchmark(
     import torch
 
     from dfgat.files.atomic import atomic_write_text
+    from dfgat.files.content_hash import ContentHashes
     from dfgat.report import build_report
     from dfgat.report.tables import write_rows
 
@@ -425,13 +483,14 @@ def run_benchmark(
         raise ValueError(f"other_settings={cfg.other_settings!r}: expected 'refuse' or 'set_aside'")
     import_method_modules(cfg.method_modules)
     methods, skipped = runnable_methods(list(cfg.methods), evaluation_inputs(cfg))
-    dataset, pairs = read_eval_pairs(cfg)
+    hashes = ContentHashes(scan_hash_cache(cfg))
+    dataset, pairs = read_eval_pairs(cfg, hashes)
     # the weights next (every bundle entry checked on load), still before anything is written
     dfgat, mdgat = load_pipelines(cfg) if needs_weights(methods) else (None, None)
     # the journal next: an earlier run with other settings is refused or moved aside before this
     # run writes anything into the folder
     journal_path = output_dir / JOURNAL
-    journal = Journal(journal_path, journal_key(cfg, pairs_fingerprint(pairs)), "evaluation")
+    journal = evaluation_journal(cfg, journal_path, dataset, pairs, hashes)
     if journal.differences() and cfg.other_settings == "set_aside":
         log.info(
             "the earlier evaluation in %s had other settings: moved to %s",
@@ -439,6 +498,7 @@ def run_benchmark(
             set_aside_previous(output_dir),
         )
     done = read_journal(journal, on_mismatch="refuse")
+    hashes.save()
     if save_run_info is not None:
         save_run_info(cfg, output_dir)
     if torch_threads:

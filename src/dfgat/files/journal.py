@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from dfgat.files.atomic import names_file_on_error
+from dfgat.files.atomic import atomic_write_bytes, names_file_on_error
 from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
 
 # What a resumable store does when it finds another run's settings:
@@ -30,12 +30,27 @@ class Journal:
         done = journal.resume(on_mismatch="refuse")   # the records of finished units
         with journal.appending() as append:
             append({"pair": [...], ...})               # flushed and synced line by line
+
+    `unordered`: entries of the key whose lists are compared as sets (`settings_differences`).
+    `content_hashes`: entries of the key that are content hashes, each with the files it hashes. A
+    journal an older dfgat wrote without such an entry is resumed when none of those files was
+    modified after the journal was last written (its records were made from these very files), and
+    the entry is recorded in its header with the next append; a file modified later refuses it.
     """
 
-    def __init__(self, path: str | Path, key: dict[str, Any], what: str):
+    def __init__(
+        self,
+        path: str | Path,
+        key: dict[str, Any],
+        what: str,
+        unordered: Collection[str] = (),
+        content_hashes: Mapping[str, Sequence[Path]] | None = None,
+    ):
         self.path = Path(path)
         self.key = key
         self.what = what
+        self.unordered = unordered
+        self.content_hashes = content_hashes or {}
         self._sound_bytes: int | None = None  # length of the header and whole lines, once resumed
 
     def stored_key(self) -> dict[str, Any] | None:
@@ -53,9 +68,36 @@ class Journal:
         return header.get("key", {}) if isinstance(header, dict) else {}
 
     def differences(self) -> dict[str, tuple[Any, Any]]:
-        """How the stored key differs from this run's ({} when they agree or there is no journal)."""
+        """How the stored key differs from this run's ({} when they agree or there is no journal),
+        less the content hashes an older journal lacks for files unchanged since it was written."""
         stored = self.stored_key()
-        return {} if stored is None else settings_differences(stored, self.key)
+        if stored is None:
+            return {}
+        differences = settings_differences(stored, self.key, self.unordered)
+        for entry in self._hashes_to_record(stored):
+            del differences[entry]
+        return differences
+
+    def _hashes_to_record(self, stored: dict[str, Any]) -> list[str]:
+        """The content-hash entries the stored key lacks (an older dfgat's journal) whose files were
+        all last modified before the journal was."""
+        written = self.path.stat().st_mtime_ns
+        return [
+            entry
+            for entry, files in self.content_hashes.items()
+            if entry not in stored
+            and self.key.get(entry) is not None
+            and all(Path(file).stat().st_mtime_ns <= written for file in files)
+        ]
+
+    def _changed_files(self, differences: dict[str, tuple[Any, Any]]) -> str:
+        """' (FILE changed since)' for a differing content hash of one file, to name it."""
+        named = [
+            str(self.content_hashes[entry][0])
+            for entry in differences
+            if len(self.content_hashes.get(entry, ())) == 1
+        ]
+        return f"; content changed since: {', '.join(named)}" if named else ""
 
     def resume(self, on_mismatch: str = "refuse") -> list[dict[str, Any]]:
         """The records of the units an earlier run with the same key finished ([] for a new journal).
@@ -68,7 +110,7 @@ class Journal:
             if on_mismatch == "refuse":
                 raise SettingsMismatchError(
                     f"{self.path}: this folder holds an {self.what} with other settings "
-                    f"({describe_differences(differences)})"
+                    f"({describe_differences(differences)}{self._changed_files(differences)})"
                 )
             self.path.unlink()
         records: list[dict[str, Any]] = []
@@ -93,6 +135,8 @@ class Journal:
         journal. A kill-cut last line is cut off before appending."""
         if self._sound_bytes is None:
             self.resume("refuse")
+        if self._sound_bytes:
+            self._record_hashes()
         with names_file_on_error(self.path):
             if not self._sound_bytes:
                 handle = open(self.path, "w")
@@ -110,6 +154,19 @@ class Journal:
 
                 yield append
         self._sound_bytes = None  # what was appended: resume again to read it
+
+    def _record_hashes(self) -> None:
+        """Give an older journal's header the content hashes it lacks (resume accepted them), by
+        rewriting the file atomically: the header, then its whole records as they are."""
+        stored = self.stored_key() or {}
+        if not self._hashes_to_record(stored):
+            return
+        with open(self.path, "rb") as handle:
+            header = handle.readline()
+            records = handle.read(self._sound_bytes - len(header))
+        new_header = (json.dumps({"key": self.key}) + "\n").encode()
+        atomic_write_bytes(self.path, new_header + records)
+        self._sound_bytes = len(new_header) + len(records)
 
     def remove(self) -> None:
         self.path.unlink(missing_ok=True)

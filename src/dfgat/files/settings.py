@@ -3,6 +3,8 @@ run's, and saying how they differ in one line."""
 
 from __future__ import annotations
 
+import json
+from collections.abc import Collection
 from typing import Any
 
 
@@ -10,12 +12,21 @@ class SettingsMismatchError(ValueError):
     """A resumable store (a journal, a manifest) was written with other settings than this run's."""
 
 
-def settings_differences(stored: dict[str, Any], requested: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
-    """The entries on which two settings mappings disagree -> {key: (stored, requested)}."""
+def settings_differences(
+    stored: dict[str, Any], requested: dict[str, Any], unordered: Collection[str] = ()
+) -> dict[str, tuple[Any, Any]]:
+    """The entries on which two settings mappings disagree -> {key: (stored, requested)}. The lists
+    of the `unordered` entries are compared as sets (methods given in another order are the same run)."""
+
+    def comparable(key: str, value: Any) -> Any:
+        if key in unordered and isinstance(value, list):
+            return sorted(set(map(json.dumps, value)))
+        return value
+
     return {
         key: (stored.get(key), requested.get(key))
         for key in sorted(set(stored) | set(requested))
-        if stored.get(key) != requested.get(key)
+        if comparable(key, stored.get(key)) != comparable(key, requested.get(key))
     }
 
 
