@@ -316,3 +316,94 @@ def test_data_fingerprint_of_a_drive_without_pairs_file_is_the_earlier_versions(
     assert before == earlier.hexdigest()[:12]
     (sequence.directory / "pairs.jsonl").write_text('{"i": 0, "j": 1}\n')
     assert data_fingerprint(KittiOdometry(tmp_path), [0]) != before
+
+
+def tiny_drive(root: Path) -> tuple[KittiOdometry, PairProtocol]:
+    """A 5-scan drive (sequence 0) with scans last modified an hour ago, as a drive on disk is: a
+    scan modified within the last seconds is hashed again every run (content_hash.RACY_SECONDS)."""
+    from helpers.kitti_layout import TINY_PROTOCOL, straight_drive, write_sequence
+
+    world = np.random.default_rng(2).uniform(-20, 20, size=(1500, 3))
+    write_sequence(root, 0, world, straight_drive(5, step=1.0))
+    dataset = KittiOdometry(root)
+    past = time.time() - 3600
+    for scan in dataset[0].scan_paths:
+        os.utime(scan, (past, past))
+    return dataset, PairProtocol.from_config({**TINY_PROTOCOL, "splits": {"test": [0]}})
+
+
+def shifted(scan: Path, metres: float) -> bytes:
+    """The scan's bytes with every point moved `metres` along x: the same size, other points."""
+    points = np.fromfile(scan, dtype=np.float32).reshape(-1, 4).copy()
+    points[:, 0] += metres
+    return points.tobytes()
+
+
+def test_a_scan_rewritten_at_the_same_size_refuses_the_pair_list_by_name(tmp_path):
+    """Issue 25, item 5: names and sizes agree, the content does not; the list is refused naming the
+    scan, by dfgat-pairs and by the evaluation's read alike, and the original scan is accepted again."""
+    dataset, protocol = tiny_drive(tmp_path / "data")
+    build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    path = pair_list_path(tmp_path / "pairs", "test")
+    pairs = read_pair_list(path, protocol, "test", dataset)
+    scan = dataset[0].scan_paths[pairs[0].src_frame]
+    original = scan.read_bytes()
+    scan.write_bytes(shifted(scan, 3.0))
+    assert len(scan.read_bytes()) == len(original)
+    named = rf"{scan}: its content changed since the pair list .*test\.tsv was built"
+    with pytest.raises(PairListError, match=named):
+        read_pair_list(path, protocol, "test", KittiOdometry(dataset.root))
+    with pytest.raises(PairListError, match=named):
+        build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    scan.write_bytes(original)
+    assert len(read_pair_list(path, protocol, "test", KittiOdometry(dataset.root))) == len(pairs)
+
+
+def test_an_untouched_resume_reads_no_scan_again(tmp_path):
+    """The content hashes are cached by size and mtime beside the lists: a second read hashes nothing,
+    a touched scan (same bytes) is read again and still passes."""
+    from dfgat.files.content_hash import CACHE_NAME, ContentHashes
+
+    dataset, protocol = tiny_drive(tmp_path / "data")
+    build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    path = pair_list_path(tmp_path / "pairs", "test")
+    first = ContentHashes(tmp_path / "pairs" / CACHE_NAME)
+    pairs = read_pair_list(path, protocol, "test", dataset, hashes=first)
+    used = {frame for pair in pairs for frame in (pair.src_frame, pair.ref_frame)}
+    assert first.computed == 0  # dfgat-pairs hashed them and saved the cache
+    scan = dataset[0].scan_paths[min(used)]
+    os.utime(scan)  # touched now: its mtime no longer matches the cache
+    touched = ContentHashes(tmp_path / "pairs" / CACHE_NAME)
+    assert read_pair_list(path, protocol, "test", dataset, hashes=touched) and touched.computed == 1
+    resumed = ContentHashes(tmp_path / "pairs" / CACHE_NAME)
+    read_pair_list(path, protocol, "test", dataset, hashes=resumed)
+    assert resumed.computed == 1  # the touched scan is racily recent: hashed again, not trusted by mtime
+    past = time.time() - 60
+    os.utime(scan, (past, past))
+    settled = ContentHashes(tmp_path / "pairs" / CACHE_NAME)
+    read_pair_list(path, protocol, "test", dataset, hashes=settled)
+    again = ContentHashes(tmp_path / "pairs" / CACHE_NAME)
+    read_pair_list(path, protocol, "test", dataset, hashes=again)
+    assert (settled.computed, again.computed) == (1, 0)
+
+
+def test_a_pair_list_without_content_hashes_is_kept_while_its_scans_are_older(tmp_path):
+    """A list an older dfgat wrote (no `scans` line) loses nothing: read as it is while no scan was
+    modified after it, given its hashes by dfgat-pairs, and refused by name once a scan is newer."""
+    dataset, protocol = tiny_drive(tmp_path / "data")
+    build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    path = pair_list_path(tmp_path / "pairs", "test")
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(line for line in lines if not line.startswith("# scans:")))
+    assert read_pair_list(path, protocol, "test", dataset)
+    summary = build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    assert summary["test"]["reused"] and path.read_text() == "".join(lines)
+
+    path.write_text("".join(line for line in lines if not line.startswith("# scans:")))
+    scan = dataset[0].scan_paths[read_pair_list(path)[0].ref_frame]
+    later = path.stat().st_mtime + 5
+    os.utime(scan, (later, later))
+    with pytest.raises(
+        PairListError, match=rf"{scan}: modified after the pair list .*records no content hashes"
+    ):
+        read_pair_list(path, protocol, "test", dataset)

@@ -4,6 +4,7 @@ pairs, and a method that cannot run is left out by its own answer."""
 import csv
 import json
 import logging
+import os
 from pathlib import Path
 
 import numpy as np
@@ -156,3 +157,62 @@ def test_a_method_that_cannot_run_is_left_out_by_its_own_answer(registry, tmp_pa
     assert kept == ["icp_identity"] and "keypoints" in skipped["keypoints_ransac"]
     with pytest.raises(ValueError, match=r"methods=\['sift'\]: unknown"):
         runnable_methods(["sift"], MethodInputs())
+
+
+def test_methods_in_another_order_resume_the_same_journal(registry, tmp_path):
+    """Issue 25, item 7: the benchmark runs its methods in the registry's order whatever order they
+    are given in, so the journal keys them as a set; a finished run is read back, not computed again,
+    also from a journal that stored them in the given order (an older dfgat's)."""
+    root = drives(tmp_path / "sets")
+    seen: list = []
+    register_recorder(seen)
+    first = dfgat_eval(root, tmp_path / "run", "methods=[toy_seen,icp_identity]")
+    assert len(seen) == 4
+    journal = tmp_path / "run" / "records.jsonl"
+    header, *records = journal.read_text().splitlines(keepends=True)
+    assert json.loads(header)["key"]["methods"] == ["icp_identity", "toy_seen"]
+    older = json.loads(header)
+    older["key"]["methods"] = ["toy_seen", "icp_identity"]
+    journal.write_text(json.dumps(older) + "\n" + "".join(records))
+    again = dfgat_eval(root, tmp_path / "run", "methods=[icp_identity,toy_seen]")
+    assert len(seen) == 4 and again["methods"] == first["methods"]
+
+
+def test_a_checkpoint_retrained_at_the_same_path_is_refused_not_resumed(registry, tmp_path):
+    """Issue 25, item 7: checkpoints are keyed by content, so one retrained at the same path refuses
+    the journal naming the file (or, with other_settings=set_aside, the stale records are moved
+    aside and every pair evaluated again). A journal without the checkpoint's hash (an older dfgat)
+    resumes while the checkpoint is older than it, and is refused once it was modified later."""
+    from dfgat.files.settings import SettingsMismatchError
+
+    root = drives(tmp_path / "sets")
+    seen: list = []
+    register_recorder(seen)
+    checkpoint = tmp_path / "matcher.ckpt"
+    checkpoint.write_bytes(b"epoch 1")
+    run = [root, tmp_path / "run", "methods=[toy_seen]", f"matcher_ckpt={checkpoint}"]
+    dfgat_eval(*run)
+    journal = tmp_path / "run" / "records.jsonl"
+    assert json.loads(journal.read_text().splitlines()[0])["key"]["matcher_ckpt_sha1"]
+    checkpoint.write_bytes(b"epoch 2")  # retrained: the same path, the same size
+    with pytest.raises(
+        SettingsMismatchError, match=rf"matcher_ckpt_sha1: .*content changed since: {checkpoint}"
+    ):
+        dfgat_eval(*run)
+    assert len(seen) == 4
+    dfgat_eval(*run, "other_settings=set_aside")
+    assert len(seen) == 8 and len(list((tmp_path / "run").glob("previous-*/records.jsonl"))) == 1
+
+    header, *records = journal.read_text().splitlines(keepends=True)
+    older = json.loads(header)
+    for entry in ("matcher_ckpt_sha1", "backbone_ckpt_sha1", "mdgat_ckpt_sha1", "scans"):
+        del older["key"][entry]
+    journal.write_text(json.dumps(older) + "\n" + "".join(records))
+    dfgat_eval(*run)  # every file it rests on is older than the journal: resumed, and hashed now
+    assert len(seen) == 8
+    assert json.loads(journal.read_text().splitlines()[0])["key"]["matcher_ckpt_sha1"]
+    journal.write_text(json.dumps(older) + "\n" + "".join(records))
+    later = journal.stat().st_mtime + 5
+    os.utime(checkpoint, (later, later))
+    with pytest.raises(SettingsMismatchError, match=rf"content changed since: {checkpoint}"):
+        dfgat_eval(*run)
