@@ -125,6 +125,12 @@ def probes(scratch: Path) -> list[Probe]:
         finally:
             scan.write_bytes(original)
 
+    def retrained_checkpoint() -> subprocess.CompletedProcess:
+        # retrained at the same path and size: the finished run's records came from the old one
+        checkpoint = scratch / "matcher.ckpt"
+        checkpoint.write_bytes(b"epoch 2")
+        return evaluate("methods=[icp_identity]", f"matcher_ckpt={checkpoint}", folder=scratch / "run_ckpt")()
+
     inference = lambda key, value: lambda b: b["inference"].__setitem__(key, value)  # noqa: E731
     bundles = {
         "inference='abc'": lambda b: b.__setitem__("inference", "abc"),
@@ -196,13 +202,16 @@ def probes(scratch: Path) -> list[Probe]:
             lambda: command("synth", *data[:1], f"data.root={root}", "data.sequences=[-1]", cwd=scratch),
             root,
         ),
+        Probe(7, "eval, matcher_ckpt retrained at the same path", retrained_checkpoint, scratch / "run_ckpt"),
     ]
     return found
 
 
 def prepare(scratch: Path) -> None:
-    """A 12-scan drive (sequence 10), its pair lists and one finished evaluation in run/."""
+    """A 12-scan drive (sequence 10), its pair lists, one finished evaluation in run/ and one with a
+    matcher checkpoint in run_ckpt/."""
     root, pairs = scratch / "data", scratch / "pairs"
+    (scratch / "matcher.ckpt").write_bytes(b"epoch 1")
     steps = [
         (
             "synth",
@@ -228,6 +237,15 @@ def prepare(scratch: Path) -> None:
             f"paths.pairs_dir={pairs}",
             "methods=[icp_identity]",
             f"hydra.run.dir={scratch / 'run'}",
+        ),
+        (
+            "eval",
+            *DATA,
+            f"data.root={root}",
+            f"paths.pairs_dir={pairs}",
+            "methods=[icp_identity]",
+            f"matcher_ckpt={scratch / 'matcher.ckpt'}",
+            f"hydra.run.dir={scratch / 'run_ckpt'}",
         ),
     ]
     for name, *arguments in steps:
