@@ -318,13 +318,13 @@ def test_data_fingerprint_of_a_drive_without_pairs_file_is_the_earlier_versions(
     assert data_fingerprint(KittiOdometry(tmp_path), [0]) != before
 
 
-def tiny_drive(root: Path) -> tuple[KittiOdometry, PairProtocol]:
-    """A 5-scan drive (sequence 0) with scans last modified an hour ago, as a drive on disk is: a
+def tiny_drive(root: Path, frames: int = 5) -> tuple[KittiOdometry, PairProtocol]:
+    """A drive of `frames` scans (sequence 0) with scans last modified an hour ago, as a drive on disk is: a
     scan modified within the last seconds is hashed again every run (content_hash.RACY_SECONDS)."""
     from helpers.kitti_layout import TINY_PROTOCOL, straight_drive, write_sequence
 
     world = np.random.default_rng(2).uniform(-20, 20, size=(1500, 3))
-    write_sequence(root, 0, world, straight_drive(5, step=1.0))
+    write_sequence(root, 0, world, straight_drive(frames, step=1.0))
     dataset = KittiOdometry(root)
     past = time.time() - 3600
     for scan in dataset[0].scan_paths:
@@ -407,3 +407,35 @@ def test_a_pair_list_without_content_hashes_is_kept_while_its_scans_are_older(tm
         PairListError, match=rf"{scan}: modified after the pair list .*records no content hashes"
     ):
         read_pair_list(path, protocol, "test", dataset)
+
+
+def test_a_scan_rewritten_between_a_kill_and_the_resume_is_refined_again(tmp_path, monkeypatch):
+    """The refinement journal is keyed by the scans' content: pairs refined from the old scan are not
+    carried into the resumed list."""
+    import dfgat.data.pairs as pairs_module
+
+    dataset, protocol = tiny_drive(tmp_path / "data", frames=12)
+    refine, refined = pairs_module._refine, []
+
+    def killed_after_one(job):
+        if refined:
+            raise KeyboardInterrupt  # the kill, after one pair reached the journal
+        refined.append(job)
+        return refine(job)
+
+    monkeypatch.setattr(pairs_module, "_refine", killed_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    journal = tmp_path / "pairs" / ".tiny.journal.jsonl"
+    assert len(journal.read_text().splitlines()) == 2  # the header and one refined pair
+
+    def counted(job):
+        refined.append(job)
+        return refine(job)
+
+    refined.clear()
+    monkeypatch.setattr(pairs_module, "_refine", counted)
+    scan = dataset[0].scan_paths[0]
+    scan.write_bytes(shifted(scan, 3.0))
+    summary = build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    assert len(refined) == summary["test"]["pairs"] + summary["test"]["dropped"] > 1

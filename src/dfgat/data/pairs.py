@@ -502,11 +502,15 @@ def _write_atomic(path: Path, lines: Iterable[str]) -> None:
             handle.write(line + "\n")
 
 
-def _refinement_journal(path: Path, protocol: PairProtocol, data: str) -> Journal:
-    """The append-only record of refined pairs, so a killed run resumes where it stopped. Its policy
-    on other settings or data is `restart`: refining is cheap to redo and the lists it feeds are
-    rebuilt from it, so nothing of another setup can leak into them."""
-    return Journal(path, {"fingerprint": protocol.fingerprint, "data": data}, "ICP refinement")
+def _refinement_journal(path: Path, protocol: PairProtocol, data: str, scans: Mapping[str, str]) -> Journal:
+    """The append-only record of refined pairs, so a killed run resumes where it stopped, keyed by
+    the content hashes of the scans refined too (a scan rewritten between a kill and the resume is
+    refined again). Its policy on other settings or data is `restart`: refining is cheap to redo and
+    the lists it feeds are rebuilt from it, so nothing of another setup can leak into them."""
+    content = hashlib.sha1(json.dumps(dict(scans), sort_keys=True).encode()).hexdigest()[:16]
+    return Journal(
+        path, {"fingerprint": protocol.fingerprint, "data": data, "scans": content}, "ICP refinement"
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -615,7 +619,10 @@ def build_pair_lists(
 
     all_jobs = _candidate_jobs(dataset, protocol, pending_splits)
     journal = _refinement_journal(
-        output_dir / f".{protocol.name}.journal.jsonl", protocol, "+".join(data[s] for s in pending_splits)
+        output_dir / f".{protocol.name}.journal.jsonl",
+        protocol,
+        "+".join(data[s] for s in pending_splits),
+        scan_digests(dataset, [job for split in pending_splits for job in all_jobs[split]], hashes),
     )
     if overwrite:
         journal.remove()
