@@ -4,13 +4,12 @@ matching metrics printed (the registration benchmark on scans is dfgat-eval)."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig
 
-from dfgat.workflow.job import log, print_config, save_run_info
-from dfgat.workflow.training import instantiate_list, read_ckpt_path
+from dfgat.workflow.job import log
+from dfgat.workflow.training import instantiate_list, read_ckpt_path, start_lightning_job
 
 # DFGAT paper, Table 1 (KITTI), in percent
 PAPER_MATCHING = {"precision": 80.4, "accuracy": 90.2, "recall": 76.1, "f1": 78.2}
@@ -66,21 +65,12 @@ def print_matching_table(metrics: Mapping[str, float], stage: str, threshold: fl
 
 def evaluate(cfg: DictConfig) -> dict[str, float]:
     """Build the datamodule and the model from the config, load ckpt_path, test; returns the metrics."""
-    import lightning as L
-    import torch
-    from hydra.core.hydra_config import HydraConfig
     from hydra.utils import instantiate
 
     checkpoint = read_ckpt_path(cfg.ckpt_path)  # first: a missing ckpt_path fails before any output
-    print_config(cfg, ("data", "protocol", "datamodule", "model", "ckpt_path"))
-    output_dir = Path(HydraConfig.get().runtime.output_dir)
-    save_run_info(cfg, output_dir)
-    if cfg.get("torch_threads"):
-        torch.set_num_threads(int(cfg.torch_threads))
-    L.seed_everything(cfg.seed, workers=True)
-
-    datamodule = instantiate(cfg.datamodule)
-    model = instantiate(cfg.model)
+    output_dir, datamodule, model = start_lightning_job(
+        cfg, ("data", "protocol", "datamodule", "model", "ckpt_path")
+    )
     recorded = checkpoint.get("matcher_config")
     if recorded is not None:
         differences = config_differences(recorded, model.matcher.config)

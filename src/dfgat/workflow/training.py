@@ -66,10 +66,27 @@ def start_from_weights(model: Any, path: str) -> str:
     return " and ".join(names)
 
 
+def start_lightning_job(cfg: DictConfig, printed: tuple[str, ...]) -> tuple[Path, Any, Any]:
+    """What a training or testing job does once its inputs are checked: print the config keys
+    `printed`, record the run folder, set torch's threads, seed everything, and build the datamodule
+    and the module -> (the run folder, datamodule, module)."""
+    import lightning as L
+    import torch
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.utils import instantiate
+
+    print_config(cfg, printed)
+    output_dir = Path(HydraConfig.get().runtime.output_dir)
+    save_run_info(cfg, output_dir)
+    if cfg.get("torch_threads"):
+        # on a small CPU the loader workers need the other cores: oversubscribed OpenMP is far slower
+        torch.set_num_threads(int(cfg.torch_threads))
+    L.seed_everything(cfg.seed, workers=True)
+    return output_dir, instantiate(cfg.datamodule), instantiate(cfg.model)
+
+
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit (resuming from ckpt_path when given), then test the best checkpoint; returns the metrics."""
-    import lightning as L
-    from hydra.core.hydra_config import HydraConfig
     from hydra.utils import instantiate
 
     # refused before anything is written or built
@@ -79,18 +96,9 @@ def train(cfg: DictConfig) -> dict[str, float]:
             "train=false tests a trained model: pass ckpt_path=<a checkpoint of this task> "
             "or init_weights=<a weights bundle, or shipped>"
         )
-    print_config(cfg, ("data", "protocol", "datamodule", "model", "trainer", "seed", "ckpt_path"))
-    output_dir = Path(HydraConfig.get().runtime.output_dir)
-    save_run_info(cfg, output_dir)
-    if cfg.get("torch_threads"):
-        import torch
-
-        # on a small CPU the loader workers need the other cores: oversubscribed OpenMP is far slower
-        torch.set_num_threads(int(cfg.torch_threads))
-    L.seed_everything(cfg.seed, workers=True)
-
-    datamodule = instantiate(cfg.datamodule)
-    model = instantiate(cfg.model)
+    output_dir, datamodule, model = start_lightning_job(
+        cfg, ("data", "protocol", "datamodule", "model", "trainer", "seed", "ckpt_path")
+    )
     if cfg.get("init_weights") and (cfg.get("train", True) or ckpt_path is None):
         # a fine-tune's start, or (train=false) the weights tested as they are
         if ckpt_path is None:
