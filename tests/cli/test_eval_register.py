@@ -576,3 +576,33 @@ def test_an_export_that_fails_midway_leaves_the_earlier_bundle_whole(tmp_path, m
         export_weights(tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", out)
     assert out.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+
+
+def test_on_a_full_disk_the_outputs_keep_their_earlier_files_whole(tmp_path):
+    """A 64 KiB tmpfs filled near full: dfgat-register's --out files, a PNG and a weights export each
+    leave the complete earlier file (never a partial or 0-byte one) and no temporary."""
+    from dfgat.cli.register import write_transform
+    from dfgat.viz.matches import write_png
+    from helpers.full_disk import files_on, fill, small_disk
+
+    write_tiny_checkpoints(tmp_path, match_threshold=0.2)
+    bundle_size = (
+        export_weights(tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", tmp_path / "b.pt").stat().st_size
+    )
+    with small_disk(tmp_path / "disk", size_kib=max(64, 2 * bundle_size // 1024 + 64)) as disk:
+        poses = [disk / "pose.txt", disk / "pose.npy", disk / "pose.kitti.txt"]
+        write_transform(poses, np.eye(4))
+        write_png(disk / "matches.png", np.zeros((64, 64, 3), dtype=np.uint8))
+        export_weights(tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", disk / "bundle.pt")
+        before = files_on(disk)
+        fill(disk, leave_bytes=512)
+        moved = np.eye(4)
+        moved[:3, 3] = [1.0, 2.0, 3.0]
+        with pytest.raises(OSError):
+            write_transform(poses, moved)
+        with pytest.raises(OSError):
+            write_png(disk / "matches.png", np.full((256, 256, 3), 7, dtype=np.uint8))
+        with pytest.raises(OSError):
+            export_weights(tmp_path / "backbone.pt", tmp_path / "matcher.ckpt", disk / "bundle.pt")
+        assert files_on(disk) == before
+        assert not [p.name for p in disk.iterdir() if p.name.startswith(".")]

@@ -425,3 +425,23 @@ def test_seeds_table_gives_mean_std_and_marks_only_differences_beyond_two_std(tm
 
 def test_no_seeds_table_without_repeated_settings(loss_ablation):
     assert "seeds" not in build_report(loss_ablation)["tables"]
+
+
+def test_on_a_full_disk_a_report_keeps_its_earlier_files_whole(loss_ablation, tmp_path, capsys):
+    """A tmpfs filled near full: dfgat-report --force fails with one line and exit 2, and every file
+    of the earlier report is still whole; no temporary is left."""
+    from helpers.full_disk import files_on, fill, small_disk
+
+    first = tmp_path / "first"
+    assert main([str(loss_ablation), "--out", str(first)]) == 0
+    size_kib = sum(p.stat().st_size for p in first.iterdir()) // 1024
+    with small_disk(tmp_path / "disk", size_kib=max(64, 2 * size_kib + 64)) as disk:
+        assert main([str(loss_ablation), "--out", str(disk), "--title", "First"]) == 0
+        before = files_on(disk)
+        fill(disk, leave_bytes=512)
+        capsys.readouterr()
+        assert main([str(loss_ablation), "--out", str(disk), "--title", "Second", "--force"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("dfgat-report: error: ") and err.count("\n") == 1
+        assert files_on(disk) == before
+        assert not [p.name for p in disk.iterdir() if p.name.startswith(".")]

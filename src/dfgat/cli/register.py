@@ -13,6 +13,7 @@ correspondences: the reason is printed and no file is written).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -86,6 +87,9 @@ def write_transform(paths: Sequence[Path], transform: np.ndarray) -> list[Path]:
         with open(temporary[1], "wb") as handle:
             np.save(handle, transform)
         np.savetxt(temporary[2], transform[:3, :4].reshape(1, 12), fmt="%.9e")
+        for tmp in temporary:  # on disk before any rename
+            with open(tmp, "rb") as handle:
+                os.fsync(handle.fileno())
         for tmp, path in zip(temporary, paths):
             tmp.replace(path)
     except OSError as error:

@@ -6,11 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 from scipy.spatial import cKDTree
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.geometry.se3 import apply, invert
+from dfgat.viz.matches import write_png
 
 # Colour stops from low to high (dark blue, cyan, green, yellow, red), a turbo-like ramp.
 _RAMP = np.array(
@@ -88,7 +88,4 @@ def render_birds_eye(
         max(start_rows[0] - 4, 0) : start_rows[0] + 5, max(start_columns[0] - 4, 0) : start_columns[0] + 5
     ] = START_COLOUR
 
-    png_path.parent.mkdir(parents=True, exist_ok=True)
-    if not o3d.io.write_image(filename=str(png_path), image=o3d.geometry.Image(np.ascontiguousarray(image))):
-        raise OSError(f"could not write {png_path}")
-    return png_path
+    return write_png(png_path, image)

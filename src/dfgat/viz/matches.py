@@ -5,10 +5,12 @@ written with Open3D like `dfgat.viz.birdseye`."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
+from dfgat.files.atomic import names_file_on_error
 from dfgat.geometry.se3 import apply
 
 BACKGROUND_COLOUR = np.array([255, 255, 255], dtype=np.uint8)
@@ -121,13 +123,26 @@ def draw_matches(
 
 
 def write_png(path: str | Path, image: np.ndarray) -> Path:
-    """image: (H, W, 3) uint8 -> a PNG at `path` (parent folders created). Returns the path."""
+    """image: (H, W, 3) uint8 -> a PNG at `path` (parent folders created), whole or not at all: written
+    to a temporary beside it, synced and renamed onto it (a full disk keeps an earlier picture).
+    Returns the path."""
     import open3d as o3d
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not o3d.io.write_image(filename=str(path), image=o3d.geometry.Image(np.ascontiguousarray(image))):
-        raise OSError(f"could not write {path}")
+    temporary = path.with_name(f".{path.stem}.tmp.png")  # Open3D picks the format by the extension
+    try:
+        with names_file_on_error(path):
+            written = o3d.io.write_image(
+                filename=str(temporary), image=o3d.geometry.Image(np.ascontiguousarray(image))
+            )
+            if not written:
+                raise OSError(f"could not write {path}")
+            with open(temporary, "rb") as handle:
+                os.fsync(handle.fileno())
+            os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
     return path
 
 
