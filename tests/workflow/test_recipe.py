@@ -5,7 +5,6 @@ refused with one line before anything runs; the checkpoint a step hands on is ch
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -99,13 +98,14 @@ EPOCHS = 40
 
 @pytest.fixture()
 def tiny_recipe(tmp_path) -> tuple[Path, dict]:
-    """A config folder (the shipped one plus recipe/tiny.yaml) and the environment that selects it."""
+    """A folder of the user's own configs holding recipe/tiny.yaml (DFGAT_CONFIG_DIR puts it beside
+    the shipped tree), and the environment that selects it."""
     protocol = PairProtocol.from_config(
         OmegaConf.to_container(compose_config("train").protocol, resolve=True)
     )
     fake_cache = write_fake_cache(tmp_path / "cache", protocol)
     config_dir = tmp_path / "conf"
-    shutil.copytree(CONFIG_DIR, config_dir, ignore=shutil.ignore_patterns("__pycache__"))
+    (config_dir / "recipe").mkdir(parents=True)
     recipe = {
         "name": "tiny",
         "runs": str(tmp_path / "runs"),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from dfgat.cli.common import config_dir, print_config, reports_hydra_errors, reports_user_errors
+from dfgat.cli.common import config_dir, reports_hydra_errors, reports_user_errors
 from dfgat.workflow.stages import synthesise
 
 
@@ -13,7 +13,6 @@ from dfgat.workflow.stages import synthesise
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="synth")
 @reports_user_errors("dfgat-synth")
 def main(cfg: DictConfig) -> None:
-    print_config(cfg, ("data", "sensor"))
     synthesise(cfg)
 
 

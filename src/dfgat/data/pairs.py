@@ -364,15 +364,24 @@ def scan_digests(dataset: Any, pairs: Iterable[Any], hashes: ContentHashes) -> d
     return digests
 
 
+def scans_fingerprint(digests: Mapping[str, str]) -> str:
+    """SHA-1 (16 hex digits) of scans' content hashes (scan_digests): one value for a journal key."""
+    return hashlib.sha1(json.dumps(dict(digests), sort_keys=True).encode()).hexdigest()[:16]
+
+
 def _check_scans(
-    path: Path, dataset: KittiOdometry, pairs: Sequence[Pair], hashes: ContentHashes
+    path: Path,
+    header: Mapping[str, str],
+    dataset: KittiOdometry,
+    pairs: Sequence[Pair],
+    hashes: ContentHashes,
 ) -> dict[str, str]:
     """Refuse a pair list one of whose scans changed since it was built, naming the scan; returns the
     scans' content hashes now. A list written before content hashes records none: its scans are
     taken as unchanged when none was modified after the list was written (dfgat-pairs then records
     their hashes), and a scan modified later refuses it."""
     digests = scan_digests(dataset, pairs, hashes)
-    recorded = _read_header(path).get("scans")
+    recorded = header.get("scans")
     if recorded is None:
         written = path.stat().st_mtime_ns
         for name in digests:
@@ -444,7 +453,8 @@ def _read_header(path: Path) -> dict[str, str]:
     return header
 
 
-def _check_header(path: Path, protocol: PairProtocol, split: str, data: str | None = None) -> None:
+def _check_header(path: Path, protocol: PairProtocol, split: str, data: str | None = None) -> dict[str, str]:
+    """Refuse a pair list written under another protocol, split or data; returns its header."""
     header = _read_header(path)
     if header.get("protocol") != protocol.name or header.get("fingerprint") != protocol.fingerprint:
         raise PairListError(
@@ -460,6 +470,7 @@ def _check_header(path: Path, protocol: PairProtocol, split: str, data: str | No
             f"of its scans and poses, the dataset's now {data}): the scans or poses changed since. "
             "Rebuild it with `dfgat-pairs overwrite=true` (or remove the file)."
         )
+    return header
 
 
 def read_pair_list(
@@ -479,7 +490,7 @@ def read_pair_list(
     if protocol is not None:
         split = split or path.stem
         data = data_fingerprint(dataset, protocol.splits[split]) if dataset is not None else None
-        _check_header(path, protocol, split, data)
+        header = _check_header(path, protocol, split, data)
     pairs = []
     with open(path) as handle:
         for line_number, line in enumerate(handle, start=1):
@@ -491,7 +502,7 @@ def read_pair_list(
             pairs.append(Pair.from_row(values))
     if protocol is not None and dataset is not None:
         hashes = hashes or ContentHashes(path.parent / CACHE_NAME)
-        _check_scans(path, dataset, pairs, hashes)
+        _check_scans(path, header, dataset, pairs, hashes)
         hashes.save()
     return pairs
 
@@ -507,9 +518,10 @@ def _refinement_journal(path: Path, protocol: PairProtocol, data: str, scans: Ma
     the content hashes of the scans refined too (a scan rewritten between a kill and the resume is
     refined again). Its policy on other settings or data is `restart`: refining is cheap to redo and
     the lists it feeds are rebuilt from it, so nothing of another setup can leak into them."""
-    content = hashlib.sha1(json.dumps(dict(scans), sort_keys=True).encode()).hexdigest()[:16]
     return Journal(
-        path, {"fingerprint": protocol.fingerprint, "data": data, "scans": content}, "ICP refinement"
+        path,
+        {"fingerprint": protocol.fingerprint, "data": data, "scans": scans_fingerprint(scans)},
+        "ICP refinement",
     )
 
 
@@ -605,10 +617,10 @@ def build_pair_lists(
         if older and not overwrite:
             log.warning("%s: written by an older dfgat without a data fingerprint; building it again", path)
         if path.is_file() and not overwrite and not older:
-            _check_header(path, protocol, split, data[split])
+            header = _check_header(path, protocol, split, data[split])
             reused = read_pair_list(path)
-            scans = _check_scans(path, dataset, reused, hashes)
-            if "scans" not in _read_header(path):
+            scans = _check_scans(path, header, dataset, reused, hashes)
+            if "scans" not in header:
                 _record_scan_digests(path, scans)
             summary[split] = {"path": str(path), "pairs": len(reused), "reused": True}
         else:

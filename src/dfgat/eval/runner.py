@@ -326,11 +326,6 @@ def given_checkpoints(cfg: DictConfig) -> dict[str, Path | None]:
     return {name: path if path is not None and path.is_file() else None for name, path in paths.items()}
 
 
-def scans_fingerprint(scan_digests: Mapping[str, str]) -> str:
-    """SHA-1 of the content hashes of a pair list's scans (`dfgat.data.pairs.scan_digests`)."""
-    return hashlib.sha1(json.dumps(dict(scan_digests), sort_keys=True).encode()).hexdigest()[:16]
-
-
 def journal_key(
     cfg: DictConfig, pairs_fingerprint: str, scans_fingerprint: str | None = None
 ) -> dict[str, Any]:
@@ -367,7 +362,7 @@ def evaluation_journal(
     ContentHashes). Its content hashes (the checkpoints', the scans') were added to the key after
     journals were first written: an older journal is resumed while those files are older than it
     (`Journal`), so nothing finished is lost, and refused once one of them was modified since."""
-    from dfgat.data.pairs import scan_digests
+    from dfgat.data.pairs import scan_digests, scans_fingerprint
 
     digests = scan_digests(dataset, pairs, hashes)
     content_hashes = {"scans": [Path(dataset.root) / name for name in digests]}

@@ -45,6 +45,9 @@ from dfgat.files.atomic import atomic_write_text
 from dfgat.files.settings import describe_differences, settings_differences
 from dfgat.workflow.handover import chosen_checkpoint
 from dfgat.workflow.job import log
+from dfgat.workflow.matcher_metrics import evaluate as test_matcher
+from dfgat.workflow.stages import build_pairs, evaluate, extract_keypoints, synthesise
+from dfgat.workflow.training import train
 
 # `${concat:[a, b],${more}}`: one list of overrides from several (a recipe's own and its user's)
 OmegaConf.register_new_resolver(
@@ -67,48 +70,6 @@ class Stage:
     takes_trainer: bool = False  # takes `trainer=` (and runs without a progress bar)
     on_device: bool = False  # takes `device=`
     skip_when_done: bool = False
-
-
-def _synthesise(cfg: DictConfig) -> Any:
-    from dfgat.workflow.job import print_config
-    from dfgat.workflow.stages import synthesise
-
-    print_config(cfg, ("data", "sensor"))
-    return synthesise(cfg)
-
-
-def _pairs(cfg: DictConfig) -> Any:
-    from dfgat.workflow.job import print_config
-    from dfgat.workflow.stages import build_pairs
-
-    print_config(cfg, ("data", "protocol", "paths"))
-    return build_pairs(cfg)
-
-
-def _extract(cfg: DictConfig) -> Any:
-    from dfgat.workflow.job import print_config
-    from dfgat.workflow.stages import extract_keypoints
-
-    print_config(cfg, ("data", "protocol", "ckpt_path", "cache_dir", "headings", "settings"))
-    return extract_keypoints(cfg)
-
-
-def _train(cfg: DictConfig) -> Any:
-    from dfgat.workflow.training import train
-
-    return train(cfg)
-
-
-def _evaluate(cfg: DictConfig) -> Any:
-    from dfgat.workflow.stages import evaluate
-
-    return evaluate(cfg)
-
-
-def _test_matcher(cfg: DictConfig) -> Any:
-    from dfgat.workflow.matcher_metrics import evaluate
-
-    return evaluate(cfg)
 
 
 def _bundle(options: Mapping[str, Any]) -> Path:
@@ -139,28 +100,28 @@ def _report(options: Mapping[str, Any]) -> dict:
 
 
 STAGES: dict[str, Stage] = {
-    "synthesise": Stage(_synthesise, config="synth", command="dfgat-synth"),
-    "pairs": Stage(_pairs, config="pairs", command="dfgat-pairs"),
+    "synthesise": Stage(synthesise, config="synth", command="dfgat-synth"),
+    "pairs": Stage(build_pairs, config="pairs", command="dfgat-pairs"),
     "train_backbone": Stage(
-        _train,
+        train,
         config="train_backbone",
         command="dfgat-train-backbone",
         trains=True,
         takes_trainer=True,
         skip_when_done=True,
     ),
-    "extract": Stage(_extract, config="extract", command="dfgat-extract", on_device=True),
+    "extract": Stage(extract_keypoints, config="extract", command="dfgat-extract", on_device=True),
     "train_matcher": Stage(
-        _train, config="train", command="dfgat-train", trains=True, takes_trainer=True, skip_when_done=True
+        train, config="train", command="dfgat-train", trains=True, takes_trainer=True, skip_when_done=True
     ),
     "test_matcher": Stage(
-        _test_matcher,
+        test_matcher,
         config="test_matcher",
         command="dfgat-test-matcher",
         takes_trainer=True,
         skip_when_done=True,
     ),
-    "evaluate": Stage(_evaluate, config="eval", command="dfgat-eval", on_device=True),
+    "evaluate": Stage(evaluate, config="eval", command="dfgat-eval", on_device=True),
     "bundle": Stage(_bundle, skip_when_done=True),
     "report": Stage(_report),
 }

@@ -16,6 +16,7 @@ from dfgat.workflow.job import log, optional_count, print_config, required_value
 def synthesise(cfg: DictConfig) -> dict:
     """The embedded synthetic dataset in the KITTI odometry layout (conf/synth.yaml): its sequences
     written under cfg.data.root, or reused when they were written with the same settings."""
+    print_config(cfg, ("data", "sensor"))
     from dfgat.data.synthetic.generate import check_generation_request, generate_dataset
     from dfgat.viz.birdseye import render_birds_eye
 
@@ -56,6 +57,7 @@ def synthesise(cfg: DictConfig) -> dict:
 def build_pairs(cfg: DictConfig) -> dict:
     """A protocol's pair lists with ICP-refined ground truth (conf/pairs.yaml), resumable; with
     data=own, the user's folder of scans is imported into the KITTI layout first."""
+    print_config(cfg, ("data", "protocol", "paths"))
     from dfgat.data.pairs import PairProtocol, build_pair_lists
 
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
@@ -89,6 +91,7 @@ def build_pairs(cfg: DictConfig) -> dict:
 def extract_keypoints(cfg: DictConfig) -> dict:
     """The keypoint cache the matcher trains on (conf/extract.yaml): a trained backbone run over the
     frames of the pair lists, resumable."""
+    print_config(cfg, ("data", "protocol", "ckpt_path", "cache_dir", "headings", "settings"))
     import torch
     from hydra.core.hydra_config import HydraConfig
 
