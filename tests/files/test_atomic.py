@@ -107,3 +107,19 @@ def test_the_new_file_replaces_the_old_one_whole_and_a_reader_of_the_old_one_kee
         atomic_write_text(path, "new")
         assert reader.read() == "old content " * 1000
     assert path.read_text() == "new" and path.stat().st_ino != inode
+
+
+def test_two_writers_of_the_same_file_at_once_both_finish_and_one_whole_version_remains(tmp_path):
+    # the ranks of a DDP run write the same run record at the same moment: each has its own temporary,
+    # so neither renames the other's away (a shared `.NAME.tmp` failed with FileNotFoundError)
+    target = tmp_path / "overrides.yaml"
+    first = atomic_output(target, "w", encoding="utf-8")
+    second = atomic_output(target, "w", encoding="utf-8")
+    first_handle, second_handle = first.__enter__(), second.__enter__()
+    first_handle.write("first\n")
+    second_handle.write("second\n")
+    first.__exit__(None, None, None)
+    assert target.read_text() == "first\n"
+    second.__exit__(None, None, None)
+    assert target.read_text() == "second\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["overrides.yaml"]

@@ -5,6 +5,7 @@ the file (a full disk's OSError names none by itself)."""
 from __future__ import annotations
 
 import os
+import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -27,11 +28,12 @@ def names_file_on_error(path: str | Path) -> Iterator[None]:
 
 @contextmanager
 def atomic_output(path: str | Path, mode: str = "w", **open_kwargs: Any) -> Iterator[IO]:
-    """Open a temporary file `.NAME.tmp` beside `path` for writing; when the block ends without error
-    it is flushed to disk and renamed onto `path`, otherwise removed and the error re-raised (an
-    OSError naming `path`)."""
+    """Open a temporary file `.NAME.<pid>.<token>.tmp` beside `path` for writing; when the block ends
+    without error it is flushed to disk and renamed onto `path`, otherwise removed and the error
+    re-raised (an OSError naming `path`). The temporary's name is the writer's own, so two processes
+    writing the same file (the ranks of a DDP run) never rename each other's temporary away."""
     path = Path(path)
-    temporary = path.with_name(f".{path.name}.tmp")
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:
         with names_file_on_error(path):
             with open(temporary, mode, **open_kwargs) as handle:

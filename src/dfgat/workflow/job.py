@@ -4,6 +4,7 @@ config, record what made its run folder, read the count and path settings it can
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +37,7 @@ def save_hydra_record(cfg: DictConfig) -> None:
 
     from dfgat.files.atomic import atomic_write_text
 
-    if not HydraConfig.initialized():
+    if not HydraConfig.initialized() or _is_secondary_rank():
         return
     hydra_cfg = HydraConfig.get()
     task_cfg = OmegaConf.masked_copy(cfg, [key for key in cfg if key != "hydra"])
@@ -45,6 +46,12 @@ def save_hydra_record(cfg: DictConfig) -> None:
     atomic_write_text(record / "config.yaml", OmegaConf.to_yaml(task_cfg))
     atomic_write_text(record / "hydra.yaml", OmegaConf.to_yaml({"hydra": hydra_cfg}))
     atomic_write_text(record / "overrides.yaml", OmegaConf.to_yaml(hydra_cfg.overrides.task))
+
+
+def _is_secondary_rank() -> bool:
+    """True in the processes a multi-process run starts beside the first (Lightning's DDP launcher
+    re-runs the Hydra job in each, with RANK/LOCAL_RANK set): the run's record is the first's."""
+    return any(os.environ.get(name, "0") != "0" for name in ("RANK", "LOCAL_RANK"))
 
 
 # the folder of a run that holds Hydra's record of it (Hydra's own default name)
