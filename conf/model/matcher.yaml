@@ -37,3 +37,7 @@ gt_rule: ${ground_truth.rule}
 min_positive_share: ${ground_truth.min_positive_share}
 match_threshold: 0.0        # confidence exp(Z_ij) a mutual match needs (SuperGlue: 0.2)
 thresholds_for_best: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
+# how the top-k attention computes in this run: fused (one scaled_dot_product_attention, the fast one)
+# or gathered (each query's k keys gathered: slower to train, the sum order the shipped matcher was trained
+# in, so its recipe repeats it bit for bit); a way of computing, not a weight: bundles do not record it
+attention_kernel: fused

@@ -26,7 +26,8 @@ steps:
     title: matcher (gap_balanced, 256 keypoints, 30 epochs)
     stage: train_matcher
     overrides: [experiment=demo, data=synthetic, cache_name=matcher, model/loss=gap_balanced,
-                datamodule.num_keypoints=256, seed=0, test=false]
+                datamodule.num_keypoints=256, seed=0, test=false,
+                model.attention_kernel=gathered]  # the shipped matcher's sum order: repeats it bit for bit
   bundle:
     title: bundle
     stage: bundle

@@ -6,6 +6,7 @@ from __future__ import annotations
 import lightning as L
 import pytest
 import torch
+from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
@@ -18,7 +19,7 @@ from helpers.matcher import compose, tiny_overrides, tiny_trainer, write_fake_ca
 STEPS = 4
 
 
-def gathered_topk_attention(query, key, value, topk=None, key_mask=None, return_weights=False):
+def gathered_topk_attention(query, key, value, topk=None, key_mask=None, return_weights=False, kernel=None):
     """Top-k attention as written before issue 22 (and as the paper states it): each query's k
     largest logits, a softmax over those k, their k values gathered and weighted."""
     d = query.shape[-1]
@@ -47,10 +48,10 @@ class Losses(L.Callback):
         self.values.append(float(outputs["loss"]))
 
 
-def seeded_matcher_losses(fake_cache, tmp_path) -> list[float]:
+def seeded_matcher_losses(fake_cache, tmp_path, *overrides: str) -> list[float]:
     # 3 layers of the dfgat schedule at 32 keypoints: self top-k [full, full, 8], so both paths run;
     # one pair a batch, the short (padded) cloud among them
-    cfg = compose([*tiny_overrides(fake_cache), "datamodule.batch_size=1"])
+    cfg = compose([*tiny_overrides(fake_cache), "datamodule.batch_size=1", *overrides])
     L.seed_everything(0, workers=True)
     model = instantiate(cfg.model)
     assert [layer.topk for layer in model.matcher.gnn.self_layers] == [None, None, 8]
@@ -70,12 +71,26 @@ def fake_cache(tmp_path_factory):
 
 def test_fused_topk_attention_trains_like_the_gathered_formulation(fake_cache, tmp_path, monkeypatch):
     fused = seeded_matcher_losses(fake_cache, tmp_path / "fused")
+    gathered = seeded_matcher_losses(fake_cache, tmp_path / "gathered", "model.attention_kernel=gathered")
     monkeypatch.setattr(attention, "topk_attention", gathered_topk_attention)
     reference = seeded_matcher_losses(fake_cache, tmp_path / "reference")
-    assert len(fused) == len(reference) == STEPS
+    assert len(fused) == len(gathered) == len(reference) == STEPS
     assert len(set(reference)) == STEPS  # the steps really trained (the losses move)
     # the same sums in another order: equal to float32 rounding, which a few steps barely grow
     torch.testing.assert_close(torch.tensor(fused), torch.tensor(reference), rtol=1e-4, atol=0.0)
+    torch.testing.assert_close(torch.tensor(gathered), torch.tensor(reference), rtol=1e-4, atol=0.0)
+    assert gathered != fused  # the setting reached the attention: another sum order
+
+
+def test_the_attention_kernel_is_a_way_of_computing_not_part_of_the_matcher(fake_cache):
+    cfg = compose([*tiny_overrides(fake_cache), "model.attention_kernel=gathered"])
+    model = instantiate(cfg.model)
+    kernels = {layer.attention.kernel for layer in model.matcher.gnn.self_layers}
+    assert kernels == {"gathered"}
+    # the weights are the same tensors under either kernel; nothing of it is in the state dict
+    assert not [name for name in model.matcher.state_dict() if "kernel" in name]
+    with pytest.raises(InstantiationException, match="attention kernel must be one of"):
+        instantiate(compose([*tiny_overrides(fake_cache), "model.attention_kernel=gatherd"]).model)
 
 
 def test_pyramids_built_in_a_loader_worker_are_the_in_process_ones(tmp_path):

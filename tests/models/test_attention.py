@@ -26,6 +26,18 @@ def _qkv(b: int = 2, h: int = 4, m: int = 5, n: int = 7, d: int = 8) -> tuple[to
     return torch.randn(b, h, m, d), torch.randn(b, h, n, d), torch.randn(b, h, n, d)
 
 
+@pytest.mark.parametrize("topk", [None, 3, 7])
+def test_the_gathered_kernel_computes_the_fused_kernels_attention(topk) -> None:
+    query, key, value = _qkv(n=7)
+    key_mask = torch.tensor([[True] * 7, [True] * 4 + [False] * 3])
+    fused, fused_weights = topk_attention(query, key, value, topk, key_mask, return_weights=True)
+    gathered, weights = topk_attention(query, key, value, topk, key_mask, True, kernel="gathered")
+    torch.testing.assert_close(gathered, fused)
+    torch.testing.assert_close(weights, fused_weights)
+    with pytest.raises(ValueError, match="one of"):
+        topk_attention(query, key, value, topk, kernel="einsum")
+
+
 @pytest.mark.parametrize("topk", [7, 10])
 def test_topk_at_least_number_of_keys_is_full_attention(topk: int) -> None:
     query, key, value = _qkv(n=7)

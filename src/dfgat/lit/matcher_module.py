@@ -13,6 +13,7 @@ from torchmetrics import MaxMetric, MeanMetric, SumMetric
 from dfgat.lit.optim import optimizer_config
 from dfgat.metrics.torch_metrics import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
 from dfgat.models.assignment import check_rule, extract_matches, ground_truth_assignment, matchable_share
+from dfgat.models.attention import set_attention_kernel
 from dfgat.models.encoders import plain_config
 from dfgat.models.matcher import DFGATMatcher
 
@@ -77,7 +78,9 @@ class MatcherModule(L.LightningModule):
 
     `schedule` is the decay schedule as configured ({name, self_k, cross_k}, `conf/model/schedule`),
     kept with the hyper-parameters so a checkpoint names it; the graph network is built from it by
-    the config (`model.matcher.gnn.schedule`), not here.
+    the config (`model.matcher.gnn.schedule`), not here. `attention_kernel` is how the attention
+    computes during this run (`dfgat.models.attention.topk_attention`): "gathered" repeats runs made
+    before the fused kernel bit for bit; bundles do not record it.
     """
 
     # constructor arguments that are modules or factories: built from the config, never stored
@@ -95,6 +98,7 @@ class MatcherModule(L.LightningModule):
         min_positive_share: float = 0.0,
         thresholds_for_best: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
         schedule: Mapping[str, Any] | None = None,
+        attention_kernel: str = "fused",
     ):
         super().__init__()
         # the modules and the optimiser factories are built from the config; keep them out of the
@@ -108,6 +112,7 @@ class MatcherModule(L.LightningModule):
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
         self.matcher = matcher
+        set_attention_kernel(self.matcher, attention_kernel)
         self.loss = loss
         self.train_loss = MeanMetric()
         self.stage_metrics = nn.ModuleDict(

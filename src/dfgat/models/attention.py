@@ -20,6 +20,7 @@ def topk_attention(
     topk: int | None = None,
     key_mask: Tensor | None = None,
     return_weights: bool = False,
+    kernel: str = "fused",
 ) -> tuple[Tensor, Tensor | None]:
     """Scaled dot-product attention in which each query attends only to its `topk` highest-logit keys.
 
@@ -35,9 +36,17 @@ def topk_attention(
     `scaled_dot_product_attention`, whose backward is a dense matmul. Gathering each query's k values
     instead, (B, H, M, k, D), costs a scatter into a (B, H, M, N, D) gradient in the backward pass:
     five times slower at K = 256 on a CPU (bench/train_throughput.py).
+
+    `kernel="gathered"` computes the same attention that slower way, in the sum order of the
+    matchers trained before the fused kernel (the shipped one among them), so that their training
+    runs repeat bit for bit; the two kernels agree to float32 rounding.
     """
     if topk is not None and topk < 1:
         raise ValueError(f"topk must be None or at least 1, got {topk}")
+    if kernel == "gathered":
+        return gathered_topk_attention(query, key, value, topk, key_mask, return_weights)
+    if kernel != "fused":
+        raise ValueError(f"attention kernel must be one of {ATTENTION_KERNELS}, got {kernel!r}")
     if key_mask is not None and bool(key_mask.all()):
         key_mask = None  # no padding: masking would only cost time
     if topk is not None and topk < key.shape[2]:
@@ -51,6 +60,57 @@ def topk_attention(
         return out, None
     logits = torch.einsum("bhmd,bhnd->bhmn", query, key) / query.shape[-1] ** 0.5
     return out, torch.softmax(logits if bias is None else logits + bias, dim=-1)
+
+
+# the ways `topk_attention` can compute the same attention (its docstring says when each is used)
+ATTENTION_KERNELS = ("fused", "gathered")
+
+
+def gathered_topk_attention(
+    query: Tensor,
+    key: Tensor,
+    value: Tensor,
+    topk: int | None = None,
+    key_mask: Tensor | None = None,
+    return_weights: bool = False,
+) -> tuple[Tensor, Tensor | None]:
+    """`topk_attention` with each query's k logits and values gathered: a softmax over the k, then
+    the k values weighted and summed, (B, H, M, k, D). Shapes as `topk_attention`."""
+    d = query.shape[-1]
+    logits = torch.einsum("bhmd,bhnd->bhmn", query, key) / d**0.5
+    masked = torch.finfo(logits.dtype).min  # finite: an all-padded query gets uniform weights
+    if key_mask is not None and bool(key_mask.all()):
+        key_mask = None
+    if key_mask is not None:
+        logits = logits.masked_fill(~key_mask[:, None, None, :], masked)
+    n = key.shape[2]
+    if topk is None or topk >= n:
+        weights = torch.softmax(logits, dim=-1)
+        out = torch.einsum("bhmn,bhnd->bhmd", weights, value)
+        return out, (weights if return_weights else None)
+    top_logits, top_index = torch.topk(logits, topk, dim=-1, sorted=False)  # (B, H, M, k)
+    b, h, m, k = top_index.shape
+    if key_mask is not None:  # padded keys are among the k when a cloud has fewer than k real keys
+        top_valid = torch.gather(key_mask[:, None, None, :].expand(b, h, m, n), 3, top_index)
+        top_logits = top_logits.masked_fill(~top_valid, masked)
+    top_weights = torch.softmax(top_logits, dim=-1)  # (B, H, M, k)
+    gathered = torch.gather(
+        value[:, :, None, :, :].expand(b, h, m, n, d), 3, top_index[..., None].expand(b, h, m, k, d)
+    )  # (B, H, M, k, D)
+    out = torch.einsum("bhmk,bhmkd->bhmd", top_weights, gathered)
+    if not return_weights:
+        return out, None
+    return out, torch.zeros_like(logits).scatter(3, top_index, top_weights)
+
+
+def set_attention_kernel(network: nn.Module, kernel: str) -> None:
+    """Make every attention in `network` compute with `kernel` (one of ATTENTION_KERNELS). A way of
+    computing, not a weight: checkpoints and bundles do not record it."""
+    if kernel not in ATTENTION_KERNELS:
+        raise ValueError(f"attention kernel must be one of {ATTENTION_KERNELS}, got {kernel!r}")
+    for module in network.modules():
+        if isinstance(module, DynamicMultiHeadAttention):
+            module.kernel = kernel
 
 
 def _key_bias(key_mask: Tensor, dtype: torch.dtype) -> Tensor:
@@ -88,6 +148,7 @@ class DynamicMultiHeadAttention(nn.Module):
         if width % heads:
             raise ValueError(f"width {width} is not divisible by heads {heads}")
         self.heads = heads
+        self.kernel = "fused"  # how topk_attention computes (set_attention_kernel)
         self.proj_query = nn.Linear(width, width)
         self.proj_key = nn.Linear(width, width)
         self.proj_value = nn.Linear(width, width)
@@ -115,6 +176,7 @@ class DynamicMultiHeadAttention(nn.Module):
             topk=topk,
             key_mask=source_mask,
             return_weights=return_weights,
+            kernel=self.kernel,
         )
         b, h, m, d = out.shape
         return self.merge(out.transpose(1, 2).reshape(b, m, h * d)), weights
