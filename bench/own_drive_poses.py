@@ -1,9 +1,11 @@
 """Ground truth for your own drive, checked on the shared real dev drives with their poses removed:
-KISS-ICP odometry over each drive's scans, then each recorded pair's relative pose refined by ICP as
+odometry over each drive's scans as `dfgat-pairs data=own` runs it (`--odometry`: auto, kiss_icp or
+registration, conf/odometry), then each recorded pair's relative pose refined by ICP as
 `protocol=own_drive` does, against the drive's shipped ICP-refined T_i_j.
 
     python bench/own_drive_poses.py                       # every drive under ../shared/data/real/dev
     python bench/own_drive_poses.py --max-pairs 30
+    python bench/own_drive_poses.py --max-pairs 30 --drives balm_os0_indoor --odometry registration
 
 Prints per drive: scans, odometry seconds, pairs compared, pairs the protocol would drop (and why),
 and the median / 90th percentile translation (cm) and rotation (deg) differences of the kept pairs.
@@ -22,13 +24,15 @@ from omegaconf import OmegaConf
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import IcpSettings, icp_drop_reason
-from dfgat.data.scan_import import OdometrySettings, import_scan_folder
+from dfgat.data.scan_import import ODOMETRY_METHODS, OdometryCheck, OdometrySettings, import_scan_folder
 from dfgat.geometry.registration import icp
 from dfgat.geometry.se3 import invert
 from dfgat.metrics.registration import transform_errors
+from dfgat.workflow.stages import registration_odometry
 
 DEV = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real" / "dev"
 PROTOCOL = Path(__file__).resolve().parents[1] / "conf" / "protocol" / "own_drive.yaml"
+ODOMETRY = Path(__file__).resolve().parents[1] / "conf" / "odometry" / "auto.yaml"
 
 
 def shipped_pairs(folder: Path, min_fitness: float) -> list[tuple[int, int, np.ndarray]]:
@@ -49,11 +53,13 @@ def main() -> int:
     parser.add_argument("--max-pairs", type=int, default=0, help="per drive, evenly spaced; 0 = all")
     parser.add_argument("--max-range", type=float, default=100.0, help="KISS-ICP max_range (voxel = 1 %%)")
     parser.add_argument("--drives", nargs="*", default=None, help="only these drives")
+    parser.add_argument("--odometry", choices=ODOMETRY_METHODS, default="auto", help="conf/odometry's method")
     args = parser.parse_args()
     if not args.dev.is_dir():
         print(f"skipped: {args.dev} is absent")
         return 0
     icp_cfg = OmegaConf.to_container(OmegaConf.load(PROTOCOL).icp)
+    odometry_cfg = OmegaConf.to_container(OmegaConf.load(ODOMETRY))
     settings = IcpSettings(**icp_cfg)
     print(f"ICP as protocol=own_drive: {icp_cfg}")
     print(
@@ -67,11 +73,18 @@ def main() -> int:
             pairs = [pairs[int(k)] for k in np.linspace(0, len(pairs) - 1, args.max_pairs)]
         with tempfile.TemporaryDirectory() as scratch:
             started = time.perf_counter()
+            register_drive, registration_key = registration_odometry(
+                odometry_cfg["registration"], Path(scratch)
+            )
             summary = import_scan_folder(
                 folder,
                 Path(scratch) / "kitti",
                 odometry=OdometrySettings(max_range=args.max_range),
                 progress=False,
+                odometry_method=args.odometry,
+                odometry_check=OdometryCheck(**odometry_cfg["check"]),
+                register_drive=register_drive,
+                registration_key=registration_key,
             )
             odometry_s = time.perf_counter() - started
             drive = KittiOdometry(Path(scratch) / "kitti")[0]
@@ -97,6 +110,7 @@ def main() -> int:
             f"{folder.name:<20} {summary['scans']:>5} {odometry_s:>6.1f} {len(pairs):>5} "
             f"{sum(dropped.values()):>3} {str(dropped or ''):<4} {100 * np.median(e[:, 0]):>7.2f} "
             f"{100 * np.percentile(e[:, 0], 90):>7.2f} {np.median(e[:, 1]):>8.3f} {np.percentile(e[:, 1], 90):>8.3f}"
+            f"  poses: {summary['poses']}, posed {summary.get('posed')}"
         )
     return 0
 

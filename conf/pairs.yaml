@@ -7,6 +7,7 @@ defaults:
   - hydra: default
   - data: synthetic
   - protocol: standard
+  - odometry: auto  # how data=own is posed without a poses file (conf/odometry)
   - _self_
 task_name: pairs
 num_workers: 2  # ICP processes; both cores of a small machine

@@ -15,10 +15,7 @@ pose_format: auto         # auto | kitti | tum | matrix
 pairs: null               # your ground-truth pairs (pairs.jsonl, or rows `i j` + 12/16 values): the pair
                           # lists are these pairs (ICP-refined, split by the protocol's time_split), and
                           # without a poses file no odometry runs
-odometry:                 # KISS-ICP: voxel = max_range / 100 unless voxel_size is set
-  max_range: 100.0
-  min_range: 0.5
-  voxel_size: null
+# without a poses file the drive is posed by odometry: conf/odometry (odometry=auto|kiss_icp|registration)
 min_points: 100           # a scan with fewer valid points is refused by name
 sequences: [0]             # the imported drive is sequence 00 of `root`
 splits:                    # one drive in every split (protocol=own_finetune cuts it by time, own_drive

@@ -105,8 +105,31 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         prog="dfgat-register",
         description="Register SRC to REF with DFGAT: prints the 4x4 transform mapping SRC into REF's frame.",
     )
-    parser.add_argument("src", help="source scan (.bin KITTI, .npy, .npz, .pcd, .ply, .xyz, .txt, ...)")
-    parser.add_argument("ref", help="reference scan (the frame the pose maps SRC into)")
+    parser.add_argument(
+        "src", nargs="?", help="source scan (.bin KITTI, .npy, .npz, .pcd, .ply, .xyz, .txt, ...)"
+    )
+    parser.add_argument("ref", nargs="?", help="reference scan (the frame the pose maps SRC into)")
+    drive = parser.add_argument_group(
+        "a whole drive (--drive SOURCE --out DIR): every scan posed, poses in KITTI and TUM formats, a map"
+    )
+    drive.add_argument(
+        "--drive",
+        default=None,
+        help="a folder of scans, or a recording (ROS 1 bag, ROS 2 bag folder, .mcap, Ouster .pcap)",
+    )
+    drive.add_argument(
+        "--topic", default=None, help="the recording's point-cloud topic (when it has several)"
+    )
+    drive.add_argument("--meta", default=None, help="an Ouster .pcap's metadata .json")
+    drive.add_argument(
+        "--odometry",
+        choices=("registration", "auto", "kiss_icp"),
+        default="registration",
+        help="how the scans are posed (conf/odometry; default: registration)",
+    )
+    drive.add_argument(
+        "--skip", type=int, default=None, help="edges to this many scans before each (default 2)"
+    )
     parser.add_argument(
         "--weights", default=None, help="a dfgat weights bundle (default: the shipped weights)"
     )
@@ -146,8 +169,50 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def register_drive(args: argparse.Namespace) -> dict:
+    """--drive SOURCE --out DIR: `dfgat.workflow.drive.register_whole_drive` with conf/odometry's
+    settings, the command line's choices over them."""
+    from omegaconf import OmegaConf
+
+    from dfgat.cli.common import PACKAGE_CONFIG_DIR
+    from dfgat.workflow.drive import register_whole_drive
+
+    if args.src or args.ref:
+        raise ValueError("--drive registers a whole drive: give it no SRC REF scans")
+    if not args.out:
+        raise ValueError("--drive needs --out DIR: the folder for the poses, the map and the imported scans")
+    unsupported = [flag for flag, value in (("--gt", args.gt), ("--png", args.png)) if value]
+    if unsupported:
+        raise ValueError(f"{', '.join(unsupported)}: for a pair of scans, not with --drive")
+    if args.threads is not None and args.threads < 1:
+        raise ValueError(f"--threads {args.threads}: expected a whole number >= 1")
+    odometry = OmegaConf.to_container(OmegaConf.load(PACKAGE_CONFIG_DIR / "odometry" / "auto.yaml"))
+    odometry["method"] = args.odometry
+    odometry["registration"].update(weights=args.weights, device=args.device)
+    if args.skip is not None:
+        odometry["registration"]["skip"] = args.skip
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    summary = register_whole_drive(args.drive, args.out, odometry, topic=args.topic, meta=args.meta)
+    posed = summary.get("posed", {})
+    print(
+        f"{summary['scans']} scans posed ({summary['poses']}): "
+        + ", ".join(f"{count} {how}" for how, count in posed.items() if count)
+        + f"; path {summary.get('path_length_m', 0.0):.1f} m"
+    )
+    print("wrote " + ", ".join(summary["outputs"].values()))
+    return {"registered": True, **summary}
+
+
 def register(args: argparse.Namespace) -> dict:
     import torch
+
+    if args.drive:
+        return register_drive(args)
+    if not (args.src and args.ref):
+        raise ValueError("give two scans (SRC REF), or a whole drive with --drive SOURCE --out DIR")
 
     from dfgat.data.io import read_points
     from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M, pose_error

@@ -19,7 +19,7 @@ import numpy as np
 
 from dfgat.data.io import PointCloud, PointCloudError, read_points
 from dfgat.files.atomic import atomic_write_text
-from dfgat.geometry.se3 import invert
+from dfgat.geometry.se3 import invert, rotation_to_quaternion
 
 
 class KittiFormatError(ValueError):
@@ -85,6 +85,16 @@ def write_calibration(path: Path, cameras: list[np.ndarray], tr: np.ndarray) -> 
 def write_poses(path: Path, poses: np.ndarray) -> None:
     """poses/XX.txt from (F, 4, 4) cam0 poses, written atomically."""
     atomic_write_text(path, _rows(poses, "%.12e"))
+
+
+def write_tum_poses(path: Path, timestamps: np.ndarray, poses: np.ndarray) -> None:
+    """A TUM trajectory from (F,) seconds and (F, 4, 4) poses: `timestamp tx ty tz qx qy qz qw` per
+    line, written atomically."""
+    lines = []
+    for stamp, pose in zip(np.asarray(timestamps, dtype=np.float64), poses):
+        values = [*pose[:3, 3], *rotation_to_quaternion(pose[:3, :3])]
+        lines.append(f"{stamp:.9f} " + " ".join(f"{v:.12e}" for v in values) + "\n")
+    atomic_write_text(path, "".join(lines))
 
 
 def write_times(path: Path, timestamps: np.ndarray) -> None:

@@ -23,7 +23,7 @@ import json
 import logging
 import re
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -209,6 +209,91 @@ def kiss_icp_odometry(
     return np.stack(poses)
 
 
+# how a drive without a poses file is posed (conf/odometry): auto checks KISS-ICP and falls back
+ODOMETRY_METHODS = ("auto", "kiss_icp", "registration")
+
+
+@dataclass(frozen=True)
+class OdometryCheck:
+    """When KISS-ICP's motion is implausible (odometry=auto): each step between consecutive scans
+    refined by point-to-plane ICP (`max_correspondence_distance`, clouds voxelised at `voxel_size`)
+    fails when ICP keeps under `min_fitness` of the scan or moves the step further than
+    `max_correction_m` / `_deg`; more than `max_failed_share` of the steps failing is implausible."""
+
+    max_correspondence_distance: float = 0.3
+    voxel_size: float = 0.1
+    min_fitness: float = 0.3
+    max_correction_m: float = 0.5
+    max_correction_deg: float = 2.0
+    max_failed_share: float = 0.1
+
+
+def failed_steps(clouds: Sequence[np.ndarray], poses: np.ndarray, check: OdometryCheck) -> list[int]:
+    """The steps i (scan i-1 -> scan i, i >= 1) of `poses` (S, 4, 4) that ICP on the clouds does not
+    confirm (OdometryCheck)."""
+    from dfgat.geometry.registration import icp
+    from dfgat.geometry.se3 import rotation_angle_deg
+
+    failed = []
+    for index in range(1, len(clouds)):
+        step = invert(poses[index - 1]) @ poses[index]
+        refined = icp(
+            clouds[index],
+            clouds[index - 1],
+            init=step,
+            max_correspondence_distance=check.max_correspondence_distance,
+            max_iteration=50,
+            voxel_size=check.voxel_size,
+            method="point_to_plane",
+        )
+        moved = invert(step) @ refined.transformation
+        if (
+            refined.fitness < check.min_fitness
+            or np.linalg.norm(moved[:3, 3]) > check.max_correction_m
+            or rotation_angle_deg(moved[:3, :3]) > check.max_correction_deg
+        ):
+            failed.append(index)
+    return failed
+
+
+# registration odometry, given by the caller (it needs the trained networks, which data/ does not
+# load): the clouds of the drive -> (poses (S, 4, 4) in the first scan's frame, a summary)
+RegisterDrive = Callable[[Sequence[np.ndarray]], tuple[np.ndarray, dict[str, Any]]]
+
+
+def drive_poses(
+    clouds: Sequence[np.ndarray],
+    method: str,
+    odometry: OdometrySettings,
+    check: OdometryCheck,
+    register_drive: RegisterDrive | None,
+) -> tuple[np.ndarray, str, dict[str, Any]]:
+    """The poses of a drive without a poses file, by `method` (ODOMETRY_METHODS) -> (poses, where
+    they came from, what to report: how many scans were posed each way)."""
+    if method not in ODOMETRY_METHODS:
+        raise ScanImportError(f"odometry.method={method!r}: expected one of {', '.join(ODOMETRY_METHODS)}")
+    report: dict[str, Any] = {}
+    if method in ("auto", "kiss_icp"):
+        poses = kiss_icp_odometry(clouds, odometry)
+        if method == "kiss_icp":
+            return poses, "KISS-ICP odometry", {"posed": {"kiss_icp": len(clouds)}}
+        failed = failed_steps(clouds, poses, check)
+        report["kiss_icp_failed_steps"] = len(failed)
+        steps = max(len(clouds) - 1, 1)
+        if len(failed) <= check.max_failed_share * steps:
+            return poses, "KISS-ICP odometry (checked by ICP)", {**report, "posed": {"kiss_icp": len(clouds)}}
+        log.info(
+            "KISS-ICP's motion is implausible (%d of %d steps fail the ICP check): registration odometry",
+            len(failed),
+            steps,
+        )
+    if register_drive is None:
+        raise ScanImportError("registration odometry needs a registration pipeline (odometry.registration)")
+    poses, summary = register_drive(clouds)
+    source = "registration odometry" + (" (KISS-ICP's motion was implausible)" if method == "auto" else "")
+    return poses, source, {**report, "posed": summary.get("posed", {}), "registration": summary}
+
+
 def _source_fingerprint(scans: Sequence[Path]) -> list[list[Any]]:
     return [[p.name, p.stat().st_size] for p in scans]
 
@@ -223,13 +308,18 @@ def import_scan_folder(
     min_points: int = 100,
     progress: bool = True,
     pairs: str | Path | None = None,
+    odometry_method: str = "kiss_icp",
+    odometry_check: OdometryCheck = OdometryCheck(),
+    register_drive: RegisterDrive | None = None,
+    registration_key: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Import one drive (module docstring) as sequence 00 of a KITTI root. Resumable: scans already
     converted are kept, and a complete import with the same source and settings is reused; another
     source or settings are refused by name. Poses: the user's file when given (one pose per scan,
     re-expressed in the first scan's frame), else KISS-ICP odometry, else none when the user gives
     ground-truth `pairs` (a pairs file, `dfgat.data.ground_truth_pairs`; copied beside the scans, every row
-    checked first). Returns a summary."""
+    checked first). Odometry by `odometry_method` (`drive_poses`): KISS-ICP, registration
+    (`register_drive`, whose settings `registration_key` records), or auto. Returns a summary."""
     from tqdm import tqdm
 
     folder, out_root = Path(folder).expanduser(), Path(out_root).expanduser()
@@ -243,6 +333,12 @@ def import_scan_folder(
         "odometry": asdict(odometry),
         "min_points": int(min_points),
     }
+    if not poses and not pairs:  # recorded only where odometry runs: its method and what it reads
+        settings["odometry_method"] = odometry_method
+        if odometry_method == "auto":
+            settings["odometry_check"] = asdict(odometry_check)
+        if odometry_method != "kiss_icp":
+            settings["registration"] = dict(registration_key or {})
     if pairs:  # recorded only when given, so imports made before pairs files keep their manifest
         pairs = Path(pairs).expanduser()
         try:
@@ -255,6 +351,9 @@ def import_scan_folder(
     manifest_path = out_root / MANIFEST
     if manifest_path.is_file():
         stored = json.loads(manifest_path.read_text())
+        if "odometry_method" in settings and stored.get("settings", {}).get("poses") == "kiss_icp":
+            # imports made before the odometry methods ran KISS-ICP alone
+            stored["settings"].setdefault("odometry_method", "kiss_icp")
         differences = settings_differences(stored.get("settings", {}), settings)
         if differences:
             raise SettingsMismatchError(
@@ -294,14 +393,17 @@ def import_scan_folder(
         lidar_poses = invert(user_poses[0]) @ user_poses  # in the frame of the first scan
         source = f"poses file {poses}"
     elif run_odometry:
-        lidar_poses = kiss_icp_odometry(clouds, odometry)
-        source = "KISS-ICP odometry"
+        lidar_poses, source, odometry_report = drive_poses(
+            clouds, odometry_method, odometry, odometry_check, register_drive
+        )
     else:
         source = "none (ground-truth pairs given)"
     # Tr = identity: cam0 is the LiDAR frame, so KITTI's cam0 poses are the LiDAR poses
     write_calibration(sequence_dir / "calib.txt", [np.eye(4)[:3]] * 4, np.eye(4))
     write_times(sequence_dir / "times.txt", times)
     summary: dict[str, Any] = {"root": str(out_root), "scans": len(scans), "poses": source}
+    if run_odometry:
+        summary.update(odometry_report)
     if lidar_poses is not None:
         write_poses(out_root / "poses" / "00.txt", lidar_poses)
         steps = np.linalg.norm(np.diff(lidar_poses[:, :3, 3], axis=0), axis=1)

@@ -4,7 +4,7 @@ run's, and saying how they differ in one line."""
 from __future__ import annotations
 
 import json
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
 from typing import Any
 
 
@@ -38,3 +38,16 @@ def describe_differences(differences: dict[str, tuple[Any, Any]], limit: int = 3
         return text if len(text) <= limit else text[:limit] + "..."
 
     return "; ".join(f"{key}: stored {short(a)}, now {short(b)}" for key, (a, b) in differences.items())
+
+
+def checked_dataclass(cls: type, values: Mapping[str, Any] | None, where: str) -> Any:
+    """A dataclass of `cls` from a config mapping, unknown keys refused by name (`where` is the
+    config key the mapping sits at, e.g. "odometry.check")."""
+    import dataclasses
+
+    values = dict(values or {})
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - fields)
+    if unknown:
+        raise ValueError(f"{where}: unknown settings {unknown}; expected some of {sorted(fields)}")
+    return cls(**values)

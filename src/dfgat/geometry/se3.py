@@ -45,3 +45,41 @@ def rotation_angle_deg(rotation: np.ndarray) -> float:
     one formula behind RRE (`dfgat.metrics.registration`) and ICP's pose corrections (pair lists)."""
     cos_angle = (np.trace(rotation) - 1.0) / 2.0
     return float(np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0))))
+
+
+def rotation_to_quaternion(rotation: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation -> unit quaternion (qx, qy, qz, qw) with qw >= 0 (Shepperd's method: the
+    largest of the four squared components is taken from the trace, so no division by a small one)."""
+    r = np.asarray(rotation, dtype=np.float64)
+    trace = np.trace(r)
+    squares = np.array([1 + 2 * r[0, 0] - trace, 1 + 2 * r[1, 1] - trace, 1 + 2 * r[2, 2] - trace, 1 + trace])
+    largest = int(np.argmax(squares))
+    q = np.empty(4)  # x, y, z, w
+    q[largest] = 0.5 * np.sqrt(max(squares[largest], 0.0))
+    scale = 0.25 / q[largest]
+    if largest == 3:
+        q[0], q[1], q[2] = (
+            (r[2, 1] - r[1, 2]) * scale,
+            (r[0, 2] - r[2, 0]) * scale,
+            (r[1, 0] - r[0, 1]) * scale,
+        )
+    elif largest == 0:
+        q[3], q[1], q[2] = (
+            (r[2, 1] - r[1, 2]) * scale,
+            (r[0, 1] + r[1, 0]) * scale,
+            (r[0, 2] + r[2, 0]) * scale,
+        )
+    elif largest == 1:
+        q[3], q[0], q[2] = (
+            (r[0, 2] - r[2, 0]) * scale,
+            (r[0, 1] + r[1, 0]) * scale,
+            (r[1, 2] + r[2, 1]) * scale,
+        )
+    else:
+        q[3], q[0], q[1] = (
+            (r[1, 0] - r[0, 1]) * scale,
+            (r[0, 2] + r[2, 0]) * scale,
+            (r[1, 2] + r[2, 1]) * scale,
+        )
+    q /= np.linalg.norm(q)
+    return q if q[3] >= 0 else -q

@@ -5,11 +5,14 @@ reused, when an earlier run finished it with the same settings), a summary out. 
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from dfgat.files.settings import checked_dataclass
 from dfgat.workflow.job import log, optional_count, print_config, required_value, save_run_info
 
 
@@ -62,16 +65,26 @@ def build_pairs(cfg: DictConfig) -> dict:
 
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
     if cfg.data.get("scans"):  # data=own: a folder of scans becomes a KITTI sequence first
-        from dfgat.data.scan_import import import_scan_folder, odometry_settings
+        from dfgat.data.scan_import import OdometryCheck, import_scan_folder, odometry_settings
 
+        root = Path(cfg.data.root).resolve()
+        odometry = OmegaConf.to_container(cfg.odometry, resolve=True)
+        method = str(odometry["method"])
+        register_drive, registration_key = (None, None)
+        if method != "kiss_icp":
+            register_drive, registration_key = registration_odometry(odometry["registration"], root)
         imported = import_scan_folder(
             cfg.data.scans,
-            Path(cfg.data.root).resolve(),
+            root,
             poses=cfg.data.poses,
             pose_format=str(cfg.data.pose_format),
-            odometry=odometry_settings(OmegaConf.to_container(cfg.data.odometry, resolve=True)),
+            odometry=odometry_settings(odometry["kiss_icp"]),
             min_points=int(cfg.data.min_points),
             pairs=cfg.data.get("pairs"),
+            odometry_method=method,
+            odometry_check=checked_dataclass(OdometryCheck, odometry["check"], "odometry.check"),
+            register_drive=register_drive,
+            registration_key=registration_key,
         )
         log.info("%s: %s", "reused" if imported["reused"] else "imported", imported)
     summary = build_pair_lists(
@@ -86,6 +99,45 @@ def build_pairs(cfg: DictConfig) -> dict:
         state = "reused" if info["reused"] else f"built, {info.get('dropped', 0)} dropped"
         log.info("%s: %d pairs (%s) -> %s", split, info["pairs"], state, info["path"])
     return summary
+
+
+def registration_odometry(settings: dict, root: Path) -> tuple[Callable, dict]:
+    """The registration odometry of `odometry.registration` (conf/odometry/auto.yaml) for an import
+    into `root`: a function clouds -> (poses, summary) that loads the weights when first called (a
+    drive posed by KISS-ICP never loads them), its edges journalled under root/odometry/ so a
+    killed import resumes; and the settings the import records (the weights by content)."""
+    from dfgat.checkpoints import file_sha1
+    from dfgat.pipelines.drive_odometry import (
+        DriveOdometrySettings,
+        edges_journal,
+        register_drive,
+        settings_record,
+    )
+    from dfgat.weights import DEFAULT_WEIGHTS
+
+    settings = dict(settings)
+    weights = Path(settings.pop("weights") or DEFAULT_WEIGHTS).expanduser()
+    device = str(settings.pop("device"))
+    drive_settings = checked_dataclass(DriveOdometrySettings, settings, "odometry.registration")
+    if not weights.is_file():
+        raise FileNotFoundError(f"odometry.registration.weights={weights}: no such weights file")
+    key = {"weights_sha1": file_sha1(weights), "settings": settings_record(drive_settings)}
+
+    def run(clouds: Sequence[np.ndarray]) -> tuple[np.ndarray, dict]:
+        from dfgat.pipelines.register import DFGATRegistration
+        from dfgat.weights import load_weights
+
+        pipeline = DFGATRegistration(load_weights(weights), device=device)
+        journal_key = {
+            **key,
+            "scans": [[len(c), float(np.asarray(c, dtype=np.float64).sum())] for c in clouds],
+        }
+        journal = edges_journal(root / "odometry", journal_key)
+        journal.path.parent.mkdir(parents=True, exist_ok=True)
+        odometry = register_drive(lambda i: clouds[i], len(clouds), pipeline, drive_settings, journal)
+        return odometry.poses, odometry.summary()
+
+    return run, key
 
 
 def extract_keypoints(cfg: DictConfig) -> dict:

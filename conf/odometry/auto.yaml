@@ -1,0 +1,28 @@
+# How dfgat-pairs poses your own drive (data=own) when you give no poses file: KISS-ICP odometry,
+# registration odometry (each scan registered by dfgat to the scans before it, then ICP, with a pose
+# graph where they disagree), or auto: KISS-ICP, checked step by step by ICP, and registration
+# odometry when KISS-ICP's motion is implausible (keyframe drives, scans metres apart).
+#   dfgat-pairs data=own data.scans=DIR                          # odometry=auto
+#   dfgat-pairs data=own data.scans=DIR odometry=registration    # keyframes: skip the check
+#   dfgat-pairs data=own data.scans=DIR odometry=kiss_icp odometry.kiss_icp.max_range=30
+method: auto                # auto | kiss_icp | registration
+kiss_icp:                   # KISS-ICP: voxel = max_range / 100 unless voxel_size is set
+  max_range: 100.0
+  min_range: 0.5
+  voxel_size: null
+check:                      # auto: each KISS-ICP step refined by point-to-plane ICP; a step fails when
+  max_correspondence_distance: 0.3   # ICP keeps under min_fitness of the scan within the distance, or
+  voxel_size: 0.1                    # moves the step more than max_correction_m / _deg; more than
+  min_fitness: 0.3                   # max_failed_share of the steps failing is implausible motion
+  max_correction_m: 0.5
+  max_correction_deg: 2.0
+  max_failed_share: 0.1
+registration:
+  weights: null             # a weights bundle; null = the shipped weights
+  device: cpu
+  skip: 2                   # edges to the 2 scans before each; 1 = consecutive only (no check, no graph)
+  icp_distances: [1.0, 0.3] # ICP rounds after dfgat's pose, coarse to fine (m)
+  min_fitness: 0.3          # an edge whose last ICP round fits less is not trusted
+  max_disagreement_m: 0.2   # a skip edge this far from the chained poses calls the pose graph
+  max_disagreement_deg: 1.0
+  edge_prune_threshold: 0.25

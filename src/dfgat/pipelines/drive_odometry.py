@@ -1,0 +1,340 @@
+"""The poses of a whole drive from registration: each scan registered with DFGAT (then ICP) to the
+`skip` scans before it, the consecutive edges chained into poses, and, where an edge that skips a
+scan disagrees with the chain, a pose graph over every edge (Open3D's, with its line-process pruning
+of wrong edges) that settles the poses.
+
+For keyframe drives (scans metres and many degrees apart), where odometry that follows a stream of
+scans (KISS-ICP) loses track: registration needs no motion prior. Edges are journalled, so a killed
+run resumes with the edges it had registered.
+
+    edge (i -> j), j < i: T_j_i maps scan i into scan j's frame; poses P_i map scan i into scan 0's
+    frame, so that P_j^-1 P_i = T_j_i for an edge that agrees with the poses.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dfgat.files.journal import Journal
+from dfgat.geometry.registration import icp, to_open3d, voxel_downsample
+from dfgat.geometry.se3 import invert, rotation_angle_deg
+
+log = logging.getLogger(__name__)
+
+# how each scan's pose was found (DriveOdometry.posed)
+POSED_BY = ("first", "consecutive", "skip", "untrusted")
+
+
+@dataclass(frozen=True)
+class DriveOdometrySettings:
+    """skip: edges from each scan to the `skip` scans before it (1: consecutive edges only, no check);
+    icp_distances: the correspondence distances (m) of point-to-plane ICP rounds after the DFGAT pose,
+    coarse to fine (each on clouds voxelised at a third of it); min_fitness: an edge whose last ICP
+    round keeps fewer of its points within that distance is not trusted; max_disagreement_m / _deg: a
+    skip edge further than this from the chained poses calls the pose graph; edge_prune_threshold:
+    Open3D's line-process weight under which an uncertain edge is dropped by the optimisation."""
+
+    skip: int = 2
+    icp_distances: tuple[float, ...] = (1.0, 0.3)
+    min_fitness: float = 0.3
+    max_disagreement_m: float = 0.2
+    max_disagreement_deg: float = 1.0
+    edge_prune_threshold: float = 0.25
+
+    def __post_init__(self) -> None:
+        if int(self.skip) != self.skip or self.skip < 1:
+            raise ValueError(f"odometry.registration.skip={self.skip}: expected a whole number >= 1")
+        distances = tuple(float(d) for d in self.icp_distances)
+        if not all(np.isfinite(d) and d > 0 for d in distances):
+            raise ValueError(
+                f"odometry.registration.icp_distances={list(self.icp_distances)}: expected positive distances (m)"
+            )
+        object.__setattr__(self, "icp_distances", distances)
+        if not 0.0 <= self.min_fitness <= 1.0:
+            raise ValueError(
+                f"odometry.registration.min_fitness={self.min_fitness}: expected a share in [0, 1]"
+            )
+
+
+@dataclass
+class Edge:
+    """scan `source` registered into scan `target` (target < source): transformation T_target_source
+    (4, 4), the last ICP round's fitness, whether it is trusted and, if not, why."""
+
+    source: int
+    target: int
+    transformation: np.ndarray
+    fitness: float
+    trusted: bool
+    reason: str = ""
+
+    def record(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "target": self.target,
+            "transformation": self.transformation.tolist(),
+            "fitness": self.fitness,
+            "trusted": self.trusted,
+            "reason": self.reason,
+        }
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any]) -> Edge:
+        return cls(
+            int(record["source"]),
+            int(record["target"]),
+            np.asarray(record["transformation"], dtype=np.float64),
+            float(record["fitness"]),
+            bool(record["trusted"]),
+            str(record.get("reason", "")),
+        )
+
+
+@dataclass
+class DriveOdometry:
+    """poses (S, 4, 4) of every scan in the first scan's frame; the edges; how many scans were posed
+    each way (POSED_BY: the first scan, by its consecutive edge, by a skip edge when the consecutive
+    one was not trusted, by an untrusted edge when none was); how many skip edges disagreed with the
+    chain, whether the pose graph ran, and the edges it pruned."""
+
+    poses: np.ndarray
+    edges: list[Edge]
+    posed: dict[str, int]
+    disagreements: int
+    pose_graph: bool
+    pruned_edges: int = 0
+    seconds: float = 0.0
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        steps = np.linalg.norm(np.diff(self.poses[:, :3, 3], axis=0), axis=1)
+        return {
+            "scans": len(self.poses),
+            "posed": dict(self.posed),
+            "edges": len(self.edges),
+            "untrusted_edges": sum(not e.trusted for e in self.edges),
+            "disagreements": self.disagreements,
+            "pose_graph": self.pose_graph,
+            "pruned_edges": self.pruned_edges,
+            "path_length_m": float(steps.sum()),
+            "seconds": self.seconds,
+        }
+
+
+def edge_disagreement(edge: Edge, poses: np.ndarray) -> tuple[float, float]:
+    """How far `edge` is from the poses: (metres, degrees) of P_target^-1 P_source against T."""
+    implied = invert(poses[edge.target]) @ poses[edge.source]
+    difference = invert(edge.transformation) @ implied
+    return float(np.linalg.norm(difference[:3, 3])), rotation_angle_deg(difference[:3, :3])
+
+
+def refine_edge(
+    src_xyz: np.ndarray, ref_xyz: np.ndarray, start: np.ndarray, distances: tuple[float, ...]
+) -> tuple[np.ndarray, float]:
+    """Point-to-plane ICP rounds from `start` (src -> ref), one per correspondence distance, each on
+    clouds voxelised at a third of it -> (the pose, the last round's fitness)."""
+    transformation, fitness = np.asarray(start, dtype=np.float64), 0.0
+    for distance in distances:
+        result = icp(
+            src_xyz,
+            ref_xyz,
+            init=transformation,
+            max_correspondence_distance=distance,
+            max_iteration=50,
+            voxel_size=distance / 3.0,
+            method="point_to_plane",
+        )
+        transformation, fitness = result.transformation, result.fitness
+    return transformation, fitness
+
+
+def chain_poses(num_scans: int, edges: list[Edge]) -> tuple[np.ndarray, dict[str, int]]:
+    """Poses from the edges, scan by scan: by the consecutive edge when trusted, else by the nearest
+    trusted skip edge, else by the consecutive edge as it is (counted 'untrusted')."""
+    by_source: dict[int, list[Edge]] = {}
+    for edge in edges:
+        by_source.setdefault(edge.source, []).append(edge)
+    poses = np.tile(np.eye(4), (num_scans, 1, 1))
+    posed = dict.fromkeys(POSED_BY, 0)
+    posed["first"] = 1 if num_scans else 0
+    for index in range(1, num_scans):
+        candidates = sorted(by_source.get(index, []), key=lambda e: index - e.target)
+        trusted = [e for e in candidates if e.trusted]
+        if trusted:
+            edge = trusted[0]
+            posed["consecutive" if edge.target == index - 1 else "skip"] += 1
+        elif candidates:
+            edge = candidates[0]
+            posed["untrusted"] += 1
+        else:
+            raise ValueError(f"scan {index} has no edge to an earlier scan")
+        poses[index] = poses[edge.target] @ edge.transformation
+    return poses, posed
+
+
+def optimise_pose_graph(
+    poses: np.ndarray,
+    edges: list[Edge],
+    clouds: Callable[[int], np.ndarray],
+    settings: DriveOdometrySettings,
+) -> tuple[np.ndarray, int]:
+    """Open3D's global optimisation (Levenberg-Marquardt with line processes) of `poses` over the
+    trusted edges: consecutive ones as odometry, skip ones as uncertain (prunable), each weighted by
+    the information matrix of its clouds at the finest ICP distance -> (poses, edges pruned)."""
+    import open3d as o3d
+
+    registration = o3d.pipelines.registration
+    graph = registration.PoseGraph()
+    for pose in poses:
+        graph.nodes.append(registration.PoseGraphNode(np.asarray(pose, dtype=np.float64)))
+    distance = settings.icp_distances[-1]
+    used = [e for e in edges if e.trusted]
+    for edge in used:
+        source = to_open3d(voxel_downsample(clouds(edge.source), distance / 3.0))
+        target = to_open3d(voxel_downsample(clouds(edge.target), distance / 3.0))
+        information = registration.get_information_matrix_from_point_clouds(
+            source, target, distance, edge.transformation
+        )
+        uncertain = edge.target != edge.source - 1
+        graph.edges.append(
+            registration.PoseGraphEdge(
+                edge.source, edge.target, edge.transformation, information, uncertain=uncertain
+            )
+        )
+    option = registration.GlobalOptimizationOption(
+        max_correspondence_distance=distance,
+        edge_prune_threshold=settings.edge_prune_threshold,
+        reference_node=0,
+    )
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        registration.global_optimization(
+            graph,
+            registration.GlobalOptimizationLevenbergMarquardt(),
+            registration.GlobalOptimizationConvergenceCriteria(),
+            option,
+        )
+    optimised = np.stack([np.asarray(node.pose) for node in graph.nodes])
+    optimised = invert(optimised[0]) @ optimised  # scan 0 stays the frame
+    return optimised, len(used) - len(graph.edges)
+
+
+class _Window:
+    """The last few scans, read and described once each: the raw points (for ICP) and what the
+    pipeline describes (for the matcher)."""
+
+    def __init__(self, read_scan: Callable[[int], np.ndarray], pipeline: Any, size: int):
+        self.read_scan, self.pipeline, self.size = read_scan, pipeline, size
+        self.points: dict[int, np.ndarray] = {}
+        self.described: dict[int, Any] = {}
+
+    def scan(self, index: int) -> np.ndarray:
+        if index not in self.points:
+            self.points[index] = np.asarray(self.read_scan(index), dtype=np.float64)
+            for old in [k for k in self.points if k < index - self.size]:
+                del self.points[old]
+        return self.points[index]
+
+    def description(self, index: int) -> Any:
+        if index not in self.described:
+            self.described[index] = self.pipeline.describe(self.scan(index))
+            for old in [k for k in self.described if k < index - self.size]:
+                del self.described[old]
+        return self.described[index]
+
+
+def register_edge(
+    pipeline: Any, window: _Window, source: int, target: int, settings: DriveOdometrySettings
+) -> Edge:
+    """One edge: DFGAT's pose of scan `source` into scan `target` (the pipeline's own trust rule),
+    refined by ICP (`refine_edge`); trusted when both hold."""
+    src_xyz, ref_xyz = window.scan(source), window.scan(target)
+    src, ref = window.description(source), window.description(target)
+    result = pipeline.pose(pipeline.match(src, ref), src, ref)
+    reasons = list(pipeline.untrusted_reasons(result, src_xyz, ref_xyz))
+    transformation, fitness = refine_edge(src_xyz, ref_xyz, result.transformation, settings.icp_distances)
+    if fitness < settings.min_fitness:
+        reasons.append(f"ICP fitness {fitness:.2f} < {settings.min_fitness}")
+    return Edge(source, target, transformation, fitness, not reasons, "; ".join(reasons))
+
+
+def register_drive(
+    read_scan: Callable[[int], np.ndarray],
+    num_scans: int,
+    pipeline: Any,
+    settings: DriveOdometrySettings = DriveOdometrySettings(),
+    journal: Journal | None = None,
+    progress: bool = True,
+) -> DriveOdometry:
+    """The poses of `num_scans` consecutive scans (`read_scan(i)` -> (N_i, 3) in the sensor's frame)
+    with `pipeline` (a DFGATRegistration): the edges (module docstring), journalled when `journal`
+    is given (a resumed run keeps the edges it finds there), chained into poses, and a pose graph
+    when a skip edge disagrees with the chain."""
+    from tqdm import tqdm
+
+    started = time.perf_counter()
+    if num_scans < 1:
+        raise ValueError("a drive needs at least one scan")
+    done = {(r["source"], r["target"]): Edge.from_record(r) for r in (journal.resume() if journal else [])}
+    window = _Window(read_scan, pipeline, settings.skip)
+    wanted = [(i, i - d) for i in range(1, num_scans) for d in range(1, settings.skip + 1) if i - d >= 0]
+    edges: list[Edge] = []
+    with _appending(journal) as append:
+        for source, target in tqdm(wanted, desc="edges", unit="edge", disable=not progress):
+            edge = done.get((source, target))
+            if edge is None:
+                edge = register_edge(pipeline, window, source, target, settings)
+                append(edge.record())
+            edges.append(edge)
+    poses, posed = chain_poses(num_scans, edges)
+    disagreeing = [
+        e
+        for e in edges
+        if e.trusted
+        and e.target != e.source - 1
+        and _beyond(edge_disagreement(e, poses), settings.max_disagreement_m, settings.max_disagreement_deg)
+    ]
+    pose_graph, pruned = False, 0
+    if disagreeing:
+        cache = _Window(read_scan, pipeline, num_scans)  # the graph reads every trusted edge's clouds
+        poses, pruned = optimise_pose_graph(poses, edges, cache.scan, settings)
+        pose_graph = True
+    odometry = DriveOdometry(
+        poses, edges, posed, len(disagreeing), pose_graph, pruned, time.perf_counter() - started
+    )
+    log.info("registration odometry: %s", odometry.summary())
+    return odometry
+
+
+def _beyond(disagreement: tuple[float, float], metres: float, degrees: float) -> bool:
+    return disagreement[0] > metres or disagreement[1] > degrees
+
+
+class _NoJournal:
+    def __enter__(self) -> Callable[[dict[str, Any]], None]:
+        return lambda record: None
+
+    def __exit__(self, *exc: Any) -> None:
+        return None
+
+
+def _appending(journal: Journal | None) -> Any:
+    return journal.appending() if journal is not None else _NoJournal()
+
+
+def edges_journal(folder: Path, key: dict[str, Any]) -> Journal:
+    """The journal of a drive's edges in `folder` (edges.jsonl), keyed by what changes them: the
+    scans, the weights and the settings."""
+    return Journal(Path(folder) / "edges.jsonl", key, what="registration odometry")
+
+
+def settings_record(settings: DriveOdometrySettings) -> dict[str, Any]:
+    record = asdict(settings)
+    record["icp_distances"] = list(settings.icp_distances)
+    return record

@@ -1,0 +1,86 @@
+"""A whole drive registered end to end: a folder of scans or a recording imported into the KITTI
+layout, every scan posed by registration odometry (dfgat + ICP, a pose graph where edges disagree),
+and the trajectory written in KITTI and TUM formats with a bird's-eye picture of the map. Resumable:
+the import keeps the scans it converted and the edges it registered.
+
+    OUT/kitti/            the drive in the KITTI layout (sequence 00; poses/00.txt)
+    OUT/poses_kitti.txt   LiDAR pose of every scan in the first scan's frame, 12 values a line
+    OUT/poses_tum.txt     the same as `timestamp tx ty tz qx qy qz qw` (the scans' own stamps)
+    OUT/map.png           the scans placed with the poses, seen from above, the trajectory on top
+    OUT/summary.json      how each scan was posed, the path length, the seconds taken
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dfgat.data.kitti import KittiOdometry, write_poses, write_tum_poses
+from dfgat.files.atomic import atomic_write_text
+from dfgat.geometry.se3 import invert
+
+# where the stamps of a recording's scans are kept beside the KITTI times (integer nanoseconds)
+STAMPS_FILE = "stamps.txt"
+
+
+def scan_stamps(sequence_dir: Path, times: np.ndarray) -> np.ndarray:
+    """Each scan's stamp in seconds: the recording's own (stamps.txt, nanoseconds) when imported
+    from one, else the KITTI times."""
+    stamps = Path(sequence_dir) / STAMPS_FILE
+    if stamps.is_file():
+        return np.loadtxt(stamps, dtype=np.int64, ndmin=1) / 1e9
+    return np.asarray(times, dtype=np.float64)
+
+
+def register_whole_drive(
+    source: str | Path,
+    out: str | Path,
+    odometry: dict[str, Any],
+    topic: str | None = None,
+    meta: str | Path | None = None,
+    map_scans: int = 30,
+    min_points: int = 100,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Register the drive at `source` (a folder of scans, or a recording `topic` / `meta` select in)
+    into `out` (module docstring) with `odometry` (conf/odometry/auto.yaml's mapping; its method
+    is used as given: registration, auto or kiss_icp). Returns the summary written to summary.json."""
+    from dfgat.data.scan_import import OdometryCheck, import_scan_folder, odometry_settings
+    from dfgat.files.settings import checked_dataclass
+    from dfgat.viz.birdseye import render_birds_eye
+    from dfgat.workflow.stages import registration_odometry
+
+    out = Path(out).expanduser()
+    root = out / "kitti"
+    method = str(odometry["method"])
+    register_drive, registration_key = (None, None)
+    if method != "kiss_icp":
+        register_drive, registration_key = registration_odometry(odometry["registration"], root)
+    extra: dict[str, Any] = {"topic": topic, "meta": meta} if topic or meta else {}
+    imported = import_scan_folder(
+        source,
+        root,
+        odometry=odometry_settings(odometry["kiss_icp"]),
+        min_points=min_points,
+        progress=progress,
+        odometry_method=method,
+        odometry_check=checked_dataclass(OdometryCheck, odometry["check"], "odometry.check"),
+        register_drive=register_drive,
+        registration_key=registration_key,
+        **extra,
+    )
+    drive = KittiOdometry(root)[0]
+    poses = invert(drive.lidar_poses[0]) @ drive.lidar_poses
+    write_poses(out / "poses_kitti.txt", poses)
+    write_tum_poses(out / "poses_tum.txt", scan_stamps(drive.directory, drive.times), poses)
+    render_birds_eye(root, 0, out / "map.png", scans=min(map_scans, len(poses)))
+    summary = {
+        **{k: v for k, v in imported.items() if k != "reused"},
+        "source": str(source),
+        "outputs": {name: str(out / name) for name in ("poses_kitti.txt", "poses_tum.txt", "map.png")},
+    }
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=str))
+    return summary
