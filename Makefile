@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml scripts/ensure_libusb.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet "$(TORCH_SPEC)"
-	$(PY) -m pip install --quiet -e '.[dev,sweeps,tensorboard,baselines]'
+	$(PY) -m pip install --quiet -e '.[dev,sweeps,tensorboard,baselines,recordings]'
 	$(PY) -c "import open3d, torch, lightning, hydra; print('[dfgat] installed: torch', torch.__version__, '| open3d', open3d.__version__)"
 	@touch $(STAMP)
 

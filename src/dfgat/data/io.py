@@ -14,6 +14,11 @@ class PointCloudError(ValueError):
     """A point cloud file that cannot be used, with the path and what was expected."""
 
 
+class ScanImportError(ValueError):
+    """A scan folder, a recording or a poses file that cannot be imported, with the path (and line)
+    at fault (here, below both dfgat.data.scan_import and dfgat.data.recordings, which raise it)."""
+
+
 @dataclass
 class PointCloud:
     """xyz: (N, 3) float32 in metres; intensity: (N,) float32 or None when the format has none."""

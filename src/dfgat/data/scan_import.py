@@ -1,11 +1,15 @@
 """Your own drive in the KITTI layout: a folder of consecutive scans (any format `read_points` reads,
-in name order, optional `times.txt`) and either a poses file of the user's or poses from LiDAR
-odometry (KISS-ICP's Python API), written as one KITTI sequence so that every later stage (pair
-lists with ICP-refined ground truth, extraction, training, evaluation) reads it unchanged.
+in name order, optional `times.txt`) or a recording (a ROS 1 / ROS 2 bag, an MCAP file, an Ouster
+pcap: `dfgat.data.recordings`, one point-cloud topic in message order) and either a poses file of the
+user's or poses from LiDAR odometry (KISS-ICP's Python API), written as one KITTI sequence so that
+every later stage (pair lists with ICP-refined ground truth, extraction, training, evaluation) reads
+it unchanged.
 
     out_root/sequences/00/velodyne/NNNNNN.bin   the scans as float32 (x, y, z, reflectance)
     out_root/sequences/00/calib.txt             Tr = identity: cam0 is the LiDAR frame
-    out_root/sequences/00/times.txt             the folder's times.txt, else 0.1 s apart
+    out_root/sequences/00/times.txt             the folder's times.txt, else 0.1 s apart; a recording's
+                                                header stamps, in seconds since the first scan's
+    out_root/sequences/00/stamps.txt            a recording's header stamps, integer nanoseconds (exact)
     out_root/poses/00.txt                       LiDAR pose of scan i in the frame of scan 0
     out_root/sequences/00/pairs.jsonl | .csv    the user's ground-truth pairs, when given (then the pair
                                                 lists are those pairs, and no odometry runs without poses)
@@ -33,8 +37,9 @@ import numpy as np
 from dfgat.checkpoints import file_sha1
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.ground_truth_pairs import PairFileError, read_pairs_file
-from dfgat.data.io import SUPPORTED_EXTENSIONS, PointCloudError, read_points
+from dfgat.data.io import SUPPORTED_EXTENSIONS, PointCloud, PointCloudError, ScanImportError, read_points
 from dfgat.data.kitti import write_calibration, write_poses, write_times
+from dfgat.data.recordings import RecordedScan, Recording, RecordingError, open_recording, recording_kind
 from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
 from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
 from dfgat.geometry.se3 import invert
@@ -43,10 +48,6 @@ log = logging.getLogger(__name__)
 POSE_FORMATS = {12: "kitti", 8: "tum", 16: "matrix"}
 MANIFEST = "import.json"
 SCAN_PERIOD_S = 0.1  # when the folder has no times.txt: a 10 Hz spinning LiDAR
-
-
-class ScanImportError(ValueError):
-    """A scan folder or a poses file that cannot be imported, with the path (and line) at fault."""
 
 
 def _natural_key(path: Path) -> list[Any]:
@@ -209,8 +210,38 @@ def kiss_icp_odometry(
     return np.stack(poses)
 
 
-def _source_fingerprint(scans: Sequence[Path]) -> list[list[Any]]:
+def _source_fingerprint(scans: Sequence[Path] | Recording) -> list[list[Any]]:
+    if isinstance(scans, Recording):
+        return scans.fingerprint()
     return [[p.name, p.stat().st_size] for p in scans]
+
+
+def _read_scan(scan: Path | RecordedScan, index: int, folder: Path, min_points: int) -> PointCloud:
+    """Scan `index` of the drive: a file of the folder read, or a recorded scan checked like one."""
+    if isinstance(scan, RecordedScan):
+        if len(scan) < min_points:
+            raise RecordingError(
+                f"scan {index} of {folder}: {len(scan)} valid points, at least {min_points} expected (data.min_points)"
+            )
+        return PointCloud(xyz=scan.xyz, intensity=scan.intensity)
+    try:
+        return read_points(scan, min_points=min_points)
+    except PointCloudError as error:
+        raise ScanImportError(f"scan {index} of {folder}: {error}") from error
+
+
+def _recording_times(stamps_ns: Sequence[int], recording: Recording) -> np.ndarray:
+    """A recording's header stamps (S,) in ns -> (S,) seconds since the first, refused by scan when
+    a stamp is not after the one before (KITTI's times.txt increases)."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    steps = np.diff(stamps)
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0)) + 1
+        raise RecordingError(
+            f"{recording.path}: scan {k} of topic {recording.topic} is stamped {stamps[k]} ns, not after "
+            f"scan {k - 1} ({stamps[k - 1]} ns); the header stamps of a drive must increase"
+        )
+    return (stamps - stamps[0]) / 1e9
 
 
 @holds_folder_lock("out_root", "dfgat-pairs (scan import)")
@@ -223,18 +254,28 @@ def import_scan_folder(
     min_points: int = 100,
     progress: bool = True,
     pairs: str | Path | None = None,
+    topic: str | None = None,
+    meta: str | Path | None = None,
 ) -> dict[str, Any]:
     """Import one drive (module docstring) as sequence 00 of a KITTI root. Resumable: scans already
     converted are kept, and a complete import with the same source and settings is reused; another
     source or settings are refused by name. Poses: the user's file when given (one pose per scan,
     re-expressed in the first scan's frame), else KISS-ICP odometry, else none when the user gives
     ground-truth `pairs` (a pairs file, `dfgat.data.ground_truth_pairs`; copied beside the scans, every row
-    checked first). Returns a summary."""
+    checked first). `folder` may be a recording instead (`dfgat.data.recordings`; `topic` picks its
+    point-cloud topic, `meta` is an Ouster pcap's metadata .json): read whole on every run, its scans
+    already written kept. Returns a summary."""
     from tqdm import tqdm
 
     folder, out_root = Path(folder).expanduser(), Path(out_root).expanduser()
-    scans = list_scans(folder)
-    times = read_timestamps(folder, len(scans))
+    # a recording or the folder's files: either way len(scans) scans, iterated in order
+    recording = open_recording(folder, topic=topic, meta=meta) if recording_kind(folder) else None
+    scans = recording if recording is not None else list_scans(folder)
+    if recording is not None and len(recording) < 2:
+        raise RecordingError(
+            f"{folder}: {len(recording)} scan(s) on topic {recording.topic}; a drive needs at least 2"
+        )
+    times = read_timestamps(folder, len(scans)) if recording is None else None  # else from the stamps
     settings = {
         "source": str(folder.resolve()),
         "scans": _source_fingerprint(scans),
@@ -243,6 +284,8 @@ def import_scan_folder(
         "odometry": asdict(odometry),
         "min_points": int(min_points),
     }
+    if recording is not None:  # recorded only for recordings, so folder imports keep their manifest
+        settings["recording"] = {"kind": recording.kind, "topic": recording.topic}
     if pairs:  # recorded only when given, so imports made before pairs files keep their manifest
         pairs = Path(pairs).expanduser()
         try:
@@ -275,20 +318,23 @@ def import_scan_folder(
     started = time.perf_counter()
     clouds = []
     run_odometry = user_poses is None and not pairs
-    for index, path in enumerate(tqdm(scans, desc="scans", unit="scan", disable=not progress)):
+    stamps_ns: list[int] = []
+    for index, scan in enumerate(tqdm(scans, desc="scans", unit="scan", disable=not progress)):
         target = velodyne / f"{index:06d}.bin"
+        if recording is not None:  # every scan's stamp, the ones written before too: times.txt needs all
+            stamps_ns.append(scan.stamp_ns)
         if target.is_file() and not run_odometry:
             continue  # converted by an earlier run, and no odometry needs its points
-        try:
-            cloud = read_points(path, min_points=min_points)
-        except PointCloudError as error:
-            raise ScanImportError(f"scan {index} of {folder}: {error}") from error
+        cloud = _read_scan(scan, index, folder, min_points)
         if not target.is_file():
             intensity = cloud.intensity if cloud.intensity is not None else np.zeros(len(cloud.xyz))
             rows = np.concatenate([cloud.xyz, np.asarray(intensity, dtype=np.float32)[:, None]], axis=1)
             atomic_write_bytes(target, rows.astype("<f4").tobytes())
         if run_odometry:
             clouds.append(cloud.xyz)
+    if recording is not None:
+        times = _recording_times(stamps_ns, recording)
+        atomic_write_text(sequence_dir / "stamps.txt", "".join(f"{stamp}\n" for stamp in stamps_ns))
     lidar_poses: np.ndarray | None = None
     if user_poses is not None:
         lidar_poses = invert(user_poses[0]) @ user_poses  # in the frame of the first scan

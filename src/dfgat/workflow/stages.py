@@ -61,7 +61,7 @@ def build_pairs(cfg: DictConfig) -> dict:
     from dfgat.data.pairs import PairProtocol, build_pair_lists
 
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
-    if cfg.data.get("scans"):  # data=own: a folder of scans becomes a KITTI sequence first
+    if cfg.data.get("scans"):  # data=own: a folder of scans or a recording becomes a KITTI sequence first
         from dfgat.data.scan_import import import_scan_folder, odometry_settings
 
         imported = import_scan_folder(
@@ -72,6 +72,8 @@ def build_pairs(cfg: DictConfig) -> dict:
             odometry=odometry_settings(OmegaConf.to_container(cfg.data.odometry, resolve=True)),
             min_points=int(cfg.data.min_points),
             pairs=cfg.data.get("pairs"),
+            topic=cfg.data.get("topic"),
+            meta=cfg.data.get("meta"),
         )
         log.info("%s: %s", "reused" if imported["reused"] else "imported", imported)
     summary = build_pair_lists(
