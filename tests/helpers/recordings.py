@@ -46,15 +46,20 @@ def synthetic_scans(count: int = 4, points: int = 300, seed: int = 0) -> list[Sy
     ]
 
 
-def _point_cloud2(typestore, scan: SyntheticScan, frame_id: str = "lidar", ros1: bool = False):
+def _declared_fields(intensity: bool) -> list[tuple[int, str]]:
+    """(offset, name) of the fields a message declares; without intensity its 4 bytes are padding."""
+    return [(4 * k, name) for k, name in enumerate(FIELD_NAMES) if intensity or name != "intensity"]
+
+
+def _point_cloud2(typestore, scan: SyntheticScan, ros1: bool, intensity: bool):
     types = typestore.types
     stamp = types["builtin_interfaces/msg/Time"](sec=scan.stamp_ns // 10**9, nanosec=scan.stamp_ns % 10**9)
-    header_fields = {"stamp": stamp, "frame_id": frame_id}
+    header_fields = {"stamp": stamp, "frame_id": "lidar"}
     if ros1:
         header_fields["seq"] = 0
     fields = [
-        types["sensor_msgs/msg/PointField"](name=name, offset=4 * k, datatype=FLOAT32, count=1)
-        for k, name in enumerate(FIELD_NAMES)
+        types["sensor_msgs/msg/PointField"](name=name, offset=offset, datatype=FLOAT32, count=1)
+        for offset, name in _declared_fields(intensity)
     ]
     return types["sensor_msgs/msg/PointCloud2"](
         header=types["std_msgs/msg/Header"](**header_fields),
@@ -70,21 +75,27 @@ def _point_cloud2(typestore, scan: SyntheticScan, frame_id: str = "lidar", ros1:
 
 
 def write_rosbag2(
-    path: Path, topics: dict[str, list[SyntheticScan]], strings: dict[str, list[str]] | None = None
+    path: Path,
+    topics: dict[str, list[SyntheticScan]],
+    strings: dict[str, list[str]] | None = None,
+    intensity: bool = True,
 ) -> Path:
-    """A ROS 2 bag folder (sqlite3) with one PointCloud2 topic per entry of `topics` and, optionally,
-    std_msgs/msg/String topics."""
+    """A ROS 2 bag folder (sqlite3) with one PointCloud2 topic per entry of `topics` (their clouds
+    without an intensity field unless `intensity`) and, optionally, std_msgs/msg/String topics."""
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
 
     typestore = get_typestore(Stores.ROS2_HUMBLE)
     with Writer(path, version=8) as writer:
-        _write_all(writer, typestore, topics, strings or {}, ros1=False)
+        _write_all(writer, typestore, topics, strings or {}, ros1=False, intensity=intensity)
     return path
 
 
 def write_rosbag1(
-    path: Path, topics: dict[str, list[SyntheticScan]], strings: dict[str, list[str]] | None = None
+    path: Path,
+    topics: dict[str, list[SyntheticScan]],
+    strings: dict[str, list[str]] | None = None,
+    intensity: bool = True,
 ) -> Path:
     """A ROS 1 .bag file, like write_rosbag2."""
     from rosbags.rosbag1 import Writer
@@ -92,16 +103,16 @@ def write_rosbag1(
 
     typestore = get_typestore(Stores.ROS1_NOETIC)
     with Writer(path) as writer:
-        _write_all(writer, typestore, topics, strings or {}, ros1=True)
+        _write_all(writer, typestore, topics, strings or {}, ros1=True, intensity=intensity)
     return path
 
 
-def _write_all(writer, typestore, topics, strings, ros1: bool) -> None:
+def _write_all(writer, typestore, topics, strings, ros1: bool, intensity: bool) -> None:
     serialize = typestore.serialize_ros1 if ros1 else typestore.serialize_cdr
     for topic, scans in topics.items():
         connection = writer.add_connection(topic, "sensor_msgs/msg/PointCloud2", typestore=typestore)
         for scan in scans:
-            message = _point_cloud2(typestore, scan, ros1=ros1)
+            message = _point_cloud2(typestore, scan, ros1=ros1, intensity=intensity)
             writer.write(
                 connection, scan.stamp_ns + RECEIVE_DELAY_NS, serialize(message, message.__msgtype__)
             )
@@ -149,7 +160,10 @@ STRING_SCHEMA = "string data\n"
 
 
 def write_mcap(
-    path: Path, topics: dict[str, list[SyntheticScan]], strings: dict[str, list[str]] | None = None
+    path: Path,
+    topics: dict[str, list[SyntheticScan]],
+    strings: dict[str, list[str]] | None = None,
+    intensity: bool = True,
 ) -> Path:
     """An MCAP file (ROS 2 profile, cdr), like write_rosbag2."""
     from mcap_ros2.writer import Writer
@@ -167,8 +181,8 @@ def write_mcap(
                     "height": 1,
                     "width": len(scan.xyz),
                     "fields": [
-                        {"name": name, "offset": 4 * k, "datatype": FLOAT32, "count": 1}
-                        for k, name in enumerate(FIELD_NAMES)
+                        {"name": name, "offset": offset, "datatype": FLOAT32, "count": 1}
+                        for offset, name in _declared_fields(intensity)
                     ],
                     "is_bigendian": False,
                     "point_step": POINT_STEP,
@@ -191,3 +205,56 @@ def cut_in_half(path: Path) -> Path:
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
     return path
+
+
+class _FakeOusterScan:
+    """What KISS-ICP's Ouster reader and dfgat use of an ouster-sdk LidarScan: h x w columns, a
+    RANGE field (0: no return), REFLECTIVITY and per-column timestamps (ns)."""
+
+    def __init__(self, xyz: np.ndarray, reflectivity: np.ndarray, ranges: np.ndarray, stamp_ns: int):
+        self.h, self.w = ranges.shape
+        self.xyz, self._fields = xyz, {"RANGE": ranges, "REFLECTIVITY": reflectivity}
+        self.timestamp = stamp_ns + np.arange(self.w, dtype=np.int64) * 1_000
+        self.fields = list(self._fields)
+
+    def field(self, name: str) -> np.ndarray:
+        return self._fields[name]
+
+
+def fake_ouster_sdk(scans: list[SyntheticScan], rows: int = 4) -> dict[str, object]:
+    """A stand-in for the ouster-sdk modules (not installable beside dfgat's numpy), to put in
+    sys.modules as "ouster" and "ouster.sdk": every scan of `scans` as `rows` x N/rows columns, one in
+    seven without a return (RANGE 0), XYZLut giving back the scan's points; `opened` records the
+    calls to open_source."""
+    from types import ModuleType, SimpleNamespace
+
+    lidar_scans = []
+    for scan in scans:
+        ranges = np.ones(len(scan.xyz), dtype=np.uint32)
+        ranges[::7] = 0
+        lidar_scans.append(
+            _FakeOusterScan(
+                scan.xyz.reshape(rows, -1, 3),
+                scan.intensity.reshape(rows, -1),
+                ranges.reshape(rows, -1),
+                scan.stamp_ns,
+            )
+        )
+    opened: list[tuple[str, list[str]]] = []
+
+    class Source(list):
+        metadata = "sensor metadata"
+
+    def open_source(path: str, meta: list[str], index: bool = False) -> Source:
+        opened.append((path, list(meta)))
+        return Source(lidar_scans)
+
+    client = SimpleNamespace(
+        ChanField=SimpleNamespace(RANGE="RANGE", REFLECTIVITY="REFLECTIVITY"),
+        XYZLut=lambda metadata: lambda scan: scan.xyz,
+    )
+    sdk = ModuleType("ouster.sdk")
+    sdk.client, sdk.open_source, sdk.opened = client, open_source, opened
+    package = ModuleType("ouster")
+    package.sdk = sdk
+    return {"ouster": package, "ouster.sdk": sdk}

@@ -31,10 +31,10 @@ INSTALL_HINT = "pip install 'dfgat[recordings]'"
 OUSTER_INSTALL_HINT = "pip install ouster-sdk (a release KISS-ICP's Ouster reader supports)"
 KIND_BY_SUFFIX = {".bag": "rosbag1", ".db3": "rosbag2", ".mcap": "mcap", ".pcap": "ouster"}
 KIND_LABELS = {
-    "rosbag1": "ROS 1 bag",
-    "rosbag2": "ROS 2 bag",
-    "mcap": "MCAP file",
-    "ouster": "Ouster pcap",
+    "rosbag1": "a ROS 1 bag",
+    "rosbag2": "a ROS 2 bag",
+    "mcap": "an MCAP file",
+    "ouster": "an Ouster pcap",
 }
 # the first of these fields a cloud has is its intensity (Ouster's ROS driver sends both of the first two)
 INTENSITY_FIELDS = ("intensity", "reflectivity", "reflectance")
@@ -176,8 +176,8 @@ class Recording:
                 scan = self._read_scan(reader, index)
             except self._reader_errors as error:
                 raise RecordingError(
-                    f"{self._where(index)} cannot be read ({_one_line(error)}); is the "
-                    f"{KIND_LABELS[self.kind]} truncated or corrupt?"
+                    f"{self._where(index)} cannot be read ({_one_line(error)}); is the recording "
+                    "truncated or corrupt?"
                 ) from error
             yield scan
 
@@ -196,18 +196,18 @@ def _started(
         return start_reader()
     except SystemExit as stopped:
         raise RecordingError(
-            f"{path}: KISS-ICP's {KIND_LABELS[kind]} reader stopped (exit status {stopped.code}; its "
-            "message is printed above)"
+            f"{path}: KISS-ICP's reader of {KIND_LABELS[kind]} stopped (exit status {stopped.code}; "
+            "its message is printed above)"
         ) from None
     except errors as error:
         raise RecordingError(
-            f"{path}: cannot be read as a {KIND_LABELS[kind]} ({_one_line(error)}); is it truncated or corrupt?"
+            f"{path}: cannot be read as {KIND_LABELS[kind]} ({_one_line(error)}); is it truncated or corrupt?"
         ) from error
 
 
 def _missing_package(path: Path, kind: str, error: ImportError, hint: str = INSTALL_HINT) -> RecordingError:
     return RecordingError(
-        f"{path}: reading a {KIND_LABELS[kind]} needs {error.name or 'a package'} ({_one_line(error)}): {hint}"
+        f"{path}: reading {KIND_LABELS[kind]} needs {error.name or 'a package'} ({_one_line(error)}): {hint}"
     )
 
 
@@ -282,7 +282,7 @@ def _open_rosbag(path: Path, kind: str, topic: str | None) -> Recording:
             counts = {name: int(info.msgcount) for name, info in infos.items()}
     except errors as error:
         raise RecordingError(
-            f"{path}: cannot be read as a {KIND_LABELS[kind]} ({_one_line(error)}); is it truncated or corrupt?"
+            f"{path}: cannot be read as {KIND_LABELS[kind]} ({_one_line(error)}); is it truncated or corrupt?"
         ) from error
     chosen = choose_topic(path, topics, topic)
 

@@ -1,0 +1,293 @@
+"""Recordings as scan sources: ROS 1 / ROS 2 bags, MCAP files and (with a stand-in SDK) Ouster pcaps
+read through KISS-ICP's readers give back every point in order with its intensity and the sensor
+stamp, import as a KITTI sequence like a folder of scans, and every bad recording is one line that
+names the file and what to do."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dfgat.data.recordings import RecordingError, open_recording, recording_kind
+from dfgat.data.scan_import import ScanImportError, import_scan_folder
+from helpers.configs import CONFIG_DIR
+from helpers.recordings import (
+    cut_in_half,
+    fake_ouster_sdk,
+    synthetic_scans,
+    write_mcap,
+    write_rosbag1,
+    write_rosbag2,
+)
+
+WRITERS = {
+    "rosbag2": lambda folder, topics, **kw: write_rosbag2(folder / "drive", topics, **kw),
+    "rosbag1": lambda folder, topics, **kw: write_rosbag1(folder / "drive.bag", topics, **kw),
+    "mcap": lambda folder, topics, **kw: write_mcap(folder / "drive.mcap", topics, **kw),
+}
+
+
+def _one_line_naming(error: pytest.ExceptionInfo, path: Path) -> str:
+    message = str(error.value)
+    assert "\n" not in message and str(path) in message, message
+    return message
+
+
+@pytest.fixture(scope="module")
+def scans():
+    """Five scans, two points of the second without coordinates (dropped on reading, order kept)."""
+    written = synthetic_scans(count=5, points=240)
+    written[1].xyz[[3, 100]] = np.nan
+    return written
+
+
+def _finite(scan) -> tuple[np.ndarray, np.ndarray]:
+    keep = np.isfinite(scan.xyz).all(axis=1)
+    return scan.xyz[keep], scan.intensity[keep]
+
+
+def test_recordings_are_told_apart_by_name_and_layout(tmp_path):
+    (tmp_path / "split").mkdir()
+    (tmp_path / "split" / "run_0.bag").touch()
+    (tmp_path / "ros2").mkdir()
+    (tmp_path / "ros2" / "metadata.yaml").touch()
+    (tmp_path / "scans").mkdir()
+    (tmp_path / "scans" / "000000.bin").touch()
+    kinds = {
+        "run.bag": "rosbag1",
+        "split": "rosbag1",
+        "ros2": "rosbag2",
+        "ros2/ros2_0.db3": "rosbag2",
+        "run.MCAP": "mcap",
+        "os1.pcap": "ouster",
+        "scans": None,
+        "scan.bin": None,
+    }
+    assert {name: recording_kind(tmp_path / name) for name in kinds} == kinds
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_a_recording_reads_back_every_point_with_its_intensity_and_stamp(kind, scans, tmp_path):
+    path = WRITERS[kind](tmp_path, {"/points": scans})
+    recording = open_recording(path)
+    assert (recording.kind, recording.topic, len(recording)) == (kind, "/points", len(scans))
+    files = sorted(p for p in path.iterdir()) if path.is_dir() else [path]
+    assert recording.fingerprint() == [[p.name, p.stat().st_size] for p in files]
+    read = list(recording)
+    assert len(read) == len(scans)
+    for got, written in zip(read, scans):
+        xyz, intensity = _finite(written)
+        assert got.xyz.dtype == np.float32 and got.intensity.dtype == np.float32
+        assert np.array_equal(got.xyz, xyz) and np.array_equal(got.intensity, intensity)
+        assert got.stamp_ns == written.stamp_ns  # the sensor's stamp, not the bag's receive time
+    assert len(read[1]) == 238
+    assert [scan.stamp_ns for scan in recording] == [scan.stamp_ns for scan in scans]  # read again
+
+
+def _identity_poses(path: Path, count: int) -> Path:
+    poses = np.tile(np.eye(4)[:3].reshape(1, 12), (count, 1))
+    poses[:, 3] = np.arange(count) * 0.5  # a drive forward in x, half a metre a scan
+    np.savetxt(path, poses)
+    return path
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_a_recording_imports_as_a_kitti_sequence_and_resumes(kind, scans, tmp_path):
+    path = WRITERS[kind](tmp_path, {"/points": scans})
+    poses = _identity_poses(tmp_path / "poses.txt", len(scans))
+    out = tmp_path / "kitti"
+    summary = import_scan_folder(path, out, poses=poses, progress=False)
+    assert summary["scans"] == len(scans) and not summary["reused"]
+    sequence = out / "sequences" / "00"
+
+    def bins_as_written() -> None:
+        for index, written in enumerate(scans):
+            rows = np.fromfile(sequence / "velodyne" / f"{index:06d}.bin", dtype="<f4").reshape(-1, 4)
+            xyz, intensity = _finite(written)
+            assert np.array_equal(rows[:, :3], xyz) and np.array_equal(rows[:, 3], intensity)
+
+    bins_as_written()
+    stamps = [scan.stamp_ns for scan in scans]
+    assert (sequence / "stamps.txt").read_text().split() == [str(stamp) for stamp in stamps]
+    np.testing.assert_allclose(
+        np.loadtxt(sequence / "times.txt"), (np.array(stamps) - stamps[0]) / 1e9, rtol=1e-6
+    )
+    settings = json.loads((out / "import.json").read_text())["settings"]
+    assert settings["recording"] == {"kind": kind, "topic": "/points"}
+    assert settings["scans"] == open_recording(path).fingerprint()
+
+    # an import cut short: the scans written are kept (here one made unlike its source), the rest written
+    manifest = json.loads((out / "import.json").read_text())
+    (out / "import.json").write_text(json.dumps({"settings": manifest["settings"], "complete": False}))
+    kept = sequence / "velodyne" / "000000.bin"
+    kept.write_bytes(np.zeros((3, 4), dtype="<f4").tobytes())
+    (sequence / "velodyne" / "000003.bin").unlink()
+    (sequence / "stamps.txt").unlink()
+    assert not import_scan_folder(path, out, poses=poses, progress=False)["reused"]
+    assert kept.stat().st_size == 3 * 16
+    rows = np.fromfile(sequence / "velodyne" / "000003.bin", dtype="<f4").reshape(-1, 4)
+    assert np.array_equal(rows[:, :3], scans[3].xyz)
+    assert (sequence / "stamps.txt").read_text().split() == [str(stamp) for stamp in stamps]
+    assert import_scan_folder(path, out, poses=poses, progress=False)["reused"]
+
+
+def test_a_recording_without_intensity_imports_zeros_and_short_poses_are_refused(scans, tmp_path):
+    path = write_rosbag2(tmp_path / "drive", {"/points": scans[:3]}, intensity=False)
+    assert next(iter(open_recording(path))).intensity is None
+    out = tmp_path / "kitti"
+    with pytest.raises(ScanImportError, match=r"p4.txt: 4 poses for the 3 scans of .*drive"):
+        import_scan_folder(path, out, poses=_identity_poses(tmp_path / "p4.txt", 4), progress=False)
+    out = tmp_path / "kitti_3"
+    import_scan_folder(path, out, poses=_identity_poses(tmp_path / "p3.txt", 3), progress=False)
+    rows = np.fromfile(out / "sequences" / "00" / "velodyne" / "000002.bin", dtype="<f4").reshape(-1, 4)
+    assert np.array_equal(rows[:, :3], scans[2].xyz) and not rows[:, 3].any()
+
+
+@pytest.mark.parametrize("kind", ["rosbag2", "mcap"])
+def test_several_point_cloud_topics_need_data_topic(kind, scans, tmp_path):
+    path = WRITERS[kind](tmp_path, {"/front": scans[:2], "/rear": scans[2:]})
+    with pytest.raises(RecordingError) as refused:
+        open_recording(path)
+    message = _one_line_naming(refused, path)
+    assert "/front" in message and "/rear" in message and "data.topic=<one of them>" in message
+    rear = open_recording(path, topic="/rear")
+    assert rear.topic == "/rear" and len(rear) == 3
+    assert [scan.stamp_ns for scan in rear] == [scan.stamp_ns for scan in scans[2:]]
+    with pytest.raises(RecordingError) as wrong:
+        open_recording(path, topic="/top")
+    message = _one_line_naming(wrong, path)
+    assert "no point-cloud topic /top (data.topic)" in message and "/front, /rear" in message
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_a_recording_without_point_clouds_is_refused_listing_its_topics(kind, tmp_path):
+    path = WRITERS[kind](tmp_path, {}, strings={"/chatter": ["hello", "world"]})
+    with pytest.raises(RecordingError) as refused:
+        open_recording(path)
+    message = _one_line_naming(refused, path)
+    assert "no sensor_msgs/msg/PointCloud2 topic" in message
+    assert "/chatter (std_msgs/msg/String)" in message
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_a_truncated_recording_is_refused_naming_the_file(kind, scans, tmp_path):
+    path = WRITERS[kind](tmp_path, {"/points": scans})
+    cut_in_half(path / "drive.db3" if path.is_dir() else path)
+    with pytest.raises(RecordingError) as refused:
+        list(open_recording(path))
+    assert "truncated or corrupt" in _one_line_naming(refused, path)
+
+
+def test_a_recording_cut_after_its_index_was_read_is_refused_by_scan(scans, tmp_path, monkeypatch):
+    """The index says five messages, the data holds fewer: the scan that is missing is named."""
+    path = write_rosbag1(tmp_path / "drive.bag", {"/points": scans})
+    recording = open_recording(path)
+    monkeypatch.setattr(recording, "_length", len(scans) + 1)
+    with pytest.raises(RecordingError, match=r"drive.bag: scan 5 of topic /points cannot be read"):
+        list(recording)
+
+
+@pytest.mark.parametrize(
+    ("kind", "module", "hint"),
+    [
+        ("rosbag1", "rosbags.highlevel", "pip install 'dfgat[recordings]'"),
+        ("rosbag2", "rosbags.highlevel", "pip install 'dfgat[recordings]'"),
+        ("mcap", "mcap_ros2.reader", "pip install 'dfgat[recordings]'"),
+        ("ouster", "ouster.sdk", "pip install ouster-sdk"),
+    ],
+)
+def test_a_missing_package_says_what_to_install(kind, module, hint, scans, tmp_path, monkeypatch):
+    if kind == "ouster":
+        path = tmp_path / "os1.pcap"
+        path.write_bytes(b"\0" * 64)
+    else:
+        path = WRITERS[kind](tmp_path, {"/points": scans[:2]})
+    monkeypatch.setitem(sys.modules, module, None)
+    with pytest.raises(RecordingError) as refused:
+        open_recording(path)
+    assert hint in _one_line_naming(refused, path)
+
+
+def test_a_kiss_icp_reader_that_exits_becomes_a_recording_error(scans, tmp_path, monkeypatch):
+    from kiss_icp.datasets.rosbag import RosbagDataset
+
+    path = write_rosbag2(tmp_path / "drive", {"/points": scans[:2]})
+
+    def exits(self, *args, **kwargs):
+        print("[ERROR] something KISS-ICP did not like")
+        sys.exit(1)
+
+    monkeypatch.setattr(RosbagDataset, "__init__", exits)
+    with pytest.raises(RecordingError) as refused:
+        list(open_recording(path))
+    assert "stopped (exit status 1;" in _one_line_naming(refused, path)
+
+
+def test_an_ouster_pcap_reads_through_kiss_icps_reader(scans, tmp_path, monkeypatch):
+    clean = synthetic_scans(count=3, points=240, seed=1)
+    for name, module in fake_ouster_sdk(clean).items():
+        monkeypatch.setitem(sys.modules, name, module)
+    pcap, meta = tmp_path / "os1.pcap", tmp_path / "os1.json"
+    pcap.write_bytes(b"\0" * 64)
+    meta.write_text("{}")
+    recording = open_recording(pcap, meta=meta)
+    assert (recording.kind, recording.topic, len(recording)) == ("ouster", None, 3)
+    assert sys.modules["ouster.sdk"].opened == [(str(pcap), [str(meta)])]
+    assert recording.fingerprint() == [["os1.pcap", 64], ["os1.json", 2]]
+    for got, written in zip(recording, clean):
+        returned = np.arange(len(written.xyz)) % 7 != 0  # the stand-in's points with a return
+        assert np.array_equal(got.xyz, written.xyz[returned])
+        assert np.array_equal(got.intensity, written.intensity[returned])
+        assert got.stamp_ns == written.stamp_ns
+    with pytest.raises(RecordingError, match=r"nowhere.json: no such sensor metadata file \(data.meta"):
+        open_recording(pcap, meta=tmp_path / "nowhere.json")
+
+
+def test_stamps_that_do_not_increase_are_refused_by_scan(tmp_path):
+    repeated = synthetic_scans(count=3, points=120)
+    repeated[2].stamp_ns = repeated[1].stamp_ns
+    path = write_mcap(tmp_path / "drive.mcap", {"/points": repeated})
+    with pytest.raises(
+        RecordingError, match=r"drive.mcap: scan 2 of topic /points is stamped .* must increase"
+    ):
+        import_scan_folder(
+            path, tmp_path / "kitti", poses=_identity_poses(tmp_path / "p.txt", 3), progress=False
+        )
+
+
+@pytest.mark.parametrize(
+    ("recording", "override", "expected"),
+    [
+        ("truncated", None, "truncated or corrupt"),
+        ("two_topics", "data.topic=/top", "no point-cloud topic /top (data.topic)"),
+    ],
+)
+def test_dfgat_pairs_refuses_a_bad_recording_in_one_line(recording, override, expected, scans, tmp_path):
+    if recording == "truncated":
+        path = cut_in_half(write_mcap(tmp_path / "drive.mcap", {"/points": scans}))
+    else:
+        path = write_rosbag2(tmp_path / "drive", {"/front": scans[:2], "/rear": scans[2:]})
+    env = {**os.environ, "HYDRA_FULL_ERROR": "0", "DFGAT_CONFIG_DIR": CONFIG_DIR}
+    command = [
+        sys.executable,
+        "-m",
+        "dfgat.cli.pairs",
+        "data=own",
+        f"data.scans={path}",
+        "data.drive=x",
+        f"paths.data_dir={tmp_path / 'data'}",
+        f"hydra.run.dir={tmp_path / 'run'}",
+        *([override] if override else []),
+    ]
+    refused = subprocess.run(command, capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
+    assert refused.returncode == 2, refused.stderr
+    lines = refused.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dfgat-pairs: error: "), refused.stderr
+    assert str(path) in lines[0] and expected in lines[0]
+    assert not (tmp_path / "data" / "own" / "x" / "import.json").exists()  # refused before any import
