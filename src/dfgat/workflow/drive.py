@@ -59,7 +59,6 @@ def register_whole_drive(
     register_drive, registration_key = (None, None)
     if method != "kiss_icp":
         register_drive, registration_key = registration_odometry(odometry["registration"], root)
-    extra: dict[str, Any] = {"topic": topic, "meta": meta} if topic or meta else {}
     imported = import_scan_folder(
         source,
         root,
@@ -70,7 +69,8 @@ def register_whole_drive(
         odometry_check=checked_dataclass(OdometryCheck, odometry["check"], "odometry.check"),
         register_drive=register_drive,
         registration_key=registration_key,
-        **extra,
+        topic=topic,
+        meta=meta,
     )
     drive = KittiOdometry(root)[0]
     poses = invert(drive.lidar_poses[0]) @ drive.lidar_poses

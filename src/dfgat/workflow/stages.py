@@ -64,7 +64,7 @@ def build_pairs(cfg: DictConfig) -> dict:
     from dfgat.data.pairs import PairProtocol, build_pair_lists
 
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
-    if cfg.data.get("scans"):  # data=own: a folder of scans becomes a KITTI sequence first
+    if cfg.data.get("scans"):  # data=own: a folder of scans or a recording becomes a KITTI sequence first
         from dfgat.data.scan_import import OdometryCheck, import_scan_folder, odometry_settings
 
         root = Path(cfg.data.root).resolve()
@@ -85,6 +85,8 @@ def build_pairs(cfg: DictConfig) -> dict:
             odometry_check=checked_dataclass(OdometryCheck, odometry["check"], "odometry.check"),
             register_drive=register_drive,
             registration_key=registration_key,
+            topic=cfg.data.get("topic"),
+            meta=cfg.data.get("meta"),
         )
         log.info("%s: %s", "reused" if imported["reused"] else "imported", imported)
     summary = build_pair_lists(
