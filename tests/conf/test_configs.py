@@ -119,6 +119,7 @@ _GROUP_USES = {
     "sensor": ("synth", "sensor={}"),
     "data": ("pairs", "data={}"),
     "protocol": ("pairs", "protocol={}"),
+    "odometry": ("pairs", "odometry={}"),
     "paths": ("pairs", "paths={}"),
     "hydra": ("pairs", None),
     "hydra/launcher": ("train", "hydra/launcher={}"),

@@ -124,7 +124,9 @@ def test_an_imported_drive_reads_as_kitti_resumes_and_refuses_another_source(use
     again = import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)
     assert not again["reused"] and (out / "sequences" / "00" / "velodyne" / "000005.bin").is_file()
     assert import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)["reused"]
-    with pytest.raises(SettingsMismatchError, match=r"holds an import of other scans or settings \(poses:"):
+    with pytest.raises(
+        SettingsMismatchError, match=r"holds an import of other scans or settings \(.*poses: stored"
+    ):
         import_scan_folder(folder, out, poses=None, progress=False)
     # an unreadable scan is refused by its place in the drive and its name
     broken = tmp_path / "broken"

@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -216,10 +216,14 @@ ODOMETRY_METHODS = ("auto", "kiss_icp", "registration")
 
 @dataclass(frozen=True)
 class OdometryCheck:
-    """When KISS-ICP's motion is implausible (odometry=auto): each step between consecutive scans
-    refined by point-to-plane ICP (`max_correspondence_distance`, clouds voxelised at `voxel_size`)
-    fails when ICP keeps under `min_fitness` of the scan or moves the step further than
-    `max_correction_m` / `_deg`; more than `max_failed_share` of the steps failing is implausible."""
+    """When KISS-ICP's motion is implausible (odometry=auto). A step between consecutive scans fails
+    when point-to-plane ICP from it (`max_correspondence_distance`, clouds voxelised at `voxel_size`)
+    keeps under `min_fitness` of the scan or moves it further than `max_correction_m` / `_deg`, or,
+    for `registration_samples` steps spread over the drive, when registration (which needs no motion
+    prior) puts the scan further than that from where KISS-ICP does: ICP shares odometry's blind
+    spot (along a featureless road or corridor it stays where it starts, with a good fit), an
+    independent registration does not. More than `max_failed_share` of the checked steps failing
+    is implausible."""
 
     max_correspondence_distance: float = 0.3
     voxel_size: float = 0.1
@@ -227,15 +231,29 @@ class OdometryCheck:
     max_correction_m: float = 0.5
     max_correction_deg: float = 2.0
     max_failed_share: float = 0.1
+    registration_samples: int = 8
 
 
-def failed_steps(clouds: Sequence[np.ndarray], poses: np.ndarray, check: OdometryCheck) -> list[int]:
-    """The steps i (scan i-1 -> scan i, i >= 1) of `poses` (S, 4, 4) that ICP on the clouds does not
-    confirm (OdometryCheck)."""
+def failed_steps(
+    clouds: Sequence[np.ndarray],
+    poses: np.ndarray,
+    check: OdometryCheck,
+    register_steps: Callable[[Sequence[np.ndarray], list[int]], dict[int, np.ndarray | None]] | None = None,
+) -> tuple[list[int], int]:
+    """The steps i (scan i-1 -> scan i, i >= 1) of `poses` (S, 4, 4) that the check does not confirm
+    (OdometryCheck), and how many steps were checked. `register_steps(clouds, steps)` -> {i: T of
+    scan i into scan i-1, None when it cannot be trusted} is the independent registration of the
+    sampled steps; without it only ICP checks."""
     from dfgat.geometry.registration import icp
     from dfgat.geometry.se3 import rotation_angle_deg
 
-    failed = []
+    def too_far(moved: np.ndarray) -> bool:
+        return bool(
+            np.linalg.norm(moved[:3, 3]) > check.max_correction_m
+            or rotation_angle_deg(moved[:3, :3]) > check.max_correction_deg
+        )
+
+    failed = set()
     for index in range(1, len(clouds)):
         step = invert(poses[index - 1]) @ poses[index]
         refined = icp(
@@ -247,19 +265,26 @@ def failed_steps(clouds: Sequence[np.ndarray], poses: np.ndarray, check: Odometr
             voxel_size=check.voxel_size,
             method="point_to_plane",
         )
-        moved = invert(step) @ refined.transformation
-        if (
-            refined.fitness < check.min_fitness
-            or np.linalg.norm(moved[:3, 3]) > check.max_correction_m
-            or rotation_angle_deg(moved[:3, :3]) > check.max_correction_deg
-        ):
-            failed.append(index)
-    return failed
+        if refined.fitness < check.min_fitness or too_far(invert(step) @ refined.transformation):
+            failed.add(index)
+    if register_steps is not None and check.registration_samples > 0 and len(clouds) > 1:
+        count = min(check.registration_samples, len(clouds) - 1)
+        sampled = [int(i) for i in np.unique(np.linspace(1, len(clouds) - 1, count).round().astype(int))]
+        for index, registered in register_steps(clouds, sampled).items():
+            step = invert(poses[index - 1]) @ poses[index]
+            if registered is not None and too_far(invert(step) @ registered):
+                failed.add(index)
+    return sorted(failed), len(clouds) - 1
 
 
-# registration odometry, given by the caller (it needs the trained networks, which data/ does not
-# load): the clouds of the drive -> (poses (S, 4, 4) in the first scan's frame, a summary)
-RegisterDrive = Callable[[Sequence[np.ndarray]], tuple[np.ndarray, dict[str, Any]]]
+class RegistrationOdometry(Protocol):
+    """Registration odometry, given by the caller (it needs the trained networks, which data/ does
+    not load): `clouds` -> (poses (S, 4, 4) in the first scan's frame, a summary); `steps(clouds,
+    indices)` -> {i: T of scan i into scan i-1, None when it cannot be trusted}."""
+
+    def __call__(self, clouds: Sequence[np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]: ...
+
+    def steps(self, clouds: Sequence[np.ndarray], indices: list[int]) -> dict[int, np.ndarray | None]: ...
 
 
 def drive_poses(
@@ -267,7 +292,7 @@ def drive_poses(
     method: str,
     odometry: OdometrySettings,
     check: OdometryCheck,
-    register_drive: RegisterDrive | None,
+    register_drive: RegistrationOdometry | None,
 ) -> tuple[np.ndarray, str, dict[str, Any]]:
     """The poses of a drive without a poses file, by `method` (ODOMETRY_METHODS) -> (poses, where
     they came from, what to report: how many scans were posed each way)."""
@@ -278,13 +303,12 @@ def drive_poses(
         poses = kiss_icp_odometry(clouds, odometry)
         if method == "kiss_icp":
             return poses, "KISS-ICP odometry", {"posed": {"kiss_icp": len(clouds)}}
-        failed = failed_steps(clouds, poses, check)
+        failed, steps = failed_steps(clouds, poses, check, register_drive.steps if register_drive else None)
         report["kiss_icp_failed_steps"] = len(failed)
-        steps = max(len(clouds) - 1, 1)
-        if len(failed) <= check.max_failed_share * steps:
-            return poses, "KISS-ICP odometry (checked by ICP)", {**report, "posed": {"kiss_icp": len(clouds)}}
+        if len(failed) <= check.max_failed_share * max(steps, 1):
+            return poses, "KISS-ICP odometry (checked)", {**report, "posed": {"kiss_icp": len(clouds)}}
         log.info(
-            "KISS-ICP's motion is implausible (%d of %d steps fail the ICP check): registration odometry",
+            "KISS-ICP's motion is implausible (%d of %d steps fail the check): registration odometry",
             len(failed),
             steps,
         )
@@ -341,7 +365,7 @@ def import_scan_folder(
     pairs: str | Path | None = None,
     odometry_method: str = "kiss_icp",
     odometry_check: OdometryCheck = OdometryCheck(),
-    register_drive: RegisterDrive | None = None,
+    register_drive: RegistrationOdometry | None = None,
     registration_key: Mapping[str, Any] | None = None,
     topic: str | None = None,
     meta: str | Path | None = None,

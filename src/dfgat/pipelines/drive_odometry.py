@@ -264,6 +264,32 @@ def register_edge(
     return Edge(source, target, transformation, fitness, not reasons, "; ".join(reasons))
 
 
+def register_edges(
+    read_scan: Callable[[int], np.ndarray],
+    wanted: list[tuple[int, int]],
+    pipeline: Any,
+    settings: DriveOdometrySettings,
+    journal: Journal | None = None,
+    progress: bool = True,
+) -> dict[tuple[int, int], Edge]:
+    """The edges (source, target) of `wanted` (`register_edge`), those already in `journal` read
+    from it and the others appended to it as they are registered."""
+    from tqdm import tqdm
+
+    done = {(r["source"], r["target"]): Edge.from_record(r) for r in (journal.resume() if journal else [])}
+    window = _Window(read_scan, pipeline, settings.skip)
+    edges: dict[tuple[int, int], Edge] = {}
+    with _appending(journal) as append:
+        for source, target in tqdm(wanted, desc="edges", unit="edge", disable=not progress):
+            edge = done.get((source, target))
+            if edge is None:
+                edge = register_edge(pipeline, window, source, target, settings)
+                append(edge.record())
+                done[(source, target)] = edge
+            edges[(source, target)] = edge
+    return edges
+
+
 def register_drive(
     read_scan: Callable[[int], np.ndarray],
     num_scans: int,
@@ -276,22 +302,11 @@ def register_drive(
     with `pipeline` (a DFGATRegistration): the edges (module docstring), journalled when `journal`
     is given (a resumed run keeps the edges it finds there), chained into poses, and a pose graph
     when a skip edge disagrees with the chain."""
-    from tqdm import tqdm
-
     started = time.perf_counter()
     if num_scans < 1:
         raise ValueError("a drive needs at least one scan")
-    done = {(r["source"], r["target"]): Edge.from_record(r) for r in (journal.resume() if journal else [])}
-    window = _Window(read_scan, pipeline, settings.skip)
     wanted = [(i, i - d) for i in range(1, num_scans) for d in range(1, settings.skip + 1) if i - d >= 0]
-    edges: list[Edge] = []
-    with _appending(journal) as append:
-        for source, target in tqdm(wanted, desc="edges", unit="edge", disable=not progress):
-            edge = done.get((source, target))
-            if edge is None:
-                edge = register_edge(pipeline, window, source, target, settings)
-                append(edge.record())
-            edges.append(edge)
+    edges = list(register_edges(read_scan, wanted, pipeline, settings, journal, progress).values())
     poses, posed = chain_poses(num_scans, edges)
     disagreeing = [
         e

@@ -5,7 +5,7 @@ reused, when an earlier run finished it with the same settings), a summary out. 
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -103,43 +103,70 @@ def build_pairs(cfg: DictConfig) -> dict:
     return summary
 
 
-def registration_odometry(settings: dict, root: Path) -> tuple[Callable, dict]:
-    """The registration odometry of `odometry.registration` (conf/odometry/auto.yaml) for an import
-    into `root`: a function clouds -> (poses, summary) that loads the weights when first called (a
-    drive posed by KISS-ICP never loads them), its edges journalled under root/odometry/ so a
-    killed import resumes; and the settings the import records (the weights by content)."""
-    from dfgat.checkpoints import file_sha1
-    from dfgat.pipelines.drive_odometry import (
-        DriveOdometrySettings,
-        edges_journal,
-        register_drive,
-        settings_record,
-    )
-    from dfgat.weights import DEFAULT_WEIGHTS
+class DriveRegistration:
+    """Registration odometry of `odometry.registration` (conf/odometry/auto.yaml) for an import into
+    `root` (`dfgat.data.scan_import.RegistrationOdometry`): the weights are loaded when first used
+    (a drive KISS-ICP poses never loads them), and a drive's edges are journalled under
+    root/odometry/ so a killed import resumes. `key`: what the import records (weights by content)."""
 
-    settings = dict(settings)
-    weights = Path(settings.pop("weights") or DEFAULT_WEIGHTS).expanduser()
-    device = str(settings.pop("device"))
-    drive_settings = checked_dataclass(DriveOdometrySettings, settings, "odometry.registration")
-    if not weights.is_file():
-        raise FileNotFoundError(f"odometry.registration.weights={weights}: no such weights file")
-    key = {"weights_sha1": file_sha1(weights), "settings": settings_record(drive_settings)}
+    def __init__(self, settings: dict, root: Path):
+        from dfgat.checkpoints import file_sha1
+        from dfgat.pipelines.drive_odometry import DriveOdometrySettings, settings_record
+        from dfgat.weights import DEFAULT_WEIGHTS
 
-    def run(clouds: Sequence[np.ndarray]) -> tuple[np.ndarray, dict]:
-        from dfgat.pipelines.register import DFGATRegistration
-        from dfgat.weights import load_weights
+        settings = dict(settings)
+        self.weights = Path(settings.pop("weights") or DEFAULT_WEIGHTS).expanduser()
+        self.device = str(settings.pop("device"))
+        self.settings = checked_dataclass(DriveOdometrySettings, settings, "odometry.registration")
+        if not self.weights.is_file():
+            raise FileNotFoundError(f"odometry.registration.weights={self.weights}: no such weights file")
+        self.root = Path(root)
+        self.key = {"weights_sha1": file_sha1(self.weights), "settings": settings_record(self.settings)}
+        self._pipeline: Any = None
 
-        pipeline = DFGATRegistration(load_weights(weights), device=device)
-        journal_key = {
-            **key,
-            "scans": [[len(c), float(np.asarray(c, dtype=np.float64).sum())] for c in clouds],
-        }
-        journal = edges_journal(root / "odometry", journal_key)
+    @property
+    def pipeline(self) -> Any:
+        if self._pipeline is None:
+            from dfgat.pipelines.register import DFGATRegistration
+            from dfgat.weights import load_weights
+
+            self._pipeline = DFGATRegistration(load_weights(self.weights), device=self.device)
+        return self._pipeline
+
+    def _journal(self, clouds: Sequence[np.ndarray]) -> Any:
+        from dfgat.pipelines.drive_odometry import edges_journal
+
+        scans = [[len(c), float(np.asarray(c, dtype=np.float64).sum())] for c in clouds]
+        journal = edges_journal(self.root / "odometry", {**self.key, "scans": scans})
         journal.path.parent.mkdir(parents=True, exist_ok=True)
-        odometry = register_drive(lambda i: clouds[i], len(clouds), pipeline, drive_settings, journal)
+        return journal
+
+    def __call__(self, clouds: Sequence[np.ndarray]) -> tuple[np.ndarray, dict]:
+        from dfgat.pipelines.drive_odometry import register_drive
+
+        odometry = register_drive(
+            lambda i: clouds[i], len(clouds), self.pipeline, self.settings, self._journal(clouds)
+        )
         return odometry.poses, odometry.summary()
 
-    return run, key
+    def steps(self, clouds: Sequence[np.ndarray], indices: Sequence[int]) -> dict[int, np.ndarray | None]:
+        """Steps i (scan i into scan i-1) registered as the drive's consecutive edges, in the same
+        journal: the drive's registration, if it follows, reuses them."""
+        from dfgat.pipelines.drive_odometry import register_edges
+
+        wanted = [(int(i), int(i) - 1) for i in indices]
+        edges = register_edges(
+            lambda i: clouds[i], wanted, self.pipeline, self.settings, self._journal(clouds)
+        )
+        return {
+            i: (edges[(i, i - 1)].transformation if edges[(i, i - 1)].trusted else None) for i, _ in wanted
+        }
+
+
+def registration_odometry(settings: dict, root: Path) -> tuple[DriveRegistration, dict]:
+    """`DriveRegistration(settings, root)` and the settings an import records for it."""
+    registration = DriveRegistration(settings, root)
+    return registration, registration.key
 
 
 def extract_keypoints(cfg: DictConfig) -> dict:

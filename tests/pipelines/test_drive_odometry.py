@@ -1,0 +1,129 @@
+"""Registration odometry: edges chained into poses, a wrong edge found by its disagreement and
+pruned by the pose graph, a keyframe drive that KISS-ICP loses posed by dfgat (odometry=auto), and a
+killed run resumed from its journalled edges."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dfgat.data.kitti import KittiOdometry
+from dfgat.data.scan_import import OdometryCheck, failed_steps, import_scan_folder, kiss_icp_odometry
+from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
+from dfgat.pipelines.drive_odometry import (
+    DriveOdometrySettings,
+    Edge,
+    chain_poses,
+    edge_disagreement,
+    optimise_pose_graph,
+)
+from dfgat.pipelines.register import DFGATRegistration
+from dfgat.workflow.stages import registration_odometry
+from helpers.configs import compose_config
+
+KEYFRAME_STRIDE = 3  # every 3rd scan of a 10 Hz synthetic drive: 2-3 m apart
+
+
+def _edges_from(truth: np.ndarray, skip: int) -> list[Edge]:
+    return [
+        Edge(i, i - d, invert(truth[i - d]) @ truth[i], 0.9, True)
+        for i in range(1, len(truth))
+        for d in range(1, skip + 1)
+        if i - d >= 0
+    ]
+
+
+def _drive_truth(count: int) -> np.ndarray:
+    """A curving drive: 2 m steps, 5 degrees of yaw each."""
+    poses = [np.eye(4)]
+    step = make_transform(rotation_about_axes(0.0, 0.0, np.radians(5.0)), np.array([2.0, 0.1, 0.0]))
+    for _ in range(count - 1):
+        poses.append(poses[-1] @ step)
+    return np.stack(poses)
+
+
+def test_the_chain_takes_a_skip_edge_where_the_consecutive_one_is_not_trusted():
+    truth = _drive_truth(5)
+    edges = _edges_from(truth, skip=2)
+    wrong = next(e for e in edges if (e.source, e.target) == (3, 2))
+    wrong.transformation = wrong.transformation @ make_transform(np.eye(3), np.array([5.0, 0.0, 0.0]))
+    wrong.trusted = False
+    poses, posed = chain_poses(len(truth), edges)
+    np.testing.assert_allclose(poses, truth, atol=1e-9)
+    assert posed == {"first": 1, "consecutive": 3, "skip": 1, "untrusted": 0}
+    assert max(edge_disagreement(e, poses)[0] for e in edges if e.trusted) < 1e-9
+    assert edge_disagreement(wrong, poses)[0] == pytest.approx(5.0)
+
+
+def test_a_wrong_edge_that_disagrees_is_pruned_by_the_pose_graph(synthetic_mini):
+    drive = KittiOdometry(synthetic_mini)[1]
+    frames = list(range(0, 5 * KEYFRAME_STRIDE, KEYFRAME_STRIDE))
+    truth = invert(drive.lidar_poses[0]) @ drive.lidar_poses[frames]
+    edges = _edges_from(truth, skip=2)
+    wrong = next(e for e in edges if (e.source, e.target) == (3, 1))  # a skip edge 1.5 m and 10 deg off
+    wrong.transformation = wrong.transformation @ make_transform(
+        rotation_about_axes(0.0, 0.0, np.radians(10.0)), np.array([1.5, 0.0, 0.0])
+    )
+    poses, _ = chain_poses(len(truth), edges)
+    assert edge_disagreement(wrong, poses)[0] > 1.0
+    clouds = {k: drive.read_scan(frame).xyz for k, frame in enumerate(frames)}
+    optimised, pruned = optimise_pose_graph(poses, edges, clouds.__getitem__, DriveOdometrySettings())
+    assert pruned >= 1  # the line process dropped it
+    assert np.abs(optimised[:, :3, 3] - truth[:, :3, 3]).max() < 0.05  # and the others held the poses
+
+
+@pytest.fixture(scope="module")
+def keyframe_drive(synthetic_mini, tmp_path_factory):
+    """Drive 0 of synthetic_mini as keyframes (every 3rd scan, .npy files): KISS-ICP loses it."""
+    drive = KittiOdometry(synthetic_mini)[0]
+    frames = list(range(0, len(drive), KEYFRAME_STRIDE))
+    folder = tmp_path_factory.mktemp("keyframes")
+    for k, frame in enumerate(frames):
+        np.save(folder / f"scan_{k:03d}.npy", drive.read_scan(frame).xyz)
+    truth = invert(drive.lidar_poses[0]) @ drive.lidar_poses[frames]
+    return folder, truth
+
+
+def test_auto_odometry_poses_a_keyframe_drive_kiss_icp_loses_and_resumes_its_edges(
+    keyframe_drive, tmp_path, monkeypatch
+):
+    pytest.importorskip("kiss_icp", reason="pip install kiss-icp (the baselines extra)")
+    folder, truth = keyframe_drive
+    clouds = [np.load(p) for p in sorted(folder.glob("*.npy"))]
+    # the premise: KISS-ICP stalls on these keyframes (it puts the last scan metres from the truth),
+    # and ICP alone does not see it (along the road ICP stays where it starts, with a good fit)
+    kiss = kiss_icp_odometry(clouds)
+    assert np.linalg.norm(kiss[-1, :3, 3] - truth[-1, :3, 3]) > 5.0
+    assert failed_steps(clouds, kiss, OdometryCheck())[0] == []
+
+    odometry = compose_config("pairs", ["data=own", "data.scans=x"]).odometry
+    out = tmp_path / "own"
+
+    def run() -> dict:
+        register, key = registration_odometry(dict(odometry.registration), out)
+        return import_scan_folder(
+            folder, out, progress=False, odometry_method="auto", register_drive=register, registration_key=key
+        )
+
+    summary = run()
+    assert summary["poses"].startswith("registration odometry")
+    assert summary["posed"]["first"] == 1 and sum(summary["posed"].values()) == len(truth)
+    assert summary["posed"]["untrusted"] == 0
+    estimate = KittiOdometry(out)[0].lidar_poses
+    path = np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=1).sum()
+    error = np.linalg.norm(estimate[:, :3, 3] - truth[:, :3, 3], axis=1)
+    assert error.max() < 0.01 * path, (error.max(), path)
+
+    # a killed import runs again: every edge comes from the journal, none is registered again
+    manifest = out / "import.json"
+    manifest.write_text(json.dumps({**json.loads(manifest.read_text()), "complete": False}))
+
+    def no_registration(*args, **kwargs):
+        raise AssertionError("an edge in the journal was registered again")
+
+    monkeypatch.setattr(DFGATRegistration, "pose", no_registration)
+    again = run()
+    assert not again["reused"]
+    np.testing.assert_array_equal(KittiOdometry(out)[0].lidar_poses, estimate)
