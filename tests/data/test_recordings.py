@@ -266,14 +266,27 @@ def test_stamps_that_do_not_increase_are_refused_by_scan(tmp_path):
     [
         ("truncated", None, "truncated or corrupt"),
         ("two_topics", "data.topic=/top", "no point-cloud topic /top (data.topic)"),
+        ("two_topics", None, "data.topic=<one of them>"),
+        ("no_point_clouds", None, "no sensor_msgs/msg/PointCloud2 topic"),
+        ("no_package", None, "pip install 'dfgat[recordings]'"),
     ],
 )
 def test_dfgat_pairs_refuses_a_bad_recording_in_one_line(recording, override, expected, scans, tmp_path):
+    env = {**os.environ, "HYDRA_FULL_ERROR": "0", "DFGAT_CONFIG_DIR": CONFIG_DIR}
     if recording == "truncated":
         path = cut_in_half(write_mcap(tmp_path / "drive.mcap", {"/points": scans}))
+    elif recording == "no_point_clouds":
+        path = write_rosbag2(tmp_path / "drive", {}, strings={"/chatter": ["hello", "world"]})
+    elif recording == "no_package":  # rosbags shadowed by a package that cannot be imported
+        path = write_rosbag2(tmp_path / "drive", {"/points": scans})
+        shadow = tmp_path / "shadow" / "rosbags"
+        shadow.mkdir(parents=True)
+        (shadow / "__init__.py").write_text(
+            "raise ModuleNotFoundError(\"No module named 'rosbags'\", name='rosbags')\n"
+        )
+        env["PYTHONPATH"] = os.pathsep.join([str(tmp_path / "shadow"), env.get("PYTHONPATH", "")])
     else:
         path = write_rosbag2(tmp_path / "drive", {"/front": scans[:2], "/rear": scans[2:]})
-    env = {**os.environ, "HYDRA_FULL_ERROR": "0", "DFGAT_CONFIG_DIR": CONFIG_DIR}
     command = [
         sys.executable,
         "-m",
