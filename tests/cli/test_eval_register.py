@@ -560,6 +560,53 @@ def test_registration_is_identical_on_repeat_and_across_thread_counts(tmp_path):
     assert np.abs(poses[1][0] - poses[2][0]).max() < 1e-6
 
 
+@pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data/real/hdl64 is not present")
+def test_deterministic_icp_gives_the_same_pose_bit_for_bit_on_repeat_and_across_thread_counts(
+    tmp_path, capsys
+):
+    import torch
+
+    from dfgat.data.io import read_points
+    from dfgat.geometry.registration import deterministic_point_to_plane_icp, icp
+
+    threads = torch.get_num_threads()
+    source, target = REAL / "000001.bin", REAL / "000000.bin"
+    poses = []
+    try:
+        for run, count in enumerate((1, 2, 1)):
+            out = tmp_path / f"run{run}" / "pose"
+            argv = [
+                str(source),
+                str(target),
+                "--icp",
+                "--deterministic",
+                "--threads",
+                str(count),
+                "--out",
+                str(out),
+            ]
+            assert register_main(argv) == 0, capsys.readouterr().err
+            poses.append(np.load(out.with_suffix(".npy")))
+    finally:
+        torch.set_num_threads(threads)
+    assert all(np.array_equal(poses[0], pose) for pose in poses[1:])  # bit for bit
+    # the same refinement as Open3D's point-to-plane ICP, to well under a centimetre
+    src, ref = read_points(source).xyz, read_points(target).xyz
+    start = poses[0]
+    ours = deterministic_point_to_plane_icp(src, ref, start, 0.6, 50, 0.5).transformation
+    theirs = icp(src, ref, start, 0.6, 50, 0.5, method="point_to_plane").transformation
+    assert np.abs(ours[:3, 3] - theirs[:3, 3]).max() < 5e-3
+    assert np.abs(ours[:3, :3] - theirs[:3, :3]).max() < 1e-4
+    # a start pose off by float32 last bits gives the same pose: the start is rounded first
+    nudged = start.copy()
+    nudged[:3, 3] += 3e-10
+    assert np.array_equal(
+        deterministic_point_to_plane_icp(src, ref, nudged, 0.6, 50, 0.5).transformation, ours
+    )
+    assert register_main([str(source), str(target), "--deterministic"]) == 2
+    assert "give --icp too" in capsys.readouterr().err
+
+
 def test_an_export_that_fails_midway_leaves_the_earlier_bundle_whole(tmp_path, monkeypatch):
     """A full disk (or a kill) while the bundle is written: the earlier file at `out` is kept as it
     was and no temporary is left beside it."""

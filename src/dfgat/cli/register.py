@@ -135,6 +135,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--icp", action="store_true", help="refine the pose with point-to-plane ICP")
     parser.add_argument(
+        "--deterministic",
+        action="store_true",
+        help="with --icp: dfgat's own float64 ICP, the same pose bit for bit on every run and thread count",
+    )
+    parser.add_argument(
         "--fine-radius",
         type=float,
         default=2.0,
@@ -213,6 +218,8 @@ def register(args: argparse.Namespace) -> dict:
         return register_drive(args)
     if not (args.src and args.ref):
         raise ValueError("give two scans (SRC REF), or a whole drive with --drive SOURCE --out DIR")
+    if args.deterministic and not args.icp:
+        raise ValueError("--deterministic is for the ICP refinement: give --icp too")
 
     from dfgat.data.io import read_points
     from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M, pose_error
@@ -247,7 +254,7 @@ def register(args: argparse.Namespace) -> dict:
         solver=args.solver,
         dense=dense,
     )
-    result, matches = pipeline.register(scans[0], scans[1], refine=args.icp)
+    result, matches = pipeline.register(scans[0], scans[1], refine=args.icp, deterministic=args.deterministic)
     reasons = pipeline.untrusted_reasons(result, scans[0], scans[1])
     timings = {"read": read_s, **result.timings}
     out = {

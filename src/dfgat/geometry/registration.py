@@ -63,11 +63,27 @@ def icp(
     method: str = "point_to_point",
     relative_fitness: float = 1e-6,
     relative_rmse: float = 1e-6,
+    deterministic: bool = False,
 ) -> IcpResult:
     """Refine `init` (source -> target, (4, 4)) with Open3D ICP on optionally voxelised clouds.
 
     method: 'point_to_point' or 'point_to_plane' (normals from a hybrid radius search, 3 voxels or 0.3 m).
+    deterministic: point-to-plane by `deterministic_point_to_plane_icp` instead (the same result
+    bit for bit on every run and thread count, where Open3D's parallel sums vary in the last bits).
     """
+    if deterministic:
+        if method != "point_to_plane":
+            raise ValueError(f"deterministic ICP is point-to-plane; got method={method!r}")
+        return deterministic_point_to_plane_icp(
+            source_xyz,
+            target_xyz,
+            init,
+            max_correspondence_distance,
+            max_iteration,
+            voxel_size,
+            relative_fitness,
+            relative_rmse,
+        )
     source = to_open3d(voxel_downsample(source_xyz, voxel_size))
     target = to_open3d(voxel_downsample(target_xyz, voxel_size))
     if method == "point_to_point":
@@ -96,6 +112,97 @@ def icp(
         fitness=float(result.fitness),
         inlier_rmse=float(result.inlier_rmse),
     )
+
+
+# the grid the start pose of a deterministic ICP is rounded to: far below ICP's accuracy, far above
+# the last-bit differences of float32 network sums that follow the thread count (about 1e-9)
+START_POSE_DECIMALS = 7
+
+
+def _rotation_from_vector(omega: np.ndarray) -> np.ndarray:
+    """Rodrigues: a rotation vector (3,) -> (3, 3)."""
+    angle = float(np.sqrt(np.einsum("i,i->", omega, omega)))
+    if angle < 1e-15:
+        return np.eye(3)
+    k = omega / angle
+    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * cross + (1.0 - np.cos(angle)) * np.einsum("ij,jk->ik", cross, cross)
+
+
+def _orthonormal(transform: np.ndarray) -> np.ndarray:
+    """The start pose rounded to START_POSE_DECIMALS with its rotation made orthonormal again (SVD)."""
+    rounded = np.round(np.asarray(transform, dtype=np.float64), START_POSE_DECIMALS)
+    u, _, vt = np.linalg.svd(rounded[:3, :3])
+    rotation = np.einsum("ij,jk->ik", u, vt)
+    if np.linalg.det(rotation) < 0:
+        u[:, -1] *= -1
+        rotation = np.einsum("ij,jk->ik", u, vt)
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rotation, rounded[:3, 3]
+    return out
+
+
+def deterministic_point_to_plane_icp(
+    source_xyz: np.ndarray,
+    target_xyz: np.ndarray,
+    init: np.ndarray,
+    max_correspondence_distance: float = 0.2,
+    max_iteration: int = 200,
+    voxel_size: float = 0.0,
+    relative_fitness: float = 1e-6,
+    relative_rmse: float = 1e-6,
+) -> IcpResult:
+    """Point-to-plane ICP that gives the same pose bit for bit on every run and thread count: the
+    start pose rounded to START_POSE_DECIMALS (so that last-bit differences of the pose it refines
+    do not reach it), nearest neighbours by one k-d tree search on one worker, every sum in float64
+    in one fixed order (einsum, no BLAS), the 6x6 Gauss-Newton system solved directly. The target's
+    normals are Open3D's (each point's own neighbourhood: no sum across points). Stops as Open3D's
+    ICP does: after `max_iteration` rounds, or when fitness and inlier RMSE change by less than
+    `relative_fitness` and `relative_rmse`. Shapes and result as `icp`."""
+    source = np.asarray(voxel_downsample(source_xyz, voxel_size), dtype=np.float64)
+    target_cloud = to_open3d(voxel_downsample(target_xyz, voxel_size))
+    target_cloud.estimate_normals(
+        search_param=_open3d().geometry.KDTreeSearchParamHybrid(radius=max(3.0 * voxel_size, 0.3), max_nn=30)
+    )
+    target = np.asarray(target_cloud.points, dtype=np.float64)
+    normals = np.asarray(target_cloud.normals, dtype=np.float64)
+    tree = cKDTree(target)
+    transform = _orthonormal(init)
+
+    def correspondences(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+        moved = np.einsum("ij,nj->ni", pose[:3, :3], source) + pose[:3, 3]
+        distance, index = tree.query(moved, distance_upper_bound=max_correspondence_distance, workers=1)
+        found = np.isfinite(distance)
+        fitness = float(found.sum()) / max(len(source), 1)
+        rmse = (
+            float(np.sqrt(np.einsum("i,i->", distance[found], distance[found]) / found.sum()))
+            if found.any()
+            else 0.0
+        )
+        return moved[found], index[found], found, fitness, rmse
+
+    moved, index, _, fitness, rmse = correspondences(transform)
+    for _ in range(max_iteration):
+        if len(index) < 6:
+            break
+        q, n = target[index], normals[index]
+        residual = np.einsum("ni,ni->n", moved - q, n)
+        jacobian = np.concatenate([np.cross(moved, n), n], axis=1)  # d residual / d (omega, t)
+        system = np.einsum("ni,nj->ij", jacobian, jacobian)
+        rhs = -np.einsum("ni,n->i", jacobian, residual)
+        try:
+            step = np.linalg.solve(system, rhs)
+        except np.linalg.LinAlgError:
+            break
+        update = np.eye(4)
+        update[:3, :3], update[:3, 3] = _rotation_from_vector(step[:3]), step[3:]
+        transform = np.einsum("ij,jk->ik", update, transform)
+        moved, index, _, new_fitness, new_rmse = correspondences(transform)
+        converged = abs(new_fitness - fitness) < relative_fitness and abs(new_rmse - rmse) < relative_rmse
+        fitness, rmse = new_fitness, new_rmse
+        if converged:
+            break
+    return IcpResult(transformation=transform, fitness=fitness, inlier_rmse=rmse)
 
 
 def voxel_overlap(

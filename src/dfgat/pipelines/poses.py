@@ -166,9 +166,11 @@ def refine_with_icp(
     voxel_size: float = 0.3,
     max_correspondence_distance: float = 0.6,
     max_iteration: int = 50,
+    deterministic: bool = False,
 ) -> RegistrationResult:
     """Point-to-plane ICP of the scans (N, 3), (M, 3) from `result`'s pose; fitness and RMSE become
-    ICP's, the match and candidate counts stay."""
+    ICP's, the match and candidate counts stay. `deterministic`: dfgat's own ICP, the same pose bit
+    for bit on every run and thread count (`dfgat.geometry.registration.icp`)."""
     start = time.perf_counter()
     refined = icp(
         src_scan,
@@ -178,6 +180,7 @@ def refine_with_icp(
         max_iteration=max_iteration,
         voxel_size=voxel_size,
         method="point_to_plane",
+        deterministic=deterministic,
     )
     timings = {**result.timings, "icp": time.perf_counter() - start}
     return RegistrationResult(

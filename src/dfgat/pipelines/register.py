@@ -523,10 +523,11 @@ class DFGATRegistration:
         return result
 
     def register(
-        self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool = False
+        self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool = False, deterministic: bool = False
     ) -> tuple[RegistrationResult, MatchSet]:
-        """Two scans (N, 3), (M, 3) -> the src -> ref pose (ICP-refined when `refine`) and the matches;
-        result.timings holds seconds per stage, both scans' describing stages summed.
+        """Two scans (N, 3), (M, 3) -> the src -> ref pose (ICP-refined when `refine`; by dfgat's own
+        ICP, the same bit for bit on every run and thread count, when `deterministic`) and the
+        matches; result.timings holds seconds per stage, both scans' describing stages summed.
 
         Scans in map coordinates far from the origin (over LARGE_COORDINATE_M) are moved by one common
         offset in float64 before the networks' float32 maths (1e7 m in float32 is 1 m coarse) and the
@@ -537,7 +538,7 @@ class DFGATRegistration:
         offset = ref_scan.mean(axis=0) if len(ref_scan) else np.zeros(3)
         if np.abs(offset).max() <= LARGE_COORDINATE_M:
             offset = np.zeros(3)
-        result, matches = self._register(src_scan - offset, ref_scan - offset, refine)
+        result, matches = self._register(src_scan - offset, ref_scan - offset, refine, deterministic)
         if offset.any():
             shift, unshift = np.eye(4), np.eye(4)
             shift[:3, 3], unshift[:3, 3] = -offset, offset
@@ -545,7 +546,7 @@ class DFGATRegistration:
         return result, matches
 
     def _register(
-        self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool
+        self, src_scan: np.ndarray, ref_scan: np.ndarray, refine: bool, deterministic: bool = False
     ) -> tuple[RegistrationResult, MatchSet]:
         timings: dict[str, float] = {}
         scans = []
@@ -558,5 +559,11 @@ class DFGATRegistration:
         result = self.pose(matches, *scans)
         result.timings = {**timings, **matches.timings, **result.timings}
         if refine:
-            result = refine_with_icp(result, src_scan, ref_scan, voxel_size=self.backbone.first_voxel_size)
+            result = refine_with_icp(
+                result,
+                src_scan,
+                ref_scan,
+                voxel_size=self.backbone.first_voxel_size,
+                deterministic=deterministic,
+            )
         return result, matches
