@@ -123,3 +123,30 @@ def test_two_writers_of_the_same_file_at_once_both_finish_and_one_whole_version_
     second.__exit__(None, None, None)
     assert target.read_text() == "second\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["overrides.yaml"]
+
+
+def test_a_folder_of_files_appears_whole_or_not_at_all(tmp_path):
+    from dfgat.files.atomic import folder_written_whole
+
+    out = tmp_path / "report"
+    with pytest.raises(RuntimeError):
+        with folder_written_whole(out) as folder:
+            (folder / "report.md").write_text("half")
+            raise RuntimeError("killed midway")
+    assert list(tmp_path.iterdir()) == []  # no folder, no temporary
+    with folder_written_whole(out) as folder:
+        (folder / "report.md").write_text("new")
+        (folder / "table.csv").write_text("a,b\n")
+        assert not out.exists()  # nothing appears before the whole set is written
+    assert sorted(p.name for p in out.iterdir()) == ["report.md", "table.csv"]
+    # an existing folder keeps the user's other files; an error midway changes none of its files
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(OSError):
+        with folder_written_whole(out) as folder:
+            (folder / "report.md").write_text("newer")
+            raise OSError(28, "No space left on device")
+    assert (out / "report.md").read_text() == "new"
+    with folder_written_whole(out) as folder:
+        (folder / "report.md").write_text("newer")
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "report.md", "table.csv"]
+    assert (out / "report.md").read_text() == "newer"

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -53,3 +54,32 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 def atomic_write_text(path: str | Path, text: str) -> None:
     with atomic_output(path, "w", encoding="utf-8") as handle:
         handle.write(text)
+
+
+@contextmanager
+def folder_written_whole(out: str | Path) -> Iterator[Path]:
+    """A folder of several files that belong together, written so that a full disk or an error
+    midway changes nothing: the block writes every file into a temporary folder first; only when it
+    ends without error are they moved into place. A new `out` is the temporary folder renamed (one
+    rename: the folder appears with all its files); an existing `out` (it may be a mount point, or
+    hold the user's other files) gets the temporary inside it and each file renamed in, which takes
+    no space, so a full disk has failed before any earlier file was touched. On an error the
+    temporary is removed."""
+    out = Path(out)
+    token = f"{os.getpid()}.{secrets.token_hex(4)}"
+    if out.exists():
+        temporary = out / f".{out.name}.{token}.tmp"
+    else:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        temporary = out.with_name(f".{out.name}.{token}.tmp")
+    temporary.mkdir()
+    try:
+        with names_file_on_error(out):
+            yield temporary
+        if temporary.parent != out:
+            os.rename(temporary, out)
+        else:
+            for path in sorted(temporary.iterdir()):
+                os.replace(path, out / path.name)
+    finally:
+        shutil.rmtree(temporary, ignore_errors=True)

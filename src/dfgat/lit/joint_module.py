@@ -70,6 +70,7 @@ class JointModule(MatcherModule):
         min_positive_share: float = 0.0,
         thresholds_for_best: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
         schedule: Mapping[str, Any] | None = None,
+        attention_kernel: str = "fused",
     ):
         super().__init__(
             matcher,
@@ -82,6 +83,7 @@ class JointModule(MatcherModule):
             min_positive_share=min_positive_share,
             thresholds_for_best=thresholds_for_best,
             schedule=schedule,
+            attention_kernel=attention_kernel,
         )
         unsupported = set(getattr(matcher.encoder, "input_dims", {})) - JOINT_INPUTS
         if unsupported:

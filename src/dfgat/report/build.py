@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from dfgat.files.atomic import atomic_write_text
+from dfgat.files.atomic import atomic_write_text, folder_written_whole
 from dfgat.report.collect import collect
 from dfgat.report.html import report_html
 from dfgat.report.plots import build_plots
@@ -30,7 +30,6 @@ def build_report(
     tables = build_tables(collection.jobs)
     plots = build_plots(collection.jobs)
 
-    out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
     markdown = [
         f"# {title}",
@@ -41,13 +40,17 @@ def build_report(
     if collection.skipped:
         markdown += ["Left out:", "", *(f"- {line}" for line in collection.skipped), ""]
     markdown += [part for table in tables for part in (to_markdown(table), "")]
-    paths["markdown"] = out / "report.md"
-    # each file whole or not at all: a full disk leaves the earlier report's file, not a 0-byte one
-    atomic_write_text(paths["markdown"], "\n".join(markdown))
-    for table in tables:
-        paths[table.name] = write_csv(table, out / f"{table.name}.csv")
-    paths["html"] = out / "report.html"
-    atomic_write_text(paths["html"], report_html(title, str(directory), tables, plots, collection.skipped))
+    # the report's files appear together: a full disk or a kill leaves the earlier report whole
+    with folder_written_whole(out) as folder:
+        atomic_write_text(folder / "report.md", "\n".join(markdown))
+        paths["markdown"] = out / "report.md"
+        for table in tables:
+            written = write_csv(table, folder / f"{table.name}.csv")
+            paths[table.name] = out / written.name
+        atomic_write_text(
+            folder / "report.html", report_html(title, str(directory), tables, plots, collection.skipped)
+        )
+        paths["html"] = out / "report.html"
     return {
         "out": out,
         "paths": paths,
