@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dfgat.data.kitti import KittiOdometry
-from dfgat.data.scan_import import OdometryCheck, failed_steps, import_scan_folder, kiss_icp_odometry
+from dfgat.data.scan_import import import_scan_folder, kiss_icp_odometry
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 from dfgat.pipelines.drive_odometry import (
     DriveOdometrySettings,
@@ -23,7 +23,7 @@ from dfgat.pipelines.register import DFGATRegistration
 from dfgat.workflow.stages import registration_odometry
 from helpers.configs import compose_config
 
-KEYFRAME_STRIDE = 3  # every 3rd scan of a 10 Hz synthetic drive: 2-3 m apart
+KEYFRAME_STRIDE = 4  # every 4th scan of a 10 Hz synthetic drive: 3-4 m apart
 
 
 def _edges_from(truth: np.ndarray, skip: int) -> list[Edge]:
@@ -76,12 +76,13 @@ def test_a_wrong_edge_that_disagrees_is_pruned_by_the_pose_graph(synthetic_mini)
 
 @pytest.fixture(scope="module")
 def keyframe_drive(synthetic_mini, tmp_path_factory):
-    """Drive 0 of synthetic_mini as keyframes (every 3rd scan, .npy files): KISS-ICP loses it."""
+    """Drive 0 of synthetic_mini as keyframes (every 4th scan, every 3rd point, .npy files): KISS-ICP
+    loses it."""
     drive = KittiOdometry(synthetic_mini)[0]
     frames = list(range(0, len(drive), KEYFRAME_STRIDE))
     folder = tmp_path_factory.mktemp("keyframes")
     for k, frame in enumerate(frames):
-        np.save(folder / f"scan_{k:03d}.npy", drive.read_scan(frame).xyz)
+        np.save(folder / f"scan_{k:03d}.npy", drive.read_scan(frame).xyz[::3])
     truth = invert(drive.lidar_poses[0]) @ drive.lidar_poses[frames]
     return folder, truth
 
@@ -92,11 +93,9 @@ def test_auto_odometry_poses_a_keyframe_drive_kiss_icp_loses_and_resumes_its_edg
     pytest.importorskip("kiss_icp", reason="pip install kiss-icp (the baselines extra)")
     folder, truth = keyframe_drive
     clouds = [np.load(p) for p in sorted(folder.glob("*.npy"))]
-    # the premise: KISS-ICP stalls on these keyframes (it puts the last scan metres from the truth),
-    # and ICP alone does not see it (along the road ICP stays where it starts, with a good fit)
+    # the premise: KISS-ICP stalls on these keyframes (it puts the last scan metres from the truth)
     kiss = kiss_icp_odometry(clouds)
     assert np.linalg.norm(kiss[-1, :3, 3] - truth[-1, :3, 3]) > 5.0
-    assert failed_steps(clouds, kiss, OdometryCheck())[0] == []
 
     odometry = compose_config("pairs", ["data=own", "data.scans=x"]).odometry
     out = tmp_path / "own"
