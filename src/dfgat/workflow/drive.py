@@ -58,7 +58,7 @@ def register_whole_drive(
     method = str(odometry["method"])
     register_drive, registration_key = (None, None)
     if method != "kiss_icp":
-        register_drive, registration_key = registration_odometry(odometry["registration"], root)
+        register_drive, registration_key = registration_odometry(odometry["registration"], root, progress)
     imported = import_scan_folder(
         source,
         root,

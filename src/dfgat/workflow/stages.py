@@ -109,7 +109,7 @@ class DriveRegistration:
     (a drive KISS-ICP poses never loads them), and a drive's edges are journalled under
     root/odometry/ so a killed import resumes. `key`: what the import records (weights by content)."""
 
-    def __init__(self, settings: dict, root: Path):
+    def __init__(self, settings: dict, root: Path, progress: bool = True):
         from dfgat.checkpoints import file_sha1
         from dfgat.pipelines.drive_odometry import DriveOdometrySettings, settings_record
         from dfgat.weights import DEFAULT_WEIGHTS
@@ -121,6 +121,7 @@ class DriveRegistration:
         if not self.weights.is_file():
             raise FileNotFoundError(f"odometry.registration.weights={self.weights}: no such weights file")
         self.root = Path(root)
+        self.progress = progress
         self.key = {"weights_sha1": file_sha1(self.weights), "settings": settings_record(self.settings)}
         self._pipeline: Any = None
 
@@ -145,7 +146,12 @@ class DriveRegistration:
         from dfgat.pipelines.drive_odometry import register_drive
 
         odometry = register_drive(
-            lambda i: clouds[i], len(clouds), self.pipeline, self.settings, self._journal(clouds)
+            lambda i: clouds[i],
+            len(clouds),
+            self.pipeline,
+            self.settings,
+            self._journal(clouds),
+            self.progress,
         )
         return odometry.poses, odometry.summary()
 
@@ -156,16 +162,18 @@ class DriveRegistration:
 
         wanted = [(int(i), int(i) - 1) for i in indices]
         edges = register_edges(
-            lambda i: clouds[i], wanted, self.pipeline, self.settings, self._journal(clouds)
+            lambda i: clouds[i], wanted, self.pipeline, self.settings, self._journal(clouds), self.progress
         )
         return {
             i: (edges[(i, i - 1)].transformation if edges[(i, i - 1)].trusted else None) for i, _ in wanted
         }
 
 
-def registration_odometry(settings: dict, root: Path) -> tuple[DriveRegistration, dict]:
-    """`DriveRegistration(settings, root)` and the settings an import records for it."""
-    registration = DriveRegistration(settings, root)
+def registration_odometry(
+    settings: dict, root: Path, progress: bool = True
+) -> tuple[DriveRegistration, dict]:
+    """`DriveRegistration(settings, root, progress)` and the settings an import records for it."""
+    registration = DriveRegistration(settings, root, progress)
     return registration, registration.key
 
 
