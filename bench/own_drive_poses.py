@@ -24,15 +24,14 @@ from omegaconf import OmegaConf
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import IcpSettings, icp_drop_reason
-from dfgat.data.scan_import import ODOMETRY_METHODS, OdometryCheck, OdometrySettings, import_scan_folder
+from dfgat.data.scan_import import ODOMETRY_METHODS, import_scan_folder
 from dfgat.geometry.registration import icp
 from dfgat.geometry.se3 import invert
 from dfgat.metrics.registration import transform_errors
-from dfgat.workflow.stages import registration_odometry
+from dfgat.workflow.stages import odometry_options, shipped_odometry
 
 DEV = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real" / "dev"
 PROTOCOL = Path(__file__).resolve().parents[1] / "conf" / "protocol" / "own_drive.yaml"
-ODOMETRY = Path(__file__).resolve().parents[1] / "conf" / "odometry" / "auto.yaml"
 
 
 def shipped_pairs(folder: Path, min_fitness: float) -> list[tuple[int, int, np.ndarray]]:
@@ -59,7 +58,6 @@ def main() -> int:
         print(f"skipped: {args.dev} is absent")
         return 0
     icp_cfg = OmegaConf.to_container(OmegaConf.load(PROTOCOL).icp)
-    odometry_cfg = OmegaConf.to_container(OmegaConf.load(ODOMETRY))
     settings = IcpSettings(**icp_cfg)
     print(f"ICP as protocol=own_drive: {icp_cfg}")
     print(
@@ -73,18 +71,11 @@ def main() -> int:
             pairs = [pairs[int(k)] for k in np.linspace(0, len(pairs) - 1, args.max_pairs)]
         with tempfile.TemporaryDirectory() as scratch:
             started = time.perf_counter()
-            register_drive, registration_key = registration_odometry(
-                odometry_cfg["registration"], Path(scratch)
-            )
+            odometry = shipped_odometry(args.odometry)
+            odometry["kiss_icp"]["max_range"] = args.max_range
+            root = Path(scratch) / "kitti"
             summary = import_scan_folder(
-                folder,
-                Path(scratch) / "kitti",
-                odometry=OdometrySettings(max_range=args.max_range),
-                progress=False,
-                odometry_method=args.odometry,
-                odometry_check=OdometryCheck(**odometry_cfg["check"]),
-                register_drive=register_drive,
-                registration_key=registration_key,
+                folder, root, progress=False, **odometry_options(odometry, root, progress=False)
             )
             odometry_s = time.perf_counter() - started
             drive = KittiOdometry(Path(scratch) / "kitti")[0]

@@ -27,6 +27,7 @@ from dfgat.data.synthetic.generate import generate_dataset
 from dfgat.geometry.registration import weighted_kabsch
 from dfgat.geometry.se3 import apply, invert, rotation_angle_deg
 from dfgat.workflow.drive import register_whole_drive
+from dfgat.workflow.stages import shipped_odometry
 
 
 def synthesise(root: Path, sequence: int, frames: int) -> None:
@@ -81,8 +82,7 @@ def main() -> int:
         )
         if not recording.exists():
             export_drive(drive.directory, recording, args.kind, every=args.every)
-        odometry = OmegaConf.to_container(OmegaConf.load(PACKAGE_CONFIG_DIR / "odometry" / "auto.yaml"))
-        odometry["method"] = args.odometry
+        odometry = shipped_odometry(args.odometry)
         started = time.perf_counter()
         summary = register_whole_drive(recording, work / "registered", odometry, progress=False)
         seconds = time.perf_counter() - started

@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.scan_import import import_scan_folder, kiss_icp_odometry
@@ -20,7 +21,7 @@ from dfgat.pipelines.drive_odometry import (
     optimise_pose_graph,
 )
 from dfgat.pipelines.register import DFGATRegistration
-from dfgat.workflow.stages import registration_odometry
+from dfgat.workflow.stages import odometry_options
 from helpers.configs import compose_config
 
 KEYFRAME_STRIDE = 4  # every 4th scan of a 10 Hz synthetic drive: 3-4 m apart
@@ -97,13 +98,13 @@ def test_auto_odometry_poses_a_keyframe_drive_kiss_icp_loses_and_resumes_its_edg
     kiss = kiss_icp_odometry(clouds)
     assert np.linalg.norm(kiss[-1, :3, 3] - truth[-1, :3, 3]) > 5.0
 
-    odometry = compose_config("pairs", ["data=own", "data.scans=x"]).odometry
+    odometry = OmegaConf.to_container(compose_config("pairs", ["data=own", "data.scans=x"]).odometry)
+    assert odometry["method"] == "auto"
     out = tmp_path / "own"
 
     def run() -> dict:
-        register, key = registration_odometry(dict(odometry.registration), out)
         return import_scan_folder(
-            folder, out, progress=False, odometry_method="auto", register_drive=register, registration_key=key
+            folder, out, progress=False, **odometry_options(odometry, out, progress=False)
         )
 
     summary = run()

@@ -43,17 +43,21 @@ def two_pairs(root):
 
 def test_cache_entries_hold_what_the_encoders_need(synthetic_mini, checkpoints, tmp_path):
     settings = ExtractionSettings(num_keypoints=64, patch_size=8)
-    summary = build_cache(
-        synthetic_mini,
-        two_pairs(synthetic_mini),
-        load_backbone(checkpoints[0]),
-        checkpoints[0],
-        tmp_path,
-        settings,
-        {"test": 2},
-        "fp",
-        progress=False,
-    )
+
+    def build() -> dict:
+        return build_cache(
+            synthetic_mini,
+            two_pairs(synthetic_mini),
+            load_backbone(checkpoints[0]),
+            checkpoints[0],
+            tmp_path,
+            settings,
+            {"test": 2},
+            "fp",
+            progress=False,
+        )
+
+    summary = build()
     assert summary["entries"] == 8 and summary["written"] == 8  # frames 0, 4, 8, 12 at 2 headings
     cache = KeypointCache.open(tmp_path)
     recorded, turned = cache.read(10, 8, 0), cache.read(10, 8, 1)
@@ -74,17 +78,7 @@ def test_cache_entries_hold_what_the_encoders_need(synthetic_mini, checkpoints, 
     back = apply(invert(turned.rotation), turned.xyz.astype(np.float64))
     assert np.median(cKDTree(scan).query(back)[0]) < 0.3
     # a second run is a no-op
-    again = build_cache(
-        synthetic_mini,
-        two_pairs(synthetic_mini),
-        load_backbone(checkpoints[0]),
-        checkpoints[0],
-        tmp_path,
-        settings,
-        {"test": 2},
-        "fp",
-        progress=False,
-    )
+    again = build()
     assert again["written"] == 0 and again["reused"] == 8
 
 

@@ -177,10 +177,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def register_drive(args: argparse.Namespace) -> dict:
     """--drive SOURCE --out DIR: `dfgat.workflow.drive.register_whole_drive` with conf/odometry's
     settings, the command line's choices over them."""
-    from omegaconf import OmegaConf
-
-    from dfgat.cli.common import PACKAGE_CONFIG_DIR
     from dfgat.workflow.drive import register_whole_drive
+    from dfgat.workflow.stages import shipped_odometry
 
     if args.src or args.ref:
         raise ValueError("--drive registers a whole drive: give it no SRC REF scans")
@@ -191,8 +189,7 @@ def register_drive(args: argparse.Namespace) -> dict:
         raise ValueError(f"{', '.join(unsupported)}: for a pair of scans, not with --drive")
     if args.threads is not None and args.threads < 1:
         raise ValueError(f"--threads {args.threads}: expected a whole number >= 1")
-    odometry = OmegaConf.to_container(OmegaConf.load(PACKAGE_CONFIG_DIR / "odometry" / "auto.yaml"))
-    odometry["method"] = args.odometry
+    odometry = shipped_odometry(args.odometry)
     odometry["registration"].update(weights=args.weights, device=args.device)
     if args.skip is not None:
         odometry["registration"]["skip"] = args.skip

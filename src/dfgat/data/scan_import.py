@@ -41,12 +41,18 @@ from dfgat.data.io import SUPPORTED_EXTENSIONS, PointCloud, PointCloudError, Sca
 from dfgat.data.kitti import write_calibration, write_poses, write_times
 from dfgat.data.recordings import RecordedScan, Recording, RecordingError, open_recording, recording_kind
 from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
-from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
+from dfgat.files.settings import (
+    SettingsMismatchError,
+    checked_dataclass,
+    describe_differences,
+    settings_differences,
+)
 from dfgat.geometry.se3 import invert
 
 log = logging.getLogger(__name__)
 POSE_FORMATS = {12: "kitti", 8: "tum", 16: "matrix"}
 MANIFEST = "import.json"
+STAMPS_FILE = "stamps.txt"  # beside times.txt: a recording's header stamps, integer nanoseconds
 SCAN_PERIOD_S = 0.1  # when the folder has no times.txt: a 10 Hz spinning LiDAR
 
 
@@ -239,9 +245,9 @@ def failed_steps(
     poses: np.ndarray,
     check: OdometryCheck,
     register_steps: Callable[[Sequence[np.ndarray], list[int]], dict[int, np.ndarray | None]] | None = None,
-) -> tuple[list[int], int]:
+) -> list[int]:
     """The steps i (scan i-1 -> scan i, i >= 1) of `poses` (S, 4, 4) that the check does not confirm
-    (OdometryCheck), and how many steps were checked. `register_steps(clouds, steps)` -> {i: T of
+    (OdometryCheck). `register_steps(clouds, steps)` -> {i: T of
     scan i into scan i-1, None when it cannot be trusted} is the independent registration of the
     sampled steps; without it only ICP checks."""
     from dfgat.geometry.registration import icp
@@ -274,7 +280,7 @@ def failed_steps(
             step = invert(poses[index - 1]) @ poses[index]
             if registered is not None and too_far(invert(step) @ registered):
                 failed.add(index)
-    return sorted(failed), len(clouds) - 1
+    return sorted(failed)
 
 
 class RegistrationOdometry(Protocol):
@@ -303,8 +309,9 @@ def drive_poses(
         poses = kiss_icp_odometry(clouds, odometry)
         if method == "kiss_icp":
             return poses, "KISS-ICP odometry", {"posed": {"kiss_icp": len(clouds)}}
-        failed, steps = failed_steps(clouds, poses, check, register_drive.steps if register_drive else None)
+        failed = failed_steps(clouds, poses, check, register_drive.steps if register_drive else None)
         report["kiss_icp_failed_steps"] = len(failed)
+        steps = len(clouds) - 1
         if len(failed) <= check.max_failed_share * max(steps, 1):
             return poses, "KISS-ICP odometry (checked)", {**report, "posed": {"kiss_icp": len(clouds)}}
         log.info(
@@ -457,7 +464,7 @@ def import_scan_folder(
             clouds.append(cloud.xyz)
     if recording is not None:
         times = _recording_times(stamps_ns, recording)
-        atomic_write_text(sequence_dir / "stamps.txt", "".join(f"{stamp}\n" for stamp in stamps_ns))
+        atomic_write_text(sequence_dir / STAMPS_FILE, "".join(f"{stamp}\n" for stamp in stamps_ns))
     lidar_poses: np.ndarray | None = None
     if user_poses is not None:
         lidar_poses = invert(user_poses[0]) @ user_poses  # in the frame of the first scan
@@ -496,11 +503,5 @@ def import_scan_folder(
 
 
 def odometry_settings(config: Mapping[str, Any] | None) -> OdometrySettings:
-    """A config mapping -> OdometrySettings, unknown keys refused by name."""
-    config = dict(config or {})
-    unknown = sorted(set(config) - set(OdometrySettings.__dataclass_fields__))
-    if unknown:
-        raise ScanImportError(
-            f"odometry: unknown settings {unknown}; expected some of {sorted(OdometrySettings.__dataclass_fields__)}"
-        )
-    return OdometrySettings(**config)
+    """A config mapping (`odometry.kiss_icp`) -> OdometrySettings, unknown keys refused by name."""
+    return checked_dataclass(OdometrySettings, config, "odometry.kiss_icp")

@@ -53,6 +53,14 @@ class IcpResult:
     inlier_rmse: float  # metres
 
 
+def _estimate_normals(cloud: open3d.geometry.PointCloud, voxel_size: float) -> open3d.geometry.PointCloud:
+    """Point-to-plane ICP's normals, in place: a hybrid radius search of 3 voxels (at least 0.3 m),
+    30 neighbours at most. Returns the cloud."""
+    radius = max(3.0 * voxel_size, 0.3)
+    cloud.estimate_normals(search_param=_open3d().geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
+    return cloud
+
+
 def icp(
     source_xyz: np.ndarray,
     target_xyz: np.ndarray,
@@ -89,11 +97,8 @@ def icp(
     if method == "point_to_point":
         estimation = _registration().TransformationEstimationPointToPoint(with_scaling=False)
     elif method == "point_to_plane":
-        normal_radius = max(3.0 * voxel_size, 0.3)
         for cloud in (source, target):
-            cloud.estimate_normals(
-                search_param=_open3d().geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=30)
-            )
+            _estimate_normals(cloud, voxel_size)
         estimation = _registration().TransformationEstimationPointToPlane()
     else:
         raise ValueError(f"icp method {method!r}: expected 'point_to_point' or 'point_to_plane'")
@@ -160,10 +165,7 @@ def deterministic_point_to_plane_icp(
     ICP does: after `max_iteration` rounds, or when fitness and inlier RMSE change by less than
     `relative_fitness` and `relative_rmse`. Shapes and result as `icp`."""
     source = np.asarray(voxel_downsample(source_xyz, voxel_size), dtype=np.float64)
-    target_cloud = to_open3d(voxel_downsample(target_xyz, voxel_size))
-    target_cloud.estimate_normals(
-        search_param=_open3d().geometry.KDTreeSearchParamHybrid(radius=max(3.0 * voxel_size, 0.3), max_nn=30)
-    )
+    target_cloud = _estimate_normals(to_open3d(voxel_downsample(target_xyz, voxel_size)), voxel_size)
     target = np.asarray(target_cloud.points, dtype=np.float64)
     normals = np.asarray(target_cloud.normals, dtype=np.float64)
     tree = cKDTree(target)

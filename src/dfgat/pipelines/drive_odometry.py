@@ -16,7 +16,8 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from contextlib import nullcontext
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -111,7 +112,6 @@ class DriveOdometry:
     pose_graph: bool
     pruned_edges: int = 0
     seconds: float = 0.0
-    timings: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         steps = np.linalg.norm(np.diff(self.poses[:, :3, 3], axis=0), axis=1)
@@ -279,13 +279,12 @@ def register_edges(
     done = {(r["source"], r["target"]): Edge.from_record(r) for r in (journal.resume() if journal else [])}
     window = _Window(read_scan, pipeline, settings.skip)
     edges: dict[tuple[int, int], Edge] = {}
-    with _appending(journal) as append:
+    with journal.appending() if journal is not None else nullcontext(lambda record: None) as append:
         for source, target in tqdm(wanted, desc="edges", unit="edge", disable=not progress):
             edge = done.get((source, target))
             if edge is None:
                 edge = register_edge(pipeline, window, source, target, settings)
                 append(edge.record())
-                done[(source, target)] = edge
             edges[(source, target)] = edge
     return edges
 
@@ -329,18 +328,6 @@ def register_drive(
 
 def _beyond(disagreement: tuple[float, float], metres: float, degrees: float) -> bool:
     return disagreement[0] > metres or disagreement[1] > degrees
-
-
-class _NoJournal:
-    def __enter__(self) -> Callable[[dict[str, Any]], None]:
-        return lambda record: None
-
-    def __exit__(self, *exc: Any) -> None:
-        return None
-
-
-def _appending(journal: Journal | None) -> Any:
-    return journal.appending() if journal is not None else _NoJournal()
 
 
 def edges_journal(folder: Path, key: dict[str, Any]) -> Journal:

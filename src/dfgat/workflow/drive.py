@@ -19,11 +19,9 @@ from typing import Any
 import numpy as np
 
 from dfgat.data.kitti import KittiOdometry, write_poses, write_tum_poses
+from dfgat.data.scan_import import STAMPS_FILE
 from dfgat.files.atomic import atomic_write_text
 from dfgat.geometry.se3 import invert
-
-# where the stamps of a recording's scans are kept beside the KITTI times (integer nanoseconds)
-STAMPS_FILE = "stamps.txt"
 
 
 def scan_stamps(sequence_dir: Path, times: np.ndarray) -> np.ndarray:
@@ -48,27 +46,18 @@ def register_whole_drive(
     """Register the drive at `source` (a folder of scans, or a recording `topic` / `meta` select in)
     into `out` (module docstring) with `odometry` (conf/odometry/auto.yaml's mapping; its method
     is used as given: registration, auto or kiss_icp). Returns the summary written to summary.json."""
-    from dfgat.data.scan_import import OdometryCheck, import_scan_folder, odometry_settings
-    from dfgat.files.settings import checked_dataclass
+    from dfgat.data.scan_import import import_scan_folder
     from dfgat.viz.birdseye import render_birds_eye
-    from dfgat.workflow.stages import registration_odometry
+    from dfgat.workflow.stages import odometry_options
 
     out = Path(out).expanduser()
     root = out / "kitti"
-    method = str(odometry["method"])
-    register_drive, registration_key = (None, None)
-    if method != "kiss_icp":
-        register_drive, registration_key = registration_odometry(odometry["registration"], root, progress)
     imported = import_scan_folder(
         source,
         root,
-        odometry=odometry_settings(odometry["kiss_icp"]),
         min_points=min_points,
         progress=progress,
-        odometry_method=method,
-        odometry_check=checked_dataclass(OdometryCheck, odometry["check"], "odometry.check"),
-        register_drive=register_drive,
-        registration_key=registration_key,
+        **odometry_options(odometry, root, progress),
         topic=topic,
         meta=meta,
     )

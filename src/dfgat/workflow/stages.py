@@ -65,26 +65,17 @@ def build_pairs(cfg: DictConfig) -> dict:
 
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
     if cfg.data.get("scans"):  # data=own: a folder of scans or a recording becomes a KITTI sequence first
-        from dfgat.data.scan_import import OdometryCheck, import_scan_folder, odometry_settings
+        from dfgat.data.scan_import import import_scan_folder
 
         root = Path(cfg.data.root).resolve()
-        odometry = OmegaConf.to_container(cfg.odometry, resolve=True)
-        method = str(odometry["method"])
-        register_drive, registration_key = (None, None)
-        if method != "kiss_icp":
-            register_drive, registration_key = registration_odometry(odometry["registration"], root)
         imported = import_scan_folder(
             cfg.data.scans,
             root,
             poses=cfg.data.poses,
             pose_format=str(cfg.data.pose_format),
-            odometry=odometry_settings(odometry["kiss_icp"]),
             min_points=int(cfg.data.min_points),
             pairs=cfg.data.get("pairs"),
-            odometry_method=method,
-            odometry_check=checked_dataclass(OdometryCheck, odometry["check"], "odometry.check"),
-            register_drive=register_drive,
-            registration_key=registration_key,
+            **odometry_options(OmegaConf.to_container(cfg.odometry, resolve=True), root),
             topic=cfg.data.get("topic"),
             meta=cfg.data.get("meta"),
         )
@@ -169,12 +160,31 @@ class DriveRegistration:
         }
 
 
-def registration_odometry(
-    settings: dict, root: Path, progress: bool = True
-) -> tuple[DriveRegistration, dict]:
-    """`DriveRegistration(settings, root, progress)` and the settings an import records for it."""
-    registration = DriveRegistration(settings, root, progress)
-    return registration, registration.key
+def odometry_options(odometry: dict, root: Path, progress: bool = True) -> dict[str, Any]:
+    """`import_scan_folder`'s odometry arguments for an import into `root` from conf/odometry's
+    mapping (method, kiss_icp, check, registration; unknown keys refused by name)."""
+    from dfgat.data.scan_import import OdometryCheck, odometry_settings
+
+    method = str(odometry["method"])
+    registration = (
+        DriveRegistration(odometry["registration"], root, progress) if method != "kiss_icp" else None
+    )
+    return {
+        "odometry": odometry_settings(odometry["kiss_icp"]),
+        "odometry_method": method,
+        "odometry_check": checked_dataclass(OdometryCheck, odometry["check"], "odometry.check"),
+        "register_drive": registration,
+        "registration_key": registration.key if registration is not None else None,
+    }
+
+
+def shipped_odometry(method: str = "auto") -> dict[str, Any]:
+    """conf/odometry's settings as shipped, with `method`: for callers outside a Hydra job
+    (dfgat-register --drive, the benchmarks)."""
+    import dfgat.conf
+
+    path = Path(dfgat.conf.__file__).resolve().parent / "odometry" / "auto.yaml"
+    return {**OmegaConf.to_container(OmegaConf.load(path)), "method": method}
 
 
 def extract_keypoints(cfg: DictConfig) -> dict:
