@@ -20,11 +20,15 @@ from dfgat.data.pairs import (
     pair_list_path,
     read_pair_list,
     select_frame_pairs,
+    select_overlap_pairs,
+    shared_voxel_share,
+    world_voxel_keys,
 )
 from dfgat.geometry.registration import icp
 from dfgat.geometry.se3 import make_transform, rotation_about_axes
 from dfgat.metrics.registration import transform_errors
 from helpers.configs import CONFIG_DIR, compose_config
+from helpers.kitti_layout import write_sequence
 
 
 def protocol_config(name: str, **overrides) -> PairProtocol:
@@ -439,3 +443,91 @@ def test_a_scan_rewritten_between_a_kill_and_the_resume_is_refined_again(tmp_pat
     scan.write_bytes(shifted(scan, 3.0))
     summary = build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
     assert len(refined) == summary["test"]["pairs"] + summary["test"]["dropped"] > 1
+
+
+def turning_drive(num_frames: int, step: float) -> np.ndarray:
+    """(F, 4, 4) LiDAR poses: straight, a 90-degree turn over frames 90-110, straight again."""
+    poses, position, yaw = [], np.zeros(3), 0.0
+    turn = range(90, 110)
+    for frame in range(num_frames):
+        poses.append(make_transform(rotation_about_axes(0.0, 0.0, yaw), position.copy()))
+        position = position + step * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        yaw += np.pi / 2 / len(turn) if frame in turn else 0.0
+    return np.stack(poses)
+
+
+def test_shared_voxel_share_is_the_common_share_of_the_larger_scan():
+    xyz = np.random.default_rng(0).uniform(-10, 10, size=(5000, 3))
+    keys = world_voxel_keys(xyz, np.eye(4), voxel_size=0.5)
+    assert shared_voxel_share(keys, keys) == 1.0
+    moved = world_voxel_keys(xyz[:2500], np.eye(4), voxel_size=0.5)
+    assert 0.4 < shared_voxel_share(keys, moved) < 0.6  # half the points, about half the voxels
+    far = world_voxel_keys(xyz, make_transform(np.eye(3), np.array([100.0, 0, 0])), voxel_size=0.5)
+    assert shared_voxel_share(keys, far) == 0.0
+    assert shared_voxel_share(keys, np.zeros(0, dtype=np.int64)) == 0.0
+
+
+def test_overlap_partners_on_a_narrow_field_drive(tmp_path):
+    """A forward-looking 70-degree sensor walking 0.15 m a frame through a walled corridor that turns:
+    the fixed 3-30 m window of the old own_finetune protocol pairs scans that do not see the same
+    walls (after the turn, or 30 m further than the sensor sees), so most of its candidates fail the
+    overlap check; partners chosen by predicted overlap pass it, several per frame."""
+    rng = np.random.default_rng(3)
+    corridor = turning_drive(300, step=0.15)  # built on beyond the drive's end, so the last scans see walls
+    poses = corridor[:200]
+    # a corridor along the path: walls 2 m either side, floor and ceiling
+    along = np.repeat(corridor, 60, axis=0)
+    side, up = rng.choice([-2.0, 2.0], size=len(along)), rng.uniform(-0.8, 1.5, size=len(along))
+    forward = rng.uniform(-0.5, 0.5, size=len(along))
+    local = np.stack([forward, side, up], axis=1)
+    local[::4, 1] = rng.uniform(-2.0, 2.0, size=len(local[::4]))  # floor and ceiling
+    local[::4, 2] = rng.choice([-0.8, 1.5], size=len(local[::4]))
+    walls = np.einsum("nij,nj->ni", along[:, :3, :3], local) + along[:, :3, 3]
+    write_sequence(tmp_path / "kitti", 0, walls, poses, max_range=12.0, field_of_view_deg=70.0)
+    sequence = KittiOdometry(tmp_path / "kitti")[0]
+    one_drive = {"train": [0], "val": [0], "test": [0]}
+    overlap = protocol_config("own_finetune", icp={"enabled": False}, splits=one_drive)
+    window = protocol_config(
+        "own_finetune",
+        icp={"enabled": False},
+        splits=one_drive,
+        partner="random_within",
+        min_distance=3.0,
+        max_distance=30.0,
+        partners_per_frame=1,
+        distance_band_of_median_range=None,
+    )
+    for protocol in (overlap, window):  # the ICP stage's overlap check, on every candidate
+        build_pair_lists(
+            tmp_path / "kitti", protocol, tmp_path / protocol.partner, num_workers=1, progress=False
+        )
+    by_overlap = build_pair_lists(
+        tmp_path / "kitti", overlap, tmp_path / "overlap", num_workers=1, progress=False
+    )
+    # the lists are reused the second time; count kept pairs from the files
+    kept = {
+        p: len(read_pair_list(pair_list_path(tmp_path / p, "train"))) for p in ("overlap", "random_within")
+    }
+    assert by_overlap["train"]["reused"]
+    candidates = select_overlap_pairs(sequence, overlap, 0, overlap.frame_range("train", len(sequence)))
+    assert len(candidates) >= 2.0 * overlap.frame_range("train", 200)[1] * 0.9, "several partners a frame"
+    assert kept["overlap"] >= 0.9 * len(candidates), "predicted overlap holds after the check"
+    assert kept["overlap"] >= 150 and kept["overlap"] > 3 * kept["random_within"]
+    test_pairs = len(read_pair_list(pair_list_path(tmp_path / "overlap", "test")))
+    assert test_pairs >= 30
+    # partners stay along the view: every kept pair lies within the sensor's 12 m range
+    assert all(p.distance < 12.0 for p in read_pair_list(pair_list_path(tmp_path / "overlap", "train")))
+    assert candidates == select_overlap_pairs(sequence, overlap, 0, overlap.frame_range("train", 200)), (
+        "seeded"
+    )
+
+
+def test_overlap_settings_belong_to_the_overlap_partner():
+    with pytest.raises(ValueError, match=r"partners_per_frame apply to partner 'overlap' only"):
+        protocol_config("standard", partners_per_frame=3)
+    with pytest.raises(ValueError, match=r"predicted overlap band \[0.8, 0.2\]"):
+        protocol_config("own_finetune", min_predicted_overlap=0.8, max_predicted_overlap=0.2)
+    with pytest.raises(ValueError, match="partner 'overlap' chooses from the scans"):
+        select_frame_pairs(np.zeros((5, 3)), protocol_config("own_finetune"), sequence=0)
+    # the distance rules' settings hash as before: no overlap key in their fingerprints
+    assert "partners_per_frame" not in protocol_config("standard").to_dict()

@@ -190,7 +190,13 @@ def test_a_time_split_keeps_each_split_inside_its_share_of_the_drive(user_drive,
     folder, drive, truth = user_drive
     out = tmp_path / "own"
     import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)
-    protocol = _own_finetune(min_distance=0.3, icp={"enabled": False}, min_overlap=0.0)
+    protocol = _own_finetune(
+        min_distance=0.3,
+        distance_band_of_median_range=None,
+        min_predicted_overlap=0.0,
+        icp={"enabled": False},
+        min_overlap=0.0,
+    )
     summary = build_pair_lists(out, protocol, tmp_path / "pairs", num_workers=1, progress=False)
     frames = {}
     for split, (first, stop) in {"train": (0, 16), "val": (16, 18), "test": (18, 24)}.items():

@@ -18,14 +18,24 @@ def row12(transform: np.ndarray) -> str:
     return " ".join(f"{v:.12e}" for v in transform[:3, :4].reshape(-1))
 
 
-def write_sequence(root: Path, sequence: int, world_points: np.ndarray, lidar_poses: np.ndarray) -> None:
-    """Scans of `world_points` seen from each LiDAR pose (sensor -> world), with KITTI's files."""
+def write_sequence(
+    root: Path,
+    sequence: int,
+    world_points: np.ndarray,
+    lidar_poses: np.ndarray,
+    max_range: float = 60.0,
+    field_of_view_deg: float = 360.0,
+) -> None:
+    """Scans of `world_points` seen from each LiDAR pose (sensor -> world) within `max_range` m and a
+    horizontal `field_of_view_deg` about the sensor's x axis (a forward-looking sensor below 360),
+    with KITTI's files."""
     directory = root / "sequences" / f"{sequence:02d}"
     (directory / "velodyne").mkdir(parents=True, exist_ok=True)
     (root / "poses").mkdir(parents=True, exist_ok=True)
     for frame, pose in enumerate(lidar_poses):
         local = apply(invert(pose), world_points)
-        near = np.linalg.norm(local, axis=1) < 60.0
+        bearing = np.degrees(np.abs(np.arctan2(local[:, 1], local[:, 0])))
+        near = (np.linalg.norm(local, axis=1) < max_range) & (bearing <= field_of_view_deg / 2.0)
         rows = np.hstack([local[near], np.full((near.sum(), 1), 0.5)]).astype(np.float32)
         rows.tofile(directory / "velodyne" / f"{frame:06d}.bin")
     (directory / "calib.txt").write_text(

@@ -444,3 +444,54 @@ def test_the_ground_truth_rule_and_the_positive_share_filter_reach_validation(fa
     assert metrics["val/pairs_left_out"] == len(expected)
     with pytest.raises(InstantiationException, match=r"ground-truth rule .nearest."):
         instantiate(compose(tiny_overrides(fake_cache) + ["ground_truth.rule=nearest"]).model)
+
+
+def _assignment_of(rows: torch.Tensor, columns: torch.Tensor, m: int, n: int, abstain: bool) -> torch.Tensor:
+    """(M+1, N+1) log-assignment whose real part peaks at (rows, columns); with `abstain` every row's
+    dustbin scores higher still, so no mutual match survives."""
+    log_assignment = torch.full((m + 1, n + 1), -8.0)
+    log_assignment[rows, columns] = -1.0
+    if abstain:
+        log_assignment[:, n] = -0.1
+        log_assignment[m, :] = -0.1
+    return log_assignment
+
+
+@pytest.mark.parametrize("abstain", [False, True])
+def test_validation_registers_every_pair_from_the_matchers_candidates(abstain):
+    """val/success comes from poses fitted to the matcher's most confident rows: right when the
+    peaks are the true partners (even under a dustbin that hides every mutual match: the candidates
+    are still scored), wrong when they are random."""
+    from lightning.pytorch.utilities.parsing import AttributeDict
+
+    from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes
+    from dfgat.lit.matcher_module import _StageMetrics, candidate_rows
+
+    rng = np.random.default_rng(0)
+    m = n = 60
+    src = rng.uniform(-20, 20, size=(m, 3))
+    transform = make_transform(rotation_about_axes(0.01, -0.02, 2.5), np.array([4.0, -1.0, 0.2]))
+    order = rng.permutation(n)
+    ref = np.empty_like(src)
+    ref[order] = apply(transform, src)
+    truth = _assignment_of(torch.arange(m), torch.as_tensor(order), m, n, abstain)
+    random = _assignment_of(torch.arange(m), torch.as_tensor(rng.permutation(n)), m, n, abstain)
+    masks = torch.ones(2, m, dtype=torch.bool)
+    out = {
+        "log_assignment": torch.stack([truth, random]),
+        "src_mask": masks,
+        "ref_mask": masks,
+        "src_xyz": torch.as_tensor(np.stack([src, src]), dtype=torch.float32),
+        "ref_xyz": torch.as_tensor(np.stack([ref, ref]), dtype=torch.float32),
+        "transform": torch.as_tensor(np.stack([transform, transform])),
+    }
+    candidates = candidate_rows(out["log_assignment"], masks, masks, count=32)
+    assert [len(c) for c in candidates] == [32, 32]
+    assert all(order[i] == j for i, j in candidates[0])
+    module = MatcherModule.__new__(MatcherModule)
+    torch.nn.Module.__init__(module)
+    module._hparams = AttributeDict(pose_candidates=32, pose_ransac_distance=0.6, pose_ransac_iterations=500)
+    metrics = _StageMetrics([])
+    module._register(out, metrics)
+    registration = metrics.registration.compute()
+    assert int(registration["pairs"]) == 2 and float(registration["success"]) == 0.5

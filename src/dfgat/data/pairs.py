@@ -3,7 +3,8 @@
 A pair (sequence, ref_frame i, src_frame j) carries T_ij, the transform that maps the source scan j
 into the reference scan i's LiDAR frame, refined by ICP from the raw poses when the protocol asks.
 
-Partners are chosen from the poses by the protocol's rule, or, for a drive whose ground-truth pairs
+Partners are chosen from the poses by the protocol's rule (a distance rule, or `overlap`: partners
+whose scans, placed by the poses, share enough voxels), or, for a drive whose ground-truth pairs
 the user gave (a pairs file in its sequence folder, `dfgat.data.ground_truth_pairs`), are those pairs. A
 protocol's `time_split` cuts one drive into splits by time: a split keeps the pairs whose two frames
 both lie in its share of the drive (e.g. train on the first 65 %, test on the last 25 %).
@@ -36,7 +37,7 @@ from dfgat.files.atomic import atomic_output
 from dfgat.files.content_hash import CACHE_NAME, ContentHashes
 from dfgat.files.journal import Journal
 from dfgat.geometry.registration import icp, voxel_overlap
-from dfgat.geometry.se3 import invert, rotation_angle_deg
+from dfgat.geometry.se3 import apply, invert, rotation_angle_deg
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +71,7 @@ class PairProtocol:
 
     name: str
     splits: Mapping[str, Sequence[int]]
-    partner: str = "last_within"  # last_within | first_beyond | random_within
+    partner: str = "last_within"  # last_within | first_beyond | random_within | overlap
     min_distance: float = 10.0
     max_distance: float | None = None
     lookahead: int = 100
@@ -88,8 +89,27 @@ class PairProtocol:
     # random_within only: more [min, max] distance bands (metres), each giving every frame one more
     # random partner (a dense protocol: partners at 0-11 m and 5-30 m from every frame)
     extra_bands: Sequence[Sequence[float]] = ()
+    # overlap only (partners chosen by the overlap their scans are predicted to have, from the poses):
+    # up to `partners_per_frame` partners per frame whose predicted shared-voxel share (voxels of
+    # `predicted_overlap_voxel_size` m) lies in [min_predicted_overlap, max_predicted_overlap], spread
+    # over the candidates' distances; with `distance_band_of_median_range` [low, high] the distance
+    # band is that many times the drive's median point range instead of [min_distance, max_distance]
+    partners_per_frame: int = 1
+    min_predicted_overlap: float = 0.3
+    max_predicted_overlap: float = 1.0
+    predicted_overlap_voxel_size: float = 0.5
+    distance_band_of_median_range: Sequence[float] | None = None
 
-    PARTNERS = ("last_within", "first_beyond", "random_within")
+    PARTNERS = ("last_within", "first_beyond", "random_within", "overlap")
+    # the overlap partner's settings and their defaults: hashed only when set otherwise, so the lists
+    # of the distance rules keep the fingerprints they were written with
+    OVERLAP_SETTINGS = {
+        "partners_per_frame": 1,
+        "min_predicted_overlap": 0.3,
+        "max_predicted_overlap": 1.0,
+        "predicted_overlap_voxel_size": 0.5,
+        "distance_band_of_median_range": None,
+    }
 
     def __post_init__(self) -> None:
         if self.partner not in self.PARTNERS:
@@ -110,6 +130,7 @@ class PairProtocol:
                 raise ValueError(
                     f"protocol {self.name!r}: extra band {list(band)}; expected [min, max] metres with 0 <= min <= max"
                 )
+        self._check_overlap_settings()
         for split, share in self.time_split.items():
             if split not in self.splits:
                 raise ValueError(
@@ -120,6 +141,36 @@ class PairProtocol:
                     f"protocol {self.name!r}: time_split.{split} = {list(share)}; expected [start, end) "
                     "with 0 <= start < end <= 1 (shares of the drive's frames)"
                 )
+
+    def _check_overlap_settings(self) -> None:
+        changed = sorted(
+            key for key, default in self.OVERLAP_SETTINGS.items() if getattr(self, key) != default
+        )
+        if changed and self.partner != "overlap":
+            raise ValueError(
+                f"protocol {self.name!r}: {', '.join(changed)} apply to partner 'overlap' only "
+                f"(got partner {self.partner!r})"
+            )
+        if self.partners_per_frame < 1:
+            raise ValueError(
+                f"protocol {self.name!r}: partners_per_frame {self.partners_per_frame}; expected >= 1"
+            )
+        if not 0.0 <= self.min_predicted_overlap <= self.max_predicted_overlap <= 1.0:
+            raise ValueError(
+                f"protocol {self.name!r}: predicted overlap band [{self.min_predicted_overlap}, "
+                f"{self.max_predicted_overlap}]; expected 0 <= min <= max <= 1"
+            )
+        if self.predicted_overlap_voxel_size <= 0:
+            raise ValueError(
+                f"protocol {self.name!r}: predicted_overlap_voxel_size {self.predicted_overlap_voxel_size}; "
+                "expected > 0 metres"
+            )
+        band = self.distance_band_of_median_range
+        if band is not None and (len(band) != 2 or not 0.0 <= band[0] <= band[1]):
+            raise ValueError(
+                f"protocol {self.name!r}: distance_band_of_median_range {list(band)}; expected "
+                "[low, high] multiples of the drive's median point range, 0 <= low <= high"
+            )
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> PairProtocol:
@@ -142,6 +193,10 @@ class PairProtocol:
         settings["extra_bands"] = tuple(
             tuple(float(v) for v in band) for band in settings.get("extra_bands") or ()
         )
+        if settings.get("distance_band_of_median_range") is not None:
+            settings["distance_band_of_median_range"] = tuple(
+                float(v) for v in settings["distance_band_of_median_range"]
+            )
         return cls(**settings)
 
     def to_dict(self) -> dict[str, Any]:
@@ -157,6 +212,11 @@ class PairProtocol:
         settings["extra_bands"] = [list(band) for band in self.extra_bands]
         if not settings["extra_bands"]:
             settings.pop("extra_bands")
+        for key, default in self.OVERLAP_SETTINGS.items():
+            if getattr(self, key) == default:
+                settings.pop(key)
+        if self.distance_band_of_median_range is not None:
+            settings["distance_band_of_median_range"] = list(self.distance_band_of_median_range)
         settings["splits"] = {split: list(sequences) for split, sequences in self.splits.items()}
         settings["exclude"] = [list(triple) for triple in self.exclude]
         return settings
@@ -228,7 +288,13 @@ def select_frame_pairs(
     `lookahead` frames ("about 10 m", FCGF / D3Feat). first_beyond: the first frame at least
     min_distance (and at most max_distance) away. random_within: one random frame whose distance lies
     in [min_distance, max_distance], and one more per `extra_bands` entry (a frame drawn twice counts once).
+    The `overlap` rule needs the scans too: `select_overlap_pairs`.
     """
+    if protocol.partner == "overlap":
+        raise ValueError(
+            f"protocol {protocol.name!r}: partner 'overlap' chooses from the scans as well as the poses "
+            "(select_overlap_pairs)"
+        )
     rng = np.random.default_rng([protocol.seed, sequence])
     excluded = {(s, i, j) for s, i, j in protocol.exclude}
     upper = np.inf if protocol.max_distance is None else protocol.max_distance
@@ -258,6 +324,97 @@ def select_frame_pairs(
             frame = partners[0] + 1
         else:
             frame += protocol.frame_stride
+    return pairs
+
+
+def world_voxel_keys(xyz: np.ndarray, lidar_pose: np.ndarray, voxel_size: float) -> np.ndarray:
+    """xyz: (N, 3) in the LiDAR frame, lidar_pose: (4, 4) LiDAR -> world -> the sorted unique keys
+    (V,) int64 of the world-frame voxels of `voxel_size` m the scan's points fall in."""
+    cells = np.floor(apply(lidar_pose, xyz) / voxel_size).astype(np.int64)
+    # 21 bits a coordinate: +-1e6 voxels, far more than a drive spans
+    cells = (cells + (1 << 20)) & ((1 << 21) - 1)
+    return np.unique((cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2])
+
+
+def shared_voxel_share(keys_a: np.ndarray, keys_b: np.ndarray) -> float:
+    """The share of voxels two scans have in common, of the larger one's: (A,), (B,) sorted unique
+    keys -> |A and B| / max(|A|, |B|) in [0, 1]; both scans see at least that share of each other."""
+    if len(keys_a) == 0 or len(keys_b) == 0:
+        return 0.0
+    common = len(np.intersect1d(keys_a, keys_b, assume_unique=True))
+    return common / max(len(keys_a), len(keys_b))
+
+
+def median_point_range(sequence: KittiSequence, frames: Sequence[int]) -> float:
+    """The drive's own scale: the median over `frames` of each scan's median point range (m)."""
+    ranges = [float(np.median(np.linalg.norm(sequence.read_scan(f).xyz, axis=1))) for f in frames]
+    return float(np.median(ranges))
+
+
+def overlap_distance_band(
+    protocol: PairProtocol, sequence: KittiSequence, frames: tuple[int, int]
+) -> tuple[float, float]:
+    """[low, high] metres between partners: the protocol's min/max distance, or with
+    distance_band_of_median_range that many times the drive's median point range (sampled on at most
+    50 scans of `frames`), so an indoor drive (ranges of 2-5 m) and a street drive (10-30 m) each
+    get a band of their own scale."""
+    if protocol.distance_band_of_median_range is None:
+        upper = np.inf if protocol.max_distance is None else protocol.max_distance
+        return protocol.min_distance, upper
+    first, stop = frames
+    sample = np.unique(np.linspace(first, stop - 1, num=min(50, stop - first)).round().astype(int))
+    scale = median_point_range(sequence, sample.tolist())
+    low, high = protocol.distance_band_of_median_range
+    return low * scale, high * scale
+
+
+def select_overlap_pairs(
+    sequence: KittiSequence, protocol: PairProtocol, sequence_id: int, frames: tuple[int, int]
+) -> list[tuple[int, int, float]]:
+    """Partners by predicted overlap -> [(ref_frame, src_frame, distance)], both frames in `frames`.
+
+    Every `frame_stride`-th frame i is paired with up to `partners_per_frame` later frames j (within
+    `lookahead`) whose scans, placed in the world by the poses, share a voxel share in
+    [min_predicted_overlap, max_predicted_overlap] (`shared_voxel_share`) and whose distance lies in
+    the band (`overlap_distance_band`). The candidates are sorted by distance and cut into
+    `partners_per_frame` equal runs, one seeded random partner from each: near and far partners both,
+    where a distance rule would have missed every partner of an indoor drive or turned a narrow-field
+    sensor's partners out of its view.
+    """
+    first, stop = frames
+    if stop - first < 2:
+        return []
+    rng = np.random.default_rng([protocol.seed, sequence_id])
+    excluded = {(s, i, j) for s, i, j in protocol.exclude}
+    low, high = overlap_distance_band(protocol, sequence, frames)
+    poses = sequence.lidar_poses
+    positions = poses[:, :3, 3]
+    keys = {
+        frame: world_voxel_keys(
+            sequence.read_scan(frame).xyz, poses[frame], protocol.predicted_overlap_voxel_size
+        )
+        for frame in range(first, stop)
+    }
+    pairs: list[tuple[int, int, float]] = []
+    for frame in range(first, stop, protocol.frame_stride):
+        window = np.arange(frame + 1, min(frame + 1 + protocol.lookahead, stop))
+        distances = np.linalg.norm(positions[window] - positions[frame], axis=1)
+        in_band = window[(distances >= low) & (distances <= high)]
+        candidates = [
+            int(j)
+            for j in in_band
+            if protocol.min_predicted_overlap
+            <= shared_voxel_share(keys[frame], keys[int(j)])
+            <= protocol.max_predicted_overlap
+            and (sequence_id, frame, int(j)) not in excluded
+        ]
+        if not candidates:
+            continue
+        candidates.sort(key=lambda j: (float(np.linalg.norm(positions[j] - positions[frame])), j))
+        runs = np.array_split(np.asarray(candidates), min(protocol.partners_per_frame, len(candidates)))
+        for run in runs:
+            partner = int(rng.choice(run))
+            pairs.append((frame, partner, float(np.linalg.norm(positions[partner] - positions[frame]))))
     return pairs
 
 
@@ -545,10 +702,11 @@ def _sequence_candidates(
             and max(row.i, row.j) < stop
             and (sequence_id, row.i, row.j) not in excluded
         ]
-    return [
-        (i, j, distance, sequence.relative_transform(i, j))
-        for i, j, distance in select_frame_pairs(sequence.positions(), protocol, sequence_id, frames)
-    ]
+    if protocol.partner == "overlap":
+        chosen = select_overlap_pairs(sequence, protocol, sequence_id, frames)
+    else:
+        chosen = select_frame_pairs(sequence.positions(), protocol, sequence_id, frames)
+    return [(i, j, distance, sequence.relative_transform(i, j)) for i, j, distance in chosen]
 
 
 def _candidate_jobs(

@@ -6,12 +6,20 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import lightning as L
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torchmetrics import MaxMetric, MeanMetric, SumMetric
 
+from dfgat.geometry.ransac import ransac_on_correspondences
 from dfgat.lit.optim import optimizer_config
-from dfgat.metrics.torch_metrics import MatchingAccuracy, MatchingF1, MatchingPrecision, MatchingRecall
+from dfgat.metrics.torch_metrics import (
+    MatchingAccuracy,
+    MatchingF1,
+    MatchingPrecision,
+    MatchingRecall,
+    RegistrationMetrics,
+)
 from dfgat.models.assignment import check_rule, extract_matches, ground_truth_assignment, matchable_share
 from dfgat.models.attention import set_attention_kernel
 from dfgat.models.encoders import plain_config
@@ -43,6 +51,7 @@ class _StageMetrics(nn.Module):
         self.loss = MeanMetric()
         self.matchable_share = MeanMetric()  # over the pairs scored
         self.pairs_left_out = SumMetric()  # below min_positive_share
+        self.registration = RegistrationMetrics()  # poses from the matcher's candidates, every pair
 
     def main(self) -> dict[str, nn.Module]:
         return {"precision": self.precision, "accuracy": self.accuracy, "recall": self.recall, "f1": self.f1}
@@ -54,8 +63,29 @@ class _StageMetrics(nn.Module):
             self.loss,
             self.matchable_share,
             self.pairs_left_out,
+            self.registration,
         ):
             metric.reset()
+
+
+def candidate_rows(
+    log_assignment: Tensor, src_mask: Tensor, ref_mask: Tensor, count: int
+) -> list[np.ndarray]:
+    """The matcher's pose candidates as the registration pipeline takes them: each real row's best
+    real column, the `count` most confident rows of each pair.
+
+    log_assignment: (B, M+1, N+1), src_mask: (B, M), ref_mask: (B, N) -> per pair (K, 2) int64
+    (src index, ref index), K <= count. Dustbin mass does not hide a row's best column, so a matcher
+    that abstains (matches nothing mutually) still proposes candidates: its poses are scored too."""
+    scores = log_assignment[:, :-1, :-1].float().masked_fill(~ref_mask[:, None, :], float("-inf"))
+    best, columns = scores.max(dim=2)
+    best = best.masked_fill(~src_mask, float("-inf"))
+    candidates = []
+    for b in range(len(best)):
+        rows = torch.argsort(best[b], descending=True)[:count]
+        rows = rows[torch.isfinite(best[b, rows])]
+        candidates.append(torch.stack([rows, columns[b, rows]], dim=1).cpu().numpy().astype(np.int64))
+    return candidates
 
 
 class MatcherModule(L.LightningModule):
@@ -69,6 +99,11 @@ class MatcherModule(L.LightningModule):
     keypoints with a partner) is at least `min_positive_share` (MDGAT drops test pairs under 10 %).
     Matches are mutual argmaxes with confidence above `match_threshold`; validation and test also
     score every threshold of `thresholds_for_best` and report the best one, to choose the threshold.
+
+    Validation and test also register every pair from the matcher's `pose_candidates` most
+    confident rows (RANSAC, seeded, `pose_ransac_distance` m): {val,test}/success, rte_cm, rre_deg,
+    the yardstick a fine-tune keeps its best epoch by (`monitor: val/success`), which a matcher that
+    learned to abstain cannot win the way it wins a loss.
 
     Logs train/loss; {val,test}/{loss,precision,accuracy,recall,f1}, {val,test}/matchable_share (the
     share of keypoints with a partner: at most that many can be matched correctly), {val,test}/pairs_left_out, {val,test}/f1@<t>,
@@ -99,6 +134,9 @@ class MatcherModule(L.LightningModule):
         thresholds_for_best: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
         schedule: Mapping[str, Any] | None = None,
         attention_kernel: str = "fused",
+        pose_candidates: int = 128,
+        pose_ransac_distance: float = 0.6,
+        pose_ransac_iterations: int = 2000,
     ):
         super().__init__()
         # the modules and the optimiser factories are built from the config; keep them out of the
@@ -166,6 +204,9 @@ class MatcherModule(L.LightningModule):
             "gt_rows": gt_rows,
             "src_mask": src["mask"],
             "ref_mask": ref["mask"],
+            "src_xyz": src["xyz"],
+            "ref_xyz": ref["xyz"],
+            "transform": transform,
         }
 
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
@@ -195,6 +236,7 @@ class MatcherModule(L.LightningModule):
         metrics = self.stage_metrics[stage]
         metrics.loss.update(out["loss"].detach())
         src_mask, ref_mask = out["src_mask"], out["ref_mask"]
+        self._register(out, metrics)
         num_s = ref_mask.shape[1]
         share = matchable_share(out["gt_rows"], num_s, src_mask)
         keep = share >= self.hparams.min_positive_share
@@ -211,9 +253,31 @@ class MatcherModule(L.LightningModule):
             at_threshold, _ = extract_matches(log_assignment, threshold, src_mask, ref_mask)
             metric.update(at_threshold, gt_rows, num_s, src_mask)
 
+    def _register(self, out: Mapping[str, Tensor], metrics: _StageMetrics) -> None:
+        """Every pair's pose from the matcher's candidates -> the stage's registration metrics."""
+        candidates = candidate_rows(
+            out["log_assignment"], out["src_mask"], out["ref_mask"], self.hparams.pose_candidates
+        )
+        estimates = []
+        for b, pairs in enumerate(candidates):
+            result = ransac_on_correspondences(
+                out["src_xyz"][b].float().cpu().numpy(),
+                out["ref_xyz"][b].float().cpu().numpy(),
+                pairs,
+                distance=self.hparams.pose_ransac_distance,
+                max_iteration=self.hparams.pose_ransac_iterations,
+                seed=b,
+            )
+            estimates.append(torch.from_numpy(result.transformation))
+        metrics.registration.update(torch.stack(estimates).double(), out["transform"].double().cpu())
+
     def _log_stage(self, stage: str) -> None:
         metrics = self.stage_metrics[stage]
         self.log(f"{stage}/loss", metrics.loss.compute())
+        if int(metrics.registration.pairs) > 0:
+            registration = metrics.registration.compute()
+            for key in ("success", "rte_cm", "rre_deg"):
+                self.log(f"{stage}/{key}", registration[key].float())
         values = {name: metric.compute() for name, metric in metrics.main().items()}
         for name, value in values.items():
             self.log(f"{stage}/{name}", value)
