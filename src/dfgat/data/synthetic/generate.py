@@ -17,7 +17,6 @@ import json
 import shutil
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +28,13 @@ from dfgat.data.kitti import write_calibration, write_poses, write_times
 from dfgat.data.synthetic.indoor import build_indoor_scene
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.scene import Scene, build_scene
-from dfgat.data.synthetic.sensors import mount_rotation, randomize_sensor, sensor_for_sequence, with_presets
+from dfgat.data.synthetic.sensors import (
+    mount_rotation,
+    randomize_sensor,
+    sensor_for_sequence,
+    sensor_record,
+    with_presets,
+)
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
 from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
@@ -37,7 +42,6 @@ from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 
 GENERATOR_VERSION = 1
 DEFAULT_EXTENT_M = 300.0
-SWEEP_S = 0.1
 # the sensor randomisation's stream: four seed words, never equal to a frame's [seed, sequence, frame]
 RANDOMIZE_STREAM = (0, 1)
 MANIFEST_NAME = "dataset.json"
@@ -298,15 +302,17 @@ def _generate_sequence(
     drive_rng = np.random.default_rng(sequence_rng.integers(2**63))
 
     scene: Scene = (build_indoor_scene if layout == "indoor" else build_scene)(scene_seed, **scene_kwargs)
-    timestamps = frame_timestamps(frames, drive_rng, period_s=SWEEP_S)
-    trajectory = plan_trajectory(scene, float(timestamps[-1]) + SWEEP_S, sensor.mount_height, drive_rng)
+    # a frame is a spinning head's turn or a grid's readout (0.1 s), or a rosette's integration time
+    period = sensor.frame_period_s
+    timestamps = frame_timestamps(frames, drive_rng, period_s=period)
+    trajectory = plan_trajectory(scene, float(timestamps[-1]) + period, sensor.mount_height, drive_rng)
     # a tilted head: the sensor frame turns on its mount, so the written poses are the tilted ones
     tilt = mount_rotation(sensor)
     poses = trajectory.poses_at(timestamps) @ tilt
-    sweep_end_poses = trajectory.poses_at(timestamps + SWEEP_S) @ tilt if motion_skew else None
+    sweep_end_poses = trajectory.poses_at(timestamps + period) @ tilt if motion_skew else None
 
     manifest["sequences"][name] = {
-        "sensor": asdict(sensor),
+        "sensor": sensor_record(sensor),
         "layout": layout,
         "scene_seed": scene_seed,
         "scene_triangles": scene.num_triangles,
@@ -335,6 +341,7 @@ def _generate_sequence(
             poses[frame],
             np.random.default_rng([seed, sequence, frame]),
             next_pose=None if sweep_end_poses is None else sweep_end_poses[frame],
+            start_s=float(timestamps[frame]),  # a rosette's pattern goes on from frame to frame
         )
         atomic_write_bytes(path, points.astype("<f4").tobytes())
         counts.append(len(points))

@@ -1,4 +1,4 @@
-"""A spinning LiDAR scan of a scene, ray cast with Open3D (Embree): ranges, noise, dropout, reflectance.
+"""A LiDAR scan of a scene (any pattern of `sensors.SCAN_PATTERNS`), ray cast with Open3D (Embree): ranges, noise, dropout, reflectance.
 
 Build the `RaycastingScene` once per sequence with `build_raycasting_scene` (its BVH costs about as
 much as a few scans) and call `simulate_scan` for every frame.
@@ -52,16 +52,18 @@ def simulate_scan(
     pose: np.ndarray,
     rng: np.random.Generator,
     next_pose: np.ndarray | None = None,
+    start_s: float = 0.0,
 ) -> np.ndarray:
-    """One 360-degree scan from the sensor->scene `pose` (4, 4) -> points (N, 4) float32
-    [x, y, z, reflectance] in the sensor frame of `pose`, ring by ring (top laser first), each ring in
-    firing order.
+    """One frame (a spinning sensor's 360-degree turn) from the sensor->scene `pose` (4, 4) -> points
+    (N, 4) float32 [x, y, z, reflectance] in the sensor frame of `pose`, ring by ring (top laser or grid
+    row first), each ring in firing order (a rosette's one ring: its points as the beam traced them).
 
-    With `next_pose` (the pose at the end of the 0.1 s sweep) every column is fired from the pose
-    interpolated at its time and the hits are still written in the frame of `pose`: the smear of an
-    un-deskewed scan. Without it, all columns fire from `pose` (a deskewed scan, as KITTI's are).
+    With `next_pose` (the pose at the end of the frame, sensor.frame_period_s later) every column is
+    fired from the pose interpolated at its time and the hits are still written in the frame of `pose`:
+    the smear of an un-deskewed scan. Without it, all columns fire from `pose` (a deskewed scan, as
+    KITTI's are). `start_s`: the frame's time, where a rosette's prisms stand (see `ray_directions`).
     """
-    directions = ray_directions(sensor)  # (C, L, 3) in the sensor frame
+    directions = ray_directions(sensor, start_s)  # (C, L, 3) in the sensor frame
     columns, lasers = directions.shape[:2]
     if next_pose is None:
         column_rotations = np.broadcast_to(np.eye(3), (columns, 3, 3))

@@ -1,15 +1,24 @@
-"""Spinning LiDAR models: the laser elevation pattern, azimuth resolution, range limits and noise.
+"""LiDAR models: how a sensor lays its rays (spinning rings, a rosette, a solid-state grid), its range
+limits and noise.
 
 A preset is a plain config mapping (the same mapping `conf/sensor/<name>.yaml` holds), so a user's own
-sensor is one more YAML file. Elevations may be listed per laser or given as evenly spaced blocks:
+sensor is one more YAML file. Its `pattern` (SCAN_PATTERNS) says which kind of sensor it is, `spinning`
+when absent. A spinning sensor's elevations may be listed per laser or given as evenly spaced blocks:
 
     blocks: [{top: 2.0, bottom: -8.33, count: 32}, {top: -8.87, bottom: -24.9, count: 32}]
+
+The other kinds look forward (along the sensor's x axis) through a field of view of
+`horizontal_fov_deg` x `vertical_fov_deg`:
+
+    pattern: rosette   one beam steered by two counter-rotating prisms (Livox class): `points_per_second`,
+                       `integration_s` (one frame's time), `prism_rates_hz` [first, second]
+    pattern: grid      a solid-state array of `grid_columns` x `grid_rows` rays (flash class)
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -19,14 +28,30 @@ import yaml
 
 import dfgat.conf
 
+# A spinning head turns once per frame, a grid reads out once per frame: 10 Hz, as KITTI records.
+FRAME_PERIOD_S = 0.1
+
+# pattern -> the config keys (and SensorModel fields) of that pattern alone; `name`, the range, noise
+# and mount keys are common to all
+SCAN_PATTERNS: dict[str, tuple[str, ...]] = {
+    "spinning": ("elevations_deg", "azimuth_step_deg"),
+    "rosette": (
+        "horizontal_fov_deg",
+        "vertical_fov_deg",
+        "points_per_second",
+        "integration_s",
+        "prism_rates_hz",
+    ),
+    "grid": ("horizontal_fov_deg", "vertical_fov_deg", "grid_columns", "grid_rows"),
+}
+
 
 @dataclass(frozen=True)
 class SensorModel:
-    """One spinning LiDAR. Angles in degrees, distances in metres, probabilities in [0, 1]."""
+    """One LiDAR. Angles in degrees, distances in metres, probabilities in [0, 1]. The fields of a pattern
+    other than the sensor's own (SCAN_PATTERNS) keep their defaults."""
 
     name: str
-    elevations_deg: tuple[float, ...]  # one per laser, top to bottom
-    azimuth_step_deg: float
     max_range: float
     min_range: float
     range_noise_std: float
@@ -34,15 +59,58 @@ class SensorModel:
     mount_height: float = 1.73
     mount_roll_deg: float = 0.0  # the head tilted on its mount (about the vehicle's x, then y axis)
     mount_pitch_deg: float = 0.0
+    pattern: str = "spinning"
+    # spinning
+    elevations_deg: tuple[float, ...] = ()  # one per laser, top to bottom
+    azimuth_step_deg: float = 0.0
+    # rosette and grid: the full widths of the forward field of view
+    horizontal_fov_deg: float = 0.0
+    vertical_fov_deg: float = 0.0
+    # rosette
+    points_per_second: float = 0.0
+    integration_s: float = FRAME_PERIOD_S
+    prism_rates_hz: tuple[float, float] = (0.0, 0.0)  # the two prisms' turns per second, opposite senses
+    # grid
+    grid_columns: int = 0
+    grid_rows: int = 0
 
     @property
     def num_lasers(self) -> int:
+        """Rays fired at once: a spinning head's lasers, a grid's rows, a rosette's one beam."""
+        if self.pattern == "grid":
+            return self.grid_rows
+        if self.pattern == "rosette":
+            return 1
         return len(self.elevations_deg)
 
     @property
     def num_columns(self) -> int:
-        """Azimuth columns per turn; the step is rounded so that a whole number fits in 360 degrees."""
+        """Firings per frame, in firing order: a spinning head's azimuth columns per turn (the step is
+        rounded so that a whole number fits in 360 degrees), a grid's columns, a rosette's points."""
+        if self.pattern == "grid":
+            return self.grid_columns
+        if self.pattern == "rosette":
+            return int(round(self.points_per_second * self.integration_s))
         return int(round(360.0 / self.azimuth_step_deg))
+
+    @property
+    def frame_period_s(self) -> float:
+        """One frame's time: a rosette integrates for `integration_s`, the others take FRAME_PERIOD_S."""
+        return self.integration_s if self.pattern == "rosette" else FRAME_PERIOD_S
+
+
+def sensor_record(sensor: SensorModel) -> dict[str, Any]:
+    """What a dataset records of a sensor: the common fields and its own pattern's (a spinning sensor's
+    record has no `pattern` key, as before other kinds existed, so existing manifests stay the same)."""
+    others = {key for pattern, keys in SCAN_PATTERNS.items() if pattern != sensor.pattern for key in keys}
+    record = {
+        key: value
+        for key, value in asdict(sensor).items()
+        if key not in others or key in SCAN_PATTERNS[sensor.pattern]
+    }
+    if sensor.pattern == "spinning":
+        del record["pattern"]
+    return record
 
 
 # The presets are the sensor configs shipped in conf/sensor/ (one copy: a preset is a YAML file, so a
@@ -95,8 +163,69 @@ def expand_elevation_blocks(blocks: list[Mapping[str, Any]]) -> tuple[float, ...
     return tuple(round(value, 6) for value in elevations)
 
 
+def _required(config: Mapping[str, Any], key: str, pattern: str) -> Any:
+    if key not in config:
+        raise ValueError(f"sensor config '{config.get('name')}' (pattern {pattern}) needs `{key}`")
+    return config[key]
+
+
+def _field_of_view(config: Mapping[str, Any], pattern: str) -> dict[str, float]:
+    """The forward field of view of a rosette or grid config, each width in (0, 180] degrees."""
+    widths = {}
+    for key in ("horizontal_fov_deg", "vertical_fov_deg"):
+        widths[key] = float(_required(config, key, pattern))
+        if not 0.0 < widths[key] <= 180.0:
+            raise ValueError(
+                f"sensor config '{config.get('name')}': {key}={widths[key]} must be in (0, 180] degrees "
+                "(a forward-looking sensor)"
+            )
+    return widths
+
+
+def _pattern_fields(config: Mapping[str, Any], pattern: str) -> dict[str, Any]:
+    """The SensorModel fields of the config's own pattern, checked."""
+    name = config.get("name")
+    if pattern == "spinning":
+        if ("elevations_deg" in config) == ("blocks" in config):
+            raise ValueError("a sensor config needs exactly one of `elevations_deg` or `blocks`")
+        if "blocks" in config:
+            elevations = expand_elevation_blocks(list(config["blocks"]))
+        else:
+            elevations = tuple(float(value) for value in config["elevations_deg"])
+        if list(elevations) != sorted(elevations, reverse=True):
+            raise ValueError("sensor elevations must run from the top laser to the bottom one")
+        step = float(_required(config, "azimuth_step_deg", pattern))
+        return {"elevations_deg": elevations, "azimuth_step_deg": step}
+    if pattern == "rosette":
+        rates = tuple(float(rate) for rate in _required(config, "prism_rates_hz", pattern))
+        if len(rates) != 2 or min(rates) <= 0.0 or rates[0] == rates[1]:
+            raise ValueError(
+                f"sensor config '{name}': prism_rates_hz={list(rates)} must be two different positive "
+                "rates (turns per second of the two prisms, which turn in opposite senses)"
+            )
+        chosen = {
+            **_field_of_view(config, pattern),
+            "points_per_second": float(_required(config, "points_per_second", pattern)),
+            "integration_s": float(config.get("integration_s", FRAME_PERIOD_S)),
+            "prism_rates_hz": rates,
+        }
+        if chosen["points_per_second"] * chosen["integration_s"] < 1.0:
+            raise ValueError(
+                f"sensor config '{name}': points_per_second x integration_s must make at least one point a frame"
+            )
+        return chosen
+    chosen = {**_field_of_view(config, pattern)}
+    for key in ("grid_columns", "grid_rows"):
+        value = _required(config, key, pattern)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"sensor config '{name}': {key}={value!r} must be a whole number >= 1")
+        chosen[key] = value
+    return chosen
+
+
 def sensor_from_config(config: Mapping[str, Any]) -> SensorModel:
-    """A config mapping (explicit `elevations_deg` or `blocks`) -> SensorModel.
+    """A config mapping -> SensorModel: its `pattern` (SCAN_PATTERNS, default `spinning`) with that
+    pattern's keys (a spinning one: explicit `elevations_deg` or `blocks`, and `azimuth_step_deg`).
 
     A mapping that names `choices` (the `mixed` preset) describes several sensors: use
     `sensor_for_sequence` for those.
@@ -106,25 +235,36 @@ def sensor_from_config(config: Mapping[str, Any]) -> SensorModel:
             f"sensor config '{config.get('name')}' lists several sensors (choices); "
             "pick one per sequence with sensor_for_sequence"
         )
-    if ("elevations_deg" in config) == ("blocks" in config):
-        raise ValueError("a sensor config needs exactly one of `elevations_deg` or `blocks`")
-    if "blocks" in config:
-        elevations = expand_elevation_blocks(list(config["blocks"]))
-    else:
-        elevations = tuple(float(value) for value in config["elevations_deg"])
-    if list(elevations) != sorted(elevations, reverse=True):
-        raise ValueError("sensor elevations must run from the top laser to the bottom one")
+    pattern = str(config.get("pattern", "spinning"))
+    if pattern not in SCAN_PATTERNS:
+        raise ValueError(
+            f"sensor config '{config.get('name')}': pattern '{pattern}' is unknown; "
+            f"expected one of {sorted(SCAN_PATTERNS)}"
+        )
+    own = set(SCAN_PATTERNS[pattern]) | ({"blocks"} if pattern == "spinning" else set())
+    foreign = sorted(
+        key
+        for other, keys in SCAN_PATTERNS.items()
+        for key in (*keys, "blocks")
+        if other != pattern
+        if key in config and key not in own
+    )
+    if foreign:
+        raise ValueError(
+            f"sensor config '{config.get('name')}' (pattern {pattern}): keys {sorted(set(foreign))} belong to "
+            "another pattern; set `pattern` to the sensor's kind"
+        )
     sensor = SensorModel(
-        name=str(config["name"]),
-        elevations_deg=elevations,
-        azimuth_step_deg=float(config["azimuth_step_deg"]),
-        max_range=float(config["max_range"]),
-        min_range=float(config["min_range"]),
-        range_noise_std=float(config["range_noise_std"]),
-        dropout=float(config["dropout"]),
+        name=str(_required(config, "name", pattern)),
+        max_range=float(_required(config, "max_range", pattern)),
+        min_range=float(_required(config, "min_range", pattern)),
+        range_noise_std=float(_required(config, "range_noise_std", pattern)),
+        dropout=float(_required(config, "dropout", pattern)),
         mount_height=float(config.get("mount_height", 1.73)),
         mount_roll_deg=float(config.get("mount_roll_deg", 0.0)),
         mount_pitch_deg=float(config.get("mount_pitch_deg", 0.0)),
+        pattern=pattern,
+        **_pattern_fields(config, pattern),
     )
     if not 0.0 <= sensor.dropout < 1.0:
         raise ValueError(f"dropout must be in [0, 1), got {sensor.dropout}")
@@ -161,9 +301,10 @@ def sensor_for_sequence(
 RANDOMIZE_KNOBS = {
     "mount_height": "[low, high] m, uniform",
     "tilt_deg": "t: mount roll and pitch uniform in [-t, t] degrees",
-    "beam_stride": "[choices]: keep every k-th laser (64 -> 32 with 2)",
-    "fov_scale": "[low, high]: the elevations scaled about their middle",
-    "azimuth_step_scale": "[low, high]: the azimuth step (columns per turn) scaled",
+    "beam_stride": "[choices]: keep every k-th laser (64 -> 32 with 2), a grid's every k-th row",
+    "fov_scale": "[low, high]: the elevations scaled about their middle, a forward field of view's widths",
+    "azimuth_step_scale": "[low, high]: the azimuth step (columns per turn) scaled, a grid's column "
+    "spacing, a rosette's spacing along its track (points per second divided)",
     "range_noise_std": "[low, high] m, uniform",
     "dropout": "[low, high]: share of returns lost (ray drop), uniform",
     "max_range": "[low, high] m, uniform",
@@ -199,19 +340,49 @@ def randomize_sensor(
         tilt = float(spec["tilt_deg"])
         changes["mount_roll_deg"] = tilt * (2.0 * float(draws[1]) - 1.0)
         changes["mount_pitch_deg"] = tilt * (2.0 * float(draws[8]) - 1.0)
-    elevations = np.asarray(sensor.elevations_deg)
+    stride = 1
     if "beam_stride" in spec:
         choices = [int(v) for v in spec["beam_stride"]]
         stride = choices[min(int(draws[2] * len(choices)), len(choices) - 1)]
-        elevations = elevations[::stride]
     scale = uniform("fov_scale", 3, 1.0)
-    middle = 0.5 * (elevations.max() + elevations.min())
-    changes["elevations_deg"] = tuple(round(float(v), 6) for v in middle + scale * (elevations - middle))
-    changes["azimuth_step_deg"] = sensor.azimuth_step_deg * uniform("azimuth_step_scale", 4, 1.0)
+    step_scale = uniform("azimuth_step_scale", 4, 1.0)
+    if sensor.pattern == "spinning":
+        elevations = np.asarray(sensor.elevations_deg)[::stride]
+        middle = 0.5 * (elevations.max() + elevations.min())
+        changes["elevations_deg"] = tuple(round(float(v), 6) for v in middle + scale * (elevations - middle))
+        changes["azimuth_step_deg"] = sensor.azimuth_step_deg * step_scale
+    else:
+        changes.update(_randomized_forward_pattern(sensor, spec, stride, scale, step_scale))
     changes["range_noise_std"] = uniform("range_noise_std", 5, sensor.range_noise_std)
     changes["dropout"] = uniform("dropout", 6, sensor.dropout)
     changes["max_range"] = max(uniform("max_range", 7, sensor.max_range), sensor.min_range + 1.0)
     return replace(sensor, **changes)
+
+
+def _randomized_forward_pattern(
+    sensor: SensorModel, spec: Mapping[str, Any], stride: int, fov_scale: float, step_scale: float
+) -> dict[str, Any]:
+    """The drawn beam stride, field-of-view and step scales applied to a rosette or grid sensor."""
+    if sensor.pattern == "rosette" and "beam_stride" in spec:
+        raise ValueError(
+            f"sensor randomize.beam_stride: the rosette sensor '{sensor.name}' steers one beam, there are no "
+            "lasers to thin; leave the knob out for it (or thin its points with azimuth_step_scale)"
+        )
+    changes: dict[str, Any] = {
+        "horizontal_fov_deg": sensor.horizontal_fov_deg * fov_scale,
+        "vertical_fov_deg": sensor.vertical_fov_deg * fov_scale,
+    }
+    if max(changes["horizontal_fov_deg"], changes["vertical_fov_deg"]) > 180.0:
+        raise ValueError(
+            f"sensor randomize.fov_scale: {fov_scale:.3f} widens the {sensor.horizontal_fov_deg} x "
+            f"{sensor.vertical_fov_deg} degree field of view of '{sensor.name}' past 180 degrees"
+        )
+    if sensor.pattern == "grid":
+        changes["grid_rows"] = len(range(0, sensor.grid_rows, stride))
+        changes["grid_columns"] = max(int(round(sensor.grid_columns / step_scale)), 1)
+    else:
+        changes["points_per_second"] = sensor.points_per_second / step_scale
+    return changes
 
 
 def mount_rotation(sensor: SensorModel) -> np.ndarray:
@@ -224,20 +395,63 @@ def mount_rotation(sensor: SensorModel) -> np.ndarray:
     return rotation
 
 
-@lru_cache(maxsize=16)
-def ray_directions(sensor: SensorModel) -> np.ndarray:
-    """Unit ray directions in the sensor frame (x forward, y left, z up) -> (C, L, 3) float64.
-
-    Columns are in firing order: the head spins clockwise seen from above (as Velodynes do), starting
-    at the rear, so column c is fired at fraction c / C of the sweep.
-    """
-    columns = np.arange(sensor.num_columns)
-    azimuth = np.pi - 2.0 * np.pi * columns / sensor.num_columns
-    elevation = np.radians(np.asarray(sensor.elevations_deg))
+def _unit_vectors(azimuth: np.ndarray, elevation: np.ndarray) -> np.ndarray:
+    """Angles in radians, any equal shapes (...) -> unit vectors (..., 3), x forward, y left, z up."""
     cos_elevation = np.cos(elevation)
-    directions = np.empty((sensor.num_columns, sensor.num_lasers, 3))
-    directions[..., 0] = np.cos(azimuth)[:, None] * cos_elevation[None, :]
-    directions[..., 1] = np.sin(azimuth)[:, None] * cos_elevation[None, :]
-    directions[..., 2] = np.broadcast_to(np.sin(elevation)[None, :], directions.shape[:2])
+    return np.stack(
+        [np.cos(azimuth) * cos_elevation, np.sin(azimuth) * cos_elevation, np.sin(elevation)], axis=-1
+    )
+
+
+def rosette_offsets(sensor: SensorModel, start_s: float) -> np.ndarray:
+    """Where a rosette's beam points, in firing order from time `start_s`: -> (C, 2) offsets in the unit
+    disk, [horizontal (left), vertical (up)], C = sensor.num_columns.
+
+    Two prisms turning in opposite senses deflect the beam by a e^{i w1 t} + a e^{-i w2 t}: the sum is a
+    line through the centre that swings at (w1 + w2) / 2 while it turns at (w1 - w2) / 2, so the beam
+    draws petals through the middle (denser there, as Livox scans are), and with rates of no simple
+    ratio a petal never falls on an earlier one: the coverage keeps growing with integration time.
+    """
+    times = start_s + np.arange(sensor.num_columns) / sensor.points_per_second
+    first, second = 2.0 * np.pi * np.asarray(sensor.prism_rates_hz)
+    horizontal = 0.5 * (np.cos(first * times) + np.cos(second * times))
+    vertical = 0.5 * (np.sin(first * times) - np.sin(second * times))
+    return np.stack([horizontal, vertical], axis=1)
+
+
+def ray_directions(sensor: SensorModel, start_s: float = 0.0) -> np.ndarray:
+    """Unit ray directions in the sensor frame (x forward, y left, z up) -> (C, L, 3) float64, read-only,
+    the C columns in firing order (column c fires at fraction c / C of the frame), L rays each.
+
+    spinning: the head spins clockwise seen from above (as Velodynes do), starting at the rear; a column
+    is an azimuth, L its lasers top to bottom.
+    grid: the columns of the array from the left edge to the right (the same sense), L rows top to
+    bottom, each ray in the middle of its cell of the field of view.
+    rosette: each point is a column of one ray, traced from time `start_s` (where the prisms stand when
+    the frame begins); the other patterns repeat every frame and ignore it.
+    """
+    return _ray_directions(sensor, start_s if sensor.pattern == "rosette" else 0.0)
+
+
+@lru_cache(maxsize=16)
+def _ray_directions(sensor: SensorModel, start_s: float) -> np.ndarray:
+    if sensor.pattern == "rosette":
+        offsets = rosette_offsets(sensor, start_s)
+        azimuth = np.radians(0.5 * sensor.horizontal_fov_deg) * offsets[:, 0]
+        elevation = np.radians(0.5 * sensor.vertical_fov_deg) * offsets[:, 1]
+        directions = _unit_vectors(azimuth, elevation)[:, None, :]
+    else:
+        if sensor.pattern == "grid":
+            azimuth = np.radians(sensor.horizontal_fov_deg * (0.5 - _cell_middles(sensor.grid_columns)))
+            elevation = np.radians(sensor.vertical_fov_deg * (0.5 - _cell_middles(sensor.grid_rows)))
+        else:
+            azimuth = np.pi - 2.0 * np.pi * np.arange(sensor.num_columns) / sensor.num_columns
+            elevation = np.radians(np.asarray(sensor.elevations_deg))
+        directions = _unit_vectors(*np.meshgrid(azimuth, elevation, indexing="ij"))
     directions.setflags(write=False)
     return directions
+
+
+def _cell_middles(count: int) -> np.ndarray:
+    """The middles of `count` equal cells of [0, 1] -> (count,)."""
+    return (np.arange(count) + 0.5) / count
