@@ -7,9 +7,15 @@
 #     data.poses   a pose file (KITTI, TUM or 4x4 rows; default: KISS-ICP odometry)
 #     data.pairs   your own ground-truth pairs instead of odometry partners
 #     overrides=[...]  for every step, e.g. "overrides=['protocol.time_split.val=[0.5,0.75]']" for a short drive
-# Steps: import + ICP-refined pairs split by time (protocol=own_finetune: train on the first 65 % of the
-# drive, test on the last 25 %), evaluation of `weights` on the test part, backbone fine-tune, keypoint
-# cache, matcher fine-tune, bundle, evaluation of the bundle on the same test pairs, one report of both.
+# Steps: import + pairs by predicted overlap, split by time (protocol=own_finetune: train on the first
+# 65 % of the drive, validate on the next 10 %, test on the last 25 %); the starting weights evaluated on
+# the test part (reported) and on the val part (the baseline); the backbone fine-tuned (its best epoch
+# by val registration success) and kept only when the bundle with it beats the baseline on val; the
+# keypoint cache of the kept backbone; the matcher fine-tuned on it (best epoch by val registration
+# success) and kept only when it beats the kept backbone's bundle on val and does not abstain (val F1
+# 0); the kept bundle evaluated on the same test pairs; one report of both. A stage that beats nothing
+# hands on the bundle it started from, byte for byte; the last line says which networks were kept and
+# why (also in <runs>/kept.txt and the report).
 name: finetune
 data:
   scans: ???
@@ -18,10 +24,12 @@ data:
   pairs: null
 runs: logs/finetune/${data.drive}
 weights: shipped          # the bundle to start from
-backbone_epochs: 3
-matcher_epochs: 8
+backbone_epochs: 4
+matcher_epochs: 12
 methods: fpfh_ransac,kiss_matcher   # the baselines beside DFGAT in the "before" evaluation
 common: [data=own, "data.drive=${data.drive}", protocol=own_finetune]   # before every step's own overrides
+# the val evaluations that decide what is kept: DFGAT's full default pose, sources at random headings
+val_eval: [split=val, robustness=true, "methods=[dfgat]"]
 steps:
   pairs:
     title: import ${data.scans} and build the pairs (protocol=own_finetune)
@@ -32,30 +40,75 @@ steps:
     stage: evaluate
     overrides: [split=test, robustness=true, "weights=${oc.select:_weights_file.${weights},${weights}}",
                 "methods=[${methods},dfgat]"]
+  val_start:
+    title: "the baseline: ${weights} on the val part"
+    stage: evaluate
+    overrides: ${concat:${val_eval},["weights=${oc.select:_weights_file.${weights},${weights}}"]}
   backbone:
     title: fine-tune the backbone
     stage: train_backbone
     overrides: [experiment=backbone_finetune, "init_weights=${weights}", "trainer.max_epochs=${backbone_epochs}", test=false]
-  extract:
-    title: keypoint cache of the fine-tuned backbone
-    stage: extract
-    overrides: ["splits=[train,val]", cache_name=finetune, "headings={train:2,val:1,test:1}",
-                settings.keypoint_radius=1.5, "torch_threads=${torch_threads}"]
-    checkpoints: {ckpt_path: backbone/last}
-  matcher:
-    title: fine-tune the matcher
-    stage: train_matcher
-    overrides: [experiment=finetune, "init_weights=${weights}", "trainer.max_epochs=${matcher_epochs}", test=false]
-  bundle:
-    title: bundle
+  bundle_backbone:
+    title: the fine-tuned backbone under the starting matcher
     stage: bundle
-    checkpoints: {backbone: backbone/last, matcher: matcher/best}
-    out: ${runs}/weights.pt
+    checkpoints: {backbone: backbone/best}
+    matcher: ${weights}
+    out: ${runs}/candidates/backbone.pt
     data: own_${data.drive} (protocol own_finetune, train split)
     commands: dfgat-recipe recipe=finetune data.scans=${data.scans} data.drive=${data.drive} weights=${weights}
     keypoint_radius: 1.5
+  val_backbone:
+    title: the fine-tuned backbone on the val part
+    stage: evaluate
+    overrides: ${concat:${val_eval},["weights=${runs}/candidates/backbone.pt"]}
+  keep_backbone:
+    title: keep the backbone that wins on val
+    stage: keep
+    network: backbone
+    start: ${weights}
+    candidate: ${runs}/candidates/backbone.pt
+    start_eval: ${runs}/val_start
+    candidate_eval: ${runs}/val_backbone
+    out: ${runs}/kept/backbone.pt
+  extract:
+    title: keypoint cache of the kept backbone
+    stage: extract
+    overrides: ["splits=[train,val]", cache_name=finetune, "headings={train:2,val:1,test:1}",
+                settings.keypoint_radius=1.5, "torch_threads=${torch_threads}", "ckpt_path=${runs}/kept/backbone.pt"]
+  matcher:
+    title: fine-tune the matcher
+    stage: train_matcher
+    overrides: [experiment=finetune, "init_weights=${runs}/kept/backbone.pt", "trainer.max_epochs=${matcher_epochs}", test=false]
+  bundle_matcher:
+    title: the fine-tuned matcher on the kept backbone
+    stage: bundle
+    backbone: ${runs}/kept/backbone.pt
+    checkpoints: {matcher: matcher/best}
+    out: ${runs}/candidates/matcher.pt
+    data: own_${data.drive} (protocol own_finetune, train split)
+    commands: dfgat-recipe recipe=finetune data.scans=${data.scans} data.drive=${data.drive} weights=${weights}
+    keypoint_radius: 1.5
+  val_matcher:
+    title: the fine-tuned matcher on the val part
+    stage: evaluate
+    overrides: ${concat:${val_eval},["weights=${runs}/candidates/matcher.pt"]}
+  keep_matcher:
+    title: keep the matcher that wins on val
+    stage: keep
+    network: matcher
+    start: ${runs}/kept/backbone.pt
+    candidate: ${runs}/candidates/matcher.pt
+    start_verdict: ${runs}/kept/backbone.json
+    candidate_eval: ${runs}/val_matcher
+    out: ${runs}/weights.pt
+  kept:
+    title: which networks were kept
+    stage: kept
+    verdicts: [ "${runs}/kept/backbone.pt", "${runs}/weights.pt" ]
+    start_name: ${weights}
+    out: ${runs}/kept.txt
   eval_after:
-    title: evaluate the fine-tuned weights on the same test pairs
+    title: evaluate the kept weights on the same test pairs
     stage: evaluate
     overrides: [split=test, robustness=true, "weights=${runs}/weights.pt", "methods=[dfgat]"]
   report:
@@ -64,6 +117,7 @@ steps:
     of: ${runs}
     out: ${runs}/report
     heading: "Fine-tuning on ${data.drive}: before and after"
+    notes_from: ${runs}/kept.txt
 _weights_file:
   shipped: null   # dfgat-eval's weights=null is the shipped bundle
 done_message: "weights ${runs}/weights.pt, report ${runs}/report/report.md"

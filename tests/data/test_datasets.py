@@ -64,3 +64,33 @@ def test_collate_stacks_unequal_clouds(tmp_path):
     torch.testing.assert_close(batch["src_points"][: len(items[0]["src_xyz"])], items[0]["src_xyz"])
     assert batch["transform"].shape == (2, 4, 4)
     assert batch["ref_frame"].tolist() == [0, 2] and batch["src_frame"].tolist() == [3, 5]
+
+
+def test_dropout_and_range_cuts_are_seeded_and_keep_the_ground_truth(tmp_path):
+    """A short drive's augmentation (issue 29): the same seed gives the same thinned pairs, another
+    seed other ones; what is left still maps onto its twin under the augmented transform; without the
+    new settings the random stream (and so every earlier run) is unchanged."""
+    thinning = PairAugmentation(jitter_std=0.0, dropout=[0.2, 0.5], range_cut_quantile=[0.6, 0.9])
+    first, again, other = (make_dataset(tmp_path, thinning, seed=seed) for seed in (5, 5, 6))
+    full = make_dataset(tmp_path, PairAugmentation(jitter_std=0.0), seed=5)
+    for index in range(3):
+        a, b, c, plain = first[index], again[index], other[index], full[index]
+        torch.testing.assert_close(a["src_xyz"], b["src_xyz"])
+        torch.testing.assert_close(a["ref_xyz"], b["ref_xyz"])
+        assert a["src_xyz"].shape != c["src_xyz"].shape
+        # thinned: at most 80 % of the points kept and 90 % of the range; the turn is the one without
+        assert len(a["src_xyz"]) <= 0.8 * len(plain["src_xyz"])
+        assert a["src_xyz"].norm(dim=1).max() < plain["src_xyz"].norm(dim=1).max()
+        torch.testing.assert_close(a["transform"], plain["transform"])
+        # every kept source point lands on its twin among the unthinned reference points
+        mapped = apply(a["transform"].double().numpy(), a["src_xyz"].double().numpy())
+        assert np.median(cKDTree(plain["ref_xyz"].numpy()).query(mapped)[0]) < 1e-3
+
+
+def test_bad_thinning_settings_are_refused_by_name():
+    import pytest
+
+    with pytest.raises(ValueError, match=r"augmentation dropout \[0.5, 1.0\]"):
+        PairAugmentation(dropout=[0.5, 1.0])
+    with pytest.raises(ValueError, match=r"range_cut_quantile \[0.0, 1.0\]"):
+        PairAugmentation(range_cut_quantile=[0.0, 1.0])

@@ -14,9 +14,13 @@ from dfgat.report.tables import build_tables, to_markdown, write_csv
 
 
 def build_report(
-    directory: str | Path, out: str | Path | None = None, title: str | None = None
+    directory: str | Path,
+    out: str | Path | None = None,
+    title: str | None = None,
+    notes: list[str] | None = None,
 ) -> dict[str, Any]:
-    """Write the report of the runs under `directory` into `out` (default `directory`/report).
+    """Write the report of the runs under `directory` into `out` (default `directory`/report), with
+    `notes` (lines such as a fine-tune's choice of networks) under the title.
 
     Returns {"out": folder, "paths": {"markdown", "html", <table name>: csv path}, "tables": {<table
     name>: Table (its .rows hold the numbers)}, "plots": [Plot], "layout": "run" | "multirun" | "runs",
@@ -36,6 +40,7 @@ def build_report(
         "",
         f"Runs read from `{directory}` ({collection.layout}, {len(collection.jobs)} job(s)).",
         "",
+        *(part for note in notes or [] for part in (note, "")),
     ]
     if collection.skipped:
         markdown += ["Left out:", "", *(f"- {line}" for line in collection.skipped), ""]
@@ -48,7 +53,8 @@ def build_report(
             written = write_csv(table, folder / f"{table.name}.csv")
             paths[table.name] = out / written.name
         atomic_write_text(
-            folder / "report.html", report_html(title, str(directory), tables, plots, collection.skipped)
+            folder / "report.html",
+            report_html(title, str(directory), tables, plots, collection.skipped, notes),
         )
         paths["html"] = out / "report.html"
     return {

@@ -47,7 +47,14 @@ def figure_html(plot: Plot) -> str:
     )
 
 
-def report_html(title: str, source: str, tables: list[Table], plots: list[Plot], skipped: list[str]) -> str:
+def report_html(
+    title: str,
+    source: str,
+    tables: list[Table],
+    plots: list[Plot],
+    skipped: list[str],
+    notes: list[str] | None = None,
+) -> str:
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en">',
@@ -59,6 +66,7 @@ def report_html(title: str, source: str, tables: list[Table], plots: list[Plot],
         "<body>",
         f"<h1>{escape(title)}</h1>",
         f"<p>Runs read from <code>{escape(source)}</code>.</p>",
+        *(f'<p class="note">{escape(note)}</p>' for note in notes or []),
     ]
     if skipped:
         items = "".join(f"<li>{escape(line)}</li>" for line in skipped)

@@ -128,14 +128,21 @@ def export_weights(
     metadata: Mapping[str, Any] | None = None,
 ) -> Path:
     """A backbone checkpoint (or an earlier bundle, whose backbone is taken) and a matcher checkpoint
-    -> one bundle at `out` (float16 weights)."""
+    (or an earlier bundle, whose matcher and inference settings are taken: a fine-tuned backbone
+    under the matcher it started with) -> one bundle at `out` (float16 weights)."""
     backbone_path, matcher_path, out = Path(backbone_path), Path(matcher_path), Path(out)
     backbone_source = read_checkpoint(backbone_path, "checkpoint")
     backbone = backbone_from_state(backbone_source, backbone_path)
     matcher_source = read_checkpoint(matcher_path, "matcher checkpoint")
-    matcher = matcher_from_state(matcher_source, matcher_path)
-    hparams = dict(matcher_source.get("hyper_parameters", {}))
-    settings = {**DEFAULT_INFERENCE, **dict(inference or {})}
+    settings = dict(DEFAULT_INFERENCE)
+    if isinstance(matcher_source, dict) and matcher_source.get("format") == FORMAT:
+        earlier = weights_from_bundle(matcher_source, matcher_path)
+        matcher, hparams = earlier.matcher, {}
+        settings.update(earlier.inference)
+    else:
+        matcher = matcher_from_state(matcher_source, matcher_path)
+        hparams = dict(matcher_source.get("hyper_parameters", {}))
+    settings.update(dict(inference or {}))
     if "match_threshold" in hparams and not (inference and "match_threshold" in inference):
         settings["match_threshold"] = float(hparams["match_threshold"])
     bundle = {

@@ -45,6 +45,7 @@ from dfgat.files.atomic import atomic_write_text
 from dfgat.files.settings import describe_differences, settings_differences
 from dfgat.workflow.handover import chosen_checkpoint
 from dfgat.workflow.job import log
+from dfgat.workflow.keep import keep_better, kept_summary
 from dfgat.workflow.matcher_metrics import evaluate as test_matcher
 from dfgat.workflow.stages import build_pairs, evaluate, extract_keypoints, synthesise
 from dfgat.workflow.training import train
@@ -73,8 +74,12 @@ class Stage:
 
 
 def _bundle(options: Mapping[str, Any]) -> Path:
-    """A weights bundle of a backbone and a matcher checkpoint (python -m dfgat.weights export)."""
-    from dfgat.weights import export_weights
+    """A weights bundle of a backbone and a matcher checkpoint, either of them also a bundle
+    (`shipped`: the shipped one) whose network is taken (python -m dfgat.weights export)."""
+    from dfgat.weights import DEFAULT_WEIGHTS, export_weights
+
+    def named(key: str) -> str:
+        return str(DEFAULT_WEIGHTS) if str(options[key]) == "shipped" else str(options[key])
 
     metadata = {key: options[key] for key in ("data", "commands") if options.get(key)}
     inference = (
@@ -83,17 +88,21 @@ def _bundle(options: Mapping[str, Any]) -> Path:
         else {"keypoint_radius": float(options["keypoint_radius"])}
     )
     path = export_weights(
-        options["backbone"], options["matcher"], options["out"], inference=inference, metadata=metadata
+        named("backbone"), named("matcher"), options["out"], inference=inference, metadata=metadata
     )
     log.info("wrote %s (%.1f MiB)", path, path.stat().st_size / 2**20)
     return path
 
 
 def _report(options: Mapping[str, Any]) -> dict:
-    """dfgat-report of a folder of runs: the tables printed, the files written."""
+    """dfgat-report of a folder of runs: the tables printed, the files written; `notes_from` (a text
+    file, e.g. the keep stages' line) adds its lines under the title."""
     from dfgat.report import build_report
 
-    result = build_report(options["of"], out=options.get("out"), title=options.get("heading"))
+    notes = None
+    if options.get("notes_from"):
+        notes = [line for line in Path(str(options["notes_from"])).read_text().splitlines() if line]
+    result = build_report(options["of"], out=options.get("out"), title=options.get("heading"), notes=notes)
     for path in result["paths"].values():
         log.info("report: %s", path)
     return result
@@ -123,6 +132,8 @@ STAGES: dict[str, Stage] = {
     ),
     "evaluate": Stage(evaluate, config="eval", command="dfgat-eval", on_device=True),
     "bundle": Stage(_bundle, skip_when_done=True),
+    "keep": Stage(keep_better),
+    "kept": Stage(kept_summary),
     "report": Stage(_report),
 }
 
@@ -377,6 +388,7 @@ def run_recipe(
     def stamp(message: str) -> None:
         echo(f"[{name}] {message} ({time.monotonic() - start:.0f} s)")
 
+    said: list[str] = []  # what plain stages ask to be told last (the kept networks of a fine-tune)
     for number, step in enumerate(steps, start=1):
         stage = STAGES[step.stage]
         heading = f"{number}/{len(steps)} {step.name}" + (f": {step.title}" if step.title else "")
@@ -391,7 +403,9 @@ def run_recipe(
         checkpoints = _resolved_checkpoints(step, steps)
         _record(step, done=False)
         if stage.config is None:
-            stage.task({**step.options, **checkpoints})
+            result = stage.task({**step.options, **checkpoints})
+            if isinstance(result, dict) and result.get("say"):
+                said.append(str(result["say"]))
         else:
             run_hydra_job(
                 config_dir, stage.config, stage.task, hydra_overrides(step, checkpoints), step.multirun
@@ -401,4 +415,6 @@ def run_recipe(
         stamp("done")
         if recipe.get("done_message"):
             echo(f"[{name}] {recipe.done_message}")
+        for line in said:
+            echo(f"[{name}] {line}")
     return steps

@@ -1,0 +1,200 @@
+"""The guarded fine-tune (dfgat.workflow.keep): a network is kept only when it registers more of the
+drive's val pairs than the bundle it started from, a matcher that abstains never, and what is not
+kept is handed on byte for byte; the recipe's last line and its report say which and why."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import OmegaConf, open_dict
+
+from dfgat.data.kitti import KittiOdometry
+from dfgat.weights import DEFAULT_WEIGHTS, load_weights
+from dfgat.workflow.keep import (
+    ValFigures,
+    decide,
+    keep_better,
+    kept_summary,
+    read_val_figures,
+    read_verdict,
+    verdict_path,
+)
+from helpers.configs import compose_config
+
+
+def test_the_rule_needs_a_strict_gain_and_a_matcher_that_matches():
+    start = ValFigures(success=40.0, f1=20.0, pairs=30)
+    assert decide("backbone", start, ValFigures(50.0, 25.0, 30)) == (True, "val success 40.0 -> 50.0 %")
+    kept, reason = decide("backbone", start, ValFigures(40.0, 30.0, 30))
+    assert not kept and reason == "no gain on val (40.0 % against 40.0 %)"
+    # more pairs registered (the dense stage alone decides) does not save a matcher that abstains
+    kept, reason = decide("matcher", start, ValFigures(60.0, 0.0, 30))
+    assert not kept and "abstains (val F1 0.0 %)" in reason
+    assert not decide("matcher", start, ValFigures(60.0, math.nan, 30))[0]
+    assert decide("matcher", start, ValFigures(60.0, 5.0, 30))[0]
+    with pytest.raises(ValueError, match="network='encoder'"):
+        decide("encoder", start, start)
+
+
+def folder_drive(synthetic_mini: Path, root: Path) -> Path:
+    """A scan folder of one synthetic sequence's first 9 scans with its ground-truth pairs (0, 4), (4, 8),
+    (2, 6): what the fine-tune's val part is, evaluated like a user's drive."""
+    sequence = KittiOdometry(synthetic_mini)[0]
+    (root / "velodyne").mkdir(parents=True)
+    for frame in range(9):
+        np.save(root / "velodyne" / f"{frame:06d}.npy", sequence.read_scan(frame).xyz.astype(np.float32))
+    rows = [
+        {"i": i, "j": j, "fitness": 0.9, "T_i_j": sequence.relative_transform(i, j)[:3].reshape(-1).tolist()}
+        for i, j in ((0, 4), (4, 8), (2, 6))
+    ]
+    (root / "pairs.jsonl").write_text("\n".join(json.dumps(row) for row in rows) + "\n")
+    return root
+
+
+def evaluate_on(drive: Path, out: Path, weights: Path) -> Path:
+    """dfgat-eval of `weights` on the drive, DFGAT's full default only, sources at random headings."""
+    from dfgat.workflow.stages import evaluate
+
+    cfg = compose_config(
+        "eval",
+        ["data=folder", f"data.root={drive}", "robustness=true", "methods=[dfgat]", f"weights={weights}"],
+    )
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(out)
+        cfg.hydra.job.num = 0
+    HydraConfig.instance().set_config(cfg)
+    evaluate(cfg)
+    return out
+
+
+def scrambled_bundle(out: Path) -> Path:
+    """The shipped bundle with its backbone's weights shuffled within each tensor: a fine-tune gone
+    wrong, as a real network (its configs, shapes and format intact)."""
+    bundle = torch.load(DEFAULT_WEIGHTS, weights_only=True)
+    generator = torch.Generator().manual_seed(0)
+    for key, value in bundle["backbone_state"].items():
+        if value.is_floating_point() and value.numel() > 1:
+            order = torch.randperm(value.numel(), generator=generator)
+            bundle["backbone_state"][key] = value.flatten()[order].reshape(value.shape)
+    torch.save(bundle, out)
+    return out
+
+
+def test_a_finetune_forced_worse_keeps_the_starting_bundle_byte_for_byte(synthetic_mini, tmp_path):
+    drive = folder_drive(synthetic_mini, tmp_path / "drive")
+    worse = scrambled_bundle(tmp_path / "candidate.pt")
+    load_weights(worse)  # a bundle that loads: only its figures can refuse it
+    start_eval = evaluate_on(drive, tmp_path / "val_start", DEFAULT_WEIGHTS)
+    candidate_eval = evaluate_on(drive, tmp_path / "val_candidate", worse)
+    start, candidate = read_val_figures(start_eval), read_val_figures(candidate_eval)
+    assert start.pairs == candidate.pairs == 3
+    assert candidate.success < start.success, (start, candidate)
+
+    out = tmp_path / "kept" / "backbone.pt"
+    verdict = keep_better(
+        {
+            "network": "backbone",
+            "start": "shipped",
+            "candidate": str(worse),
+            "start_eval": str(start_eval),
+            "candidate_eval": str(candidate_eval),
+            "out": str(out),
+        }
+    )
+    assert verdict["kept"] == "start" and verdict["reason"].startswith("no gain on val")
+    assert out.read_bytes() == DEFAULT_WEIGHTS.read_bytes()
+    assert read_verdict(verdict_path(out)).start_success == start.success
+
+    # the matcher stage starts from what the backbone stage kept: its record stands for the start
+    matcher_out = tmp_path / "weights.pt"
+    keep_better(
+        {
+            "network": "matcher",
+            "start": str(out),
+            "candidate": str(worse),
+            "start_verdict": str(verdict_path(out)),
+            "candidate_eval": str(candidate_eval),
+            "out": str(matcher_out),
+        }
+    )
+    assert matcher_out.read_bytes() == DEFAULT_WEIGHTS.read_bytes()
+    said = kept_summary(
+        {"verdicts": [str(out), str(matcher_out)], "start_name": "shipped", "out": str(tmp_path / "kept.txt")}
+    )["say"]
+    assert said.startswith("kept: backbone of shipped (no gain on val") and "; matcher of shipped (" in said
+    assert (tmp_path / "kept.txt").read_text().strip() == said
+
+
+def summary_with(folder: Path, success: float, f1: float | None) -> Path:
+    folder.mkdir(parents=True)
+    matching = None if f1 is None else {"f1": f1, "precision": 0.0, "recall": 0.0}
+    row = {"label": "DFGAT", "pairs": 20, "success": success, "matching": matching}
+    (folder / "summary.json").write_text(json.dumps({"methods": {"dfgat": row}}))
+    return folder
+
+
+def test_an_abstaining_matcher_is_never_bundled_and_the_recipe_says_so_last(tmp_path, capsys):
+    """The keep and kept stages as a recipe runs them: the backbone wins on val and is kept, the
+    matcher registers more pairs but abstains (F1 0) and is not; the recipe's last line names both."""
+    from dfgat.workflow.recipe import run_recipe
+
+    start, candidate = tmp_path / "start.pt", tmp_path / "candidate.pt"
+    start.write_bytes(b"start bundle")
+    candidate.write_bytes(b"fine-tuned bundle")
+    runs = tmp_path / "runs"
+    summary_with(runs / "val_start", 40.0, 10.0)
+    summary_with(runs / "val_backbone", 55.0, 12.0)
+    summary_with(runs / "val_matcher", 70.0, 0.0)
+    recipe = OmegaConf.create(
+        {
+            "name": "guarded",
+            "runs": str(runs),
+            "steps": {
+                "keep_backbone": {
+                    "stage": "keep",
+                    "network": "backbone",
+                    "start": str(start),
+                    "candidate": str(candidate),
+                    "start_eval": str(runs / "val_start"),
+                    "candidate_eval": str(runs / "val_backbone"),
+                    "out": str(runs / "kept" / "backbone.pt"),
+                },
+                "keep_matcher": {
+                    "stage": "keep",
+                    "network": "matcher",
+                    "start": str(runs / "kept" / "backbone.pt"),
+                    "candidate": str(tmp_path / "abstaining.pt"),
+                    "start_verdict": str(runs / "kept" / "backbone.json"),
+                    "candidate_eval": str(runs / "val_matcher"),
+                    "out": str(runs / "weights.pt"),
+                },
+                "kept": {
+                    "stage": "kept",
+                    "verdicts": [str(runs / "kept" / "backbone.pt"), str(runs / "weights.pt")],
+                    "start_name": "start.pt",
+                },
+            },
+        }
+    )
+    (tmp_path / "abstaining.pt").write_bytes(b"a matcher that abstains")
+    run_recipe(recipe, config_dir=str(tmp_path))
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-1] == (
+        "[guarded] kept: backbone fine-tuned (val success 40.0 -> 55.0 %); "
+        "matcher of start.pt (the fine-tuned matcher abstains (val F1 0.0 %))"
+    )
+    assert (runs / "weights.pt").read_bytes() == b"fine-tuned bundle"  # the kept backbone's bundle
+    assert json.loads((runs / "weights.json").read_text())["kept"] == "start"
+
+
+def test_a_keep_step_without_its_evaluations_is_refused_by_name(tmp_path):
+    with pytest.raises(ValueError, match="keep stage: needs candidate_eval, start_eval or start_verdict"):
+        keep_better({"network": "matcher", "start": "a.pt", "candidate": "b.pt", "out": "c.pt"})
+    with pytest.raises(ValueError, match=r"summary.json: no readable evaluation summary"):
+        read_val_figures(tmp_path)
