@@ -11,12 +11,19 @@ from omegaconf import OmegaConf
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.synthetic.generate import generate_dataset
-from dfgat.data.synthetic.indoor import INDOOR_SPEED_SCALE, build_indoor_scene
+from dfgat.data.synthetic.indoor import (
+    INDOOR_SPEED_SCALE,
+    STAIRS_STREAM,
+    STEP_RISE_M,
+    build_indoor_scene,
+    plan_stair_flights,
+)
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
+from dfgat.data.synthetic.meshes import polyline_arc_length
 from dfgat.data.synthetic.scene import build_scene
 from dfgat.data.synthetic.sensors import SENSOR_PRESETS, sensor_for_sequence, sensor_from_config
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
-from dfgat.geometry.se3 import make_transform
+from dfgat.geometry.se3 import make_transform, rotation_about_axes
 from helpers.configs import compose_config
 from helpers.synthetic import icp_movement, median_icp_movement
 
@@ -131,3 +138,80 @@ def test_indoor_sequences_of_a_dataset_keep_exact_poses(tmp_path):
     # and the check can see a wrong pose: 5 cm across the corridor and 3 cm up are undone
     wrong = drive.relative_transform(0, 1) @ make_transform(np.eye(3), np.array([0.0, 0.05, 0.03]))
     assert icp_movement(drive, 0, 1, wrong, max_correspondence_distance=0.1)[0] > 0.04
+
+
+def test_stairs_come_only_when_asked_and_the_sensor_sees_them_rise():
+    plain, asked_none = build_indoor_scene(3), build_indoor_scene(3, stairs_probability=0.0)
+    for mesh, same in zip(plain.meshes, asked_none.meshes, strict=True):
+        np.testing.assert_array_equal(mesh.triangles, same.triangles)
+        np.testing.assert_array_equal(mesh.vertices, same.vertices)
+    scene = build_indoor_scene(3, stairs_probability=1.0)
+    assert scene.num_triangles > plain.num_triangles
+    ceiling = float(np.random.default_rng(3).uniform(2.8, 7.0))  # the storey's first draw
+    flights = plan_stair_flights(scene.roads, ceiling, np.random.default_rng([3, *STAIRS_STREAM]), 1.0)
+    assert flights and all(scene.roads.edges[f.edge_index].width >= 6.0 for f in flights)
+    assert all(2.8 - STEP_RISE_M < f.steps * STEP_RISE_M <= min(3.6, ceiling) for f in flights)
+
+    # stand beside the first flight, 3 m before its bottom step, looking along the corridor at it
+    flight = flights[0]
+    edge = scene.roads.edges[flight.edge_index]
+    arc = polyline_arc_length(edge.polyline)
+    station = flight.start - 3.0
+    point = np.array([np.interp(station, arc, edge.polyline[:, k]) for k in (0, 1)])
+    ahead = np.array([np.interp(station + 0.5, arc, edge.polyline[:, k]) for k in (0, 1)]) - point
+    left = np.array([-ahead[1], ahead[0]]) / np.linalg.norm(ahead)
+    across = flight.side * (0.5 * edge.width - flight.width - 1.0)
+    yaw = float(np.arctan2(ahead[1], ahead[0]))
+    sensor = sensor_from_config(SENSOR_PRESETS["solid_state_wide"])
+    pose = make_transform(rotation_about_axes(0.0, 0.0, yaw), [*(point + across * left), sensor.mount_height])
+    raycasting_scene, albedo = build_raycasting_scene(scene.meshes)
+    world = simulate_scan(raycasting_scene, albedo, sensor, pose, np.random.default_rng(0))[:, :3].astype(
+        float
+    )
+    world = world @ pose[:3, :3].T + pose[:3, 3]
+    # the flight's footprint: beside the wall, from its bottom step to its landing
+    offset = (world[:, :2] - point) @ left * flight.side
+    along = (world[:, :2] - point) @ (ahead / np.linalg.norm(ahead)) + station
+    on_flight = (offset > flight.side * across + 1.05) & (along > flight.start + 0.05) & (along < flight.end)
+    on_flight &= world[:, 2] > 0.05
+    heights = world[on_flight, 2]
+    assert len(heights) > 300
+    assert heights.max() > 1.5  # the sensor sees the steps rise well above its own 0.6 m
+    # and tread after tread: step tops at whole rises
+    treads = np.abs(heights / STEP_RISE_M - np.round(heights / STEP_RISE_M)) * STEP_RISE_M < 0.01
+    assert len(np.unique(np.round(heights[treads] / STEP_RISE_M))) >= 3
+
+
+@pytest.mark.parametrize(
+    ("data", "sensor", "scans", "path_m"),
+    [
+        ("synthetic_solid_state_indoor", "solid_state_wide", 200, 30.0),
+        ("synthetic_rosette_indoor", "livox_avia", 200, 30.0),
+        ("synthetic_rosette_drive", "livox_avia", 230, 92.0),
+    ],
+)
+def test_short_drive_configs_cover_their_path(tmp_path, data, sensor, scans, path_m):
+    """The configs' drives as they are (a few seconds each: their first tens of scans alone are no
+    measure, as a walk accelerates and stops at junctions): the scans and metres their comments
+    promise, one drive in every split."""
+    cfg = compose_config("synth", [f"data={data}", f"sensor={sensor}"])
+    assert set(cfg.data.splits) == {"all", "train", "val", "test"}
+    assert all(list(cfg.data.splits[split]) == [0] for split in cfg.data.splits)
+    generator = OmegaConf.to_container(cfg.data.generator, resolve=True)
+    assert generator["frames_per_sequence"] == scans
+    generate_dataset(
+        tmp_path,
+        list(cfg.data.sequences),
+        scans,
+        seed=generator["seed"],
+        sensor_cfg=OmegaConf.to_container(cfg.sensor, resolve=True),
+        scene_cfg=generator["scene"],
+        indoor_sequences=generator["indoor_sequences"],
+        indoor_scene_cfg=generator["indoor_scene"],
+        progress=False,
+    )
+    entry = json.loads((tmp_path / "dataset.json").read_text())["sequences"]["00"]
+    assert entry["sensor"]["name"] == sensor and entry["layout"] == (
+        "street" if "drive" in data else "indoor"
+    )
+    assert entry["path_length_m"] == pytest.approx(path_m, rel=0.1)

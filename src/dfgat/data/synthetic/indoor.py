@@ -12,12 +12,14 @@ moves at walking pace (`Scene.speed_scale`).
 
     corridor walls with doorway gaps, pilasters and a few glass fronts;
     a ceiling with cross beams and light boxes, at 2.8-7 m (one height per scene);
-    pillar rows in wide halls, cabinets and benches along the walls, furniture and shelf rows in rooms.
+    pillar rows in wide halls, cabinets and benches along the walls, furniture and shelf rows in rooms;
+    on request (`stairs_probability`), flights of stairs along a wall of halls 6 m wide or more.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -43,6 +45,31 @@ from dfgat.data.synthetic.scene import (
 INDOOR_SPEED_SCALE = 0.2  # street cruise speeds (8-20 m/s) scaled to a walking or robot pace
 FLOOR_MARGIN_M = 6.0
 WALL_THICKNESS_M = 0.2
+# Stairs: a building's usual step (17 cm up, 28 cm deep), flights one storey high at most, only in halls
+# wide enough that the walk passes half a metre clear of them
+STEP_RISE_M = 0.17
+STEP_RUN_M = 0.28
+STOREY_HEIGHT_M = (2.8, 3.6)
+STAIR_HALL_WIDTH_M = 6.0
+# the stairs' own random stream (four seed words, never a storey seed's one), so the rest of a storey is
+# the same with stairs as without
+STAIRS_STREAM = (0, 2)
+
+
+@dataclass(frozen=True)
+class StairFlight:
+    """A straight flight against one wall of a corridor, rising along the corridor's arc."""
+
+    edge_index: int
+    side: float  # -1 right, +1 left of the polyline
+    start: float  # arc of the bottom step, m
+    steps: int
+    width: float  # across the corridor, m
+
+    @property
+    def end(self) -> float:
+        """The arc of the top step's far edge and the landing beyond it (one step run plus a metre)."""
+        return self.start + self.steps * STEP_RUN_M + 1.0
 
 
 def flat_terrain() -> Terrain:
@@ -86,14 +113,17 @@ def _add_corridors(
     ceiling: float,
     rng: np.random.Generator,
     doorway_probability: float,
+    flights: Sequence[StairFlight] = (),
 ) -> None:
     """Walls with doorways and pilasters on both sides of every corridor; cross beams and lights under
-    the ceiling; pillar rows in wide halls; cabinets and benches against the walls."""
+    the ceiling; pillar rows in wide halls; cabinets and benches against the walls, but none where a
+    flight of stairs stands (drawn all the same, so the draws do not depend on the flights)."""
     profile = np.array([-0.5, -0.5, 0.5, 0.5]) * WALL_THICKNESS_M
     heights = np.array([-0.05, ceiling + 0.05, ceiling + 0.05, -0.05])
     beam_depth = rng.uniform(0.3, 0.8)
     beam_spacing = rng.uniform(3.0, 7.0)
-    for edge in roads.edges:
+    for edge_index, edge in enumerate(roads.edges):
+        edge_flights = [flight for flight in flights if flight.edge_index == edge_index]
         reach_start, reach_end = end_clearances(roads, edge)
         arc = polyline_arc_length(edge.polyline)
         start, end = reach_start, arc[-1] - reach_end
@@ -128,6 +158,9 @@ def _add_corridors(
                         rng.uniform(0.6, 2.5),
                         rng.uniform(0.4, 2.0),
                     )
+                    if _on_a_flight(edge_flights, side, spot, 0.5 * length):
+                        rng.choice(["metal", "concrete", "brick"])  # the draw it would have made
+                        continue
                     point = _side_line(edge.polyline, arc, spot, spot + 0.01, side * (half - 0.5 * depth))[0]
                     yaw = _yaw_at(edge.polyline, arc, spot, spot + 0.01, 1)
                     builder.add_boxes(
@@ -157,18 +190,85 @@ def _add_corridors(
         # pillar rows a metre inside both walls of the widest halls
         if edge.width >= 8.0 and end - start > 6.0:
             spacing = rng.uniform(4.0, 9.0)
-            bases = []
+            bases, base_arcs = [], []
             for side in (-1.0, 1.0):
                 bases.append(
                     _side_line(edge.polyline, arc, start + 2.0, end - 2.0, side * (half - 1.0))[
                         :: int(spacing / 0.5)
                     ]
                 )
-            bases_xy = np.concatenate(bases)
+                arcs = np.append(np.arange(start + 2.0, end - 2.0, 0.5), end - 2.0)[:: int(spacing / 0.5)]
+                base_arcs.append([not _on_a_flight(edge_flights, side, a, 0.5) for a in arcs])
+            free = np.concatenate(base_arcs)
+            bases_xy = np.concatenate(bases)[free]
             radius = np.full(len(bases_xy), rng.uniform(0.2, 0.35))
             starts = np.concatenate([bases_xy, np.full((len(bases_xy), 1), -0.05)], axis=1)
             ends = np.concatenate([bases_xy, np.full((len(bases_xy), 1), ceiling + 0.05)], axis=1)
             builder.add("concrete", cylinder_mesh(starts, ends, radius, radius, segments=10))
+
+
+def _on_a_flight(flights: Sequence[StairFlight], side: float, arc: float, reach: float) -> bool:
+    """Whether something at `arc` along a corridor's `side` wall, reaching `reach` m along it, would
+    stand on one of its flights of stairs."""
+    return any(flight.side == side and flight.start - reach < arc < flight.end + reach for flight in flights)
+
+
+def plan_stair_flights(
+    roads: RoadGraph, ceiling: float, rng: np.random.Generator, probability: float
+) -> list[StairFlight]:
+    """One flight against a random wall of each hall (STAIR_HALL_WIDTH_M wide or more) with
+    `probability`, where the hall is long enough, a few metres from its junctions. Its width leaves the
+    walk (the right half's middle, a quarter of the width from the centre) half a metre clear."""
+    flights = []
+    for edge_index, edge in enumerate(roads.edges):
+        draws = rng.random(4)  # every hall draws the same, stairs or not
+        if edge.width < STAIR_HALL_WIDTH_M or draws[0] >= probability:
+            continue
+        rise = min(ceiling, STOREY_HEIGHT_M[0] + draws[1] * np.ptp(STOREY_HEIGHT_M))
+        steps = int(rise / STEP_RISE_M)
+        reach_start, reach_end = end_clearances(roads, edge)
+        first, last = reach_start + 3.0, edge.length - reach_end - 3.0
+        length = steps * STEP_RUN_M + 1.0
+        if last - first < length:
+            continue
+        flights.append(
+            StairFlight(
+                edge_index=edge_index,
+                side=1.0 if draws[2] < 0.5 else -1.0,
+                start=float(first + draws[3] * (last - first - length)),
+                steps=steps,
+                width=float(min(1.4, 0.25 * edge.width - 0.5)),
+            )
+        )
+    return flights
+
+
+def _add_stairs(builder: MeshBuilder, roads: RoadGraph, flights: Sequence[StairFlight]) -> None:
+    """Each flight as solid steps against its wall (the step k box from the floor up to (k + 1) rises),
+    a landing one metre long at the top, and balusters along the open side of every other step."""
+    for flight in flights:
+        edge = roads.edges[flight.edge_index]
+        arc = polyline_arc_length(edge.polyline)
+        half = 0.5 * edge.width
+        stations = flight.start + (np.arange(flight.steps + 1) + 0.5) * STEP_RUN_M
+        lengths = np.full(flight.steps + 1, STEP_RUN_M)
+        stations[-1] = flight.start + flight.steps * STEP_RUN_M + 0.5  # the landing
+        lengths[-1] = 1.0
+        heights = STEP_RISE_M * np.minimum(np.arange(flight.steps + 1) + 1, flight.steps)
+        middle = flight.side * (half - 0.5 * flight.width)
+        where = np.stack([_side_line(edge.polyline, arc, a, a + 0.01, middle)[0] for a in stations])
+        yaw = _yaw_at(edge.polyline, arc, stations[0], stations[-1], len(stations))
+        centers = np.concatenate([where, (0.5 * heights)[:, None]], axis=1)
+        sizes = np.stack([lengths, np.full(len(lengths), flight.width), heights], axis=1)
+        builder.add_boxes("concrete", centers, sizes, yaw)
+        # balusters 0.9 m tall on the open edge
+        open_edge = flight.side * (half - flight.width + 0.03)
+        posts = np.arange(0, flight.steps, 2)
+        post_xy = np.stack(
+            [_side_line(edge.polyline, arc, a, a + 0.01, open_edge)[0] for a in stations[posts]]
+        )
+        post_centers = np.concatenate([post_xy, (heights[posts] + 0.45)[:, None]], axis=1)
+        builder.add_boxes("metal", post_centers, np.array([0.04, 0.04, 0.9]), yaw[posts])
 
 
 def _yaw_at(polyline: np.ndarray, arc: np.ndarray, start: float, end: float, count: int) -> np.ndarray:
@@ -210,10 +310,15 @@ def build_indoor_scene(
     removed_corridor_probability: float = 0.2,
     doorway_probability: float = 0.3,
     furniture_density_per_ha: float = 300.0,
+    stairs_probability: float = 0.0,
+    speed_scale: float = INDOOR_SPEED_SCALE,
 ) -> Scene:
     """One storey, the same for the same arguments; a 120 m square holds about 0.1M triangles.
 
     extent_m: side of the square that holds the corridors (the floor and ceiling reach 6 m beyond).
+    stairs_probability: share of halls 6 m wide or more that get a flight of stairs along a wall (the
+    walk stays on the floor beside it); 0, the default, adds none and draws nothing.
+    speed_scale: the walk's pace as a share of the street cruise speeds (Scene.speed_scale).
     """
     rng = np.random.default_rng(seed)
     ceiling = float(rng.uniform(*ceiling_height_m))
@@ -231,7 +336,13 @@ def build_indoor_scene(
     half = extent_m / 2.0 + FLOOR_MARGIN_M
     builder.add("concrete", _plane(half, 0.0))
     builder.add("concrete", _plane(half, ceiling))
-    _add_corridors(builder, terrain, roads, ceiling, rng, doorway_probability)
+    flights = []
+    if stairs_probability > 0.0:
+        flights = plan_stair_flights(
+            roads, ceiling, np.random.default_rng([seed, *STAIRS_STREAM]), stairs_probability
+        )
+    _add_corridors(builder, terrain, roads, ceiling, rng, doorway_probability, flights)
+    _add_stairs(builder, roads, flights)
     _add_rooms(builder, Occupancy(extent_m, roads), ceiling, rng, furniture_density_per_ha)
     return Scene(
         seed=seed,
@@ -240,5 +351,5 @@ def build_indoor_scene(
         terrain=terrain,
         roads=roads,
         layout="indoor",
-        speed_scale=INDOOR_SPEED_SCALE,
+        speed_scale=float(speed_scale),
     )

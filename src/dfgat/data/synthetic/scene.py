@@ -946,11 +946,14 @@ def build_scene(
     street_tree_probability: float = 0.5,
     yard_tree_density_per_ha: float = 6.0,
     bush_density_per_ha: float = 12.0,
+    speed_scale: float = 1.0,
 ) -> Scene:
     """A procedural outdoor scene, the same for the same arguments.
 
     extent_m: side of the square that holds streets and objects (the terrain reaches 40 m beyond).
     A 300 m square with the defaults holds 0.25-0.4M triangles, a 400 m one about 0.5M.
+    speed_scale: the drive's cruise speeds scaled (Scene.speed_scale): below 1 a slow drive, e.g. a
+    robot or a cyclist in town.
     """
     rng = np.random.default_rng(seed)
     terrain = make_terrain(rng, rng.uniform(*terrain_relief_m))
@@ -987,4 +990,11 @@ def build_scene(
             axis=1,
         )
         builder.add("vegetation", lumpy_blob_mesh(centers, radii, rng, subdivisions=1, lumpiness=0.35))
-    return Scene(seed=seed, extent_m=float(extent_m), meshes=builder.meshes(), terrain=terrain, roads=roads)
+    return Scene(
+        seed=seed,
+        extent_m=float(extent_m),
+        meshes=builder.meshes(),
+        terrain=terrain,
+        roads=roads,
+        speed_scale=float(speed_scale),
+    )
