@@ -17,13 +17,14 @@ from dfgat.data.synthetic.indoor import (
     STEP_RISE_M,
     build_indoor_scene,
     plan_stair_flights,
+    pose_facing_flight,
 )
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.meshes import polyline_arc_length
 from dfgat.data.synthetic.scene import build_scene
 from dfgat.data.synthetic.sensors import SENSOR_PRESETS, sensor_for_sequence, sensor_from_config
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
-from dfgat.geometry.se3 import make_transform, rotation_about_axes
+from dfgat.geometry.se3 import make_transform
 from helpers.configs import compose_config
 from helpers.synthetic import icp_movement, median_icp_movement
 
@@ -155,24 +156,22 @@ def test_stairs_come_only_when_asked_and_the_sensor_sees_them_rise():
     # stand beside the first flight, 3 m before its bottom step, looking along the corridor at it
     flight = flights[0]
     edge = scene.roads.edges[flight.edge_index]
-    arc = polyline_arc_length(edge.polyline)
-    station = flight.start - 3.0
-    point = np.array([np.interp(station, arc, edge.polyline[:, k]) for k in (0, 1)])
-    ahead = np.array([np.interp(station + 0.5, arc, edge.polyline[:, k]) for k in (0, 1)]) - point
-    left = np.array([-ahead[1], ahead[0]]) / np.linalg.norm(ahead)
-    across = flight.side * (0.5 * edge.width - flight.width - 1.0)
-    yaw = float(np.arctan2(ahead[1], ahead[0]))
     sensor = sensor_from_config(SENSOR_PRESETS["solid_state_wide"])
-    pose = make_transform(rotation_about_axes(0.0, 0.0, yaw), [*(point + across * left), sensor.mount_height])
+    pose = pose_facing_flight(scene.roads, flight, 3.0, sensor.mount_height)
+    forward, left, point = pose[:2, 0], pose[:2, 1], pose[:2, 3]
+    across = flight.side * (0.5 * edge.width - flight.width - 1.0)
+    arc = polyline_arc_length(edge.polyline)
+    centre = np.array([np.interp(flight.start - 3.0, arc, edge.polyline[:, k]) for k in (0, 1)])
+    np.testing.assert_allclose(point, centre + across * left, atol=1e-9)  # a metre beside the flight
     raycasting_scene, albedo = build_raycasting_scene(scene.meshes)
     world = simulate_scan(raycasting_scene, albedo, sensor, pose, np.random.default_rng(0))[:, :3].astype(
         float
     )
     world = world @ pose[:3, :3].T + pose[:3, 3]
     # the flight's footprint: beside the wall, from its bottom step to its landing
-    offset = (world[:, :2] - point) @ left * flight.side
-    along = (world[:, :2] - point) @ (ahead / np.linalg.norm(ahead)) + station
-    on_flight = (offset > flight.side * across + 1.05) & (along > flight.start + 0.05) & (along < flight.end)
+    offset = (world[:, :2] - point) @ left * flight.side  # towards the flight's wall
+    along = (world[:, :2] - point) @ forward + flight.start - 3.0
+    on_flight = (offset > 1.05) & (along > flight.start + 0.05) & (along < flight.end)
     on_flight &= world[:, 2] > 0.05
     heights = world[on_flight, 2]
     assert len(heights) > 300

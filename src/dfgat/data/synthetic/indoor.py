@@ -243,6 +243,25 @@ def plan_stair_flights(
     return flights
 
 
+def pose_facing_flight(roads: RoadGraph, flight: StairFlight, back_m: float, height_m: float) -> np.ndarray:
+    """A sensor->scene pose (4, 4) `back_m` before a flight's bottom step, a metre clear of its open side,
+    `height_m` above the floor and looking along the corridor up the flight (x forward, z up)."""
+    edge = roads.edges[flight.edge_index]
+    arc = polyline_arc_length(edge.polyline)
+    station = flight.start - back_m
+    here, ahead = (
+        np.array([np.interp(a, arc, edge.polyline[:, 0]), np.interp(a, arc, edge.polyline[:, 1])])
+        for a in (station, station + 0.5)
+    )
+    forward = (ahead - here) / np.linalg.norm(ahead - here)
+    left = np.array([-forward[1], forward[0]])
+    across = flight.side * (0.5 * edge.width - flight.width - 1.0)
+    pose = np.eye(4)
+    pose[:3, :3] = [[forward[0], -forward[1], 0.0], [forward[1], forward[0], 0.0], [0.0, 0.0, 1.0]]
+    pose[:3, 3] = [*(here + across * left), height_m]
+    return pose
+
+
 def _add_stairs(builder: MeshBuilder, roads: RoadGraph, flights: Sequence[StairFlight]) -> None:
     """Each flight as solid steps against its wall (the step k box from the floor up to (k + 1) rises),
     a landing one metre long at the top, and balusters along the open side of every other step."""
