@@ -175,6 +175,14 @@ def read_eval_pairs(cfg: DictConfig, hashes: Any = None) -> tuple[Any, list[Any]
         path = pair_list_path(cfg.paths.pairs_dir, cfg.split)
         pairs = read_pair_list(path, protocol=protocol, split=cfg.split, dataset=dataset, hashes=hashes)
         where = f"the {cfg.split!r} pair list in {cfg.paths.pairs_dir}"
+        if not pairs and cfg.split in protocol.time_split:
+            start, end = protocol.time_split[cfg.split]
+            # a short drive's share of a few scans spans too little path for a partner in the band
+            where += (
+                f" (its share of the drive, protocol.time_split.{cfg.split}=[{start:g}, {end:g}], may be "
+                "too short for a partner: give it more of the drive, e.g. "
+                f"protocol.time_split.{cfg.split}=[{max(0.0, start - 0.1):g}, {end:g}] with the split before it shortened)"
+            )
     if not pairs:
         raise ValueError(f"{where}: no pairs to evaluate")
     return dataset, pairs
