@@ -29,6 +29,7 @@ from dfgat.geometry.se3 import make_transform, rotation_about_axes
 from dfgat.metrics.registration import transform_errors
 from helpers.configs import CONFIG_DIR, compose_config
 from helpers.kitti_layout import write_sequence
+from helpers.synthetic import generate_config_drive
 
 
 def protocol_config(name: str, **overrides) -> PairProtocol:
@@ -531,3 +532,29 @@ def test_overlap_settings_belong_to_the_overlap_partner():
         select_frame_pairs(np.zeros((5, 3)), protocol_config("own_finetune"), sequence=0)
     # the distance rules' settings hash as before: no overlap key in their fingerprints
     assert "partners_per_frame" not in protocol_config("standard").to_dict()
+
+
+def test_overlap_partners_on_the_synthetic_rosette_drive(tmp_path):
+    """The rosette preset's short indoor walk (200 scans, 30 m, 70 x 77 degrees forward), paired by
+    predicted overlap under protocol own_finetune: hundreds of train and tens of test candidates, and
+    nearly all of them pass the overlap check that a 3-30 m window failed on such drives."""
+    from dfgat.geometry.registration import voxel_overlap
+
+    generate_config_drive(tmp_path, "synthetic_rosette_indoor", "livox_avia")
+    sequence = KittiOdometry(tmp_path)[0]
+    protocol = protocol_config("own_finetune", splits={"train": [0], "val": [0], "test": [0]})
+    chosen = {
+        split: select_overlap_pairs(sequence, protocol, 0, protocol.frame_range(split, len(sequence)))
+        for split in ("train", "val", "test")
+    }
+    assert len(chosen["train"]) >= 150 and len(chosen["test"]) >= 30 and len(chosen["val"]) >= 10
+    overlaps = [
+        voxel_overlap(
+            sequence.read_scan(src).xyz,
+            sequence.read_scan(ref).xyz,
+            sequence.relative_transform(ref, src),
+            0.3,
+        )[0]
+        for ref, src, _ in chosen["test"]
+    ]
+    assert np.mean(np.asarray(overlaps) >= protocol.min_overlap) >= 0.9

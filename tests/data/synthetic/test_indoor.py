@@ -26,7 +26,7 @@ from dfgat.data.synthetic.sensors import SENSOR_PRESETS, sensor_for_sequence, se
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.geometry.se3 import make_transform
 from helpers.configs import compose_config
-from helpers.synthetic import icp_movement, median_icp_movement
+from helpers.synthetic import generate_config_drive, icp_movement, median_icp_movement
 
 OS0 = sensor_from_config(SENSOR_PRESETS["os0_64"])
 
@@ -193,22 +193,10 @@ def test_short_drive_configs_cover_their_path(tmp_path, data, sensor, scans, pat
     """The configs' drives as they are (a few seconds each: their first tens of scans alone are no
     measure, as a walk accelerates and stops at junctions): the scans and metres their comments
     promise, one drive in every split."""
-    cfg = compose_config("synth", [f"data={data}", f"sensor={sensor}"])
-    assert set(cfg.data.splits) == {"all", "train", "val", "test"}
-    assert all(list(cfg.data.splits[split]) == [0] for split in cfg.data.splits)
-    generator = OmegaConf.to_container(cfg.data.generator, resolve=True)
+    generator = generate_config_drive(tmp_path, data, sensor)
+    assert set(generator["splits"]) == {"all", "train", "val", "test"}
+    assert all(list(sequences) == [0] for sequences in generator["splits"].values())
     assert generator["frames_per_sequence"] == scans
-    generate_dataset(
-        tmp_path,
-        list(cfg.data.sequences),
-        scans,
-        seed=generator["seed"],
-        sensor_cfg=OmegaConf.to_container(cfg.sensor, resolve=True),
-        scene_cfg=generator["scene"],
-        indoor_sequences=generator["indoor_sequences"],
-        indoor_scene_cfg=generator["indoor_scene"],
-        progress=False,
-    )
     entry = json.loads((tmp_path / "dataset.json").read_text())["sequences"]["00"]
     assert entry["sensor"]["name"] == sensor and entry["layout"] == (
         "street" if "drive" in data else "indoor"
