@@ -149,3 +149,18 @@ def test_one_rotation_angle_behind_rre_and_icp_corrections():
     assert rotation_angle_deg(rotation_about_axes(0.0, 0.0, np.pi)) == pytest.approx(180.0)
     rte_m, rre_deg = transform_errors(start @ turn, start)
     assert rre_deg == pytest.approx(moved_deg)
+
+
+def test_selection_score_ranks_by_success_then_by_the_tie_break():
+    """A fine-tune's best epoch: one more registered pair of a thousand outweighs any tie-break; at
+    equal success the better inlier ratio or F1 wins; a NaN tie-break counts as none."""
+    import torch
+
+    from dfgat.metrics.registration import selection_score
+
+    def score(success, tie):
+        return float(selection_score(torch.tensor(success), torch.tensor(tie)))
+
+    assert score(0.501, 0.0) > score(0.500, 1.0)
+    assert score(1.0, 0.06) > score(1.0, 0.01)
+    assert score(1.0, float("nan")) == score(1.0, 0.0) == 1.0

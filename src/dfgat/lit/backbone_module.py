@@ -14,7 +14,7 @@ from torchmetrics import MaxMetric, MeanMetric
 from dfgat.geometry.neighbors import PyramidLevel
 from dfgat.lit.optim import optimizer_config
 from dfgat.losses.descriptor import DescriptorDetectionLoss, correspondences
-from dfgat.metrics.registration import MIN_INLIER_RATIO, is_feature_match
+from dfgat.metrics.registration import MIN_INLIER_RATIO, is_feature_match, selection_score
 from dfgat.metrics.torch_metrics import RegistrationMetrics
 from dfgat.models.backbone import KPConvBackbone
 from dfgat.pipelines.keypoint_registration import register_with_keypoints
@@ -194,6 +194,9 @@ class BackboneModule(L.LightningModule):
         if stage == "val":
             self.success_best(metrics["success"].float())
             self.log("val/success_best", self.success_best.compute())
+            # what a fine-tune keeps its best epoch by: success, ties broken by the inlier ratio (a
+            # short drive's few val pairs saturate success within an epoch or two)
+            self.log("val/selection", selection_score(metrics["success"], self.inlier_ratio.compute()))
         for metric in (self.registration, self.inlier_ratio, self.feature_match_recall):
             metric.reset()
 

@@ -13,6 +13,7 @@ from torchmetrics import MaxMetric, MeanMetric, SumMetric
 
 from dfgat.geometry.ransac import ransac_on_correspondences
 from dfgat.lit.optim import optimizer_config
+from dfgat.metrics.registration import selection_score
 from dfgat.metrics.torch_metrics import (
     MatchingAccuracy,
     MatchingF1,
@@ -274,8 +275,8 @@ class MatcherModule(L.LightningModule):
     def _log_stage(self, stage: str) -> None:
         metrics = self.stage_metrics[stage]
         self.log(f"{stage}/loss", metrics.loss.compute())
-        if int(metrics.registration.pairs) > 0:
-            registration = metrics.registration.compute()
+        registration = metrics.registration.compute() if int(metrics.registration.pairs) > 0 else None
+        if registration is not None:
             for key in ("success", "rte_cm", "rre_deg"):
                 self.log(f"{stage}/{key}", registration[key].float())
         values = {name: metric.compute() for name, metric in metrics.main().items()}
@@ -293,6 +294,10 @@ class MatcherModule(L.LightningModule):
         if stage == "val" and not self.trainer.sanity_checking:
             self.f1_best(values["f1"])
             self.log("val/f1_best", self.f1_best.compute())
+        if stage == "val" and registration is not None:
+            # a fine-tune's best epoch: success, ties broken by F1 (a matcher still learning to match
+            # after its poses saturate is the better one to keep)
+            self.log("val/selection", selection_score(registration["success"], values["f1"]))
         metrics.reset()
 
     def on_validation_epoch_end(self) -> None:

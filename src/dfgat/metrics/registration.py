@@ -142,3 +142,10 @@ def mean_std_from_sums(total: Tensor, total_sq: Tensor, count: Tensor) -> tuple[
         return nan, nan
     mean = total / count
     return mean, (total_sq / count - mean**2).clamp(min=0).sqrt()
+
+
+def selection_score(success: Tensor, tie_break: Tensor) -> Tensor:
+    """Registration success (a fraction of the val pairs) with ties broken by a figure in [0, 1]
+    (inlier ratio, matching F1): success + 1e-4 x tie_break, so the tie-break never outweighs one
+    pair more registered among fewer than 10,000."""
+    return success.float() + 1e-4 * torch.nan_to_num(tie_break.float(), nan=0.0).clamp(0.0, 1.0)

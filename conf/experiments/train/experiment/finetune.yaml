@@ -16,7 +16,7 @@ defaults:
 tags: [matcher, finetune]
 init_weights: shipped
 cache_name: finetune
-monitor: val/success  # poses from the matcher's candidates on the val pairs: a collapsed matcher cannot win it
+monitor: val/selection  # val registration success from the matcher's candidates (a collapsed matcher cannot win it), ties broken by F1
 trainer:
   max_epochs: 12
   check_val_every_n_epoch: 1

@@ -15,7 +15,7 @@ tags: [backbone, finetune]
 init_weights: shipped
 # the best epoch by val registration success (keypoints + RANSAC, sources at random headings), the
 # yardstick the recipe keeps a network by; the recipe then keeps it only if it beats the start on val
-monitor: val/success
+monitor: val/selection  # success, ties broken by the inlier ratio (a short drive's val pairs saturate)
 trainer:
   max_epochs: 4
   check_val_every_n_epoch: 1
