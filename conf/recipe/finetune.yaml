@@ -24,7 +24,7 @@ data:
   pairs: null
 runs: logs/finetune/${data.drive}
 weights: shipped          # the bundle to start from
-backbone_epochs: 4
+backbone_epochs: 6
 matcher_epochs: 12
 methods: fpfh_ransac,kiss_matcher   # the baselines beside DFGAT in the "before" evaluation
 common: [data=own, "data.drive=${data.drive}", protocol=own_finetune]   # before every step's own overrides
