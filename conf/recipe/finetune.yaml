@@ -28,6 +28,8 @@ backbone_epochs: 6
 matcher_epochs: 12
 methods: fpfh_ransac,kiss_matcher   # the baselines beside DFGAT in the "before" evaluation
 common: [data=own, "data.drive=${data.drive}", protocol=own_finetune]   # before every step's own overrides
+# the kept backbone's keypoint cache, in the extract step's folder: each run of the recipe has its own
+keypoint_cache: ${runs}/extract/cache
 # the val evaluations that decide what is kept: DFGAT's full default pose, sources at random headings
 val_eval: [split=val, robustness=true, "methods=[dfgat]"]
 steps:
@@ -73,12 +75,13 @@ steps:
   extract:
     title: keypoint cache of the kept backbone
     stage: extract
-    overrides: ["splits=[train,val]", cache_name=finetune, "headings={train:2,val:1,test:1}",
+    overrides: ["splits=[train,val]", "cache_dir=${keypoint_cache}", "headings={train:2,val:1,test:1}",
                 settings.keypoint_radius=1.5, "torch_threads=${torch_threads}", "ckpt_path=${runs}/kept/backbone.pt"]
   matcher:
     title: fine-tune the matcher
     stage: train_matcher
-    overrides: [experiment=finetune, "init_weights=${runs}/kept/backbone.pt", "trainer.max_epochs=${matcher_epochs}", test=false]
+    overrides: [experiment=finetune, "init_weights=${runs}/kept/backbone.pt", "cache_dir=${keypoint_cache}",
+                "trainer.max_epochs=${matcher_epochs}", test=false]
   bundle_matcher:
     title: the fine-tuned matcher on the kept backbone
     stage: bundle
