@@ -28,11 +28,23 @@ from dfgat.workflow.keep import (
 from helpers.configs import compose_config
 
 
-def test_the_rule_needs_a_strict_gain_and_a_matcher_that_matches():
-    start = ValFigures(success=40.0, f1=20.0, pairs=30)
+def test_the_rule_needs_a_gain_and_a_matcher_that_matches():
+    start = ValFigures(success=40.0, f1=20.0, pairs=30, inlier_ratio=15.0)
     assert decide("backbone", start, ValFigures(50.0, 25.0, 30)) == (True, "val success 40.0 -> 50.0 %")
-    kept, reason = decide("backbone", start, ValFigures(40.0, 30.0, 30))
-    assert not kept and reason == "no gain on val (40.0 % against 40.0 %)"
+    kept, reason = decide("backbone", start, ValFigures(30.0, 30.0, 30, 40.0))
+    assert not kept and reason == "no gain on val (30.0 % against 40.0 %)"
+    # a tie is broken as the training's best epoch is: the backbone by inlier ratio, the matcher by F1
+    assert decide("backbone", start, ValFigures(40.0, 10.0, 30, 18.0)) == (
+        True,
+        "val success tied at 40.0 %, inlier ratio 15.0 -> 18.0 %",
+    )
+    kept, reason = decide("backbone", start, ValFigures(40.0, 30.0, 30, 15.0))
+    assert (
+        not kept
+        and reason == "no gain on val (val success tied at 40.0 %, inlier ratio 15.0 % against 15.0 %)"
+    )
+    assert decide("matcher", start, ValFigures(40.0, 22.0, 30, 1.0))[0]
+    assert not decide("matcher", start, ValFigures(40.0, 19.0, 30, 90.0))[0]
     # more pairs registered (the dense stage alone decides) does not save a matcher that abstains
     kept, reason = decide("matcher", start, ValFigures(60.0, 0.0, 30))
     assert not kept and "abstains (val F1 0.0 %)" in reason
@@ -109,7 +121,7 @@ def test_a_finetune_forced_worse_keeps_the_starting_bundle_byte_for_byte(synthet
     )
     assert verdict["kept"] == "start" and verdict["reason"].startswith("no gain on val")
     assert out.read_bytes() == DEFAULT_WEIGHTS.read_bytes()
-    assert read_verdict(verdict_path(out)).start_success == start.success
+    assert read_verdict(verdict_path(out)).kept_eval == str(start_eval)
 
     # the matcher stage starts from what the backbone stage kept: its record stands for the start
     matcher_out = tmp_path / "weights.pt"
@@ -149,7 +161,7 @@ def test_an_abstaining_matcher_is_never_bundled_and_the_recipe_says_so_last(tmp_
     candidate.write_bytes(b"fine-tuned bundle")
     runs = tmp_path / "runs"
     summary_with(runs / "val_start", 40.0, 10.0)
-    summary_with(runs / "val_backbone", 55.0, 12.0)
+    summary_with(runs / "val_backbone", 55.0, 12.0)  # the matcher stage's baseline: 55 % to beat
     summary_with(runs / "val_matcher", 70.0, 0.0)
     recipe = OmegaConf.create(
         {

@@ -33,6 +33,7 @@ class ValFigures:
     success: float  # percent of the val pairs registered
     f1: float  # matching F1 in percent; nan when no pair could be scored
     pairs: int
+    inlier_ratio: float = math.nan  # percent of the pose's matches within 1 m under the truth
 
 
 @dataclass(frozen=True)
@@ -48,10 +49,7 @@ class Verdict:
     candidate_success: float
     candidate_f1: float
     val_pairs: int
-
-    @property
-    def kept_success(self) -> float:
-        return self.candidate_success if self.kept == "fine-tuned" else self.start_success
+    kept_eval: str  # the val evaluation of the kept bundle: the next stage's baseline
 
 
 def read_val_figures(eval_dir: str | Path) -> ValFigures:
@@ -66,7 +64,12 @@ def read_val_figures(eval_dir: str | Path) -> ValFigures:
     if not isinstance(row, dict) or "success" not in row:
         raise ValueError(f"{path}: no '{METHOD}' row (evaluate with methods=[{METHOD}])")
     matching = row.get("matching") or {}
-    return ValFigures(float(row["success"]), float(matching.get("f1", math.nan)), int(row.get("pairs", 0)))
+    return ValFigures(
+        float(row["success"]),
+        float(matching.get("f1", math.nan)),
+        int(row.get("pairs", 0)),
+        float(row.get("inlier_ratio", math.nan)),
+    )
 
 
 def abstains(figures: ValFigures) -> bool:
@@ -74,16 +77,29 @@ def abstains(figures: ValFigures) -> bool:
     return math.isnan(figures.f1) or figures.f1 <= 0.0
 
 
+# at equal val success, what the fine-tuned network must improve to be kept (as the training's own
+# best epoch is chosen: dfgat.metrics.registration.selection_score): a short drive's few val pairs
+# are often all registered by both
+TIE_BREAKS = {"backbone": ("inlier_ratio", "inlier ratio"), "matcher": ("f1", "matching F1")}
+
+
 def decide(network: str, start: ValFigures, candidate: ValFigures) -> tuple[bool, str]:
-    """-> (keep the fine-tuned network, why). It must register strictly more val pairs than the start:
-    a tie keeps the start (the fine-tune bought nothing the val pairs can show)."""
+    """-> (keep the fine-tuned network, why). It must register more val pairs than the start, or as
+    many with a better tie-break figure (TIE_BREAKS); anything else keeps the start."""
     if network not in NETWORKS:
         raise ValueError(f"network={network!r}: expected one of {', '.join(NETWORKS)}")
     if network == "matcher" and abstains(candidate):
         return False, f"the fine-tuned matcher abstains (val F1 {candidate.f1:.1f} %)"
     if candidate.success > start.success:
         return True, f"val success {start.success:.1f} -> {candidate.success:.1f} %"
-    return False, f"no gain on val ({candidate.success:.1f} % against {start.success:.1f} %)"
+    if candidate.success < start.success:
+        return False, f"no gain on val ({candidate.success:.1f} % against {start.success:.1f} %)"
+    key, name = TIE_BREAKS[network]
+    before, after = getattr(start, key), getattr(candidate, key)
+    tied = f"val success tied at {start.success:.1f} %, {name}"
+    if not math.isnan(after) and (math.isnan(before) or after > before):
+        return True, f"{tied} {before:.1f} -> {after:.1f} %"
+    return False, f"no gain on val ({tied} {after:.1f} % against {before:.1f} %)"
 
 
 def verdict_path(out: str | Path) -> Path:
@@ -104,8 +120,8 @@ def keep_better(options: Mapping[str, Any]) -> dict[str, Any]:
 
     options: network (backbone | matcher), start and candidate (bundle paths; `shipped` is the
     shipped bundle), candidate_eval (the candidate's val evaluation folder) and either start_eval
-    (the start's) or start_verdict (the record of the stage that kept the start: its figures are
-    the start's), out (where the kept bundle goes)."""
+    (the start's) or start_verdict (the record of the stage that kept the start: the val
+    evaluation of what it kept is the start's), out (where the kept bundle goes)."""
     from dfgat.weights import DEFAULT_WEIGHTS
 
     missing = [
@@ -118,11 +134,8 @@ def keep_better(options: Mapping[str, Any]) -> dict[str, Any]:
     network = str(options["network"])
     start = DEFAULT_WEIGHTS if str(options["start"]) == "shipped" else Path(str(options["start"]))
     candidate, out = Path(str(options["candidate"])), Path(str(options["out"]))
-    if options.get("start_eval"):
-        start_figures = read_val_figures(str(options["start_eval"]))
-    else:
-        earlier = read_verdict(str(options["start_verdict"]))
-        start_figures = ValFigures(earlier.kept_success, math.nan, earlier.val_pairs)
+    start_eval = str(options.get("start_eval") or read_verdict(str(options["start_verdict"])).kept_eval)
+    start_figures = read_val_figures(start_eval)
     candidate_figures = read_val_figures(str(options["candidate_eval"]))
     keep_candidate, reason = decide(network, start_figures, candidate_figures)
     source = candidate if keep_candidate else start
@@ -140,6 +153,7 @@ def keep_better(options: Mapping[str, Any]) -> dict[str, Any]:
         candidate_success=candidate_figures.success,
         candidate_f1=candidate_figures.f1,
         val_pairs=candidate_figures.pairs,
+        kept_eval=str(options["candidate_eval"]) if keep_candidate else start_eval,
     )
     atomic_write_text(verdict_path(out), json.dumps(asdict(verdict), indent=2, allow_nan=True) + "\n")
     log.info("%s: kept the %s one (%s) -> %s", network, verdict.kept, reason, out)
