@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 SPLITS = ("train", "val", "test")
@@ -19,25 +20,18 @@ def methods(eval_dir: Path) -> dict:
 
 
 def pair_counts(run: Path) -> dict[str, int]:
-    """Pairs per split, from the pair lists the run's recipe built (the pairs step's Hydra record)."""
-    overrides = run / "pairs" / ".hydra" / "config.yaml"
-    counts = {}
-    if overrides.is_file():
-        import yaml
-
-        config = yaml.safe_load(overrides.read_text())
-        pairs_dir = Path(config["paths"]["pairs_dir"])
-        for split in SPLITS:
-            path = pairs_dir / f"{split}.tsv"
-            if path.is_file():
-                counts[split] = sum(
-                    1 for line in path.read_text().splitlines() if line and not line.startswith("#")
-                )
-    return counts
+    """Pairs per split, as the run's pairs step logged them ("train: 363 pairs (built, ...)")."""
+    log = run / "pairs" / "pairs.log"
+    text = log.read_text() if log.is_file() else ""
+    return {split: int(count) for split, count in re.findall(r"\b(train|val|test): (\d+) pairs \(", text)}
 
 
-def success(row: dict | None) -> str:
-    return "" if not row else f"{row['success']:.1f}"
+def success(row: dict | None, errors: bool = False) -> str:
+    """'92.2', or with `errors` '92.2 (14.4 cm, 0.71 deg)': success and the median errors of its successes."""
+    if not row:
+        return ""
+    text = f"{row['success']:.1f}"
+    return text + (f" ({row['rte_cm_median']:.1f} cm, {row['rre_deg_median']:.2f} deg)" if errors else "")
 
 
 def main() -> None:
@@ -57,7 +51,7 @@ def main() -> None:
         print(
             f"| {run.name} | {' / '.join(str(counts.get(s, '?')) for s in SPLITS)} "
             f"| {success(before.get('fpfh_ransac'))} | {success(before.get('kiss_matcher'))} "
-            f"| {success(before.get('dfgat'))} | {success(after.get('dfgat'))} | {kept} |"
+            f"| {success(before.get('dfgat'), True)} | {success(after.get('dfgat'), True)} | {kept} |"
         )
 
 
