@@ -18,6 +18,7 @@ from dfgat.data.kitti import KittiOdometry
 from dfgat.weights import DEFAULT_WEIGHTS, load_weights
 from dfgat.workflow.keep import (
     ValFigures,
+    chance_of_gain,
     decide,
     keep_better,
     kept_summary,
@@ -28,30 +29,34 @@ from dfgat.workflow.keep import (
 from helpers.configs import compose_config
 
 
-def test_the_rule_needs_a_gain_and_a_matcher_that_matches():
-    start = ValFigures(success=40.0, f1=20.0, pairs=30, inlier_ratio=15.0)
-    assert decide("backbone", start, ValFigures(50.0, 25.0, 30)) == (True, "val success 40.0 -> 50.0 %")
-    kept, reason = decide("backbone", start, ValFigures(30.0, 30.0, 30, 40.0))
-    assert not kept and reason == "no gain on val (30.0 % against 40.0 %)"
-    # a tie is broken as the training's best epoch is: the backbone by inlier ratio, the matcher by F1
-    assert decide("backbone", start, ValFigures(40.0, 10.0, 30, 18.0)) == (
+def figures(registered: range | list[int], pairs: int = 20, f1: float = 10.0) -> ValFigures:
+    """Val figures of a network that registered the listed pairs (by source frame) of `pairs`."""
+    done = frozenset((0, frame, frame + 1) for frame in registered)
+    return ValFigures(100.0 * len(done) / pairs, f1, pairs, done)
+
+
+def test_a_gain_must_be_more_than_chance():
+    """Pair by pair: one more pair of 4 (the real indoor drive's val part) is a coin's toss; 5 gained
+    and none lost is kept; gains cancelled by losses are not; a matcher that abstains never."""
+    assert chance_of_gain(1, 0) == 0.5 and chance_of_gain(0, 0) == 1.0
+    assert chance_of_gain(5, 0) == pytest.approx(1 / 32) and chance_of_gain(6, 1) == pytest.approx(8 / 128)
+    kept, reason = decide("backbone", figures(range(3), pairs=4), figures(range(4), pairs=4))
+    assert not kept and reason == (
+        "no clear gain on val: val success 75.0 -> 100.0 % (1 pairs gained, 0 lost, chance 0.50)"
+    )
+    assert decide("backbone", figures(range(10)), figures(range(15))) == (
         True,
-        "val success tied at 40.0 %, inlier ratio 15.0 -> 18.0 %",
+        "val success 50.0 -> 75.0 % (5 pairs gained, 0 lost, chance 0.03)",
     )
-    kept, reason = decide("backbone", start, ValFigures(40.0, 30.0, 30, 15.0))
+    # the same success, other pairs: as many lost as gained
+    assert not decide("backbone", figures(range(10)), figures(range(5, 15)))[0]
+    assert not decide("matcher", figures(range(10)), figures(range(18), f1=0.0))[0]
     assert (
-        not kept
-        and reason == "no gain on val (val success tied at 40.0 %, inlier ratio 15.0 % against 15.0 %)"
+        "abstains (val F1 nan %)" in decide("matcher", figures(range(10)), figures(range(18), f1=math.nan))[1]
     )
-    assert decide("matcher", start, ValFigures(40.0, 22.0, 30, 1.0))[0]
-    assert not decide("matcher", start, ValFigures(40.0, 19.0, 30, 90.0))[0]
-    # more pairs registered (the dense stage alone decides) does not save a matcher that abstains
-    kept, reason = decide("matcher", start, ValFigures(60.0, 0.0, 30))
-    assert not kept and "abstains (val F1 0.0 %)" in reason
-    assert not decide("matcher", start, ValFigures(60.0, math.nan, 30))[0]
-    assert decide("matcher", start, ValFigures(60.0, 5.0, 30))[0]
+    assert decide("matcher", figures(range(10)), figures(range(18), f1=3.0))[0]
     with pytest.raises(ValueError, match="network='encoder'"):
-        decide("encoder", start, start)
+        decide("encoder", figures(range(1)), figures(range(1)))
 
 
 def folder_drive(synthetic_mini: Path, root: Path) -> Path:
@@ -119,7 +124,7 @@ def test_a_finetune_forced_worse_keeps_the_starting_bundle_byte_for_byte(synthet
             "out": str(out),
         }
     )
-    assert verdict["kept"] == "start" and verdict["reason"].startswith("no gain on val")
+    assert verdict["kept"] == "start" and verdict["reason"].startswith("no clear gain on val")
     assert out.read_bytes() == DEFAULT_WEIGHTS.read_bytes()
     assert read_verdict(verdict_path(out)).kept_eval == str(start_eval)
 
@@ -139,15 +144,22 @@ def test_a_finetune_forced_worse_keeps_the_starting_bundle_byte_for_byte(synthet
     said = kept_summary(
         {"verdicts": [str(out), str(matcher_out)], "start_name": "shipped", "out": str(tmp_path / "kept.txt")}
     )["say"]
-    assert said.startswith("kept: backbone of shipped (no gain on val") and "; matcher of shipped (" in said
+    assert (
+        said.startswith("kept: backbone of shipped (no clear gain on val")
+        and "; matcher of shipped (" in said
+    )
     assert (tmp_path / "kept.txt").read_text().strip() == said
 
 
-def summary_with(folder: Path, success: float, f1: float | None) -> Path:
+def summary_with(folder: Path, registered: int, f1: float | None, pairs: int = 20) -> Path:
+    """An evaluation folder whose dfgat row registered the first `registered` of `pairs` pairs."""
     folder.mkdir(parents=True)
     matching = None if f1 is None else {"f1": f1, "precision": 0.0, "recall": 0.0}
-    row = {"label": "DFGAT", "pairs": 20, "success": success, "matching": matching}
+    row = {"label": "DFGAT", "pairs": pairs, "success": 100.0 * registered / pairs, "matching": matching}
     (folder / "summary.json").write_text(json.dumps({"methods": {"dfgat": row}}))
+    lines = ["method,sequence,src_frame,ref_frame,success"]
+    lines += [f"dfgat,0,{k},{k + 1},{int(k < registered)}" for k in range(pairs)]
+    (folder / "pairs.csv").write_text("\n".join(lines) + "\n")
     return folder
 
 
@@ -160,9 +172,9 @@ def test_an_abstaining_matcher_is_never_bundled_and_the_recipe_says_so_last(tmp_
     start.write_bytes(b"start bundle")
     candidate.write_bytes(b"fine-tuned bundle")
     runs = tmp_path / "runs"
-    summary_with(runs / "val_start", 40.0, 10.0)
-    summary_with(runs / "val_backbone", 55.0, 12.0)  # the matcher stage's baseline: 55 % to beat
-    summary_with(runs / "val_matcher", 70.0, 0.0)
+    summary_with(runs / "val_start", 8, 10.0)
+    summary_with(runs / "val_backbone", 14, 12.0)  # the matcher stage's baseline: 14 of 20 to beat
+    summary_with(runs / "val_matcher", 18, 0.0)
     recipe = OmegaConf.create(
         {
             "name": "guarded",
@@ -198,8 +210,8 @@ def test_an_abstaining_matcher_is_never_bundled_and_the_recipe_says_so_last(tmp_
     run_recipe(recipe, config_dir=str(tmp_path))
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[-1] == (
-        "[guarded] kept: backbone fine-tuned (val success 40.0 -> 55.0 %); "
-        "matcher of start.pt (the fine-tuned matcher abstains (val F1 0.0 %))"
+        "[guarded] kept: backbone fine-tuned (val success 40.0 -> 70.0 % (6 pairs gained, 0 lost, "
+        "chance 0.02)); matcher of start.pt (the fine-tuned matcher abstains (val F1 0.0 %))"
     )
     assert (runs / "weights.pt").read_bytes() == b"fine-tuned bundle"  # the kept backbone's bundle
     assert json.loads((runs / "weights.json").read_text())["kept"] == "start"

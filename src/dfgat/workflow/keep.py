@@ -1,8 +1,13 @@
 """A fine-tune that never hands back worse weights than it started with.
 
 Each network a fine-tune trains is kept only when it beats, on the drive's own val pairs (sources at
-random headings, the full default registration), the bundle the stage started from; otherwise the
-starting bundle goes on, byte for byte. A matcher that abstains (val matching F1 of 0: it sends every
+random headings, the full default registration), the bundle the stage started from by more than
+chance: pair by pair, the val pairs only the fine-tuned network registers must outnumber those only
+the start registers so clearly that a coin would do it at most `max_chance` of the time (an exact
+one-sided sign test, McNemar's, on the pairs where the two disagree). A short drive's val part holds
+4-40 pairs, where one pair more or less is noise: on the real indoor drive a backbone that registered
+one more of its 4 val pairs registered 3 fewer of its 14 test pairs. Otherwise the starting bundle
+goes on, byte for byte. A matcher that abstains (val matching F1 of 0: it sends every
 keypoint to the dustbin) is never kept, whatever its registration figures, because the pose then
 comes from the dense stage alone and the matcher would be dead weight that the next fine-tune starts
 from. Each decision is a small JSON record beside the kept bundle; the recipe's last line and its
@@ -11,6 +16,7 @@ report read them back.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import shutil
@@ -24,6 +30,7 @@ from dfgat.workflow.job import log
 
 NETWORKS = ("backbone", "matcher")
 METHOD = "dfgat"  # the row of dfgat-eval's summary the decision reads: the full default pose
+MAX_CHANCE = 0.1  # the largest chance that a gain this size is a coin's, for a fine-tuned network to be kept
 
 
 @dataclass(frozen=True)
@@ -33,7 +40,7 @@ class ValFigures:
     success: float  # percent of the val pairs registered
     f1: float  # matching F1 in percent; nan when no pair could be scored
     pairs: int
-    inlier_ratio: float = math.nan  # percent of the pose's matches within 1 m under the truth
+    registered: frozenset[tuple[int, int, int]] = frozenset()  # (sequence, src, ref) of each success
 
 
 @dataclass(frozen=True)
@@ -53,8 +60,8 @@ class Verdict:
 
 
 def read_val_figures(eval_dir: str | Path) -> ValFigures:
-    """A dfgat-eval folder -> the dfgat row's success, matching F1 and pair count; ValueError naming
-    the file when it holds no such row."""
+    """A dfgat-eval folder -> the dfgat row's success, matching F1, pair count and which pairs it
+    registered (pairs.csv); ValueError naming the file when it holds no such row."""
     path = Path(eval_dir) / "summary.json"
     try:
         summary = json.loads(path.read_text())
@@ -68,7 +75,21 @@ def read_val_figures(eval_dir: str | Path) -> ValFigures:
         float(row["success"]),
         float(matching.get("f1", math.nan)),
         int(row.get("pairs", 0)),
-        float(row.get("inlier_ratio", math.nan)),
+        registered_pairs(Path(eval_dir) / "pairs.csv"),
+    )
+
+
+def registered_pairs(path: Path) -> frozenset[tuple[int, int, int]]:
+    """pairs.csv of an evaluation -> (sequence, src_frame, ref_frame) of every pair dfgat registered."""
+    try:
+        with path.open(newline="") as handle:
+            rows = list(csv.DictReader(handle))
+    except OSError as error:
+        raise ValueError(f"{path}: no readable per-pair results ({error})") from error
+    return frozenset(
+        (int(row["sequence"]), int(row["src_frame"]), int(row["ref_frame"]))
+        for row in rows
+        if row.get("method") == METHOD and row.get("success") in ("1", "True", "true")
     )
 
 
@@ -77,29 +98,35 @@ def abstains(figures: ValFigures) -> bool:
     return math.isnan(figures.f1) or figures.f1 <= 0.0
 
 
-# at equal val success, what the fine-tuned network must improve to be kept (as the training's own
-# best epoch is chosen: dfgat.metrics.registration.selection_score): a short drive's few val pairs
-# are often all registered by both
-TIE_BREAKS = {"backbone": ("inlier_ratio", "inlier ratio"), "matcher": ("f1", "matching F1")}
+def chance_of_gain(gained: int, lost: int) -> float:
+    """The exact one-sided sign test on the pairs two networks disagree on: the chance that a fair
+    coin gives the fine-tuned one at least `gained` of the `gained + lost` (1.0 when they agree)."""
+    trials = gained + lost
+    if trials == 0:
+        return 1.0
+    return sum(math.comb(trials, k) for k in range(gained, trials + 1)) / 2.0**trials
 
 
-def decide(network: str, start: ValFigures, candidate: ValFigures) -> tuple[bool, str]:
-    """-> (keep the fine-tuned network, why). It must register more val pairs than the start, or as
-    many with a better tie-break figure (TIE_BREAKS); anything else keeps the start."""
+def decide(
+    network: str, start: ValFigures, candidate: ValFigures, max_chance: float = MAX_CHANCE
+) -> tuple[bool, str]:
+    """-> (keep the fine-tuned network, why). Kept when the val pairs only it registers outnumber
+    those only the start registers with a chance of at most `max_chance` of being luck
+    (`chance_of_gain`); a matcher that abstains never."""
     if network not in NETWORKS:
         raise ValueError(f"network={network!r}: expected one of {', '.join(NETWORKS)}")
     if network == "matcher" and abstains(candidate):
         return False, f"the fine-tuned matcher abstains (val F1 {candidate.f1:.1f} %)"
-    if candidate.success > start.success:
-        return True, f"val success {start.success:.1f} -> {candidate.success:.1f} %"
-    if candidate.success < start.success:
-        return False, f"no gain on val ({candidate.success:.1f} % against {start.success:.1f} %)"
-    key, name = TIE_BREAKS[network]
-    before, after = getattr(start, key), getattr(candidate, key)
-    tied = f"val success tied at {start.success:.1f} %, {name}"
-    if not math.isnan(after) and (math.isnan(before) or after > before):
-        return True, f"{tied} {before:.1f} -> {after:.1f} %"
-    return False, f"no gain on val ({tied} {after:.1f} % against {before:.1f} %)"
+    gained = len(candidate.registered - start.registered)
+    lost = len(start.registered - candidate.registered)
+    chance = chance_of_gain(gained, lost)
+    figures = (
+        f"val success {start.success:.1f} -> {candidate.success:.1f} % "
+        f"({gained} pairs gained, {lost} lost, chance {chance:.2f})"
+    )
+    if gained > lost and chance <= max_chance:
+        return True, figures
+    return False, f"no clear gain on val: {figures}"
 
 
 def verdict_path(out: str | Path) -> Path:
@@ -121,7 +148,8 @@ def keep_better(options: Mapping[str, Any]) -> dict[str, Any]:
     options: network (backbone | matcher), start and candidate (bundle paths; `shipped` is the
     shipped bundle), candidate_eval (the candidate's val evaluation folder) and either start_eval
     (the start's) or start_verdict (the record of the stage that kept the start: the val
-    evaluation of what it kept is the start's), out (where the kept bundle goes)."""
+    evaluation of what it kept is the start's), out (where the kept bundle goes), max_chance
+    (default MAX_CHANCE)."""
     from dfgat.weights import DEFAULT_WEIGHTS
 
     missing = [
@@ -137,7 +165,8 @@ def keep_better(options: Mapping[str, Any]) -> dict[str, Any]:
     start_eval = str(options.get("start_eval") or read_verdict(str(options["start_verdict"])).kept_eval)
     start_figures = read_val_figures(start_eval)
     candidate_figures = read_val_figures(str(options["candidate_eval"]))
-    keep_candidate, reason = decide(network, start_figures, candidate_figures)
+    max_chance = float(options.get("max_chance", MAX_CHANCE))
+    keep_candidate, reason = decide(network, start_figures, candidate_figures, max_chance)
     source = candidate if keep_candidate else start
     out.parent.mkdir(parents=True, exist_ok=True)
     # a byte copy: the start kept is the start's file itself, its hash unchanged
