@@ -42,7 +42,7 @@ def test_a_gain_must_be_more_than_chance():
     assert chance_of_gain(5, 0) == pytest.approx(1 / 32) and chance_of_gain(6, 1) == pytest.approx(8 / 128)
     kept, reason = decide("backbone", figures(range(3), pairs=4), figures(range(4), pairs=4))
     assert not kept and reason == (
-        "no clear gain on val: val success 75.0 -> 100.0 % (1 pairs gained, 0 lost, chance 0.50)"
+        "no clear gain on val: val success 75.0 -> 100.0 % (1 pair gained, 0 lost, chance 0.50)"
     )
     assert decide("backbone", figures(range(10)), figures(range(15))) == (
         True,

@@ -122,7 +122,7 @@ def decide(
     chance = chance_of_gain(gained, lost)
     figures = (
         f"val success {start.success:.1f} -> {candidate.success:.1f} % "
-        f"({gained} pairs gained, {lost} lost, chance {chance:.2f})"
+        f"({gained} pair{'' if gained == 1 else 's'} gained, {lost} lost, chance {chance:.2f})"
     )
     if gained > lost and chance <= max_chance:
         return True, figures
