@@ -101,15 +101,20 @@ class PairProtocol:
     distance_band_of_median_range: Sequence[float] | None = None
 
     PARTNERS = ("last_within", "first_beyond", "random_within", "overlap")
-    # the overlap partner's settings and their defaults: hashed only when set otherwise, so the lists
-    # of the distance rules keep the fingerprints they were written with
-    OVERLAP_SETTINGS = {
-        "partners_per_frame": 1,
-        "min_predicted_overlap": 0.3,
-        "max_predicted_overlap": 1.0,
-        "predicted_overlap_voxel_size": 0.5,
-        "distance_band_of_median_range": None,
-    }
+    # the overlap partner's settings: hashed only when set otherwise than their field defaults, so
+    # the lists of the distance rules keep the fingerprints they were written with
+    OVERLAP_SETTINGS = (
+        "partners_per_frame",
+        "min_predicted_overlap",
+        "max_predicted_overlap",
+        "predicted_overlap_voxel_size",
+        "distance_band_of_median_range",
+    )
+
+    def _overlap_settings_changed(self) -> list[str]:
+        """The overlap settings that differ from their field defaults."""
+        fields = self.__dataclass_fields__
+        return [key for key in self.OVERLAP_SETTINGS if getattr(self, key) != fields[key].default]
 
     def __post_init__(self) -> None:
         if self.partner not in self.PARTNERS:
@@ -143,9 +148,7 @@ class PairProtocol:
                 )
 
     def _check_overlap_settings(self) -> None:
-        changed = sorted(
-            key for key, default in self.OVERLAP_SETTINGS.items() if getattr(self, key) != default
-        )
+        changed = sorted(self._overlap_settings_changed())
         if changed and self.partner != "overlap":
             raise ValueError(
                 f"protocol {self.name!r}: {', '.join(changed)} apply to partner 'overlap' only "
@@ -212,8 +215,9 @@ class PairProtocol:
         settings["extra_bands"] = [list(band) for band in self.extra_bands]
         if not settings["extra_bands"]:
             settings.pop("extra_bands")
-        for key, default in self.OVERLAP_SETTINGS.items():
-            if getattr(self, key) == default:
+        changed = self._overlap_settings_changed()
+        for key in self.OVERLAP_SETTINGS:
+            if key not in changed:
                 settings.pop(key)
         if self.distance_band_of_median_range is not None:
             settings["distance_band_of_median_range"] = list(self.distance_band_of_median_range)
@@ -345,25 +349,20 @@ def shared_voxel_share(keys_a: np.ndarray, keys_b: np.ndarray) -> float:
     return common / max(len(keys_a), len(keys_b))
 
 
-def median_point_range(sequence: KittiSequence, frames: Sequence[int]) -> float:
-    """The drive's own scale: the median over `frames` of each scan's median point range (m)."""
-    ranges = [float(np.median(np.linalg.norm(sequence.read_scan(f).xyz, axis=1))) for f in frames]
-    return float(np.median(ranges))
-
-
 def overlap_distance_band(
-    protocol: PairProtocol, sequence: KittiSequence, frames: tuple[int, int]
+    protocol: PairProtocol, scans: Mapping[int, np.ndarray], frames: tuple[int, int]
 ) -> tuple[float, float]:
     """[low, high] metres between partners: the protocol's min/max distance, or with
-    distance_band_of_median_range that many times the drive's median point range (sampled on at most
-    50 scans of `frames`), so an indoor drive (ranges of 2-5 m) and a street drive (10-30 m) each
-    get a band of their own scale."""
+    distance_band_of_median_range that many times the drive's median point range (the median of
+    each scan's median range, over at most 50 scans of `frames` evenly spaced; `scans`: frame ->
+    (N, 3) in the LiDAR frame), so an indoor drive (ranges of 2-5 m) and a street drive (10-30 m)
+    each get a band of their own scale."""
     if protocol.distance_band_of_median_range is None:
         upper = np.inf if protocol.max_distance is None else protocol.max_distance
         return protocol.min_distance, upper
     first, stop = frames
     sample = np.unique(np.linspace(first, stop - 1, num=min(50, stop - first)).round().astype(int))
-    scale = median_point_range(sequence, sample.tolist())
+    scale = float(np.median([np.median(np.linalg.norm(scans[int(f)], axis=1)) for f in sample]))
     low, high = protocol.distance_band_of_median_range
     return low * scale, high * scale
 
@@ -386,35 +385,36 @@ def select_overlap_pairs(
         return []
     rng = np.random.default_rng([protocol.seed, sequence_id])
     excluded = {(s, i, j) for s, i, j in protocol.exclude}
-    low, high = overlap_distance_band(protocol, sequence, frames)
+    # every scan read once: for the drive's scale and for its voxels
+    scans = {frame: sequence.read_scan(frame).xyz for frame in range(first, stop)}
+    low, high = overlap_distance_band(protocol, scans, frames)
     poses = sequence.lidar_poses
     positions = poses[:, :3, 3]
     keys = {
-        frame: world_voxel_keys(
-            sequence.read_scan(frame).xyz, poses[frame], protocol.predicted_overlap_voxel_size
-        )
-        for frame in range(first, stop)
+        frame: world_voxel_keys(xyz, poses[frame], protocol.predicted_overlap_voxel_size)
+        for frame, xyz in scans.items()
     }
     pairs: list[tuple[int, int, float]] = []
     for frame in range(first, stop, protocol.frame_stride):
         window = np.arange(frame + 1, min(frame + 1 + protocol.lookahead, stop))
         distances = np.linalg.norm(positions[window] - positions[frame], axis=1)
-        in_band = window[(distances >= low) & (distances <= high)]
+        distance_to = {int(j): float(d) for j, d in zip(window, distances)}
         candidates = [
-            int(j)
-            for j in in_band
+            j
+            for j, d in distance_to.items()
+            if low <= d <= high
             if protocol.min_predicted_overlap
-            <= shared_voxel_share(keys[frame], keys[int(j)])
+            <= shared_voxel_share(keys[frame], keys[j])
             <= protocol.max_predicted_overlap
-            and (sequence_id, frame, int(j)) not in excluded
+            and (sequence_id, frame, j) not in excluded
         ]
         if not candidates:
             continue
-        candidates.sort(key=lambda j: (float(np.linalg.norm(positions[j] - positions[frame])), j))
+        candidates.sort(key=lambda j: (distance_to[j], j))
         runs = np.array_split(np.asarray(candidates), min(protocol.partners_per_frame, len(candidates)))
         for run in runs:
             partner = int(rng.choice(run))
-            pairs.append((frame, partner, float(np.linalg.norm(positions[partner] - positions[frame]))))
+            pairs.append((frame, partner, distance_to[partner]))
     return pairs
 
 
