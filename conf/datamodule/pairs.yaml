@@ -17,3 +17,5 @@ augmentation:
 # `+datamodule.eval_augmentation={yaw_range_deg:180,roll_pitch_range_deg:0,jitter_std:0,rotate_ref:false}`
 eval_augmentation: null
 eval_seed: 0
+max_eval_pairs: null  # e.g. 60: a long val list thinned to 60 pairs, evenly spaced over its drives
+epoch_seed: null      # e.g. ${seed}: each epoch's order and augmentation from [seed, epoch], so a resumed run repeats

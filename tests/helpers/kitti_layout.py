@@ -76,10 +76,11 @@ def tiny_pair_datamodule(
     max_neighbors: int | list[int] = 24,
     num_frames: int = 10,
     num_points: int = 12000,
+    **datamodule_options,
 ):
     """A straight drive of `num_frames` scans through `num_points` random points (each scan sees
     nearly all), its pair lists by `protocol` (ICP off for speed), and the backbone's
-    KittiPairDataModule on them."""
+    KittiPairDataModule on them (`datamodule_options`: its other arguments)."""
     from dfgat.data.pairs import PairProtocol, build_pair_lists
     from dfgat.lit.datamodules import KittiPairDataModule
 
@@ -94,5 +95,10 @@ def tiny_pair_datamodule(
     )
     pyramid = {"first_voxel_size": voxel_size, "num_levels": num_levels, "max_neighbors": max_neighbors}
     return KittiPairDataModule(
-        tmp_path / "kitti", tmp_path / "pairs", protocol, voxel_size=voxel_size, pyramid=pyramid
+        tmp_path / "kitti",
+        tmp_path / "pairs",
+        protocol,
+        voxel_size=voxel_size,
+        pyramid=pyramid,
+        **datamodule_options,
     )

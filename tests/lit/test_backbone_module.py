@@ -57,6 +57,56 @@ def test_fit_validate_checkpoint_and_resume(tmp_path):
     assert resumed.global_step == 4 and resumed.current_epoch == 2
 
 
+AUGMENTATION = {"yaw_range_deg": 180.0, "roll_pitch_range_deg": 2.0, "jitter_std": 0.01}
+
+
+def test_a_run_resumed_at_an_epoch_end_repeats_the_uninterrupted_run_bit_for_bit(tmp_path):
+    """epoch_seed: each epoch's pair order and augmentation from [seed, epoch], so a training killed
+    after epoch 1 and resumed from its last.ckpt ends with the same weights as one never stopped."""
+    datamodule = tiny_pair_datamodule(tmp_path, PROTOCOL, epoch_seed=3, augmentation=AUGMENTATION)
+    straight = make_trainer(tmp_path / "straight", epochs=2)
+    straight.fit(make_module(), datamodule=datamodule)
+
+    first = make_trainer(tmp_path / "chunks", epochs=1)
+    chunked = tiny_pair_datamodule(tmp_path / "b", PROTOCOL, epoch_seed=3, augmentation=AUGMENTATION)
+    first.fit(make_module(), datamodule=chunked)
+    second = make_trainer(tmp_path / "chunks", epochs=2)
+    resumed = make_module()
+    second.fit(
+        resumed,
+        datamodule=tiny_pair_datamodule(tmp_path / "b", PROTOCOL, epoch_seed=3, augmentation=AUGMENTATION),
+        ckpt_path=tmp_path / "chunks" / "ck" / "last.ckpt",
+    )
+    assert second.global_step == straight.global_step == 4
+    uninterrupted = straight.lightning_module.state_dict()
+    for name, value in resumed.state_dict().items():
+        assert torch.equal(value, uninterrupted[name]), name
+
+    # and the seed matters: another epoch_seed trains other weights
+    other = make_trainer(tmp_path / "other", epochs=2)
+    other.fit(
+        make_module(),
+        datamodule=tiny_pair_datamodule(tmp_path / "c", PROTOCOL, epoch_seed=4, augmentation=AUGMENTATION),
+    )
+    assert any(
+        not torch.equal(value, uninterrupted[name])
+        for name, value in other.lightning_module.state_dict().items()
+    )
+
+
+def test_max_eval_pairs_thins_validation_evenly_and_leaves_training_whole(tmp_path):
+    full = tiny_pair_datamodule(tmp_path / "a", PROTOCOL, num_frames=30)
+    thinned = tiny_pair_datamodule(tmp_path / "b", PROTOCOL, num_frames=30, max_eval_pairs=3)
+    val = full._dataset("val").pairs
+    assert len(val) >= 6
+    middle = round((len(val) - 1) / 2)
+    ids = [(p.sequence, p.src_frame, p.ref_frame) for p in thinned._dataset("val").pairs]
+    assert ids == [(p.sequence, p.src_frame, p.ref_frame) for p in (val[0], val[middle], val[-1])]
+    assert len(thinned._dataset("train")) == len(full._dataset("train"))
+    with pytest.raises(ValueError, match="max_eval_pairs=0"):
+        tiny_pair_datamodule(tmp_path / "c", PROTOCOL, max_eval_pairs=0)
+
+
 CITY = SHARED_REAL / "dev" / "kitti_raw_city_2"
 
 

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, Sampler
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import Pair
@@ -48,18 +48,21 @@ class KittiPairDataset(Dataset):
         xyz = self.dataset[sequence].read_scan(frame, min_points=self.min_points).xyz
         return voxel_downsample(xyz, self.voxel_size)
 
-    def __getitem__(self, index: int) -> dict[str, torch.Tensor | int]:
+    def __getitem__(self, index: int | tuple[int, int]) -> dict[str, torch.Tensor | int]:
+        # (index, seed) from SeededEpochSampler: the augmentation's seed comes with the index
+        index, given_seed = index if isinstance(index, tuple) else (index, None)
         pair = self.pairs[index]
         src_xyz = self._load(pair.sequence, pair.src_frame)
         ref_xyz = self._load(pair.sequence, pair.ref_frame)
         transform = pair.transform
         if self.augmentation is not None:
             # a fixed seed makes an evaluation's rotations the same pair by pair, run after run
-            seed = (
-                self.augmentation_seed
-                if self.augmentation_seed is not None
-                else int(torch.randint(0, 2**62, (1,)))
-            )
+            if self.augmentation_seed is not None:
+                seed = self.augmentation_seed
+            elif given_seed is not None:
+                seed = given_seed
+            else:
+                seed = int(torch.randint(0, 2**62, (1,)))
             rng = np.random.default_rng([seed, index])
             src_xyz, ref_xyz, transform = self.augmentation(src_xyz, ref_xyz, transform, rng)
         return {
@@ -70,6 +73,34 @@ class KittiPairDataset(Dataset):
             "src_frame": pair.src_frame,
             "ref_frame": pair.ref_frame,
         }
+
+
+class SeededEpochSampler(Sampler):
+    """The training order and augmentation of epoch e drawn from [seed, e] alone: yields (index, seed)
+    for each of the `length` items in a seeded permutation, the dataset's augmentation taking that seed.
+
+    Why: a DataLoader's shuffle and its workers' seeds come from torch's global generator, which a
+    checkpoint does not hold, so a run resumed from an epoch's end draws other pairs and rotations
+    than the run that was not interrupted. With this sampler (Lightning calls `set_epoch` before each
+    epoch) a run resumed at an epoch boundary repeats the uninterrupted one batch for batch.
+    """
+
+    def __init__(self, length: int, seed: int):
+        self.length = int(length)
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        rng = np.random.default_rng([self.seed, self.epoch])
+        order = rng.permutation(self.length)
+        seeds = rng.integers(0, 2**62, size=self.length)
+        return iter([(int(i), int(s)) for i, s in zip(order, seeds)])
 
 
 def collate_pairs(items: list[dict]) -> dict[str, torch.Tensor]:

@@ -8,10 +8,11 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
+import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from dfgat.data.datasets import KittiPairDataset, collate_pairs
+from dfgat.data.datasets import KittiPairDataset, SeededEpochSampler, collate_pairs
 from dfgat.data.pairs import PairProtocol, pair_list_path, read_pair_list
 from dfgat.data.transforms import PairAugmentation
 from dfgat.models.backbone import prepare_batch
@@ -102,7 +103,7 @@ class KittiPairDataModule(SplitDataModule):
     """Train / val / test pairs of one protocol, read from the lists `dfgat-pairs` wrote.
 
     Training pairs are augmented (random yaw over the full circle, small roll and pitch, jitter);
-    validation and test pairs are served as recorded.
+    validation and test pairs are served as recorded (`max_eval_pairs` of them, evenly spaced, where set).
     """
 
     def __init__(
@@ -117,8 +118,14 @@ class KittiPairDataModule(SplitDataModule):
         pyramid: Mapping[str, Any] | None = None,
         eval_augmentation: Mapping[str, Any] | None = None,
         eval_seed: int = 0,
+        max_eval_pairs: int | None = None,
+        epoch_seed: int | None = None,
     ):
         super().__init__()
+        if max_eval_pairs is not None and int(max_eval_pairs) < 1:
+            raise ValueError(
+                f"datamodule.max_eval_pairs={max_eval_pairs}: expected a count >= 1, or null for all"
+            )
         self.root = Path(root)
         self.pairs_dir = Path(pairs_dir)
         self.protocol = PairProtocol.from_config(protocol)
@@ -129,6 +136,12 @@ class KittiPairDataModule(SplitDataModule):
         # e.g. every source turned to a random heading: evaluates loop closures, not only driving
         self.eval_augmentation = PairAugmentation(**eval_augmentation) if eval_augmentation else None
         self.eval_seed = eval_seed
+        # a long val list (hundreds of pairs over several drives) thinned to this many, evenly spaced,
+        # so that every val drive is in it (the first N pairs would all be the first drive's)
+        self.max_eval_pairs = None if max_eval_pairs is None else int(max_eval_pairs)
+        # training order and augmentation per epoch from [epoch_seed, epoch] (SeededEpochSampler): a run
+        # resumed at an epoch's end repeats the uninterrupted one; null: torch's generator, as before
+        self.epoch_seed = None if epoch_seed is None else int(epoch_seed)
         # with `pyramid` settings, batches carry the KPConv pyramid for the backbone
         self.collate = PyramidCollate(**pyramid) if pyramid else collate_pairs
         self.datasets: dict[str, KittiPairDataset] = {}
@@ -137,6 +150,9 @@ class KittiPairDataModule(SplitDataModule):
         if split not in self.datasets:
             augment = split == "train"
             pairs = read_pair_list(pair_list_path(self.pairs_dir, split), protocol=self.protocol, split=split)
+            if not augment and self.max_eval_pairs is not None and len(pairs) > self.max_eval_pairs:
+                keep = np.unique(np.linspace(0, len(pairs) - 1, num=self.max_eval_pairs).round().astype(int))
+                pairs = [pairs[int(i)] for i in keep]
             self.datasets[split] = KittiPairDataset(
                 self.root,
                 pairs,
@@ -145,6 +161,20 @@ class KittiPairDataModule(SplitDataModule):
                 augmentation_seed=None if augment else self.eval_seed,
             )
         return self.datasets[split]
+
+    def train_dataloader(self) -> DataLoader:
+        if self.epoch_seed is None:
+            return super().train_dataloader()
+        dataset = self._dataset("train")
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            sampler=SeededEpochSampler(len(dataset), self.epoch_seed),
+            num_workers=self.num_workers,
+            collate_fn=self.collate,
+            persistent_workers=self.num_workers > 0,
+            multiprocessing_context=worker_context(self.num_workers),
+        )
 
     def setup(self, stage: str | None = None) -> None:
         splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}

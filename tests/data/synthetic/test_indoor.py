@@ -22,7 +22,7 @@ from dfgat.data.synthetic.indoor import (
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.meshes import polyline_arc_length
 from dfgat.data.synthetic.scene import build_scene
-from dfgat.data.synthetic.sensors import SENSOR_PRESETS, sensor_for_sequence, sensor_from_config
+from dfgat.data.synthetic.sensors import SENSOR_PRESETS, sensor_for_sequence, sensor_from_config, with_presets
 from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
 from dfgat.geometry.se3 import make_transform
 from helpers.configs import compose_config
@@ -111,6 +111,32 @@ def test_indoor_sequences_draw_indoor_sensors_and_keep_street_draws():
         sensor_for_sequence(mixed, np.random.default_rng([0, s]), layout="indoor").name for s in range(12)
     ]
     assert set(indoor) <= set(mixed["indoor_choices"]) and "os0_64" in indoor
+
+
+def test_by_sequence_names_each_sequences_sensor_and_keeps_the_other_draws():
+    """conf/sensor/campaign.yaml: the sensors named per sequence, not drawn; a named sequence's later
+    random streams are those of a drawn one (the draw still happens)."""
+    campaign = with_presets(
+        OmegaConf.to_container(compose_config("synth", ["sensor=campaign"]).sensor, resolve=True)
+    )
+    named = campaign["by_sequence"]
+    layouts = {s: "indoor" if s >= 18 else "street" for s in range(30)}
+    chosen = {
+        s: sensor_for_sequence(campaign, np.random.default_rng([21, s]), layouts[s], sequence=s)
+        for s in range(30)
+    }
+    assert {s: sensor.name for s, sensor in chosen.items()} == named
+    assert sum(sensor.pattern == "rosette" for sensor in chosen.values()) == 10
+    assert sum(sensor.pattern == "grid" for sensor in chosen.values()) == 5
+    rng_named, rng_drawn = np.random.default_rng([21, 3]), np.random.default_rng([21, 3])
+    sensor_for_sequence(campaign, rng_named, "street", sequence=3)
+    sensor_for_sequence(campaign, rng_drawn, "street")
+    assert rng_named.random() == rng_drawn.random()
+    # a sequence the mapping does not name is drawn as before, from `choices`
+    drawn = sensor_for_sequence(campaign, np.random.default_rng([21, 40]), "street", sequence=40)
+    assert drawn.name in campaign["choices"]
+    with pytest.raises(KeyError, match="no_such_sensor"):
+        with_presets({**campaign, "by_sequence": {0: "no_such_sensor"}})
 
 
 def test_indoor_sequences_of_a_dataset_keep_exact_poses(tmp_path):

@@ -291,7 +291,7 @@ def _generate_sequence(
 
     # Every sequence-level draw comes from this one stream, in a fixed order.
     sequence_rng = np.random.default_rng([seed, sequence])
-    sensor = sensor_for_sequence(sensor_cfg, sequence_rng, layout=layout)
+    sensor = sensor_for_sequence(sensor_cfg, sequence_rng, layout=layout, sequence=sequence)
     # its own stream, so a dataset without randomisation keeps every other draw (and its bytes)
     sensor = randomize_sensor(
         sensor, sensor_cfg.get("randomize"), np.random.default_rng([seed, sequence, *RANDOMIZE_STREAM])

@@ -140,7 +140,10 @@ def with_presets(config: Mapping[str, Any]) -> dict[str, Any]:
     if "choices" not in config:
         return config
     presets = dict(config.get("presets") or {})
-    for name in config["choices"]:
+    # the sensors named per sequence too (not indoor_choices: the manifests of datasets made before
+    # record those by name only, and a changed record would refuse their reuse)
+    named = [str(v) for v in (config.get("by_sequence") or {}).values()]
+    for name in [*config["choices"], *named]:
         if name not in presets:
             if name not in SENSOR_PRESETS:
                 raise KeyError(
@@ -274,21 +277,27 @@ def sensor_from_config(config: Mapping[str, Any]) -> SensorModel:
 
 
 def sensor_for_sequence(
-    config: Mapping[str, Any], rng: np.random.Generator, layout: str = "street"
+    config: Mapping[str, Any], rng: np.random.Generator, layout: str = "street", sequence: int | None = None
 ) -> SensorModel:
     """One sensor for a sequence: the config itself, or for a `choices` config one drawn with `rng`.
 
     A `choices` config may carry the parameters of each choice under `presets`; names it does not
     carry come from SENSOR_PRESETS. An indoor sequence (`layout="indoor"`) draws from the config's
-    `indoor_choices` when it has them (wide-field sensors carried through buildings). The draw happens
-    for every config, so a sequence's later random streams do not depend on whether the sensor was mixed.
+    `indoor_choices` when it has them (wide-field sensors carried through buildings). A config's
+    `by_sequence` mapping ({sequence: preset name}) names the sensor of those sequences instead of the
+    draw, so a training mix can hold each sensor as often as it should. The draw happens for every
+    config, so a sequence's later random streams do not depend on whether the sensor was mixed or named.
     """
     draw = rng.random()
     key = "indoor_choices" if layout == "indoor" and config.get("indoor_choices") else "choices"
-    if key not in config:
+    named = {int(k): str(v) for k, v in (config.get("by_sequence") or {}).items()}
+    if sequence is not None and int(sequence) in named:
+        chosen = named[int(sequence)]
+    elif key not in config:
         return sensor_from_config(config)
-    choices = list(config[key])
-    chosen = choices[min(int(draw * len(choices)), len(choices) - 1)]
+    else:
+        choices = list(config[key])
+        chosen = choices[min(int(draw * len(choices)), len(choices) - 1)]
     presets = config.get("presets") or {}
     if chosen in presets:
         return sensor_from_config({"name": chosen, **presets[chosen]})

@@ -1,0 +1,181 @@
+"""The campaign's val curve (recipe=campaign, issue 30): the backbone being trained, judged as it goes.
+
+Each call evaluates the backbone's current last.ckpt once (a point per global step; a step already
+on the curve is not evaluated again), bundled with the shipped matcher, on the shared real dev drives
+(`data=real_dev`, 20 pairs a drive at most, every source at a seeded random heading): success per
+drive of the backbone's keypoints + RANSAC and of the full default (dfgat); beside it the synthetic
+val success the training logged at that epoch (keypoints + RANSAC on 60 campaign val pairs, random
+headings). `--start` adds the starting point: the shipped weights themselves, at step 0. The table
+is printed in Markdown (docs/benchmarks.md) from <runs>/curve/curve.jsonl.
+    python bench/campaign_curve.py logs/campaign --start      # once: the shipped weights
+    python bench/campaign_curve.py logs/campaign              # every hour or so while it trains
+    python bench/campaign_curve.py logs/campaign --table      # print only
+The dev drives are a yardstick here, never the selection: the recipe keeps its checkpoint by the
+synthetic val split.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+DRIVES = ("balm_os0_indoor", "kitti_raw_city_1", "kitti_raw_city_2", "mulls_kitti16")  # data=real_dev's order
+SHIPPED = Path(__file__).resolve().parents[1] / "src" / "dfgat" / "weights" / "dfgat_synthetic.pt"
+METHODS = ("keypoints_ransac", "dfgat")
+
+
+def run(command: list[str]) -> None:
+    print("$", " ".join(command), flush=True)
+    subprocess.run(command, check=True)
+
+
+def checkpoint_step(path: Path) -> tuple[int, int]:
+    """(global step, epoch) of a Lightning checkpoint."""
+    checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    return int(checkpoint["global_step"]), int(checkpoint["epoch"])
+
+
+def per_drive_success(eval_dir: Path) -> dict[str, dict[str, float]]:
+    """method -> {drive: success %, 'all': success %} from an evaluation's pairs.csv."""
+    rows = list(csv.DictReader((eval_dir / "pairs.csv").open()))
+    table: dict[str, dict[str, float]] = {}
+    for method in METHODS:
+        mine = [row for row in rows if row["method"] == method]
+        by_drive = {
+            drive: [float(row["success"]) for row in mine if int(row["sequence"]) == index]
+            for index, drive in enumerate(DRIVES)
+        }
+        table[method] = {drive: 100.0 * sum(v) / len(v) for drive, v in by_drive.items() if v}
+        table[method]["all"] = 100.0 * sum(float(row["success"]) for row in mine) / max(len(mine), 1)
+        table[method]["pairs"] = len(mine)
+    summary = json.loads((eval_dir / "summary.json").read_text())["methods"]
+    table["dfgat"]["rre_deg_median"] = summary["dfgat"]["rre_deg_median"]
+    return table
+
+
+def synthetic_val(runs: Path, epoch: int) -> dict[str, float]:
+    """The training log's val/success and val/selection at `epoch` (the CSV logger's metrics)."""
+    found: dict[str, float] = {}
+    for metrics in sorted((runs / "backbone" / "csv").glob("**/metrics.csv")):
+        for row in csv.DictReader(metrics.open()):
+            if row.get("epoch") and int(float(row["epoch"])) == epoch:
+                for key in ("val/success", "val/selection", "real/success"):
+                    if row.get(key):
+                        found[key] = float(row[key])
+    return found
+
+
+def evaluate(runs: Path, label: str, weights: Path, step: int, epoch: int | None, threads: int) -> dict:
+    folder = runs / "curve" / label
+    eval_dir = folder / "real_dev"
+    if not (eval_dir / "summary.json").is_file():
+        run(
+            [
+                str(Path(sys.executable).with_name("dfgat-eval")),
+                "data=real_dev",
+                "data.max_pairs_per_set=20",
+                "robustness=true",
+                f"methods=[{','.join(METHODS)}]",
+                f"weights={weights}",
+                f"torch_threads={threads}",
+                f"hydra.run.dir={eval_dir}",
+            ]
+        )
+    point = {"label": label, "step": step, "epoch": epoch, "real_dev": per_drive_success(eval_dir)}
+    if epoch is not None:
+        point["synthetic_val"] = synthetic_val(runs, epoch)
+    point["evaluated_at"] = time.strftime("%Y-%m-%d %H:%M")
+    return point
+
+
+def read_curve(path: Path) -> list[dict]:
+    return (
+        [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    )
+
+
+def print_table(points: list[dict]) -> None:
+    print(
+        "| point | step | synthetic val (kp + RANSAC) | dev kp + RANSAC: all / balm / city 1 / city 2 / mulls "
+        "| dev default: all / balm / city 1 / city 2 / mulls | default median RRE |"
+    )
+    print("|---|---:|---:|---|---|---:|")
+    for point in sorted(points, key=lambda p: p["step"]):
+        dev = point["real_dev"]
+        cells = []
+        for method in METHODS:
+            row = dev[method]
+            cells.append(" / ".join(f"{row[key]:.1f}" if key in row else "-" for key in ("all", *DRIVES)))
+        val = point.get("synthetic_val", {}).get("val/success")
+        print(
+            f"| {point['label']} | {point['step']} | {'-' if val is None else f'{val:.1f}'} | {cells[0]} | {cells[1]} "
+            f"| {dev['dfgat']['rre_deg_median']:.2f} deg |"
+        )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("runs", type=Path, help="the campaign's run folder (recipe=campaign runs=...)")
+    parser.add_argument("--start", action="store_true", help="evaluate the shipped weights as step 0")
+    parser.add_argument("--table", action="store_true", help="print the curve, evaluate nothing")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads of the evaluation")
+    args = parser.parse_args()
+    curve_path = args.runs / "curve" / "curve.jsonl"
+    points = read_curve(curve_path)
+    if not args.table:
+        done = {point["step"] for point in points}
+        if args.start:
+            if 0 not in done:
+                points.append(evaluate(args.runs, "shipped", SHIPPED, 0, None, args.threads))
+        else:
+            last = args.runs / "backbone" / "checkpoints" / "last.ckpt"
+            if not last.is_file():
+                raise SystemExit(f"error: {last} does not exist yet: the backbone has not finished an epoch")
+            step, epoch = checkpoint_step(last)
+            if step not in done:
+                label = f"epoch_{epoch:03d}"
+                folder = args.runs / "curve" / label
+                folder.mkdir(parents=True, exist_ok=True)
+                frozen = folder / "last.ckpt"  # a copy: training may replace last.ckpt meanwhile
+                frozen.write_bytes(last.read_bytes())
+                weights = folder / "weights.pt"
+                if not weights.is_file():
+                    run(
+                        [
+                            sys.executable,
+                            "-m",
+                            "dfgat.weights",
+                            "export",
+                            "--backbone",
+                            str(frozen),
+                            "--matcher",
+                            str(SHIPPED),
+                            "--out",
+                            str(weights),
+                            "--keypoint-radius",
+                            "1.5",
+                            "--data",
+                            "synthetic_campaign (backbone); the shipped matcher",
+                            "--commands",
+                            "bench/campaign_curve.py",
+                        ]
+                    )
+                points.append(
+                    evaluate(args.runs, label, weights, step, epoch - 1 if epoch else 0, args.threads)
+                )
+        curve_path.parent.mkdir(parents=True, exist_ok=True)
+        curve_path.write_text("".join(json.dumps(point) + "\n" for point in points))
+    print_table(points)
+
+
+if __name__ == "__main__":
+    main()
