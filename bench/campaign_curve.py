@@ -114,6 +114,7 @@ def print_table(points: list[dict]) -> None:
             row = dev[method]
             cells.append(" / ".join(f"{row[key]:.1f}" if key in row else "-" for key in ("all", *DRIVES)))
         val = point.get("synthetic_val", {}).get("val/success")
+        val = None if val is None else 100.0 * val  # logged as a share
         print(
             f"| {point['label']} | {point['step']} | {'-' if val is None else f'{val:.1f}'} | {cells[0]} | {cells[1]} "
             f"| {dev['dfgat']['rre_deg_median']:.2f} deg |"
@@ -169,9 +170,7 @@ def main() -> None:
                             "bench/campaign_curve.py",
                         ]
                     )
-                points.append(
-                    evaluate(args.runs, label, weights, step, epoch - 1 if epoch else 0, args.threads)
-                )
+                points.append(evaluate(args.runs, label, weights, step, epoch, args.threads))
         curve_path.parent.mkdir(parents=True, exist_ok=True)
         curve_path.write_text("".join(json.dumps(point) + "\n" for point in points))
     print_table(points)

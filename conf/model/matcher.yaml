@@ -1,11 +1,12 @@
 # The DFGAT matcher (encoder -> dynamic graph attention -> Sinkhorn) and its training: Adam 1e-3,
 # then 1e-4 from epoch 15; gap loss; metrics at a confidence threshold.
 #   model/encoder=dfgat|pointnet|global|mdgat  model/schedule=dfgat|variant1|variant2|full
-#   model/loss=gap|superglue|triplet
+#   model/loss=gap|superglue|triplet  model/lr_schedule=step|plateau
 defaults:
   - encoder: dfgat    # its files place it at model.matcher.encoder
   - schedule: dfgat   # at model.schedule; the graph network reads it
   - loss: gap
+  - lr_schedule: step  # at model.scheduler: step (1e-3, then 1e-4 from epoch 15) | plateau
   - _self_
 
 _target_: dfgat.lit.matcher_module.MatcherModule
@@ -27,11 +28,7 @@ optimizer:
   _target_: torch.optim.Adam
   _partial_: true
   lr: 1.0e-3
-scheduler:  # 1e-3, then 1e-4 from epoch 15
-  _target_: torch.optim.lr_scheduler.MultiStepLR
-  _partial_: true
-  milestones: [15]
-  gamma: 0.1
+scheduler_monitor: val/f1   # what model/lr_schedule=plateau steps on
 match_radius: ${ground_truth.radius}   # the ground-truth rule (conf/ground_truth): labels for loss and metrics
 gt_rule: ${ground_truth.rule}
 min_positive_share: ${ground_truth.min_positive_share}

@@ -6,11 +6,16 @@
 # from the shipped one (experiment=backbone_campaign: 24 epochs of 1,600 pairs, about 5 hours on 2
 # CPU cores, run in chunks: a killed run resumes from its last.ckpt and repeats the run that was not
 # killed, epoch for epoch). `backbone_max_time` caps the backbone's total time over all its chunks.
+# Then the matcher on the new backbone's keypoints (experiment=matcher_campaign: warm-started from the
+# shipped matcher, the balanced gap loss, no fixed length: the learning rate drops and the run stops
+# when val F1 stops rising), once at 256 and once at 512 keypoints; the one whose best checkpoint
+# registers more val pairs is bundled with the backbone (`out`), and the bundle is evaluated.
 #   nohup dfgat-recipe recipe=campaign > logs/campaign/recipe.log 2>&1 &     # again after a stop: it resumes
 #   python bench/campaign_curve.py logs/campaign                             # the val curve so far
 name: campaign
 runs: logs/campaign
 backbone_max_time: "00:06:00:00"   # DD:HH:MM:SS, over all the chunks (Lightning keeps the time in last.ckpt)
+out: ${runs}/dfgat_campaign.pt      # the bundle; shipped as src/dfgat/weights/dfgat_synthetic.pt when it wins
 steps:
   synth:
     title: synthesise the campaign's drives (data=synthetic_campaign, sensor=campaign)
@@ -24,4 +29,44 @@ steps:
     title: backbone warm-started from the shipped one (max_time ${backbone_max_time})
     stage: train_backbone
     overrides: [experiment=backbone_campaign, "+trainer.max_time=${backbone_max_time}", test=false]
-done_message: "backbone: ${runs}/backbone"
+  backbone_bundle:
+    title: the new backbone under the shipped matcher (the curve's and the extraction's bundle)
+    stage: bundle
+    checkpoints: {backbone: backbone/best}
+    matcher: shipped
+    out: ${runs}/backbone_bundle.pt
+    data: synthetic_campaign (backbone); the shipped matcher
+    commands: dfgat-recipe recipe=campaign
+    keypoint_radius: 1.5
+  extract:
+    title: keypoint cache of the new backbone (512 keypoints a scan; train and val)
+    stage: extract
+    overrides: [data=synthetic_campaign, protocol=campaign, "splits=[train,val]", cache_name=campaign,
+                settings.num_keypoints=512, settings.keypoint_radius=1.5, "headings={train:2,val:1,test:1}",
+                "torch_threads=${torch_threads}"]
+    checkpoints: {ckpt_path: backbone/best}
+  matcher_k256:
+    title: matcher, 256 keypoints (until val F1 stops rising)
+    stage: train_matcher
+    overrides: [experiment=matcher_campaign, datamodule.num_keypoints=256, seed=0, test=false]
+  matcher_k512:
+    title: matcher, 512 keypoints (until val F1 stops rising)
+    stage: train_matcher
+    overrides: [experiment=matcher_campaign, datamodule.num_keypoints=512, seed=0, test=false]
+  bundle:
+    title: the bundle (the matcher that registers more val pairs)
+    stage: bundle_best
+    candidates: {k256: "${runs}/matcher_k256", k512: "${runs}/matcher_k512"}
+    monitor: val/selection
+    checkpoints: {backbone: backbone/best}
+    out: ${out}
+    data: synthetic_campaign (backbone and matcher)
+    commands: dfgat-recipe recipe=campaign (see MODEL_CARD.md)
+    keypoint_radius: 1.5
+  eval_dev:
+    title: the shared real dev drives (random headings; FPFH + RANSAC and KISS-Matcher beside)
+    stage: evaluate
+    overrides: [data=real_dev, data.max_pairs_per_set=20, robustness=true,
+                "methods=[fpfh_ransac,kiss_matcher,keypoints_ransac,dfgat]", "weights=${out}",
+                "torch_threads=${torch_threads}"]
+done_message: "weights: ${out}"

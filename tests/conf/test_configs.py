@@ -134,6 +134,7 @@ _GROUP_USES = {
     "model/encoder": ("train", "model/encoder={}"),
     "model/schedule": ("train", "model/schedule={}"),
     "model/loss": ("train", "model/loss={}"),
+    "model/lr_schedule": ("train", "model/lr_schedule={}"),
     "ground_truth": ("eval", "ground_truth={}"),
 }
 # options that belong to another root than the rest of their group

@@ -71,6 +71,7 @@ class JointModule(MatcherModule):
         thresholds_for_best: Sequence[float] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
         schedule: Mapping[str, Any] | None = None,
         attention_kernel: str = "fused",
+        scheduler_monitor: str | None = "val/f1",
     ):
         super().__init__(
             matcher,
@@ -84,6 +85,7 @@ class JointModule(MatcherModule):
             thresholds_for_best=thresholds_for_best,
             schedule=schedule,
             attention_kernel=attention_kernel,
+            scheduler_monitor=scheduler_monitor,
         )
         unsupported = set(getattr(matcher.encoder, "input_dims", {})) - JOINT_INPUTS
         if unsupported:
@@ -185,7 +187,9 @@ class JointModule(MatcherModule):
         groups = [{"params": list(self.matcher.parameters())}]
         if self.hparams.train_backbone:
             groups.append({"params": list(self.backbone.parameters()), "lr": float(self.hparams.backbone_lr)})
-        return optimizer_config(groups, self.optimizer_factory, self.scheduler_factory)
+        return optimizer_config(
+            groups, self.optimizer_factory, self.scheduler_factory, monitor=self.scheduler_monitor
+        )
 
     def transfer_batch_to_device(
         self, batch: dict[str, Any], device: torch.device, dataloader_idx: int

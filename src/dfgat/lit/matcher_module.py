@@ -138,6 +138,7 @@ class MatcherModule(L.LightningModule):
         pose_candidates: int = 128,
         pose_ransac_distance: float = 0.6,
         pose_ransac_iterations: int = 2000,
+        scheduler_monitor: str | None = "val/f1",
     ):
         super().__init__()
         # the modules and the optimiser factories are built from the config; keep them out of the
@@ -150,6 +151,7 @@ class MatcherModule(L.LightningModule):
         self.hparams.schedule = plain_config(schedule) if schedule is not None else None
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
+        self.scheduler_monitor = scheduler_monitor  # what a ReduceLROnPlateau scheduler steps on
         self.matcher = matcher
         set_attention_kernel(self.matcher, attention_kernel)
         self.loss = loss
@@ -307,7 +309,9 @@ class MatcherModule(L.LightningModule):
         self._log_stage("test")
 
     def configure_optimizers(self) -> dict[str, Any]:
-        return optimizer_config(self.parameters(), self.optimizer_factory, self.scheduler_factory)
+        return optimizer_config(
+            self.parameters(), self.optimizer_factory, self.scheduler_factory, monitor=self.scheduler_monitor
+        )
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # lets `dfgat.models.matcher.build_matcher` rebuild the network from the checkpoint alone

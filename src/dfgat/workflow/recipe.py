@@ -43,6 +43,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from dfgat.files.atomic import atomic_write_text
 from dfgat.files.settings import describe_differences, settings_differences
+from dfgat.workflow.choose import bundle_best
 from dfgat.workflow.handover import chosen_checkpoint
 from dfgat.workflow.job import log
 from dfgat.workflow.keep import keep_better, kept_summary
@@ -134,6 +135,7 @@ STAGES: dict[str, Stage] = {
     "bundle": Stage(_bundle, skip_when_done=True),
     "keep": Stage(keep_better),
     "kept": Stage(kept_summary),
+    "bundle_best": Stage(bundle_best, skip_when_done=True),
     "report": Stage(_report),
 }
 

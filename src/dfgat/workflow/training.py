@@ -41,6 +41,12 @@ def check_checkpoint(path: str | None) -> str | None:
     return str(Path(path).expanduser())
 
 
+# settings of a network that no weight depends on: a fine-tune may change them (the matcher's top-k
+# attention edges scale with the keypoint count, so a matcher trained at 256 keypoints starts a
+# 512-keypoint run with its k doubled)
+RUNTIME_SETTINGS = {"matcher": ("self_k", "cross_k", "sinkhorn_iterations")}
+
+
 def start_from_weights(model: Any, path: str) -> str:
     """Fine-tuning: copy the weights of a bundle's (or a checkpoint's) networks into the module's
     networks of the same names (`backbone` of BackboneModule, `matcher` of MatcherModule, both of
@@ -54,6 +60,8 @@ def start_from_weights(model: Any, path: str) -> str:
     starts = {name: starting_network(path, name) for name in names}
     for name, start in starts.items():
         differences = settings_differences(start.config, getattr(model, name).config)
+        for key in RUNTIME_SETTINGS.get(name, ()):  # no weights depend on them: the config's own apply
+            differences.pop(key, None)
         if differences:
             raise CheckpointError(
                 f"init_weights={path}: its {name} is not the one this config builds "
