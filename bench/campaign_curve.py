@@ -5,8 +5,11 @@ on the curve is not evaluated again), bundled with the shipped matcher, on the s
 (`data=real_dev`, 20 pairs a drive at most, every source at a seeded random heading): success per
 drive of the backbone's keypoints + RANSAC and of the full default (dfgat); beside it the synthetic
 val success the training logged at that epoch (keypoints + RANSAC on 60 campaign val pairs, random
-headings). `--start` adds the starting point: the shipped weights themselves, at step 0. The table
-is printed in Markdown (docs/benchmarks.md) from <runs>/curve/curve.jsonl.
+headings). `--start` adds the starting point: the shipped weights themselves, at step 0. With
+`--presets`, also the test pairs of the new sensor kinds' drives that bench/own_sensor_finetune.sh
+imported (data/own/<drive>: the solid-state walk, the rosette walk and street drive; DFGAT at random
+headings, as issue 29's zero-shot column). The table is printed in Markdown (docs/benchmarks.md)
+from <runs>/curve/curve.jsonl.
     python bench/campaign_curve.py logs/campaign --start      # once: the shipped weights
     python bench/campaign_curve.py logs/campaign              # every hour or so while it trains
     python bench/campaign_curve.py logs/campaign --table      # print only
@@ -29,6 +32,7 @@ import torch
 DRIVES = ("balm_os0_indoor", "kitti_raw_city_1", "kitti_raw_city_2", "mulls_kitti16")  # data=real_dev's order
 SHIPPED = Path(__file__).resolve().parents[1] / "src" / "dfgat" / "weights" / "dfgat_synthetic.pt"
 METHODS = ("keypoints_ransac", "dfgat")
+PRESET_DRIVES = ("solid_state_indoor", "rosette_indoor", "rosette_drive")  # data/own/<drive>, issue 29
 
 
 def run(command: list[str]) -> None:
@@ -72,7 +76,9 @@ def synthetic_val(runs: Path, epoch: int) -> dict[str, float]:
     return found
 
 
-def evaluate(runs: Path, label: str, weights: Path, step: int, epoch: int | None, threads: int) -> dict:
+def evaluate(
+    runs: Path, label: str, weights: Path, step: int, epoch: int | None, threads: int, presets: bool = False
+) -> dict:
     folder = runs / "curve" / label
     eval_dir = folder / "real_dev"
     if not (eval_dir / "summary.json").is_file():
@@ -89,10 +95,63 @@ def evaluate(runs: Path, label: str, weights: Path, step: int, epoch: int | None
             ]
         )
     point = {"label": label, "step": step, "epoch": epoch, "real_dev": per_drive_success(eval_dir)}
+    if presets:
+        point["presets"] = {}
+        for drive in PRESET_DRIVES:
+            if not (Path("data/own") / drive).is_dir():
+                continue
+            drive_dir = folder / drive
+            if not (drive_dir / "summary.json").is_file():
+                run(
+                    [
+                        str(Path(sys.executable).with_name("dfgat-eval")),
+                        "data=own",
+                        f"data.drive={drive}",
+                        "protocol=own_finetune",
+                        "split=test",
+                        "robustness=true",
+                        "methods=[keypoints_ransac,dfgat]",
+                        f"weights={weights}",
+                        f"torch_threads={threads}",
+                        f"hydra.run.dir={drive_dir}",
+                    ]
+                )
+            rows = json.loads((drive_dir / "summary.json").read_text())["methods"]
+            point["presets"][drive] = {method: rows[method]["success"] for method in METHODS}
     if epoch is not None:
         point["synthetic_val"] = synthetic_val(runs, epoch)
     point["evaluated_at"] = time.strftime("%Y-%m-%d %H:%M")
     return point
+
+
+def export(folder: Path, last: Path) -> Path:
+    """A copy of last.ckpt (training may replace it meanwhile) bundled with the shipped matcher."""
+    folder.mkdir(parents=True, exist_ok=True)
+    frozen = folder / "last.ckpt"
+    frozen.write_bytes(last.read_bytes())
+    weights = folder / "weights.pt"
+    if not weights.is_file():
+        run(
+            [
+                sys.executable,
+                "-m",
+                "dfgat.weights",
+                "export",
+                "--backbone",
+                str(frozen),
+                "--matcher",
+                str(SHIPPED),
+                "--out",
+                str(weights),
+                "--keypoint-radius",
+                "1.5",
+                "--data",
+                "synthetic_campaign (backbone); the shipped matcher",
+                "--commands",
+                "bench/campaign_curve.py",
+            ]
+        )
+    return weights
 
 
 def read_curve(path: Path) -> list[dict]:
@@ -104,9 +163,11 @@ def read_curve(path: Path) -> list[dict]:
 def print_table(points: list[dict]) -> None:
     print(
         "| point | step | synthetic val (kp + RANSAC) | dev kp + RANSAC: all / balm / city 1 / city 2 / mulls "
-        "| dev default: all / balm / city 1 / city 2 / mulls | default median RRE |"
+        "| dev default: all / balm / city 1 / city 2 / mulls | default median RRE "
+        "| new kinds, kp + RANSAC: solid-state walk / rosette walk / rosette street "
+        "| new kinds, default: solid-state walk / rosette walk / rosette street |"
     )
-    print("|---|---:|---:|---|---|---:|")
+    print("|---|---:|---:|---|---|---:|---|---|")
     for point in sorted(points, key=lambda p: p["step"]):
         dev = point["real_dev"]
         cells = []
@@ -115,9 +176,15 @@ def print_table(points: list[dict]) -> None:
             cells.append(" / ".join(f"{row[key]:.1f}" if key in row else "-" for key in ("all", *DRIVES)))
         val = point.get("synthetic_val", {}).get("val/success")
         val = None if val is None else 100.0 * val  # logged as a share
+        presets = point.get("presets", {})
         print(
             f"| {point['label']} | {point['step']} | {'-' if val is None else f'{val:.1f}'} | {cells[0]} | {cells[1]} "
-            f"| {dev['dfgat']['rre_deg_median']:.2f} deg |"
+            f"| {dev['dfgat']['rre_deg_median']:.2f} deg "
+            + "".join(
+                f"| {' / '.join(f'{presets[d][m]:.1f}' if d in presets else '-' for d in PRESET_DRIVES)} "
+                for m in METHODS
+            )
+            + "|"
         )
 
 
@@ -129,48 +196,37 @@ def main() -> None:
     parser.add_argument("--start", action="store_true", help="evaluate the shipped weights as step 0")
     parser.add_argument("--table", action="store_true", help="print the curve, evaluate nothing")
     parser.add_argument("--threads", type=int, default=1, help="torch threads of the evaluation")
+    parser.add_argument("--presets", action="store_true", help="also the new sensor kinds' drives (data/own)")
     args = parser.parse_args()
     curve_path = args.runs / "curve" / "curve.jsonl"
     points = read_curve(curve_path)
     if not args.table:
-        done = {point["step"] for point in points}
+        by_step = {point["step"]: point for point in points}
         if args.start:
-            if 0 not in done:
-                points.append(evaluate(args.runs, "shipped", SHIPPED, 0, None, args.threads))
+            by_step.setdefault(0, None)
+            labels = {0: ("shipped", SHIPPED, None)}
         else:
             last = args.runs / "backbone" / "checkpoints" / "last.ckpt"
             if not last.is_file():
                 raise SystemExit(f"error: {last} does not exist yet: the backbone has not finished an epoch")
             step, epoch = checkpoint_step(last)
-            if step not in done:
-                label = f"epoch_{epoch:03d}"
-                folder = args.runs / "curve" / label
-                folder.mkdir(parents=True, exist_ok=True)
-                frozen = folder / "last.ckpt"  # a copy: training may replace last.ckpt meanwhile
-                frozen.write_bytes(last.read_bytes())
-                weights = folder / "weights.pt"
-                if not weights.is_file():
-                    run(
-                        [
-                            sys.executable,
-                            "-m",
-                            "dfgat.weights",
-                            "export",
-                            "--backbone",
-                            str(frozen),
-                            "--matcher",
-                            str(SHIPPED),
-                            "--out",
-                            str(weights),
-                            "--keypoint-radius",
-                            "1.5",
-                            "--data",
-                            "synthetic_campaign (backbone); the shipped matcher",
-                            "--commands",
-                            "bench/campaign_curve.py",
-                        ]
-                    )
-                points.append(evaluate(args.runs, label, weights, step, epoch, args.threads))
+            label = f"epoch_{epoch:03d}"
+            if step not in by_step:
+                by_step[step] = None
+                export(args.runs / "curve" / label, last)
+            labels = {step: (label, args.runs / "curve" / label / "weights.pt", epoch)}
+        for step, point in sorted(by_step.items()):
+            if point is not None and (not args.presets or "presets" in point):
+                continue  # on the curve already
+            label, weights, epoch = labels.get(step) or (
+                point["label"],
+                SHIPPED
+                if point["label"] == "shipped"
+                else args.runs / "curve" / point["label"] / "weights.pt",
+                point["epoch"],
+            )
+            by_step[step] = evaluate(args.runs, label, weights, step, epoch, args.threads, args.presets)
+        points = [by_step[step] for step in sorted(by_step)]
         curve_path.parent.mkdir(parents=True, exist_ok=True)
         curve_path.write_text("".join(json.dumps(point) + "\n" for point in points))
     print_table(points)
