@@ -24,11 +24,12 @@ from omegaconf import OmegaConf
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import IcpSettings, icp_drop_reason
-from dfgat.data.scan_import import ODOMETRY_METHODS, import_scan_folder
+from dfgat.data.scan_import import import_scan_folder
 from dfgat.geometry.registration import icp
 from dfgat.geometry.se3 import invert
 from dfgat.metrics.registration import transform_errors
-from dfgat.workflow.stages import odometry_options, shipped_odometry
+from dfgat.pipelines.odometry import ODOMETRY_METHODS, drive_poser
+from dfgat.workflow.stages import shipped_odometry
 
 DEV = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real" / "dev"
 PROTOCOL = Path(__file__).resolve().parents[1] / "conf" / "protocol" / "own_drive.yaml"
@@ -75,7 +76,7 @@ def main() -> int:
             odometry["kiss_icp"]["max_range"] = args.max_range
             root = Path(scratch) / "kitti"
             summary = import_scan_folder(
-                folder, root, progress=False, **odometry_options(odometry, root, progress=False)
+                folder, root, progress=False, pose_drive=drive_poser(odometry, root, progress=False)
             )
             odometry_s = time.perf_counter() - started
             drive = KittiOdometry(Path(scratch) / "kitti")[0]

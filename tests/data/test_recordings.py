@@ -124,7 +124,7 @@ def test_a_recording_imports_as_a_kitti_sequence_and_resumes(kind, scans, tmp_pa
 
     # an import cut short: the scans written are kept (here one made unlike its source), the rest written
     manifest = json.loads((out / "import.json").read_text())
-    (out / "import.json").write_text(json.dumps({"settings": manifest["settings"], "complete": False}))
+    (out / "import.json").write_text(json.dumps({**manifest, "complete": False}))
     kept = sequence / "velodyne" / "000000.bin"
     kept.write_bytes(np.zeros((3, 4), dtype="<f4").tobytes())
     (sequence / "velodyne" / "000003.bin").unlink()

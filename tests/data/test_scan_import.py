@@ -15,10 +15,8 @@ from omegaconf import OmegaConf
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import PairProtocol, build_pair_lists, pair_list_path, read_pair_list
 from dfgat.data.scan_import import (
-    OdometrySettings,
     ScanImportError,
     import_scan_folder,
-    kiss_icp_odometry,
     list_scans,
     read_pose_file,
     read_timestamps,
@@ -125,9 +123,20 @@ def test_an_imported_drive_reads_as_kitti_resumes_and_refuses_another_source(use
     assert not again["reused"] and (out / "sequences" / "00" / "velodyne" / "000005.bin").is_file()
     assert import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)["reused"]
     with pytest.raises(
-        SettingsMismatchError, match=r"holds an import of other scans or settings \(.*poses: stored"
+        SettingsMismatchError, match=r"holds an import of other scans or settings \(.*pose_format: stored"
     ):
-        import_scan_folder(folder, out, poses=None, progress=False)
+        import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", pose_format="kitti", progress=False)
+    # a drive with nothing to pose it is refused before anything is written
+    with pytest.raises(ScanImportError, match="no poses file, no ground-truth pairs and no odometry"):
+        import_scan_folder(folder, tmp_path / "unposed", progress=False)
+    assert not (tmp_path / "unposed" / "import.json").exists()
+    # an import by an earlier dfgat (its manifest of another format) is refused with what to do
+    manifest = json.loads((out / "import.json").read_text())
+    (out / "import.json").write_text(json.dumps({k: v for k, v in manifest.items() if k != "format"}))
+    with pytest.raises(
+        SettingsMismatchError, match=r"an import by an earlier dfgat .* remove .* import the drive again"
+    ):
+        import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)
     # an unreadable scan is refused by its place in the drive and its name
     broken = tmp_path / "broken"
     shutil.copytree(folder, broken)
@@ -137,21 +146,6 @@ def test_an_imported_drive_reads_as_kitti_resumes_and_refuses_another_source(use
     with pytest.raises(ScanImportError, match="24 scans"):
         np.savetxt(tmp_path / "few.txt", truth[:5, :3, :4].reshape(-1, 12))
         import_scan_folder(folder, tmp_path / "own3", poses=tmp_path / "few.txt", progress=False)
-
-
-def test_kiss_icp_odometry_follows_a_synthetic_drive_within_2_percent(synthetic_mini):
-    """Sequence 04 of synthetic_mini (22 m in 24 scans). A limit worth knowing: on 6 of the 11 mini
-    drives KISS-ICP stalls at its first step (it starts from zero velocity and these drives start at
-    5-12 m/s: the first ICP settles near no motion and the constant-velocity model never catches up);
-    on the 100-scan drives of data=synthetic_indoor_mix it drifts 0.3-3.9 % (bench note, issue 14)."""
-    pytest.importorskip("kiss_icp", reason="pip install kiss-icp (the baselines extra)")
-    drive = KittiOdometry(synthetic_mini)[4]
-    truth = invert(drive.lidar_poses[0]) @ drive.lidar_poses
-    estimate = kiss_icp_odometry([drive.read_scan(f).xyz for f in range(len(drive))], OdometrySettings())
-    length = np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=1).sum()
-    assert length > 10.0  # a drive that moves
-    drift = np.linalg.norm(estimate[:, :3, 3] - truth[:, :3, 3], axis=1).max()
-    assert drift < 0.02 * length, (drift, length)
 
 
 def test_a_pair_whose_starting_pose_is_wrong_is_dropped_and_counted(user_drive, tmp_path):

@@ -11,7 +11,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from dfgat.data.kitti import KittiOdometry
-from dfgat.data.scan_import import import_scan_folder, kiss_icp_odometry
+from dfgat.data.scan_import import import_scan_folder
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 from dfgat.pipelines.drive_odometry import (
     DriveOdometrySettings,
@@ -20,8 +20,8 @@ from dfgat.pipelines.drive_odometry import (
     edge_disagreement,
     optimise_pose_graph,
 )
+from dfgat.pipelines.odometry import drive_poser, kiss_icp_odometry
 from dfgat.pipelines.register import DFGATRegistration
-from dfgat.workflow.stages import odometry_options
 from helpers.configs import compose_config
 
 KEYFRAME_STRIDE = 4  # every 4th scan of a 10 Hz synthetic drive: 3-4 m apart
@@ -104,7 +104,7 @@ def test_auto_odometry_poses_a_keyframe_drive_kiss_icp_loses_and_resumes_its_edg
 
     def run() -> dict:
         return import_scan_folder(
-            folder, out, progress=False, **odometry_options(odometry, out, progress=False)
+            folder, out, progress=False, pose_drive=drive_poser(odometry, out, progress=False)
         )
 
     summary = run()

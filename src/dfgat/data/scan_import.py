@@ -27,8 +27,7 @@ import json
 import logging
 import re
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -43,7 +42,6 @@ from dfgat.data.recordings import RecordedScan, Recording, RecordingError, open_
 from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
 from dfgat.files.settings import (
     SettingsMismatchError,
-    checked_dataclass,
     describe_differences,
     settings_differences,
 )
@@ -52,6 +50,7 @@ from dfgat.geometry.se3 import invert
 log = logging.getLogger(__name__)
 POSE_FORMATS = {12: "kitti", 8: "tum", 16: "matrix"}
 MANIFEST = "import.json"
+MANIFEST_FORMAT = "dfgat-import/2"  # 2: the odometry's settings under one key, the poser's record
 STAMPS_FILE = "stamps.txt"  # beside times.txt: a recording's header stamps, integer nanoseconds
 SCAN_PERIOD_S = 0.1  # when the folder has no times.txt: a 10 Hz spinning LiDAR
 
@@ -181,151 +180,6 @@ def _size(pose_format: str) -> int:
     return {name: size for size, name in POSE_FORMATS.items()}[pose_format]
 
 
-@dataclass(frozen=True)
-class OdometrySettings:
-    """KISS-ICP's settings that matter here (its defaults otherwise; voxel = max_range / 100 as its
-    pipeline does). No deskewing: a folder of scans carries no per-point times."""
-
-    max_range: float = 100.0
-    min_range: float = 0.5
-    voxel_size: float | None = None
-
-
-def kiss_icp_odometry(
-    scans: Sequence[np.ndarray], settings: OdometrySettings = OdometrySettings()
-) -> np.ndarray:
-    """LiDAR odometry over consecutive scans (S of (N_s, 3)) -> (S, 4, 4) poses of each scan in the
-    frame of the first, with KISS-ICP (optional dependency: pip install kiss-icp)."""
-    try:
-        from kiss_icp.config import KISSConfig
-        from kiss_icp.kiss_icp import KissICP
-    except ImportError as error:
-        raise ScanImportError(
-            "odometry needs KISS-ICP: pip install kiss-icp (or give the drive's poses: data.poses=FILE)"
-        ) from error
-    config = KISSConfig()
-    config.data.max_range = float(settings.max_range)
-    config.data.min_range = float(settings.min_range)
-    config.data.deskew = False
-    config.mapping.voxel_size = float(settings.voxel_size or settings.max_range / 100.0)
-    odometry = KissICP(config=config)
-    poses = []
-    for scan in scans:
-        odometry.register_frame(np.asarray(scan, dtype=np.float64), np.zeros(0))
-        poses.append(np.array(odometry.last_pose, dtype=np.float64))
-    return np.stack(poses)
-
-
-# how a drive without a poses file is posed (conf/odometry): auto checks KISS-ICP and falls back
-ODOMETRY_METHODS = ("auto", "kiss_icp", "registration")
-
-
-@dataclass(frozen=True)
-class OdometryCheck:
-    """When KISS-ICP's motion is implausible (odometry=auto). A step between consecutive scans fails
-    when point-to-plane ICP from it (`max_correspondence_distance`, clouds voxelised at `voxel_size`)
-    keeps under `min_fitness` of the scan or moves it further than `max_correction_m` / `_deg`, or,
-    for `registration_samples` steps spread over the drive, when registration (which needs no motion
-    prior) puts the scan further than that from where KISS-ICP does: ICP shares odometry's blind
-    spot (along a featureless road or corridor it stays where it starts, with a good fit), an
-    independent registration does not. More than `max_failed_share` of the checked steps failing
-    is implausible."""
-
-    max_correspondence_distance: float = 0.3
-    voxel_size: float = 0.1
-    min_fitness: float = 0.3
-    max_correction_m: float = 0.5
-    max_correction_deg: float = 2.0
-    max_failed_share: float = 0.1
-    registration_samples: int = 8
-
-
-def failed_steps(
-    clouds: Sequence[np.ndarray],
-    poses: np.ndarray,
-    check: OdometryCheck,
-    register_steps: Callable[[Sequence[np.ndarray], list[int]], dict[int, np.ndarray | None]] | None = None,
-) -> list[int]:
-    """The steps i (scan i-1 -> scan i, i >= 1) of `poses` (S, 4, 4) that the check does not confirm
-    (OdometryCheck). `register_steps(clouds, steps)` -> {i: T of
-    scan i into scan i-1, None when it cannot be trusted} is the independent registration of the
-    sampled steps; without it only ICP checks."""
-    from dfgat.geometry.registration import icp
-    from dfgat.geometry.se3 import rotation_angle_deg
-
-    def too_far(moved: np.ndarray) -> bool:
-        return bool(
-            np.linalg.norm(moved[:3, 3]) > check.max_correction_m
-            or rotation_angle_deg(moved[:3, :3]) > check.max_correction_deg
-        )
-
-    failed = set()
-    for index in range(1, len(clouds)):
-        step = invert(poses[index - 1]) @ poses[index]
-        refined = icp(
-            clouds[index],
-            clouds[index - 1],
-            init=step,
-            max_correspondence_distance=check.max_correspondence_distance,
-            max_iteration=50,
-            voxel_size=check.voxel_size,
-            method="point_to_plane",
-        )
-        if refined.fitness < check.min_fitness or too_far(invert(step) @ refined.transformation):
-            failed.add(index)
-    if register_steps is not None and check.registration_samples > 0 and len(clouds) > 1:
-        count = min(check.registration_samples, len(clouds) - 1)
-        sampled = [int(i) for i in np.unique(np.linspace(1, len(clouds) - 1, count).round().astype(int))]
-        for index, registered in register_steps(clouds, sampled).items():
-            step = invert(poses[index - 1]) @ poses[index]
-            if registered is not None and too_far(invert(step) @ registered):
-                failed.add(index)
-    return sorted(failed)
-
-
-class RegistrationOdometry(Protocol):
-    """Registration odometry, given by the caller (it needs the trained networks, which data/ does
-    not load): `clouds` -> (poses (S, 4, 4) in the first scan's frame, a summary); `steps(clouds,
-    indices)` -> {i: T of scan i into scan i-1, None when it cannot be trusted}."""
-
-    def __call__(self, clouds: Sequence[np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]: ...
-
-    def steps(self, clouds: Sequence[np.ndarray], indices: list[int]) -> dict[int, np.ndarray | None]: ...
-
-
-def drive_poses(
-    clouds: Sequence[np.ndarray],
-    method: str,
-    odometry: OdometrySettings,
-    check: OdometryCheck,
-    register_drive: RegistrationOdometry | None,
-) -> tuple[np.ndarray, str, dict[str, Any]]:
-    """The poses of a drive without a poses file, by `method` (ODOMETRY_METHODS) -> (poses, where
-    they came from, what to report: how many scans were posed each way)."""
-    if method not in ODOMETRY_METHODS:
-        raise ScanImportError(f"odometry.method={method!r}: expected one of {', '.join(ODOMETRY_METHODS)}")
-    report: dict[str, Any] = {}
-    if method in ("auto", "kiss_icp"):
-        poses = kiss_icp_odometry(clouds, odometry)
-        if method == "kiss_icp":
-            return poses, "KISS-ICP odometry", {"posed": {"kiss_icp": len(clouds)}}
-        failed = failed_steps(clouds, poses, check, register_drive.steps if register_drive else None)
-        report["kiss_icp_failed_steps"] = len(failed)
-        steps = len(clouds) - 1
-        if len(failed) <= check.max_failed_share * max(steps, 1):
-            return poses, "KISS-ICP odometry (checked)", {**report, "posed": {"kiss_icp": len(clouds)}}
-        log.info(
-            "KISS-ICP's motion is implausible (%d of %d steps fail the check): registration odometry",
-            len(failed),
-            steps,
-        )
-    if register_drive is None:
-        raise ScanImportError("registration odometry needs a registration pipeline (odometry.registration)")
-    poses, summary = register_drive(clouds)
-    source = "registration odometry" + (" (KISS-ICP's motion was implausible)" if method == "auto" else "")
-    return poses, source, {**report, "posed": summary.get("posed", {}), "registration": summary}
-
-
 def _source_fingerprint(scans: Sequence[Path] | Recording) -> list[list[Any]]:
     if isinstance(scans, Recording):
         return scans.fingerprint()
@@ -360,32 +214,38 @@ def _recording_times(stamps_ns: Sequence[int], recording: Recording) -> np.ndarr
     return (stamps - stamps[0]) / 1e9
 
 
+class DrivePoser(Protocol):
+    """What poses a drive that comes without a poses file (dfgat.pipelines.odometry.DrivePoser: KISS-ICP,
+    its check, registration odometry): the drive's clouds -> (poses (S, 4, 4) in the first scan's
+    frame, where they came from, what to report). `record`: what the manifest keeps of its settings."""
+
+    @property
+    def record(self) -> Mapping[str, Any]: ...
+
+    def __call__(self, clouds: Sequence[np.ndarray]) -> tuple[np.ndarray, str, dict[str, Any]]: ...
+
+
 @holds_folder_lock("out_root", "dfgat-pairs (scan import)")
 def import_scan_folder(
     folder: str | Path,
     out_root: str | Path,
     poses: str | Path | None = None,
     pose_format: str = "auto",
-    odometry: OdometrySettings = OdometrySettings(),
     min_points: int = 100,
     progress: bool = True,
     pairs: str | Path | None = None,
-    odometry_method: str = "kiss_icp",
-    odometry_check: OdometryCheck = OdometryCheck(),
-    register_drive: RegistrationOdometry | None = None,
-    registration_key: Mapping[str, Any] | None = None,
+    pose_drive: DrivePoser | None = None,
     topic: str | None = None,
     meta: str | Path | None = None,
 ) -> dict[str, Any]:
     """Import one drive (module docstring) as sequence 00 of a KITTI root. Resumable: scans already
     converted are kept, and a complete import with the same source and settings is reused; another
     source or settings are refused by name. Poses: the user's file when given (one pose per scan,
-    re-expressed in the first scan's frame), else KISS-ICP odometry, else none when the user gives
-    ground-truth `pairs` (a pairs file, `dfgat.data.ground_truth_pairs`; copied beside the scans, every row
-    checked first). `folder` may be a recording instead (`dfgat.data.recordings`; `topic` picks its
-    point-cloud topic, `meta` is an Ouster pcap's metadata .json): read whole on every run, its scans
-    already written kept. Odometry by `odometry_method` (`drive_poses`): KISS-ICP, registration
-    (`register_drive`, whose settings `registration_key` records), or auto. Returns a summary."""
+    re-expressed in the first scan's frame), else none when the user gives ground-truth `pairs` (a
+    pairs file, `dfgat.data.ground_truth_pairs`; copied beside the scans, every row checked first),
+    else `pose_drive`'s (odometry: dfgat.pipelines.odometry.drive_poser). `folder` may be a recording
+    instead (`dfgat.data.recordings`; `topic` picks its point-cloud topic, `meta` is an Ouster pcap's
+    metadata .json): read whole on every run, its scans already written kept. Returns a summary."""
     from tqdm import tqdm
 
     folder, out_root = Path(folder).expanduser(), Path(out_root).expanduser()
@@ -397,23 +257,24 @@ def import_scan_folder(
             f"{folder}: {len(recording)} scan(s) on topic {recording.topic}; a drive needs at least 2"
         )
     times = read_timestamps(folder, len(scans)) if recording is None else None  # else from the stamps
-    settings = {
+    run_odometry = not poses and not pairs
+    if run_odometry and pose_drive is None:
+        raise ScanImportError(
+            f"{folder}: no poses file, no ground-truth pairs and no odometry to pose the drive; give "
+            "data.poses=FILE or data.pairs=FILE, or let conf/odometry pose it"
+        )
+    settings: dict[str, Any] = {
         "source": str(folder.resolve()),
         "scans": _source_fingerprint(scans),
-        "poses": str(Path(poses).expanduser().resolve()) if poses else "kiss_icp",
+        "poses": str(Path(poses).expanduser().resolve()) if poses else "odometry",
         "pose_format": pose_format,
-        "odometry": asdict(odometry),
         "min_points": int(min_points),
     }
-    if not poses and not pairs:  # recorded only where odometry runs: its method and what it reads
-        settings["odometry_method"] = odometry_method
-        if odometry_method == "auto":
-            settings["odometry_check"] = asdict(odometry_check)
-        if odometry_method != "kiss_icp":
-            settings["registration"] = dict(registration_key or {})
-    if recording is not None:  # recorded only for recordings, so folder imports keep their manifest
+    if run_odometry:  # the odometry's method and everything it reads
+        settings["odometry"] = dict(pose_drive.record)
+    if recording is not None:
         settings["recording"] = {"kind": recording.kind, "topic": recording.topic}
-    if pairs:  # recorded only when given, so imports made before pairs files keep their manifest
+    if pairs:
         pairs = Path(pairs).expanduser()
         try:
             num_given = len(read_pairs_file(pairs, num_scans=len(scans)))
@@ -425,14 +286,16 @@ def import_scan_folder(
     manifest_path = out_root / MANIFEST
     if manifest_path.is_file():
         stored = json.loads(manifest_path.read_text())
-        if "odometry_method" in settings and stored.get("settings", {}).get("poses") == "kiss_icp":
-            # imports made before the odometry methods ran KISS-ICP alone
-            stored["settings"].setdefault("odometry_method", "kiss_icp")
+        if stored.get("format") != MANIFEST_FORMAT:
+            raise SettingsMismatchError(
+                f"{manifest_path}: an import by an earlier dfgat (format {stored.get('format', 'none')}, "
+                f"expected {MANIFEST_FORMAT}); remove {out_root} and import the drive again"
+            )
         differences = settings_differences(stored.get("settings", {}), settings)
         if differences:
             raise SettingsMismatchError(
                 f"{out_root}: holds an import of other scans or settings ({describe_differences(differences)}); "
-                "import into another folder (data.kitti_root=...) or remove it"
+                "import into another folder (another data.drive name) or remove it"
             )
         if stored.get("complete"):
             return {**stored["summary"], "reused": True}
@@ -440,14 +303,16 @@ def import_scan_folder(
     velodyne = sequence_dir / "velodyne"
     velodyne.mkdir(parents=True, exist_ok=True)
     (out_root / "poses").mkdir(exist_ok=True)
-    atomic_write_text(manifest_path, json.dumps({"settings": settings, "complete": False}, indent=2))
+    atomic_write_text(
+        manifest_path,
+        json.dumps({"format": MANIFEST_FORMAT, "settings": settings, "complete": False}, indent=2),
+    )
 
     user_poses = read_pose_file(poses, pose_format) if poses else None
     if user_poses is not None and len(user_poses) != len(scans):
         raise ScanImportError(f"{poses}: {len(user_poses)} poses for the {len(scans)} scans of {folder}")
     started = time.perf_counter()
     clouds = []
-    run_odometry = user_poses is None and not pairs
     stamps_ns: list[int] = []
     for index, scan in enumerate(tqdm(scans, desc="scans", unit="scan", disable=not progress)):
         target = velodyne / f"{index:06d}.bin"
@@ -470,9 +335,7 @@ def import_scan_folder(
         lidar_poses = invert(user_poses[0]) @ user_poses  # in the frame of the first scan
         source = f"poses file {poses}"
     elif run_odometry:
-        lidar_poses, source, odometry_report = drive_poses(
-            clouds, odometry_method, odometry, odometry_check, register_drive
-        )
+        lidar_poses, source, odometry_report = pose_drive(clouds)
     else:
         source = "none (ground-truth pairs given)"
     # Tr = identity: cam0 is the LiDAR frame, so KITTI's cam0 poses are the LiDAR poses
@@ -496,12 +359,10 @@ def import_scan_folder(
         summary["given_pairs"] = num_given
     summary["seconds"] = time.perf_counter() - started
     atomic_write_text(
-        manifest_path, json.dumps({"settings": settings, "complete": True, "summary": summary}, indent=2)
+        manifest_path,
+        json.dumps(
+            {"format": MANIFEST_FORMAT, "settings": settings, "complete": True, "summary": summary}, indent=2
+        ),
     )
     log.info("imported %d scans of %s (poses: %s) into %s", len(scans), folder, source, out_root)
     return {**summary, "reused": False}
-
-
-def odometry_settings(config: Mapping[str, Any] | None) -> OdometrySettings:
-    """A config mapping (`odometry.kiss_icp`) -> OdometrySettings, unknown keys refused by name."""
-    return checked_dataclass(OdometrySettings, config, "odometry.kiss_icp")

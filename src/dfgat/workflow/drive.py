@@ -47,8 +47,8 @@ def register_whole_drive(
     into `out` (module docstring) with `odometry` (conf/odometry/auto.yaml's mapping; its method
     is used as given: registration, auto or kiss_icp). Returns the summary written to summary.json."""
     from dfgat.data.scan_import import import_scan_folder
+    from dfgat.pipelines.odometry import drive_poser
     from dfgat.viz.birdseye import render_birds_eye
-    from dfgat.workflow.stages import odometry_options
 
     out = Path(out).expanduser()
     root = out / "kitti"
@@ -57,7 +57,7 @@ def register_whole_drive(
         root,
         min_points=min_points,
         progress=progress,
-        **odometry_options(odometry, root, progress),
+        pose_drive=drive_poser(odometry, root, progress),
         topic=topic,
         meta=meta,
     )

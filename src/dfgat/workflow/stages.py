@@ -5,14 +5,11 @@ reused, when an earlier run finished it with the same settings), a summary out. 
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from dfgat.files.settings import checked_dataclass
 from dfgat.workflow.job import log, optional_count, print_config, required_value, save_run_info
 
 
@@ -66,8 +63,10 @@ def build_pairs(cfg: DictConfig) -> dict:
     protocol = PairProtocol.from_config(OmegaConf.to_container(cfg.protocol, resolve=True))
     if cfg.data.get("scans"):  # data=own: a folder of scans or a recording becomes a KITTI sequence first
         from dfgat.data.scan_import import import_scan_folder
+        from dfgat.pipelines.odometry import drive_poser
 
         root = Path(cfg.data.root).resolve()
+        needs_odometry = not cfg.data.poses and not cfg.data.get("pairs")
         imported = import_scan_folder(
             cfg.data.scans,
             root,
@@ -75,7 +74,11 @@ def build_pairs(cfg: DictConfig) -> dict:
             pose_format=str(cfg.data.pose_format),
             min_points=int(cfg.data.min_points),
             pairs=cfg.data.get("pairs"),
-            **odometry_options(OmegaConf.to_container(cfg.odometry, resolve=True), root),
+            pose_drive=(
+                drive_poser(OmegaConf.to_container(cfg.odometry, resolve=True), root)
+                if needs_odometry
+                else None
+            ),
             topic=cfg.data.get("topic"),
             meta=cfg.data.get("meta"),
         )
@@ -92,90 +95,6 @@ def build_pairs(cfg: DictConfig) -> dict:
         state = "reused" if info["reused"] else f"built, {info.get('dropped', 0)} dropped"
         log.info("%s: %d pairs (%s) -> %s", split, info["pairs"], state, info["path"])
     return summary
-
-
-class DriveRegistration:
-    """Registration odometry of `odometry.registration` (conf/odometry/auto.yaml) for an import into
-    `root` (`dfgat.data.scan_import.RegistrationOdometry`): the weights are loaded when first used
-    (a drive KISS-ICP poses never loads them), and a drive's edges are journalled under
-    root/odometry/ so a killed import resumes. `key`: what the import records (weights by content)."""
-
-    def __init__(self, settings: dict, root: Path, progress: bool = True):
-        from dfgat.checkpoints import file_sha1
-        from dfgat.pipelines.drive_odometry import DriveOdometrySettings, settings_record
-        from dfgat.weights import DEFAULT_WEIGHTS
-
-        settings = dict(settings)
-        self.weights = Path(settings.pop("weights") or DEFAULT_WEIGHTS).expanduser()
-        self.device = str(settings.pop("device"))
-        self.settings = checked_dataclass(DriveOdometrySettings, settings, "odometry.registration")
-        if not self.weights.is_file():
-            raise FileNotFoundError(f"odometry.registration.weights={self.weights}: no such weights file")
-        self.root = Path(root)
-        self.progress = progress
-        self.key = {"weights_sha1": file_sha1(self.weights), "settings": settings_record(self.settings)}
-        self._pipeline: Any = None
-
-    @property
-    def pipeline(self) -> Any:
-        if self._pipeline is None:
-            from dfgat.pipelines.register import DFGATRegistration
-            from dfgat.weights import load_weights
-
-            self._pipeline = DFGATRegistration(load_weights(self.weights), device=self.device)
-        return self._pipeline
-
-    def _journal(self, clouds: Sequence[np.ndarray]) -> Any:
-        from dfgat.pipelines.drive_odometry import edges_journal
-
-        scans = [[len(c), float(np.asarray(c, dtype=np.float64).sum())] for c in clouds]
-        journal = edges_journal(self.root / "odometry", {**self.key, "scans": scans})
-        journal.path.parent.mkdir(parents=True, exist_ok=True)
-        return journal
-
-    def __call__(self, clouds: Sequence[np.ndarray]) -> tuple[np.ndarray, dict]:
-        from dfgat.pipelines.drive_odometry import register_drive
-
-        odometry = register_drive(
-            lambda i: clouds[i],
-            len(clouds),
-            self.pipeline,
-            self.settings,
-            self._journal(clouds),
-            self.progress,
-        )
-        return odometry.poses, odometry.summary()
-
-    def steps(self, clouds: Sequence[np.ndarray], indices: Sequence[int]) -> dict[int, np.ndarray | None]:
-        """Steps i (scan i into scan i-1) registered as the drive's consecutive edges, in the same
-        journal: the drive's registration, if it follows, reuses them."""
-        from dfgat.pipelines.drive_odometry import register_edges
-
-        wanted = [(int(i), int(i) - 1) for i in indices]
-        edges = register_edges(
-            lambda i: clouds[i], wanted, self.pipeline, self.settings, self._journal(clouds), self.progress
-        )
-        return {
-            i: (edges[(i, i - 1)].transformation if edges[(i, i - 1)].trusted else None) for i, _ in wanted
-        }
-
-
-def odometry_options(odometry: dict, root: Path, progress: bool = True) -> dict[str, Any]:
-    """`import_scan_folder`'s odometry arguments for an import into `root` from conf/odometry's
-    mapping (method, kiss_icp, check, registration; unknown keys refused by name)."""
-    from dfgat.data.scan_import import OdometryCheck, odometry_settings
-
-    method = str(odometry["method"])
-    registration = (
-        DriveRegistration(odometry["registration"], root, progress) if method != "kiss_icp" else None
-    )
-    return {
-        "odometry": odometry_settings(odometry["kiss_icp"]),
-        "odometry_method": method,
-        "odometry_check": checked_dataclass(OdometryCheck, odometry["check"], "odometry.check"),
-        "register_drive": registration,
-        "registration_key": registration.key if registration is not None else None,
-    }
 
 
 def shipped_odometry(method: str = "auto") -> dict[str, Any]:
