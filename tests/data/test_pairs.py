@@ -392,26 +392,23 @@ def test_an_untouched_resume_reads_no_scan_again(tmp_path):
     assert (settled.computed, again.computed) == (1, 0)
 
 
-def test_a_pair_list_without_content_hashes_is_kept_while_its_scans_are_older(tmp_path):
-    """A list an older dfgat wrote (no `scans` line) loses nothing: read as it is while no scan was
-    modified after it, given its hashes by dfgat-pairs, and refused by name once a scan is newer."""
+def test_a_pair_list_of_an_earlier_dfgat_is_refused_with_what_to_rerun(tmp_path):
+    """A list without the content hashes of its scans (an earlier dfgat's) is refused in one line that
+    says how to rebuild it, by the reader and by dfgat-pairs; overwrite=true rebuilds the same list."""
     dataset, protocol = tiny_drive(tmp_path / "data")
     build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
     path = pair_list_path(tmp_path / "pairs", "test")
     lines = path.read_text().splitlines(keepends=True)
     path.write_text("".join(line for line in lines if not line.startswith("# scans:")))
-    assert read_pair_list(path, protocol, "test", dataset)
-    summary = build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
-    assert summary["test"]["reused"] and path.read_text() == "".join(lines)
-
-    path.write_text("".join(line for line in lines if not line.startswith("# scans:")))
-    scan = dataset[0].scan_paths[read_pair_list(path)[0].ref_frame]
-    later = path.stat().st_mtime + 5
-    os.utime(scan, (later, later))
-    with pytest.raises(
-        PairListError, match=rf"{scan}: modified after the pair list .*records no content hashes"
-    ):
+    message = r"written by an earlier dfgat \(no content hashes.*dfgat-pairs overwrite=true"
+    with pytest.raises(PairListError, match=message):
         read_pair_list(path, protocol, "test", dataset)
+    with pytest.raises(PairListError, match=message):
+        build_pair_lists(dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False)
+    build_pair_lists(
+        dataset.root, protocol, tmp_path / "pairs", num_workers=1, progress=False, overwrite=True
+    )
+    assert path.read_text() == "".join(lines)
 
 
 def test_a_scan_rewritten_between_a_kill_and_the_resume_is_refined_again(tmp_path, monkeypatch):

@@ -4,7 +4,6 @@ pairs, and a method that cannot run is left out by its own answer."""
 import csv
 import json
 import logging
-import os
 from pathlib import Path
 
 import numpy as np
@@ -177,7 +176,7 @@ def test_random_headings_cover_the_whole_circle():
 def test_methods_in_another_order_resume_the_same_journal(registry, tmp_path):
     """Issue 25, item 7: the benchmark runs its methods in the registry's order whatever order they
     are given in, so the journal keys them as a set; a finished run is read back, not computed again,
-    also from a journal that stored them in the given order (an older dfgat's)."""
+    also from a journal that stored them in the order they were given."""
     root = drives(tmp_path / "sets")
     seen: list = []
     register_recorder(seen)
@@ -196,8 +195,8 @@ def test_methods_in_another_order_resume_the_same_journal(registry, tmp_path):
 def test_a_checkpoint_retrained_at_the_same_path_is_refused_not_resumed(registry, tmp_path):
     """Issue 25, item 7: checkpoints are keyed by content, so one retrained at the same path refuses
     the journal naming the file (or, with other_settings=set_aside, the stale records are moved
-    aside and every pair evaluated again). A journal without the checkpoint's hash (an older dfgat)
-    resumes while the checkpoint is older than it, and is refused once it was modified later."""
+    aside and every pair evaluated again). A journal without the checkpoint's hash (an earlier
+    dfgat's) is refused as another run's."""
     from dfgat.files.settings import SettingsMismatchError
 
     root = drives(tmp_path / "sets")
@@ -218,16 +217,12 @@ def test_a_checkpoint_retrained_at_the_same_path_is_refused_not_resumed(registry
     dfgat_eval(*run, "other_settings=set_aside")
     assert len(seen) == 8 and len(list((tmp_path / "run").glob("previous-*/records.jsonl"))) == 1
 
+    # a journal without the content hashes (an earlier dfgat's) is another key: refused, not trusted
     header, *records = journal.read_text().splitlines(keepends=True)
-    older = json.loads(header)
+    earlier = json.loads(header)
     for entry in ("matcher_ckpt_sha1", "backbone_ckpt_sha1", "mdgat_ckpt_sha1", "scans"):
-        del older["key"][entry]
-    journal.write_text(json.dumps(older) + "\n" + "".join(records))
-    dfgat_eval(*run)  # every file it rests on is older than the journal: resumed, and hashed now
-    assert len(seen) == 8
-    assert json.loads(journal.read_text().splitlines()[0])["key"]["matcher_ckpt_sha1"]
-    journal.write_text(json.dumps(older) + "\n" + "".join(records))
-    later = journal.stat().st_mtime + 5
-    os.utime(checkpoint, (later, later))
-    with pytest.raises(SettingsMismatchError, match=rf"content changed since: {checkpoint}"):
+        del earlier["key"][entry]
+    journal.write_text(json.dumps(earlier) + "\n" + "".join(records))
+    with pytest.raises(SettingsMismatchError, match=r"other settings \(.*matcher_ckpt_sha1: stored None"):
         dfgat_eval(*run)
+    assert len(seen) == 8

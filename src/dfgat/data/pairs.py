@@ -533,22 +533,16 @@ def _check_scans(
     pairs: Sequence[Pair],
     hashes: ContentHashes,
 ) -> dict[str, str]:
-    """Refuse a pair list one of whose scans changed since it was built, naming the scan; returns the
-    scans' content hashes now. A list written before content hashes records none: its scans are
-    taken as unchanged when none was modified after the list was written (dfgat-pairs then records
-    their hashes), and a scan modified later refuses it."""
+    """Refuse a pair list one of whose scans changed since it was built, naming the scan (a list that
+    records no content hashes is refused: it was written by an earlier dfgat); returns the scans'
+    content hashes now."""
     digests = scan_digests(dataset, pairs, hashes)
     recorded = header.get("scans")
     if recorded is None:
-        written = path.stat().st_mtime_ns
-        for name in digests:
-            if (dataset.root / name).stat().st_mtime_ns > written:
-                raise PairListError(
-                    f"{dataset.root / name}: modified after the pair list {path} was written, and that list "
-                    "(from an older dfgat) records no content hashes to tell whether its ground truth still "
-                    "holds. Rebuild it with `dfgat-pairs overwrite=true` (or remove the file)."
-                )
-        return digests
+        raise PairListError(
+            f"{path}: written by an earlier dfgat (no content hashes of its scans in its header); "
+            "rebuild it with `dfgat-pairs overwrite=true` (or remove the file)"
+        )
     recorded_digests = json.loads(recorded)
     for name, digest in digests.items():
         if recorded_digests.get(name) != digest:
@@ -592,13 +586,6 @@ def write_pair_list(
     return path
 
 
-def _record_scan_digests(path: Path, scans: Mapping[str, str]) -> None:
-    """Add the content hashes to a pair list an older dfgat wrote without them (after its `data` line)."""
-    lines = path.read_text().splitlines()
-    at = next(n for n, line in enumerate(lines) if line.startswith("# data:")) + 1
-    _write_atomic(path, [*lines[:at], f"# scans: {json.dumps(dict(scans), sort_keys=True)}", *lines[at:]])
-
-
 def _read_header(path: Path) -> dict[str, str]:
     header: dict[str, str] = {}
     with open(path) as handle:
@@ -623,7 +610,7 @@ def _check_header(path: Path, protocol: PairProtocol, split: str, data: str | No
         raise PairListError(f"{path}: holds split {header.get('split')!r}, expected {split!r}")
     if data is not None and header.get("data") != data:
         raise PairListError(
-            f"{path}: built from other data (fingerprint {header.get('data') or 'none: an older dfgat'} "
+            f"{path}: built from other data (fingerprint {header.get('data') or 'none: an earlier dfgat'} "
             f"of its scans and poses, the dataset's now {data}): the scans or poses changed since. "
             "Rebuild it with `dfgat-pairs overwrite=true` (or remove the file)."
         )
@@ -771,15 +758,10 @@ def build_pair_lists(
     data = {split: data_fingerprint(dataset, protocol.splits[split]) for split in splits or protocol.splits}
     for split in splits or protocol.splits:
         path = pair_list_path(output_dir, split)
-        older = path.is_file() and "data" not in _read_header(path)
-        if older and not overwrite:
-            log.warning("%s: written by an older dfgat without a data fingerprint; building it again", path)
-        if path.is_file() and not overwrite and not older:
+        if path.is_file() and not overwrite:
             header = _check_header(path, protocol, split, data[split])
             reused = read_pair_list(path)
-            scans = _check_scans(path, header, dataset, reused, hashes)
-            if "scans" not in header:
-                _record_scan_digests(path, scans)
+            _check_scans(path, header, dataset, reused, hashes)
             summary[split] = {"path": str(path), "pairs": len(reused), "reused": True}
         else:
             pending_splits.append(split)

@@ -367,9 +367,8 @@ def evaluation_journal(
     cfg: DictConfig, path: Path, dataset: Any, pairs: Sequence[Any], hashes: Any
 ) -> Journal:
     """The journal of an evaluation of `pairs` (their scans hashed through `hashes`, a
-    ContentHashes). Its content hashes (the checkpoints', the scans') were added to the key after
-    journals were first written: an older journal is resumed while those files are older than it
-    (`Journal`), so nothing finished is lost, and refused once one of them was modified since."""
+    ContentHashes), keyed by the content hashes of the checkpoints and the scans, so that a refusal
+    names the file whose content changed."""
     from dfgat.data.pairs import scan_digests, scans_fingerprint
 
     digests = scan_digests(dataset, pairs, hashes)

@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from dfgat.files.atomic import atomic_write_bytes, names_file_on_error
+from dfgat.files.atomic import names_file_on_error
 from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
 
 # What a resumable store does when it finds another run's settings:
@@ -32,10 +32,8 @@ class Journal:
             append({"pair": [...], ...})               # flushed and synced line by line
 
     `unordered`: entries of the key whose lists are compared as sets (`settings_differences`).
-    `content_hashes`: entries of the key that are content hashes, each with the files it hashes. A
-    journal an older dfgat wrote without such an entry is resumed when none of those files was
-    modified after the journal was last written (its records were made from these very files), and
-    the entry is recorded in its header with the next append; a file modified later refuses it.
+    `content_hashes`: entries of the key that are content hashes, each with the files it hashes, so
+    that a refusal names the file whose content changed.
     """
 
     def __init__(
@@ -68,27 +66,11 @@ class Journal:
         return header.get("key", {}) if isinstance(header, dict) else {}
 
     def differences(self) -> dict[str, tuple[Any, Any]]:
-        """How the stored key differs from this run's ({} when they agree or there is no journal),
-        less the content hashes an older journal lacks for files unchanged since it was written."""
+        """How the stored key differs from this run's ({} when they agree or there is no journal)."""
         stored = self.stored_key()
         if stored is None:
             return {}
-        differences = settings_differences(stored, self.key, self.unordered)
-        for entry in self._hashes_to_record(stored):
-            del differences[entry]
-        return differences
-
-    def _hashes_to_record(self, stored: dict[str, Any]) -> list[str]:
-        """The content-hash entries the stored key lacks (an older dfgat's journal) whose files were
-        all last modified before the journal was."""
-        written = self.path.stat().st_mtime_ns
-        return [
-            entry
-            for entry, files in self.content_hashes.items()
-            if entry not in stored
-            and self.key.get(entry) is not None
-            and all(Path(file).stat().st_mtime_ns <= written for file in files)
-        ]
+        return settings_differences(stored, self.key, self.unordered)
 
     def _changed_files(self, differences: dict[str, tuple[Any, Any]]) -> str:
         """' (FILE changed since)' for a differing content hash of one file, to name it."""
@@ -135,8 +117,6 @@ class Journal:
         journal. A kill-cut last line is cut off before appending."""
         if self._sound_bytes is None:
             self.resume("refuse")
-        if self._sound_bytes:
-            self._record_hashes()
         with names_file_on_error(self.path):
             if not self._sound_bytes:
                 handle = open(self.path, "w")
@@ -154,19 +134,6 @@ class Journal:
 
                 yield append
         self._sound_bytes = None  # what was appended: resume again to read it
-
-    def _record_hashes(self) -> None:
-        """Give an older journal's header the content hashes it lacks (resume accepted them), by
-        rewriting the file atomically: the header, then its whole records as they are."""
-        stored = self.stored_key() or {}
-        if not self._hashes_to_record(stored):
-            return
-        with open(self.path, "rb") as handle:
-            header = handle.readline()
-            records = handle.read(self._sound_bytes - len(header))
-        new_header = (json.dumps({"key": self.key}) + "\n").encode()
-        atomic_write_bytes(self.path, new_header + records)
-        self._sound_bytes = len(new_header) + len(records)
 
     def remove(self) -> None:
         self.path.unlink(missing_ok=True)

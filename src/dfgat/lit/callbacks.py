@@ -40,7 +40,10 @@ class LastCheckpoint(L.Callback):
         if trainer.sanity_checking or self._saved_step == trainer.global_step:
             return
         tmp = self.path.with_name(self.path.name + ".tmp")
-        trainer.save_checkpoint(tmp)  # collective under DDP: every rank calls it, rank 0 writes
+        # the whole state (optimiser, schedulers, callbacks): a resume needs it; said, so Lightning does not log its default
+        trainer.save_checkpoint(
+            tmp, weights_only=False
+        )  # collective under DDP: every rank calls it, rank 0 writes
         if trainer.is_global_zero:
             os.replace(tmp, self.path)
         self._saved_step = trainer.global_step

@@ -57,7 +57,6 @@ OmegaConf.register_new_resolver(
 )
 
 STEP_RECORDS = ".recipe"  # <runs>/.recipe/<step>.json: each step's settings and state (dfgat-report skips it)
-LEGACY_DONE_MARKER = "done"  # what the shell scripts that recipes replaced left in a finished training run
 
 
 @dataclass(frozen=True)
@@ -284,9 +283,7 @@ def check_settings(steps: list[Step]) -> None:
 
 def is_done(step: Step) -> bool:
     stored = _stored(step)
-    if stored is not None:
-        return bool(stored.get("done"))
-    return (step.folder / LEGACY_DONE_MARKER).is_file()
+    return stored is not None and bool(stored.get("done"))
 
 
 def _record(step: Step, done: bool, seconds: float | None = None) -> None:

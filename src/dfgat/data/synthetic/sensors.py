@@ -140,8 +140,8 @@ def with_presets(config: Mapping[str, Any]) -> dict[str, Any]:
     if "choices" not in config:
         return config
     presets = dict(config.get("presets") or {})
-    # the sensors named per sequence too (not indoor_choices: the manifests of datasets made before
-    # record those by name only, and a changed record would refuse their reuse)
+    # the sensors named per sequence too (not indoor_choices: a dataset's manifest records those by
+    # name only, and a changed record would refuse the reuse of every dataset written so far)
     named = [str(v) for v in (config.get("by_sequence") or {}).values()]
     for name in [*config["choices"], *named]:
         if name not in presets:
