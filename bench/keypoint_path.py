@@ -24,10 +24,12 @@ import time
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from dfgat.cli.common import config_dir
 from dfgat.data.described_scan import DescribedScan
-from dfgat.eval.runner import BenchmarkPairs, read_eval_pairs
+from dfgat.eval.pairs import BenchmarkPairs, read_eval_pairs
+from dfgat.eval.settings import eval_settings
 from dfgat.geometry.dense_matching import voxel_grid_sample
 from dfgat.geometry.registration import voxel_downsample
 from dfgat.metrics.keypoints import keypoint_repeatability
@@ -59,7 +61,7 @@ def main(overrides: list[str]) -> None:
     torch.set_num_threads(1)
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         cfg = compose("eval", overrides=overrides)
-    dataset, pairs = read_eval_pairs(cfg)
+    dataset, pairs = read_eval_pairs(eval_settings(OmegaConf.to_container(cfg, resolve=True)))
     if cfg.num_pairs:
         pairs = pairs[: int(cfg.num_pairs)]
     weights = load_weights(cfg.weights)

@@ -103,7 +103,7 @@ def main() -> int:
     from dfgat.data.kitti import KittiOdometry
     from dfgat.data.pairs import pair_list_path, read_pair_list
     from dfgat.eval.benchmark import RegistrationBenchmark
-    from dfgat.eval.runner import BenchmarkPairs
+    from dfgat.eval.pairs import BenchmarkPairs
     from dfgat.geometry.registration import voxel_downsample
     from dfgat.models.backbone import KPConvBackbone
     from dfgat.pipelines.register import DFGATRegistration

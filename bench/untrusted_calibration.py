@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from dfgat.data.scan_folders import PairFolderDataset
-from dfgat.eval.runner import BenchmarkPairs
+from dfgat.eval.pairs import BenchmarkPairs
 from dfgat.metrics.registration import transform_errors
 from dfgat.pipelines.register import DFGATRegistration
 from dfgat.weights import load_weights

@@ -22,7 +22,7 @@ from dfgat.eval.benchmark import (
     summarise,
     threshold_summary,
 )
-from dfgat.eval.runner import ground_truth_after_turn, random_heading
+from dfgat.eval.pairs import ground_truth_after_turn, random_heading
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
 from dfgat.metrics.registration import CM_PER_M, is_success, transform_errors
 from dfgat.models.backbone import KPConvBackbone

@@ -13,8 +13,9 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import open_dict
 
 from dfgat.eval.methods import METHOD_CLASSES, BenchmarkMethod, MethodInputs, PairContext, register_method
+from dfgat.eval.pairs import random_heading
 from dfgat.eval.records import PairRecord
-from dfgat.eval.runner import random_heading, runnable_methods
+from dfgat.eval.runner import runnable_methods
 from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes
 from dfgat.lit.callbacks import RealPairsValidation
 from dfgat.metrics.registration import transform_errors

@@ -1,5 +1,5 @@
 """dfgat-eval: the registration benchmark (every method on the same pairs; Tables 1-3). A thin shell
-over `dfgat.workflow.stages.evaluate` (the folder locked, `dfgat.eval.runner.run_benchmark`, the
+over `dfgat.workflow.stages.evaluate` (the folder locked, `dfgat.eval.runner.open_benchmark`, the
 tables printed), which the recipes run too."""
 
 from __future__ import annotations

@@ -223,9 +223,9 @@ class RealPairsValidation(L.Callback):
         return self._dataset
 
     def benchmark_pairs(self) -> Any:
-        """The pairs as the runner reads them (`dfgat.eval.runner.BenchmarkPairs`): the sources turned
+        """The pairs as the runner reads them (`dfgat.eval.pairs.BenchmarkPairs`): the sources turned
         by dfgat-eval's heading generator under `seed` when `robustness`."""
-        from dfgat.eval.runner import BenchmarkPairs
+        from dfgat.eval.pairs import BenchmarkPairs
 
         dataset = self._pairs()
         return BenchmarkPairs(dataset, dataset.pairs(), self.seed, self.robustness)
@@ -239,7 +239,7 @@ class RealPairsValidation(L.Callback):
             RegistrationBenchmark,
             summarise,
         )
-        from dfgat.eval.runner import evaluate_pairs
+        from dfgat.eval.loop import evaluate_pairs
         from dfgat.pipelines.describe import DescriptionSettings
 
         keypoints = BackboneKeypoints(

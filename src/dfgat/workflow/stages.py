@@ -189,7 +189,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     from hydra.core.hydra_config import HydraConfig
 
     from dfgat.data.folder_lock import folder_lock
-    from dfgat.eval.runner import run_benchmark
+    from dfgat.eval.runner import open_benchmark
+    from dfgat.eval.settings import eval_settings
 
     print_config(
         cfg, ("data", "protocol", "weights", "matcher_ckpt", "mdgat_ckpt", "methods", "split", "robustness")
@@ -197,8 +198,11 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     num_pairs = optional_count(cfg, "num_pairs")
     torch_threads = optional_count(cfg, "torch_threads")
     output_dir = Path(HydraConfig.get().runtime.output_dir)
+    settings = eval_settings(OmegaConf.to_container(cfg, resolve=True))
     with folder_lock(output_dir, "dfgat-eval"):
-        run = run_benchmark(cfg, output_dir, num_pairs, torch_threads, save_run_info=save_run_info)
+        opened = open_benchmark(settings, output_dir)  # every check first: nothing written yet
+        save_run_info(cfg, output_dir)
+        run = opened.run(num_pairs, torch_threads)
     print_tables(run.report)
     if "sets" in run.summary:
         print_set_summary(run.summary["sets"])
