@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from dfgat.checkpoints import CheckpointError, Entry, build_recorded, check_entries, check_state_dict
+from dfgat.checkpoints import CheckpointError, build_recorded, check_state_dict
 from dfgat.geometry.neighbors import PyramidLevel, build_pyramid
 from dfgat.models.kpconv import (
     KPConvBlock,
@@ -243,31 +243,12 @@ class KPConvBackbone(nn.Module):
         }
 
 
-def backbone_from_state(
-    checkpoint: Any, source: str | Path, config: Mapping[str, Any] | None = None
+def backbone_from_record(
+    config: Mapping[str, Any], state: Mapping[str, Any], source: str | Path
 ) -> KPConvBackbone:
-    """A trained backbone, in eval mode, from what a file held (read by `dfgat.weights.load_backbone`):
-    a Lightning checkpoint of `BackboneModule`, a weights file holding {"backbone_config",
-    "state_dict"}, or a dfgat weights bundle (its backbone). `config` (KPConvBackbone's arguments) is
-    needed only when the file does not record its own; `source` names the file in CheckpointError."""
-    if isinstance(checkpoint, dict) and "backbone_state" in checkpoint:  # a dfgat weights bundle
-        state = {
-            k: v.float() if v.is_floating_point() else v for k, v in checkpoint["backbone_state"].items()
-        }
-        checkpoint = {"backbone_config": checkpoint.get("backbone_config"), "state_dict": state}
-    if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
-        raise CheckpointError(f"{source}: no 'state_dict' inside; expected a dfgat backbone checkpoint")
-    config = checkpoint.get("backbone_config") or config
-    if config is None:
-        raise CheckpointError(
-            f"{source}: records no backbone_config; pass the backbone's config (model/backbone=...)"
-        )
-    check_entries(source, checkpoint, {"state_dict": Entry("state"), "backbone_config": Entry("mapping")})
-    state = checkpoint["state_dict"]
-    if any(key.startswith("backbone.") for key in state):
-        state = {
-            key[len("backbone.") :]: value for key, value in state.items() if key.startswith("backbone.")
-        }
+    """A trained backbone, in eval mode, from a recorded config (KPConvBackbone's arguments) and its
+    plain state dict (the network's own keys; the file formats are `dfgat.weights`'); `source` names
+    the file in CheckpointError."""
     backbone = build_recorded(source, KPConvBackbone, config, "backbone_config")
     check_state_dict(source, "state_dict", state, backbone)
     try:

@@ -15,11 +15,8 @@ from torch import Tensor, nn
 
 from dfgat.checkpoints import (
     CheckpointError,
-    Entry,
     build_recorded,
-    check_entries,
     check_state_dict,
-    require_keys,
 )
 from dfgat.models.attention import DynamicGraphAttentionNetwork
 from dfgat.models.encoders import build_encoder, plain_config
@@ -137,20 +134,13 @@ def build_matcher(config: Mapping[str, Any]) -> DFGATMatcher:
     )
 
 
-def matcher_from_state(checkpoint: Any, source: str | Path) -> DFGATMatcher:
-    """A trained matcher, in eval mode, from what a MatcherModule checkpoint (dfgat-train) held (read
-    by `dfgat.weights.matcher_from_checkpoint`); `source` names the file in CheckpointError."""
-    if not isinstance(checkpoint, dict) or "matcher_config" not in checkpoint:
-        raise CheckpointError(
-            f"{source}: records no matcher_config; expected a checkpoint written by dfgat-train (MatcherModule)"
-        )
-    require_keys(source, checkpoint, ("matcher_config", "state_dict"), "matcher checkpoint")
-    check_entries(source, checkpoint, {"state_dict": Entry("state"), "matcher_config": Entry("mapping")})
-    matcher = build_recorded(
-        source, lambda **config: build_matcher(config), checkpoint["matcher_config"], "matcher_config"
-    )
-    prefix = "matcher."
-    state = {k[len(prefix) :]: v for k, v in checkpoint["state_dict"].items() if k.startswith(prefix)}
+def matcher_from_record(
+    config: Mapping[str, Any], state: Mapping[str, Any], source: str | Path
+) -> DFGATMatcher:
+    """A trained matcher, in eval mode, from a recorded `DFGATMatcher.config` and its plain state dict
+    (the network's own keys; the file formats are `dfgat.weights`'); `source` names the file in
+    CheckpointError."""
+    matcher = build_recorded(source, lambda **recorded: build_matcher(recorded), config, "matcher_config")
     check_state_dict(source, "state_dict (matcher.*)", state, matcher)
     try:
         matcher.load_state_dict(state)

@@ -3,8 +3,9 @@ with the configs that rebuild them and the inference settings they were trained 
 networks built from a file: a bundle, a backbone checkpoint, a matcher checkpoint.
 
 Every file here is read once, by `dfgat.checkpoints.read_checkpoint`; what it held is handed to the
-constructors that take a record already read (`backbone_from_state`, `matcher_from_state`,
-`weights_from_bundle`), so models/ reads no file.
+parsers that take a record already read (`backbone_from_state`, `matcher_from_state`,
+`weights_from_bundle`: the file formats are parsed here only), so models/ reads no file and takes
+plain state dicts (`backbone_from_record`, `matcher_from_record`).
 
 Float tensors are stored in float16 (half the size; the networks run in float32 after loading).
 A bundle loads with torch's weights-only unpickler, so a downloaded one cannot run code.
@@ -31,8 +32,8 @@ from dfgat.checkpoints import (
     require_keys,
 )
 from dfgat.files.atomic import atomic_output
-from dfgat.models.backbone import KPConvBackbone, backbone_from_state
-from dfgat.models.matcher import DFGATMatcher, build_matcher, matcher_from_state
+from dfgat.models.backbone import KPConvBackbone, backbone_from_record
+from dfgat.models.matcher import DFGATMatcher, build_matcher, matcher_from_record
 
 FORMAT = "dfgat-weights/1"
 BUNDLE_KEYS = ("backbone_config", "matcher_config", "backbone_state", "matcher_state")
@@ -58,6 +59,54 @@ INFERENCE_SCHEMA = {
     "patch_size": Entry("whole", low=1),
     "match_threshold": Entry("number", low=0.0, high=1.0),  # a match's confidence
 }
+
+
+# The file formats a network is read from, parsed here only (models/ takes plain state dicts):
+#   a bundle       {"format", "backbone_config", "backbone_state", "matcher_config", "matcher_state", ...}
+#   a Lightning checkpoint of BackboneModule / MatcherModule: "state_dict" with "backbone." / "matcher."
+#                  prefixed keys, and "backbone_config" / "matcher_config" (on_save_checkpoint)
+#   a backbone weights file {"backbone_config", "state_dict"} with the network's own keys
+def _without_prefix(state: Mapping[str, Any], prefix: str) -> dict[str, Any]:
+    return {key[len(prefix) :]: value for key, value in state.items() if key.startswith(prefix)}
+
+
+def backbone_from_state(
+    checkpoint: Any, source: str | Path, config: Mapping[str, Any] | None = None
+) -> KPConvBackbone:
+    """A trained backbone, in eval mode, from what a file held: a BackboneModule checkpoint, a backbone
+    weights file or a bundle (its backbone). `config` (KPConvBackbone's arguments) is needed only when
+    the file does not record its own; `source` names the file in CheckpointError."""
+    if isinstance(checkpoint, dict) and "backbone_state" in checkpoint:  # a dfgat weights bundle
+        state = {
+            k: v.float() if v.is_floating_point() else v for k, v in checkpoint["backbone_state"].items()
+        }
+        checkpoint = {"backbone_config": checkpoint.get("backbone_config"), "state_dict": state}
+    if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
+        raise CheckpointError(f"{source}: no 'state_dict' inside; expected a dfgat backbone checkpoint")
+    config = checkpoint.get("backbone_config") or config
+    if config is None:
+        raise CheckpointError(
+            f"{source}: records no backbone_config; pass the backbone's config (model/backbone=...)"
+        )
+    check_entries(source, checkpoint, {"state_dict": Entry("state"), "backbone_config": Entry("mapping")})
+    state = checkpoint["state_dict"]
+    if any(key.startswith("backbone.") for key in state):  # a Lightning checkpoint
+        state = _without_prefix(state, "backbone.")
+    return backbone_from_record(config, state, source)
+
+
+def matcher_from_state(checkpoint: Any, source: str | Path) -> DFGATMatcher:
+    """A trained matcher, in eval mode, from what a MatcherModule checkpoint (dfgat-train) held;
+    `source` names the file in CheckpointError."""
+    if not isinstance(checkpoint, dict) or "matcher_config" not in checkpoint:
+        raise CheckpointError(
+            f"{source}: records no matcher_config; expected a checkpoint written by dfgat-train (MatcherModule)"
+        )
+    require_keys(source, checkpoint, ("matcher_config", "state_dict"), "matcher checkpoint")
+    check_entries(source, checkpoint, {"state_dict": Entry("state"), "matcher_config": Entry("mapping")})
+    return matcher_from_record(
+        checkpoint["matcher_config"], _without_prefix(checkpoint["state_dict"], "matcher."), source
+    )
 
 
 @dataclass
