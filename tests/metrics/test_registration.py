@@ -137,13 +137,13 @@ def test_registration_metrics_declare_no_single_direction():
 
 
 def test_one_rotation_angle_behind_rre_and_icp_corrections():
-    """RRE (metrics) and how far ICP moved a pair's pose (pair lists) are one formula (geometry.se3)."""
-    from dfgat.data.pairs import correction
-    from dfgat.geometry.se3 import rotation_angle_deg
+    """RRE (metrics) and how far ICP moved a pair's pose (pair lists, odometry checks, drive edges) are
+    one formula (geometry.se3)."""
+    from dfgat.geometry.se3 import pose_difference, rotation_angle_deg
 
     start = make_transform(rotation_about_axes(0.02, -0.01, 0.7), np.array([3.0, -1.0, 0.2]))
     turn = make_transform(rotation_about_axes(0.0, 0.0, np.radians(3.0)), np.array([0.3, 0.4, 0.0]))
-    moved_m, moved_deg = correction(start, start @ turn)
+    moved_m, moved_deg = pose_difference(start, start @ turn)
     assert moved_m == pytest.approx(0.5) and moved_deg == pytest.approx(3.0)
     assert rotation_angle_deg(np.eye(3)) == 0.0
     assert rotation_angle_deg(rotation_about_axes(0.0, 0.0, np.pi)) == pytest.approx(180.0)

@@ -37,7 +37,7 @@ from dfgat.files.atomic import atomic_output
 from dfgat.files.content_hash import CACHE_NAME, ContentHashes
 from dfgat.files.journal import Journal
 from dfgat.geometry.registration import icp, voxel_overlap
-from dfgat.geometry.se3 import apply, invert, rotation_angle_deg
+from dfgat.geometry.se3 import apply, pose_difference
 
 log = logging.getLogger(__name__)
 
@@ -433,12 +433,6 @@ class _Job:
     protocol: PairProtocol
 
 
-def correction(start: np.ndarray, end: np.ndarray) -> tuple[float, float]:
-    """How far ICP moved a pose: (4, 4), (4, 4) -> (metres, degrees) of inv(start) end."""
-    delta = invert(start) @ end
-    return float(np.linalg.norm(delta[:3, 3])), rotation_angle_deg(delta[:3, :3])
-
-
 def _refine(job: _Job) -> tuple[Pair, str]:
     """Returns the pair and why the protocol drops it ("" when it keeps it)."""
     sequence = KittiOdometry(job.root)[job.sequence]
@@ -473,7 +467,7 @@ def icp_drop_reason(settings: IcpSettings, fitness: float, start: np.ndarray, en
     trusted: "icp_fitness", "icp_correction" (it moved the start further than allowed) or ""."""
     if fitness < settings.min_fitness:
         return "icp_fitness"
-    moved_m, moved_deg = correction(start, end)
+    moved_m, moved_deg = pose_difference(start, end)
     if (settings.max_correction_m is not None and moved_m > settings.max_correction_m) or (
         settings.max_correction_deg is not None and moved_deg > settings.max_correction_deg
     ):

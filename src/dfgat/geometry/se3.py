@@ -47,6 +47,13 @@ def rotation_angle_deg(rotation: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(cos_angle, -1.0, 1.0))))
 
 
+def pose_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """How far two poses are apart: (4, 4), (4, 4) -> (metres, degrees) of inv(a) b, the translation's
+    length and the rotation's angle (an ICP correction, an edge against the chain, a check's step)."""
+    delta = invert(a) @ b
+    return float(np.linalg.norm(delta[:3, 3])), rotation_angle_deg(delta[:3, :3])
+
+
 def rotation_to_quaternion(rotation: np.ndarray) -> np.ndarray:
     """(3, 3) rotation -> unit quaternion (qx, qy, qz, qw) with qw >= 0 (Shepperd's method: the
     largest of the four squared components is taken from the trace, so no division by a small one)."""

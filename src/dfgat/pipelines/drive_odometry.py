@@ -25,7 +25,7 @@ import numpy as np
 
 from dfgat.files.journal import Journal
 from dfgat.geometry.registration import icp, to_open3d, voxel_downsample
-from dfgat.geometry.se3 import invert, rotation_angle_deg
+from dfgat.geometry.se3 import invert, pose_difference
 
 log = logging.getLogger(__name__)
 
@@ -130,9 +130,7 @@ class DriveOdometry:
 
 def edge_disagreement(edge: Edge, poses: np.ndarray) -> tuple[float, float]:
     """How far `edge` is from the poses: (metres, degrees) of P_target^-1 P_source against T."""
-    implied = invert(poses[edge.target]) @ poses[edge.source]
-    difference = invert(edge.transformation) @ implied
-    return float(np.linalg.norm(difference[:3, 3])), rotation_angle_deg(difference[:3, :3])
+    return pose_difference(edge.transformation, invert(poses[edge.target]) @ poses[edge.source])
 
 
 def refine_edge(

@@ -19,7 +19,7 @@ import numpy as np
 
 from dfgat.data.io import ScanImportError
 from dfgat.files.settings import checked_dataclass
-from dfgat.geometry.se3 import invert
+from dfgat.geometry.se3 import invert, pose_difference
 
 log = logging.getLogger(__name__)
 
@@ -94,13 +94,10 @@ def failed_steps(
     scan i into scan i-1, None when it cannot be trusted} is the independent registration of the
     sampled steps; without it only ICP checks."""
     from dfgat.geometry.registration import icp
-    from dfgat.geometry.se3 import rotation_angle_deg
 
-    def too_far(moved: np.ndarray) -> bool:
-        return bool(
-            np.linalg.norm(moved[:3, 3]) > check.max_correction_m
-            or rotation_angle_deg(moved[:3, :3]) > check.max_correction_deg
-        )
+    def too_far(step: np.ndarray, found: np.ndarray) -> bool:
+        metres, degrees = pose_difference(step, found)
+        return metres > check.max_correction_m or degrees > check.max_correction_deg
 
     failed = set()
     for index in range(1, len(clouds)):
@@ -114,14 +111,14 @@ def failed_steps(
             voxel_size=check.voxel_size,
             method="point_to_plane",
         )
-        if refined.fitness < check.min_fitness or too_far(invert(step) @ refined.transformation):
+        if refined.fitness < check.min_fitness or too_far(step, refined.transformation):
             failed.add(index)
     if register_steps is not None and check.registration_samples > 0 and len(clouds) > 1:
         count = min(check.registration_samples, len(clouds) - 1)
         sampled = [int(i) for i in np.unique(np.linspace(1, len(clouds) - 1, count).round().astype(int))]
         for index, registered in register_steps(clouds, sampled).items():
             step = invert(poses[index - 1]) @ poses[index]
-            if registered is not None and too_far(invert(step) @ registered):
+            if registered is not None and too_far(step, registered):
                 failed.add(index)
     return sorted(failed)
 
