@@ -434,7 +434,7 @@ def eval_config(root, pairs_dir, output_dir, *extra):
 
 def test_eval_prints_the_three_tables_and_resumes(synthetic_mini, tmp_path, capsys):
     from dfgat.data.pairs import PairProtocol, build_pair_lists
-    from dfgat.workflow.stages import evaluate
+    from dfgat.workflow.evaluation import evaluate_registration
 
     pairs_dir = tmp_path / "pairs"
     cfg = eval_config(synthetic_mini, pairs_dir, tmp_path / "run")
@@ -446,7 +446,9 @@ def test_eval_prints_the_three_tables_and_resumes(synthetic_mini, tmp_path, caps
         progress=False,
     )
     methods = "methods=[icp_identity,fpfh_ransac,keypoints_ransac,dfgat,dfgat_icp]"
-    summary = evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=true"))
+    summary = evaluate_registration(
+        eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=true")
+    )
     printed = capsys.readouterr().out
     for title in ("Table 1", "Table 2", "Table 3", "DFGAT + ICP", "FPFH + RANSAC"):
         assert title in printed
@@ -466,21 +468,25 @@ def test_eval_prints_the_three_tables_and_resumes(synthetic_mini, tmp_path, caps
     assert saved["methods"]["dfgat"]["success"] == pytest.approx(50.0 * sum(int(r["success"]) for r in dfgat))
     assert (run / "report" / "report.md").is_file() and (run / "thresholds.csv").is_file()
     # the pairs of a rerun into the same folder are read back, not computed again
-    again = evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=true"))
+    again = evaluate_registration(
+        eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=true")
+    )
     assert again["methods"] == summary["methods"]
     with pytest.raises(
         ValueError, match="records.jsonl: this folder holds an evaluation with other settings"
     ):
-        evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=false"))
+        evaluate_registration(
+            eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "robustness=false")
+        )
     # other methods never resume a journal: its tables would show methods on different pair sets
     with pytest.raises(ValueError, match="other settings"):
-        evaluate(
+        evaluate_registration(
             eval_config(
                 synthetic_mini, pairs_dir, tmp_path / "run", "methods=[icp_identity]", "robustness=true"
             )
         )
     # make demo's fixed folder: the earlier evaluation is moved aside, not lost
-    fresh = evaluate(
+    fresh = evaluate_registration(
         eval_config(
             synthetic_mini,
             pairs_dir,
@@ -497,9 +503,11 @@ def test_eval_prints_the_three_tables_and_resumes(synthetic_mini, tmp_path, caps
         fresh["robustness"] is False and json.loads((run / "summary.json").read_text())["robustness"] is False
     )
     with pytest.raises(ValueError, match="other_settings='keep': expected 'refuse' or 'set_aside'"):
-        evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "other_settings=keep"))
+        evaluate_registration(
+            eval_config(synthetic_mini, pairs_dir, tmp_path / "run", methods, "other_settings=keep")
+        )
     with pytest.raises(ValueError, match=r"methods=\['sift'\]: unknown"):
-        evaluate(eval_config(synthetic_mini, pairs_dir, tmp_path / "other", "methods=[sift]"))
+        evaluate_registration(eval_config(synthetic_mini, pairs_dir, tmp_path / "other", "methods=[sift]"))
 
 
 def test_the_fine_stage_needs_the_dense_entries_and_sane_settings():

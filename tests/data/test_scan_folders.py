@@ -161,7 +161,7 @@ def test_eval_on_a_folder_of_drives_reports_each_drive(tmp_path, capsys):
     from omegaconf import open_dict
 
     from conftest import compose_config
-    from dfgat.workflow.stages import evaluate
+    from dfgat.workflow.evaluation import evaluate_registration
 
     for name in ("drive_a", "drive_b"):
         poses = _drive(tmp_path / "sets" / name, num_scans=3)
@@ -177,8 +177,8 @@ def test_eval_on_a_folder_of_drives_reports_each_drive(tmp_path, capsys):
     from dfgat.data.folder_lock import FolderInUseError, folder_lock
 
     with folder_lock(tmp_path / "run", "dfgat-eval"), pytest.raises(FolderInUseError, match="in use by"):
-        evaluate(cfg)  # a second evaluation into a folder in use
-    summary = evaluate(cfg)
+        evaluate_registration(cfg)  # a second evaluation into a folder in use
+    summary = evaluate_registration(cfg)
     assert summary["num_pairs"] == 4 and summary["split"] == "all"
     assert set(summary["sets"]) == {"drive_a", "drive_b"}
     assert all(entry["icp_identity"]["pairs"] == 2 for entry in summary["sets"].values())

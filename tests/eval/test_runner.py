@@ -78,14 +78,14 @@ def register_recorder(seen: list) -> None:
 
 
 def dfgat_eval(root: Path, output_dir: Path, *overrides: str) -> dict:
-    from dfgat.workflow.stages import evaluate
+    from dfgat.workflow.evaluation import evaluate_registration
 
     cfg = compose_config("eval", ["data=folder", f"data.root={root}", "data.min_fitness=0.3", *overrides])
     with open_dict(cfg):
         cfg.hydra.runtime.output_dir = str(output_dir)
         cfg.hydra.job.num = 0
     HydraConfig.instance().set_config(cfg)
-    return evaluate(cfg)
+    return evaluate_registration(cfg)
 
 
 def test_real_pairs_validation_turns_the_same_pairs_as_dfgat_eval(registry, tmp_path):

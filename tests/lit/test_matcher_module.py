@@ -350,7 +350,7 @@ def test_checkpoint_loads_weights_only_rebuilds_and_resumes(fake_cache, tmp_path
 
 
 def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
-    from dfgat.workflow.matcher_metrics import evaluate
+    from dfgat.workflow.matcher_metrics import test_matcher
     from dfgat.workflow.training import train
 
     run = tmp_path / "train"
@@ -381,14 +381,14 @@ def test_train_then_eval_entry_points(fake_cache, tmp_path, capsys):
     ):
         start_from_weights(wider, str(checkpoint))
 
-    results = evaluate(
+    results = test_matcher(
         compose(overrides + [f"ckpt_path={checkpoint}"], config="test_matcher", output_dir=tmp_path / "eval")
     )
     assert results["test/f1"] == pytest.approx(metrics["test/f1"])
     table = capsys.readouterr().out
     assert "P (%)" in table and "F1 (%)" in table and "DFGAT paper" in table
     with pytest.raises(ValueError, match=r"encoder.name: checkpoint 'dfgat' vs config 'mdgat'"):
-        evaluate(
+        test_matcher(
             compose(
                 overrides + [f"ckpt_path={checkpoint}", "model/encoder=mdgat"],
                 config="test_matcher",

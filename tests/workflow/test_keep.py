@@ -76,7 +76,7 @@ def folder_drive(synthetic_mini: Path, root: Path) -> Path:
 
 def evaluate_on(drive: Path, out: Path, weights: Path) -> Path:
     """dfgat-eval of `weights` on the drive, DFGAT's full default only, sources at random headings."""
-    from dfgat.workflow.stages import evaluate
+    from dfgat.workflow.evaluation import evaluate_registration
 
     cfg = compose_config(
         "eval",
@@ -86,7 +86,7 @@ def evaluate_on(drive: Path, out: Path, weights: Path) -> Path:
         cfg.hydra.runtime.output_dir = str(out)
         cfg.hydra.job.num = 0
     HydraConfig.instance().set_config(cfg)
-    evaluate(cfg)
+    evaluate_registration(cfg)
     return out
 
 

@@ -2,7 +2,7 @@
 output folder. Its parts, one module each: which pairs and how their scans are read and turned
 (`dfgat.eval.pairs`), the pair loop (`dfgat.eval.loop`), the journal a killed run resumes from
 (`dfgat.eval.journal`); here, which methods run and on which pipelines, and the summary files.
-dfgat-eval (`dfgat.workflow.stages.evaluate`), training's real-pairs validation
+dfgat-eval (`dfgat.workflow.evaluation.evaluate_registration`), training's real-pairs validation
 (`dfgat.lit.callbacks.RealPairsValidation`) and the bench scripts all evaluate through them, so the
 same seed gives the same turned pairs. Which methods run is each method class's own answer
 (`BenchmarkMethod.cannot_run`), not a list here.

@@ -63,7 +63,7 @@ def print_matching_table(metrics: Mapping[str, float], stage: str, threshold: fl
     rich_print(table)
 
 
-def evaluate(cfg: DictConfig) -> dict[str, float]:
+def test_matcher(cfg: DictConfig) -> dict[str, float]:
     """Build the datamodule and the model from the config, load ckpt_path, test; returns the metrics."""
     from hydra.utils import instantiate
 

@@ -44,11 +44,12 @@ from omegaconf import DictConfig, OmegaConf
 from dfgat.files.atomic import atomic_write_text
 from dfgat.files.settings import describe_differences, settings_differences
 from dfgat.workflow.choose import bundle_best
+from dfgat.workflow.evaluation import evaluate_registration
 from dfgat.workflow.handover import chosen_checkpoint
 from dfgat.workflow.job import log
 from dfgat.workflow.keep import keep_better, kept_summary
-from dfgat.workflow.matcher_metrics import evaluate as test_matcher
-from dfgat.workflow.stages import build_pairs, evaluate, extract_keypoints, synthesise
+from dfgat.workflow.matcher_metrics import test_matcher
+from dfgat.workflow.stages import build_pairs, extract_keypoints, synthesise
 from dfgat.workflow.training import train
 
 # `${concat:[a, b],${more}}`: one list of overrides from several (a recipe's own and its user's)
@@ -130,7 +131,7 @@ STAGES: dict[str, Stage] = {
         takes_trainer=True,
         skip_when_done=True,
     ),
-    "evaluate": Stage(evaluate, config="eval", command="dfgat-eval", on_device=True),
+    "evaluate": Stage(evaluate_registration, config="eval", command="dfgat-eval", on_device=True),
     "bundle": Stage(_bundle, skip_when_done=True),
     "keep": Stage(keep_better),
     "kept": Stage(kept_summary),
