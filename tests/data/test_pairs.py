@@ -414,7 +414,7 @@ def test_a_pair_list_of_an_earlier_dfgat_is_refused_with_what_to_rerun(tmp_path)
 def test_a_scan_rewritten_between_a_kill_and_the_resume_is_refined_again(tmp_path, monkeypatch):
     """The refinement journal is keyed by the scans' content: pairs refined from the old scan are not
     carried into the resumed list."""
-    import dfgat.data.pairs as pairs_module
+    import dfgat.data.pairs.build as pairs_module
 
     dataset, protocol = tiny_drive(tmp_path / "data", frames=12)
     refine, refined = pairs_module._refine, []
