@@ -1,15 +1,18 @@
-"""Poses from matches: RANSAC + weighted refit, Kabsch, the dense fine stage, and ICP refinement."""
+"""The pose maths: a solver and its weighted refit, the dense fine stage, and ICP refinement."""
 
 import numpy as np
 import pytest
 
+from dfgat.geometry.registration import weighted_kabsch
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
+from dfgat.geometry.solvers import RansacSolver
 from dfgat.metrics.registration import transform_errors
 from dfgat.pipelines.poses import (
+    RegistrationResult,
     dense_patch_matches,
-    pose_from_matches,
     refine_with_dense_matches,
     refine_with_icp,
+    solve_and_refit,
 )
 
 
@@ -26,26 +29,21 @@ def noisy_matches(seed: int, outlier_fraction: float):
     return src, ref, confidence, truth, outliers
 
 
-def test_ransac_then_weighted_refit_survives_most_matches_being_wrong():
+def test_the_solver_then_a_weighted_refit_survive_most_matches_being_wrong():
     src, ref, confidence, truth, outliers = noisy_matches(0, outlier_fraction=0.7)
-    result = pose_from_matches(src, ref, confidence, method="ransac", inlier_distance=0.6)
-    rte, rre = transform_errors(result.transformation, truth)
+    transform, inliers, rmse = solve_and_refit(RansacSolver(distance=0.6), src, ref, confidence)
+    rte, rre = transform_errors(transform, truth)
     assert rte < 0.05 and rre < 0.1, (rte, rre)
-    assert result.fitness == pytest.approx(1 - outliers.mean(), abs=0.05)
-    assert result.num_matches == 200 and "pose" in result.timings
-    plain = pose_from_matches(src, ref, confidence, method="kabsch")
-    assert transform_errors(plain.transformation, truth)[0] > 1.0, "plain Kabsch cannot reject 70 % outliers"
-
-
-def test_kabsch_on_clean_weighted_matches_and_bad_input():
+    assert inliers.mean() == pytest.approx(1 - outliers.mean(), abs=0.05) and 0.0 < rmse < 0.6
+    plain = weighted_kabsch(src, ref, confidence)
+    assert transform_errors(plain, truth)[0] > 1.0, "plain Kabsch cannot reject 70 % outliers"
+    # clean matches: the refit keeps every match; under 3 candidates: the identity
     src, ref, confidence, truth, _ = noisy_matches(1, outlier_fraction=0.0)
-    rte, rre = transform_errors(
-        pose_from_matches(src, ref, confidence, method="kabsch").transformation, truth
+    transform, inliers, _ = solve_and_refit(RansacSolver(distance=0.6), src, ref, confidence)
+    assert inliers.all() and transform_errors(transform, truth)[0] < 0.03
+    assert np.array_equal(
+        solve_and_refit(RansacSolver(distance=0.6), src[:2], ref[:2], confidence[:2])[0], np.eye(4)
     )
-    assert rte < 0.03 and rre < 0.05
-    assert pose_from_matches(src[:2], ref[:2]).num_matches == 2
-    with pytest.raises(ValueError, match="pose method 'svd'"):
-        pose_from_matches(src, ref, method="svd")
 
 
 def test_icp_refinement_tightens_a_rough_pose():
@@ -56,8 +54,9 @@ def test_icp_refinement_tightens_a_rough_pose():
     )
     truth = make_transform(rotation_about_axes(0, 0, 0.4), np.array([2.0, -1.0, 0.0]))
     src_scan = apply(invert(truth), scene)
-    rough = pose_from_matches(
-        src_scan[:50], apply(truth, src_scan[:50]) + rng.normal(0, 0.1, (50, 3)), method="kabsch"
+    matched = apply(truth, src_scan[:50]) + rng.normal(0, 0.1, (50, 3))
+    rough = RegistrationResult(
+        weighted_kabsch(src_scan[:50], matched, np.ones(50)), 1.0, 0.0, 50, {"pose": 0.0}
     )
     refined = refine_with_icp(rough, src_scan, scene, voxel_size=0.2)
     assert (
@@ -86,7 +85,7 @@ def dense_scene(seed: int, count: int = 3000, dim: int = 16):
 
 
 def test_pose_candidates_are_the_most_confident_rows():
-    from dfgat.pipelines.register import confident_rows
+    from dfgat.pipelines.candidates import confident_rows
 
     probability = np.array([[0.1, 0.2, 0.05], [0.0, 0.1, 0.9], [0.6, 0.1, 0.1], [0.3, 0.0, 0.1]])
     pairs, confidence = confident_rows(probability, 2)

@@ -1,6 +1,8 @@
-"""From matches to a pose: RANSAC over the matches, a weighted Kabsch refit on its inliers, a dense
-fine stage on the backbone's per-point descriptors, and an optional ICP refinement on the scans, in one
-result object with per-stage timings."""
+"""The pose maths of a registration, coarse to fine: a solver over the candidates and a weighted
+Kabsch refit on its inliers (`solve_and_refit`), the refit on the matcher's best matches
+(`refit_on_best_matches`), the dense fine stage inside matched patches (`refine_on_dense_patches`
+over `dense_patch_matches` and `refine_with_dense_matches`) and an optional ICP refinement
+(`refine_with_icp`), with the result object and its per-stage timings."""
 
 from __future__ import annotations
 
@@ -10,9 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dfgat.data.described_scan import DescribedScan
 from dfgat.geometry.registration import icp, weighted_kabsch
 from dfgat.geometry.se3 import apply
-from dfgat.geometry.solvers import PoseSolver, RansacSolver
+from dfgat.geometry.solvers import PoseSolver
 
 
 @dataclass
@@ -63,36 +66,6 @@ def solve_and_refit(
                 transform = refit
     inliers, _, rmse = _inlier_statistics(src_xyz, ref_xyz, transform, solver.distance)
     return transform, inliers, rmse
-
-
-def pose_from_matches(
-    src_xyz: np.ndarray,
-    ref_xyz: np.ndarray,
-    confidence: np.ndarray | None = None,
-    method: str = "ransac",
-    inlier_distance: float = 0.6,
-    ransac_iterations: int = 50_000,
-) -> RegistrationResult:
-    """Matched points src_xyz: (K, 3), ref_xyz: (K, 3) row by row, confidence: (K,) >= 0 (e.g. the
-    assignment's probabilities) -> the src -> ref pose.
-
-    method 'kabsch': one weighted Kabsch over every match (for clean matches); 'ransac': RANSAC on the
-    matches, then a weighted Kabsch refit on RANSAC's inliers, kept when it does not lose inliers.
-    """
-    start = time.perf_counter()
-    num_matches = len(src_xyz)
-    weights = np.ones(num_matches) if confidence is None else np.asarray(confidence, dtype=np.float64)
-    if num_matches < 3:
-        return RegistrationResult(np.eye(4), 0.0, 0.0, num_matches, {"pose": time.perf_counter() - start})
-    if method == "kabsch":
-        transform = weighted_kabsch(src_xyz, ref_xyz, weights)
-    elif method == "ransac":
-        solver = RansacSolver(distance=inlier_distance, iterations=ransac_iterations)
-        transform, _, _ = solve_and_refit(solver, src_xyz, ref_xyz, weights)
-    else:
-        raise ValueError(f"pose method {method!r}: expected 'ransac' or 'kabsch'")
-    _, fitness, rmse = _inlier_statistics(src_xyz, ref_xyz, transform, inlier_distance)
-    return RegistrationResult(transform, fitness, rmse, num_matches, {"pose": time.perf_counter() - start})
 
 
 def dense_patch_matches(
@@ -192,3 +165,59 @@ def refine_with_icp(
         result.num_inliers,
         result.num_candidates,
     )
+
+
+def refit_on_best_matches(
+    transformation: np.ndarray,
+    src_kp: np.ndarray,
+    ref_kp: np.ndarray,
+    probability: np.ndarray,
+    inlier_distance: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The refit: a pose (4, 4), keypoints (M, 3), (N, 3) and the assignment probabilities (M, N)
+    -> (the refitted pose (4, 4), its matches (K, 2) as (src, ref) indices).
+
+    Every row's and every column's best real match (M + N pairs, a pair may come twice) that is an
+    inlier of the pose (residual under `inlier_distance`); one weighted Kabsch over those, weighted by
+    their probabilities. It averages the keypoints' grid noise over up to M + N matches instead of
+    RANSAC's inliers alone. Under 3 inliers, or with no weight on them, the pose is returned as it
+    is (a rigid fit needs 3 points)."""
+    rows, cols = np.arange(len(src_kp)), np.arange(len(ref_kp))
+    both = np.concatenate(
+        [np.stack([rows, probability.argmax(axis=1)], 1), np.stack([probability.argmax(axis=0), cols], 1)]
+    )
+    weights = probability[both[:, 0], both[:, 1]]
+    residual = np.linalg.norm(apply(transformation, src_kp[both[:, 0]]) - ref_kp[both[:, 1]], axis=1)
+    inliers = residual < inlier_distance
+    if inliers.sum() >= 3 and weights[inliers].sum() > 0:
+        transformation = weighted_kabsch(src_kp[both[inliers, 0]], ref_kp[both[inliers, 1]], weights[inliers])
+    return transformation, both[inliers]
+
+
+def refine_on_dense_patches(
+    transformation: np.ndarray,
+    src: DescribedScan,
+    ref: DescribedScan,
+    src_centres: np.ndarray,
+    ref_centres: np.ndarray,
+    fine_radius: float,
+    fine_distances: tuple[float, ...],
+) -> np.ndarray:
+    """The fine stage (module docstring): a pose (4, 4), the two described scans with their dense
+    points and descriptors, and the centres (P, 3), (P, 3) of the patch pairs (inlier correspondences
+    of the pose, row by row) -> the pose (4, 4) refitted on the dense matches inside those patches,
+    one round per distance."""
+    centres = np.unique(np.concatenate([src_centres, ref_centres], axis=1), axis=0)
+    dense_pairs, similarity = dense_patch_matches(
+        src.dense_points,
+        src.dense_descriptors,
+        ref.dense_points,
+        ref.dense_descriptors,
+        centres[:, :3],
+        centres[:, 3:],
+        fine_radius,
+    )
+    refined, _ = refine_with_dense_matches(
+        transformation, src.dense_points, ref.dense_points, dense_pairs, similarity, fine_distances
+    )
+    return refined

@@ -34,17 +34,21 @@ import torch
 from torch import Tensor
 
 from dfgat.data.described_scan import DescribedScan, keypoint_tensors, pad_clouds
-from dfgat.geometry.dense_matching import SAMPLERS, mutual_nearest_descriptors, sample_points
-from dfgat.geometry.registration import weighted_kabsch
-from dfgat.geometry.se3 import apply
 from dfgat.geometry.solvers import SOLVERS, PoseSolver, build_solver
 from dfgat.models.assignment import extract_matches
+from dfgat.pipelines.candidates import (
+    CANDIDATE_SOURCES,
+    Candidates,
+    DenseSettings,
+    confident_rows,
+    dense_candidates,
+)
 from dfgat.pipelines.describe import DescriptionSettings, describe_scan
 from dfgat.pipelines.poses import (
     RegistrationResult,
-    dense_patch_matches,
-    refine_with_dense_matches,
+    refine_on_dense_patches,
     refine_with_icp,
+    refit_on_best_matches,
     solve_and_refit,
 )
 from dfgat.weights import Weights
@@ -134,132 +138,6 @@ def encoder_needs(encoder: torch.nn.Module) -> set[str]:
     if getattr(encoder, "name", "") == "pointnet":
         needs.add("patches")
     return needs
-
-
-def confident_rows(probability: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """(M, N) assignment probabilities -> the `count` rows of highest confidence, each with its best
-    real column: pairs (Q, 2) of (row, column) and their probabilities (Q,), most confident first."""
-    best_col, best_p = probability.argmax(axis=1), probability.max(axis=1)
-    top = np.argsort(-best_p, kind="stable")[:count]
-    return np.stack([top, best_col[top]], axis=1).astype(np.int64), best_p[top]
-
-
-def refit_on_best_matches(
-    transformation: np.ndarray,
-    src_kp: np.ndarray,
-    ref_kp: np.ndarray,
-    probability: np.ndarray,
-    inlier_distance: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The refit: a pose (4, 4), keypoints (M, 3), (N, 3) and the assignment probabilities (M, N)
-    -> (the refitted pose (4, 4), its matches (K, 2) as (src, ref) indices).
-
-    Every row's and every column's best real match (M + N pairs, a pair may come twice) that is an
-    inlier of the pose (residual under `inlier_distance`); one weighted Kabsch over those, weighted by
-    their probabilities. It averages the keypoints' grid noise over up to M + N matches instead of
-    RANSAC's inliers alone. Under 3 inliers, or with no weight on them, the pose is returned as it
-    is (a rigid fit needs 3 points)."""
-    rows, cols = np.arange(len(src_kp)), np.arange(len(ref_kp))
-    both = np.concatenate(
-        [np.stack([rows, probability.argmax(axis=1)], 1), np.stack([probability.argmax(axis=0), cols], 1)]
-    )
-    weights = probability[both[:, 0], both[:, 1]]
-    residual = np.linalg.norm(apply(transformation, src_kp[both[:, 0]]) - ref_kp[both[:, 1]], axis=1)
-    inliers = residual < inlier_distance
-    if inliers.sum() >= 3 and weights[inliers].sum() > 0:
-        transformation = weighted_kabsch(src_kp[both[inliers, 0]], ref_kp[both[inliers, 1]], weights[inliers])
-    return transformation, both[inliers]
-
-
-def refine_on_dense_patches(
-    transformation: np.ndarray,
-    src: DescribedScan,
-    ref: DescribedScan,
-    src_centres: np.ndarray,
-    ref_centres: np.ndarray,
-    fine_radius: float,
-    fine_distances: tuple[float, ...],
-) -> np.ndarray:
-    """The fine stage (module docstring): a pose (4, 4), the two described scans with their dense
-    points and descriptors, and the centres (P, 3), (P, 3) of the patch pairs (inlier correspondences
-    of the pose, row by row) -> the pose (4, 4) refitted on the dense matches inside those patches,
-    one round per distance."""
-    centres = np.unique(np.concatenate([src_centres, ref_centres], axis=1), axis=0)
-    dense_pairs, similarity = dense_patch_matches(
-        src.dense_points,
-        src.dense_descriptors,
-        ref.dense_points,
-        ref.dense_descriptors,
-        centres[:, :3],
-        centres[:, 3:],
-        fine_radius,
-    )
-    refined, _ = refine_with_dense_matches(
-        transformation, src.dense_points, ref.dense_points, dense_pairs, similarity, fine_distances
-    )
-    return refined
-
-
-@dataclass
-class DenseSettings:
-    """The dense correspondence stage: `samples` points of each scan by `sampler` ('voxel', 'fps'
-    or 'score'; `dfgat.geometry.dense_matching`), mutual nearest neighbours of their descriptors,
-    Lowe's `ratio` test on top when below 1."""
-
-    samples: int = 5000
-    sampler: str = "voxel"
-    ratio: float = 1.0
-
-    def __post_init__(self) -> None:
-        if int(self.samples) < 3:
-            raise ValueError(f"dense samples={self.samples}: expected a whole number >= 3")
-        if self.sampler not in SAMPLERS:
-            raise ValueError(f"dense sampler={self.sampler!r}: expected one of {', '.join(SAMPLERS)}")
-        if not 0.0 < float(self.ratio) <= 1.0:
-            raise ValueError(f"dense ratio={self.ratio}: expected a value in (0, 1] (1: no ratio test)")
-        self.samples, self.ratio = int(self.samples), float(self.ratio)
-
-
-def dense_candidates(
-    src: DescribedScan, ref: DescribedScan, settings: DenseSettings
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Two described scans with their dense points, descriptors and scores -> the dense candidates: source
-    points (C, 3), reference points (C, 3) row by row and their descriptor similarity (C,), from a
-    deterministic sample of each scan (`DenseSettings`); and the two samples' points (S, 3), (T, 3)
-    (the solver scores a pose by their overlap)."""
-    chosen = []
-    for scan in (src, ref):
-        if scan.dense_points is None or scan.dense_descriptors is None:
-            raise ValueError("dense candidates need scans described with keep_dense=True")
-        chosen.append(sample_points(scan.dense_points, settings.samples, settings.sampler, scan.dense_scores))
-    pairs, similarity = mutual_nearest_descriptors(
-        src.dense_descriptors[chosen[0]], ref.dense_descriptors[chosen[1]], settings.ratio
-    )
-    src_sample = src.dense_points[chosen[0]].astype(np.float64)
-    ref_sample = ref.dense_points[chosen[1]].astype(np.float64)
-    return src_sample[pairs[:, 0]], ref_sample[pairs[:, 1]], similarity, src_sample, ref_sample
-
-
-@dataclass
-class Candidates:
-    """The correspondences a pose is solved from: src (K, 3), ref (K, 3) row by row, weights (K,)
-    >= 0 (assignment probability or descriptor similarity), and `from_matcher`: the first that many
-    rows are the matcher's (a union lists the matcher's rows first). src_cloud (S, 3), ref_cloud
-    (T, 3): the dense samples the candidates were taken among, for the solver's overlap score (None
-    with the matcher's candidates alone: the matched keypoints serve)."""
-
-    src: np.ndarray
-    ref: np.ndarray
-    weights: np.ndarray
-    from_matcher: int
-    src_cloud: np.ndarray | None = None
-    ref_cloud: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.src)
-
-
-CANDIDATE_SOURCES = ("matcher", "dense", "union")
 
 
 def _batch(scan: DescribedScan, num_keypoints: int, device: torch.device) -> dict[str, Tensor]:
