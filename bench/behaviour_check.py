@@ -10,9 +10,11 @@ tree's own code (PYTHONPATH=<tree>/src) and configs:
   eval      dfgat-eval on the first --pairs synthetic test pairs, every source at a random heading,
             with the dense and keypoint rows;
   register  dfgat-register on the two real HDL-64E scans in ../shared/data/real/hdl64 (skipped
-            when absent).
-Then every per-pair CSV is compared column by column, timing columns (time_*) left out, and the two
-transforms of dfgat-register bit by bit. Exit status 1 when anything differs. The rows of --vary
+            when absent);
+  drive     dfgat-register --drive of one synthetic ROS 2 bag (written once, by this checkout, under
+            --out: 24 frames of synthetic_mini drive 0, every second one), registration odometry.
+Then every per-pair CSV is compared column by column, timing columns (time_*) left out, the two
+transforms of dfgat-register bit by bit, and the drive's poses_kitti.txt byte for byte. Exit status 1 when anything differs. The rows of --vary
 methods (default kiss_matcher: the KISS-Matcher library's answer changes from call to call within
 one process and one commit) are counted apart and not compared. --compare-only compares the outputs
 an earlier run left in --out.
@@ -72,8 +74,24 @@ def run(command: list[str], cwd: Path, env: dict[str, str], log: Path) -> None:
         )
 
 
-def figures(tree: Path, folder: Path, pairs: int, demo: bool) -> None:
-    """Run the demo, the turned evaluation and dfgat-register of `tree` into `folder`."""
+def drive_bag(out: Path) -> Path:
+    """The synthetic ROS 2 bag both trees register (made once, with this checkout's code)."""
+    bag = out / "drive_input" / "drive_bag"
+    if not bag.exists():
+        code = (
+            "import sys; from pathlib import Path; sys.path.insert(0, 'bench');"
+            "from recording_drive import synthesise; from dfgat.data.kitti import KittiOdometry;"
+            "from dfgat.data.recording_export import export_drive;"
+            f"root = Path({str(out / 'drive_input' / 'synthetic')!r}); synthesise(root, 0, 24);"
+            f"export_drive(KittiOdometry(root)[0].directory, Path({str(bag)!r}), 'rosbag2', every=2)"
+        )
+        subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
+    return bag
+
+
+def figures(tree: Path, folder: Path, pairs: int, demo: bool, bag: Path | None = None) -> None:
+    """Run the demo, the turned evaluation, dfgat-register and (with `bag`) dfgat-register --drive of
+    `tree` into `folder`."""
     folder.mkdir(parents=True, exist_ok=True)
     env, log, python = tree_env(tree), folder / "commands.log", sys.executable
     if demo:
@@ -104,6 +122,17 @@ def figures(tree: Path, folder: Path, pairs: int, demo: bool) -> None:
         out = folder / "logs" / "register" / "pose"
         register = [python, "-m", "dfgat.cli.register", str(scans[1]), str(scans[0]), "--threads", "1"]
         run([*register, "--out", str(out), "--force"], folder, env, log)
+    if bag is not None:
+        drive = [
+            python,
+            "-m",
+            "dfgat.cli.register",
+            "--drive",
+            str(bag),
+            "--out",
+            str(folder / "logs" / "drive"),
+        ]
+        run([*drive, "--threads", "1"], folder, env, log)
 
 
 def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -150,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(REPO / "logs" / "behaviour"), help="where both trees run")
     parser.add_argument("--pairs", type=int, default=10, help="pairs of the turned evaluation")
     parser.add_argument("--skip-demo", action="store_true", help="leave make demo's evaluation out")
+    parser.add_argument("--skip-drive", action="store_true", help="leave dfgat-register --drive out")
     parser.add_argument(
         "--vary", default="kiss_matcher", help="methods whose rows are not compared (comma list)"
     )
@@ -164,10 +194,11 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     sides = {"before": (tree, out / f"before_{short}"), "after": (REPO, out / f"after_{head}")}
     vary = {name for name in args.vary.split(",") if name}
+    bag = None if args.skip_drive else drive_bag(out)
     for label, (source, folder) in sides.items():
         if not args.compare_only:
             print(f"[behaviour] {label}: {source}", flush=True)
-            figures(source, folder, args.pairs, demo=not args.skip_demo)
+            figures(source, folder, args.pairs, demo=not args.skip_demo, bag=bag)
     (_, before), (_, after) = sides["before"], sides["after"]
     same = True
     if not args.skip_demo:
@@ -193,6 +224,12 @@ def main(argv: list[str] | None = None) -> int:
         same &= identical
     else:
         print("dfgat-register on the real HDL-64E pair: skipped (../shared/data/real/hdl64 absent)")
+    if bag is not None:
+        a, b = ((side / "logs/drive/poses_kitti.txt").read_bytes() for side in (before, after))
+        print(
+            f"dfgat-register --drive of a synthetic bag: {'same poses, byte for byte' if a == b else 'DIFFERENT poses'}"
+        )
+        same &= a == b
     print(f"[behaviour] {short} -> {head}: {'unchanged' if same else 'CHANGED'}")
     return 0 if same else 1
 
