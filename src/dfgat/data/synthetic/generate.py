@@ -26,8 +26,9 @@ from tqdm import tqdm
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.kitti import write_calibration, write_poses, write_times
 from dfgat.data.synthetic.indoor import build_indoor_scene
+from dfgat.data.synthetic.layout import Scene
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
-from dfgat.data.synthetic.scene import Scene, build_scene
+from dfgat.data.synthetic.scene import build_scene
 from dfgat.data.synthetic.sensors import (
     mount_rotation,
     randomize_sensor,

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dfgat.data.synthetic.layout import Occupancy, RoadGraph, Scene, Terrain, yard_points
 from dfgat.data.synthetic.meshes import (
     MeshBuilder,
     cylinder_mesh,
@@ -32,15 +33,7 @@ from dfgat.data.synthetic.meshes import (
     polyline_tangents,
     sweep_profile,
 )
-from dfgat.data.synthetic.scene import (
-    Occupancy,
-    RoadGraph,
-    Scene,
-    Terrain,
-    end_clearances,
-    make_road_graph,
-    yard_points,
-)
+from dfgat.data.synthetic.streets import end_clearances, make_road_graph
 
 INDOOR_SPEED_SCALE = 0.2  # street cruise speeds (8-20 m/s) scaled to a walking or robot pace
 FLOOR_MARGIN_M = 6.0

@@ -16,8 +16,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from dfgat.data.synthetic.layout import RoadEdge, RoadGraph, Scene, Terrain
 from dfgat.data.synthetic.meshes import polyline_arc_length, resample_polyline
-from dfgat.data.synthetic.scene import RoadEdge, RoadGraph, Scene, Terrain
 from dfgat.geometry.se3 import make_transform, rotation_about_axes
 
 PATH_STEP_M = 0.25
