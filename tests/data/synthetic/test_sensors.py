@@ -18,15 +18,13 @@ from dfgat.data.kitti import KittiOdometry
 from dfgat.data.synthetic.generate import generate_dataset
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
 from dfgat.data.synthetic.meshes import MeshBuilder
+from dfgat.data.synthetic.rays import mount_rotation, ray_directions, rosette_offsets
 from dfgat.data.synthetic.scene import build_scene
 from dfgat.data.synthetic.sensors import (
     HDL64_CONFIG,
     RANDOMIZE_KNOBS,
     SENSOR_PRESETS,
-    mount_rotation,
     randomize_sensor,
-    ray_directions,
-    rosette_offsets,
     sensor_from_config,
     sensor_record,
 )

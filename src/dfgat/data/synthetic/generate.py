@@ -28,9 +28,9 @@ from dfgat.data.kitti import write_calibration, write_poses, write_times
 from dfgat.data.synthetic.indoor import build_indoor_scene
 from dfgat.data.synthetic.layout import Scene
 from dfgat.data.synthetic.lidar import build_raycasting_scene, simulate_scan
+from dfgat.data.synthetic.rays import mount_rotation
 from dfgat.data.synthetic.scene import build_scene
 from dfgat.data.synthetic.sensors import (
-    mount_rotation,
     randomize_sensor,
     sensor_for_sequence,
     sensor_record,

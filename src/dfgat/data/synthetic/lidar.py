@@ -13,7 +13,8 @@ import open3d as o3d
 from scipy.spatial.transform import Rotation
 
 from dfgat.data.synthetic.meshes import MATERIALS, MaterialMesh
-from dfgat.data.synthetic.sensors import SensorModel, ray_directions
+from dfgat.data.synthetic.rays import ray_directions
+from dfgat.data.synthetic.sensors import SensorModel
 
 REFLECTANCE_NOISE_STD = 0.02
 
