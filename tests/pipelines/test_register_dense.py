@@ -11,7 +11,8 @@ from dfgat.data.described_scan import DescribedScan
 from dfgat.geometry.se3 import apply, make_transform, rotation_about_axes
 from dfgat.metrics.registration import transform_errors
 from dfgat.pipelines.candidates import DenseSettings, dense_candidates
-from dfgat.pipelines.register import MIN_DENSE_INLIERS, DFGATRegistration, MatchSet
+from dfgat.pipelines.register import DFGATRegistration, MatchSet
+from dfgat.pipelines.trust import MIN_DENSE_INLIERS
 from dfgat.weights import load_weights
 
 DEV = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real" / "dev"

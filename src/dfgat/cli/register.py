@@ -221,7 +221,8 @@ def register(args: argparse.Namespace) -> dict:
     from dfgat.data.io import read_points
     from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M, pose_error
     from dfgat.pipelines.candidates import DenseSettings
-    from dfgat.pipelines.register import DFGATRegistration, resolve_device
+    from dfgat.pipelines.describe import resolve_device
+    from dfgat.pipelines.register import DFGATRegistration
     from dfgat.weights import load_weights
 
     device = resolve_device(args.device)  # before any work

@@ -75,7 +75,8 @@ def load_pipelines(settings: EvalSettings) -> tuple[Any, Any]:
     """The DFGAT pipeline (bundle, with its backbone or matcher replaced when asked) and the
     MDGAT-style one (the same backbone with an mdgat-encoder matcher), or None."""
     from dfgat.pipelines.candidates import DenseSettings
-    from dfgat.pipelines.register import DFGATRegistration, resolve_device
+    from dfgat.pipelines.describe import resolve_device
+    from dfgat.pipelines.register import DFGATRegistration
     from dfgat.weights import Weights, load_backbone, load_weights, matcher_from_checkpoint
 
     bundle = load_weights(settings.weights, device=resolve_device(settings.device))

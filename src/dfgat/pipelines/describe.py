@@ -102,3 +102,28 @@ def describe_scan(
         dense_descriptors=described["descriptors"] if keep_dense else None,
         dense_scores=described["scores"] if keep_dense else None,
     )
+
+
+def resolve_device(name: str | torch.device) -> torch.device:
+    """'cpu', 'cuda', 'cuda:1', ... -> torch.device; a GPU that is not there is refused by name."""
+    try:
+        device = torch.device(name)
+    except RuntimeError as error:
+        raise ValueError(
+            f"device={name!r}: not a device name ({error}); expected cpu, cuda or cuda:N"
+        ) from error
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(
+            f"device={name!r}: this torch build sees no CUDA GPU (torch {torch.__version__}); use cpu"
+        )
+    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
+        raise ValueError(f"device={name!r}: only {torch.cuda.device_count()} CUDA device(s) visible")
+    return device
+
+
+def encoder_needs(encoder: torch.nn.Module) -> set[str]:
+    """The optional cache arrays ('fpfh', 'patches') an encoder reads: the others are not computed."""
+    needs = set(getattr(encoder, "input_dims", {})) & {"fpfh", "patches"}
+    if getattr(encoder, "name", "") == "pointnet":
+        needs.add("patches")
+    return needs

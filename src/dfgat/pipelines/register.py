@@ -43,7 +43,7 @@ from dfgat.pipelines.candidates import (
     confident_rows,
     dense_candidates,
 )
-from dfgat.pipelines.describe import DescriptionSettings, describe_scan
+from dfgat.pipelines.describe import DescriptionSettings, describe_scan, encoder_needs, resolve_device
 from dfgat.pipelines.poses import (
     RegistrationResult,
     refine_on_dense_patches,
@@ -51,43 +51,11 @@ from dfgat.pipelines.poses import (
     refit_on_best_matches,
     solve_and_refit,
 )
+from dfgat.pipelines.trust import MIN_DENSE_INLIERS, MIN_POSE_INLIERS, untrusted_reasons
 from dfgat.weights import Weights
 
 # coordinates beyond this (metres) are map coordinates, not a sensor frame: see register()
 LARGE_COORDINATE_M = 1.0e4
-# a pose resting on fewer inlier candidates, or scans with fewer occupied voxels, is not to be
-# trusted: random poses of unrelated scans reach a few chance inliers among the matcher's 128
-# candidates, real pairs 30+ (MIN_POSE_INLIERS); the dense candidates are several hundred, so chance
-# gathers more of them (MIN_DENSE_INLIERS, calibrated by bench/untrusted_calibration.py on real
-# pairs and unrelated real scans: docs/benchmarks.md)
-MIN_POSE_INLIERS = 10
-MIN_DENSE_INLIERS = 15
-MIN_VOXELS = 200
-
-
-def untrusted_reasons(
-    result: RegistrationResult,
-    src_scan: np.ndarray,
-    ref_scan: np.ndarray,
-    voxel_size: float,
-    min_inliers: int = MIN_POSE_INLIERS,
-) -> list[str]:
-    """Why a registration cannot be trusted (empty when it can): too few occupied voxels at the
-    backbone's voxel size, or fewer than `min_inliers` candidates behind the pose."""
-    reasons = []
-    for name, scan in (("source", src_scan), ("target", ref_scan)):
-        voxels = len(
-            np.unique(np.floor(np.asarray(scan, dtype=np.float64) / voxel_size).astype(np.int64), axis=0)
-        )
-        if voxels < MIN_VOXELS:
-            reasons.append(
-                f"the {name} scan fills {voxels} voxels of {voxel_size:g} m, at least {MIN_VOXELS} expected"
-            )
-    if result.num_inliers < min_inliers:
-        reasons.append(
-            f"the pose rests on {result.num_inliers} inlier correspondences, at least {min_inliers} expected"
-        )
-    return reasons
 
 
 @dataclass
@@ -113,31 +81,6 @@ class MatchSet:
     def probability(self) -> np.ndarray:
         """(M, N) the assignment's probabilities between real keypoints (dustbins dropped)."""
         return np.exp(self.log_assignment[:-1, :-1])
-
-
-def resolve_device(name: str | torch.device) -> torch.device:
-    """'cpu', 'cuda', 'cuda:1', ... -> torch.device; a GPU that is not there is refused by name."""
-    try:
-        device = torch.device(name)
-    except RuntimeError as error:
-        raise ValueError(
-            f"device={name!r}: not a device name ({error}); expected cpu, cuda or cuda:N"
-        ) from error
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(
-            f"device={name!r}: this torch build sees no CUDA GPU (torch {torch.__version__}); use cpu"
-        )
-    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
-        raise ValueError(f"device={name!r}: only {torch.cuda.device_count()} CUDA device(s) visible")
-    return device
-
-
-def encoder_needs(encoder: torch.nn.Module) -> set[str]:
-    """The optional cache arrays ('fpfh', 'patches') an encoder reads: the others are not computed."""
-    needs = set(getattr(encoder, "input_dims", {})) & {"fpfh", "patches"}
-    if getattr(encoder, "name", "") == "pointnet":
-        needs.add("patches")
-    return needs
 
 
 def _batch(scan: DescribedScan, num_keypoints: int, device: torch.device) -> dict[str, Tensor]:
