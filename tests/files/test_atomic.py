@@ -11,7 +11,7 @@ import pytest
 from dfgat.data.keypoint_cache import CacheEntry, KeypointCache
 from dfgat.data.pairs import Pair, PairProtocol, write_pair_list
 from dfgat.files.atomic import atomic_output, atomic_write_text
-from dfgat.report.tables import write_rows
+from dfgat.report.formats import write_rows
 
 
 @pytest.fixture

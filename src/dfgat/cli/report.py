@@ -42,7 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from dfgat.cli.common import one_line
     from dfgat.report import ReportError, build_report
-    from dfgat.report.tables import to_rich
+    from dfgat.report.formats import to_rich
 
     args = parse_args(argv)
     # piped or captured output has no terminal width: rich's 80 columns would cut the run labels

@@ -186,7 +186,7 @@ class OpenBenchmark:
 
         from dfgat.files.atomic import atomic_write_text
         from dfgat.report import build_report
-        from dfgat.report.tables import write_rows
+        from dfgat.report.formats import write_rows
 
         settings, output_dir = self.settings, self.output_dir
         if torch_threads:

@@ -8,9 +8,10 @@ from typing import Any
 
 from dfgat.files.atomic import atomic_write_text, folder_written_whole
 from dfgat.report.collect import collect
+from dfgat.report.formats import to_markdown, write_csv
 from dfgat.report.html import report_html
 from dfgat.report.plots import build_plots
-from dfgat.report.tables import build_tables, to_markdown, write_csv
+from dfgat.report.tables import build_tables
 
 
 def build_report(

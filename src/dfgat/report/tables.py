@@ -1,22 +1,20 @@
 """The paper's table layouts built from the collected jobs: the training / matching table (Tables 4,
 5, 6 and 1) and, from dfgat-eval's summary.json, Tables 1 (matching), 2 (failure) and 3
-(registration); written as Markdown, CSV and rich tables, the best value per column in bold."""
+(registration), the best value per column marked; dfgat.report.formats writes them (Markdown, CSV,
+rich)."""
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from dfgat.files.atomic import atomic_output
 from dfgat.report.collect import Job
 
 MISSING = "–"
 
 
-def _finite(value: Any) -> bool:
+def is_finite(value: Any) -> bool:
     return isinstance(value, float | int) and math.isfinite(value)
 
 
@@ -51,7 +49,7 @@ class Table:
         shown = {
             i: round(row[column.header], column.digits)
             for i, row in enumerate(self.rows)
-            if _finite(row.get(column.header))
+            if is_finite(row.get(column.header))
         }
         if len(shown) < 2:
             return set()  # one number is not a comparison
@@ -72,7 +70,7 @@ def _finalise(table: Table) -> Table:
     table.columns = [
         column
         for column in table.columns
-        if not column.optional or any(_finite(row.get(column.header)) for row in table.rows)
+        if not column.optional or any(is_finite(row.get(column.header)) for row in table.rows)
     ]
     return table
 
@@ -216,23 +214,23 @@ def seeds_table(jobs: list[Job]) -> Table | None:
         # "test" for finished sweeps; a job still running reports its best validation epoch instead
         sources = sorted({source.split(",")[0] for source, _ in reported})
         # seeds = the jobs that have an F1 to average (a job just started has none yet)
-        finite_f1 = sum(_finite(m.get("f1", math.nan)) for m in metrics)
+        finite_f1 = sum(is_finite(m.get("f1", math.nan)) for m in metrics)
         row: dict[str, Any] = {"run": label, "metrics": ", ".join(sources), "seeds": float(finite_f1)}
         for header, name, factor in MATCHING_METRICS:
             mean, std = _mean_std([factor * m.get(name, math.nan) for m in metrics])
             row[header], row[header.replace(" (%)", " std")] = mean, std
         rows.append(row)
-    finite = [row for row in rows if _finite(row["F1 (%)"])]
+    finite = [row for row in rows if is_finite(row["F1 (%)"])]
     best = max(finite, key=lambda row: row["F1 (%)"]) if finite else None
     for row in rows:
-        if best is None or not _finite(row["F1 (%)"]):
+        if best is None or not is_finite(row["F1 (%)"]):
             row["F1 vs best"] = MISSING
         elif row is best:
             row["F1 vs best"] = "best"
         else:
             spread = max(best["F1 std"], row["F1 std"])
             gap = best["F1 (%)"] - row["F1 (%)"]
-            significant = _finite(spread) and gap > SIGNIFICANCE_STDS * spread
+            significant = is_finite(spread) and gap > SIGNIFICANCE_STDS * spread
             row["F1 vs best"] = f"-{gap:.1f}: " + ("significant" if significant else "within noise")
     columns = [Column("run"), Column("metrics")]
     for header, _, _ in MATCHING_METRICS:
@@ -382,80 +380,3 @@ def build_tables(jobs: list[Job]) -> list[Table]:
             tables.append(matching)
         tables += [failure_table(jobs), registration_table(jobs)]
     return tables
-
-
-def to_markdown(table: Table) -> str:
-    def line(cells: list[str]) -> str:
-        return "| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |"
-
-    align = ["---" if column.digits is None else "---:" for column in table.columns]
-    body = [line([f"**{text}**" if best else text for text, best in row]) for row in table.formatted()]
-    return "\n".join(
-        [
-            f"## {table.title}",
-            "",
-            table.caption,
-            "",
-            line([c.header for c in table.columns]),
-            line(align),
-            *body,
-        ]
-    )
-
-
-# Floats in CSV files keep 9 significant digits (nanometres on a 1 km error): far below any figure's
-# meaning, and above the last-bit noise of Open3D's parallel ICP (1e-16 to 1e-11 relative), so the
-# same run gives the same file.
-CSV_SIGNIFICANT_DIGITS = 9
-
-
-def _csv_cell(value: Any) -> Any:
-    if isinstance(value, float):
-        return "" if math.isnan(value) else float(f"{value:.{CSV_SIGNIFICANT_DIGITS}g}")
-    return value
-
-
-def write_rows(path: Path, rows: list[dict[str, Any]], columns: list[str] | None = None) -> Path:
-    """Dict rows -> a CSV file, NaN cells empty, floats to CSV_SIGNIFICANT_DIGITS; columns: the header
-    (default: every key of the rows, in the order they first appear)."""
-    if columns is None:
-        columns = list(dict.fromkeys(key for row in rows for key in row))
-    with atomic_output(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: _csv_cell(v) for k, v in row.items()})
-    return Path(path)
-
-
-def write_csv(table: Table, path: Path) -> Path:
-    """The table's numbers at full precision (rounded to 4 decimals against float noise), empty
-    where not applicable."""
-
-    def value(row: dict[str, Any], column: Column) -> Any:
-        cell = row.get(column.header)
-        if column.digits is None:
-            return cell
-        return round(cell, 4) if _finite(cell) else ""
-
-    headers = [column.header for column in table.columns]
-    rows = [{column.header: value(row, column) for column in table.columns} for row in table.rows]
-    return write_rows(path, rows, headers)
-
-
-def to_rich(table: Table):
-    """A rich Table with the best cells in bold."""
-    from rich.table import Table as RichTable
-    from rich.text import Text
-
-    rich_table = RichTable(title=table.title, caption=table.caption, caption_justify="left")
-    for column in table.columns:
-        if column.digits is None:
-            rich_table.add_column(
-                column.header, overflow="fold", min_width=24
-            )  # labels wrap, never cut to "…"
-        else:
-            rich_table.add_column(column.header, justify="right")
-    for row in table.formatted():
-        rich_table.add_row(*(Text(text, style="bold" if best else "") for text, best in row))
-    return rich_table

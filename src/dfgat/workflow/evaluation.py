@@ -16,7 +16,7 @@ def print_tables(report: dict[str, Any]) -> None:
     """Tables 1-3 of a run's report (dfgat-report's layouts) and where its files are."""
     from rich.console import Console
 
-    from dfgat.report.tables import to_rich
+    from dfgat.report.formats import to_rich
 
     console = Console() if sys.stdout.isatty() else Console(width=160)
     for table in report["tables"].values():
