@@ -11,6 +11,7 @@ or plain mappings.
 - keep: a fine-tune's guard: a network is kept only when it beats its start on val by more than chance
 - choose: the best of several matcher runs by a val metric, bundled (recipe=campaign)
 - drive: dfgat-register --drive (a recording or folder posed, its poses and map written)
+- bundling: the recipes' plain bundle and report stages
 - recipe: a Hydra-composed chain of stages (conf/recipe/), resumable, refusing changed settings
 
 The entry points in dfgat.cli are thin shells over these functions; `dfgat-recipe` runs a recipe.

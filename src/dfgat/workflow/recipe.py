@@ -43,10 +43,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from dfgat.files.atomic import atomic_write_text
 from dfgat.files.settings import describe_differences, settings_differences
+from dfgat.workflow.bundling import bundle, report
 from dfgat.workflow.choose import bundle_best
 from dfgat.workflow.evaluation import evaluate_registration
 from dfgat.workflow.handover import chosen_checkpoint
-from dfgat.workflow.job import log
 from dfgat.workflow.keep import keep_better, kept_summary
 from dfgat.workflow.matcher_metrics import test_matcher
 from dfgat.workflow.stages import build_pairs, extract_keypoints, synthesise
@@ -74,41 +74,6 @@ class Stage:
     skip_when_done: bool = False
 
 
-def _bundle(options: Mapping[str, Any]) -> Path:
-    """A weights bundle of a backbone and a matcher checkpoint, either of them also a bundle
-    (`shipped`: the shipped one) whose network is taken (python -m dfgat.weights export)."""
-    from dfgat.weights import DEFAULT_WEIGHTS, export_weights
-
-    def named(key: str) -> str:
-        return str(DEFAULT_WEIGHTS) if str(options[key]) == "shipped" else str(options[key])
-
-    metadata = {key: options[key] for key in ("data", "commands") if options.get(key)}
-    inference = (
-        {}
-        if options.get("keypoint_radius") is None
-        else {"keypoint_radius": float(options["keypoint_radius"])}
-    )
-    path = export_weights(
-        named("backbone"), named("matcher"), options["out"], inference=inference, metadata=metadata
-    )
-    log.info("wrote %s (%.1f MiB)", path, path.stat().st_size / 2**20)
-    return path
-
-
-def _report(options: Mapping[str, Any]) -> dict:
-    """dfgat-report of a folder of runs: the tables printed, the files written; `notes_from` (a text
-    file, e.g. the keep stages' line) adds its lines under the title."""
-    from dfgat.report import build_report
-
-    notes = None
-    if options.get("notes_from"):
-        notes = [line for line in Path(str(options["notes_from"])).read_text().splitlines() if line]
-    result = build_report(options["of"], out=options.get("out"), title=options.get("heading"), notes=notes)
-    for path in result["paths"].values():
-        log.info("report: %s", path)
-    return result
-
-
 STAGES: dict[str, Stage] = {
     "synthesise": Stage(synthesise, config="synth", command="dfgat-synth"),
     "pairs": Stage(build_pairs, config="pairs", command="dfgat-pairs"),
@@ -132,11 +97,11 @@ STAGES: dict[str, Stage] = {
         skip_when_done=True,
     ),
     "evaluate": Stage(evaluate_registration, config="eval", command="dfgat-eval", on_device=True),
-    "bundle": Stage(_bundle, skip_when_done=True),
+    "bundle": Stage(bundle, skip_when_done=True),
     "keep": Stage(keep_better),
     "kept": Stage(kept_summary),
     "bundle_best": Stage(bundle_best, skip_when_done=True),
-    "report": Stage(_report),
+    "report": Stage(report),
 }
 
 
