@@ -170,7 +170,7 @@ class Recording:
         return f"{self.path}: scan {index}" + (f" of topic {self.topic}" if self.topic else "")
 
     def __iter__(self) -> Iterator[RecordedScan]:
-        reader = _started(self.path, self.kind, self._start_reader, self._reader_errors)
+        reader = start_reader_checked(self.path, self.kind, self._start_reader, self._reader_errors)
         for index in range(self._length):
             try:
                 scan = self._read_scan(reader, index)
@@ -187,7 +187,7 @@ def _one_line(error: BaseException) -> str:
     return f"{type(error).__name__}: {text}" if text else type(error).__name__
 
 
-def _started(
+def start_reader_checked(
     path: Path, kind: str, start_reader: Callable[[], Any], errors: tuple[type[BaseException], ...]
 ) -> Any:
     """KISS-ICP's reader for `path`; its exit on a problem it finds itself (it prints the problem
@@ -205,7 +205,7 @@ def _started(
         ) from error
 
 
-def _missing_package(path: Path, kind: str, error: ImportError, hint: str = INSTALL_HINT) -> RecordingError:
+def missing_package(path: Path, kind: str, error: ImportError, hint: str = INSTALL_HINT) -> RecordingError:
     return RecordingError(
         f"{path}: reading {KIND_LABELS[kind]} needs {error.name or 'a package'} ({_one_line(error)}): {hint}"
     )
@@ -246,7 +246,9 @@ def open_recording(path: str | Path, topic: str | None = None, meta: str | Path 
     if kind == "mcap":
         return _open_mcap(path, topic)
     if kind == "ouster":
-        return _open_ouster(path, meta)
+        from dfgat.data.ouster_pcap import open_ouster  # here: it reads this module's types
+
+        return open_ouster(path, meta)
     return _open_rosbag(path, kind, topic)
 
 
@@ -261,11 +263,11 @@ def _open_rosbag(path: Path, kind: str, topic: str | None) -> Recording:
         from rosbags.rosbag2 import ReaderError as Rosbag2ReaderError
         from rosbags.serde import SerdeError
     except ImportError as error:
-        raise _missing_package(path, kind, error) from error
+        raise missing_package(path, kind, error) from error
     try:
         from kiss_icp.datasets.rosbag import RosbagDataset
     except ImportError as error:
-        raise _missing_package(path, kind, error) from error
+        raise missing_package(path, kind, error) from error
     errors = (AnyReaderError, Rosbag1ReaderError, Rosbag2ReaderError, SerdeError, sqlite3.DatabaseError)
     # the files KISS-ICP's reader opens: the file itself, else a folder's .bag files, else the ROS 2 folder
     if path.is_file():
@@ -300,11 +302,11 @@ def _open_mcap(path: Path, topic: str | None) -> Recording:
         from mcap.exceptions import McapError
         from mcap.reader import make_reader
     except ImportError as error:
-        raise _missing_package(path, "mcap", error) from error
+        raise missing_package(path, "mcap", error) from error
     try:
         from kiss_icp.datasets.mcap import McapDataloader
     except ImportError as error:
-        raise _missing_package(path, "mcap", error) from error
+        raise missing_package(path, "mcap", error) from error
     errors = (McapError,)
     try:
         with path.open("rb") as stream:
@@ -334,70 +336,3 @@ def _open_mcap(path: Path, topic: str | None) -> Recording:
         return reader
 
     return Recording(path, "mcap", chosen, counts[chosen], [path], start_reader, _read_message_scan, errors)
-
-
-class _ScanKeepingSource:
-    """Stands in for the ouster-sdk source inside KISS-ICP's Ouster reader and keeps the last scan it
-    handed out: the reader returns the points alone, the stamp and reflectivity are read from that scan."""
-
-    def __init__(self, source: Any) -> None:
-        self.source = source
-        self.last_scan: Any = None
-
-    def __len__(self) -> int:
-        return len(self.source)
-
-    def __getitem__(self, index: int) -> Any:
-        self.last_scan = self.source[index]
-        return self.last_scan
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.source, name)
-
-
-def _read_ouster_scan(reader: Any, index: int) -> RecordedScan:
-    from ouster.sdk import client
-
-    xyz, _ = reader[index]
-    scan = reader._source.last_scan
-    xyz = np.asarray(xyz, dtype=np.float32)
-    finite = np.isfinite(xyz).all(axis=1)
-    intensity = None
-    if client.ChanField.REFLECTIVITY in list(scan.fields):
-        # the points are the columns with a return (range != 0), in row-major order, as the reader keeps them
-        returned = scan.field(client.ChanField.RANGE) != 0
-        intensity = np.asarray(scan.field(client.ChanField.REFLECTIVITY)[returned], dtype=np.float32)[finite]
-    return RecordedScan(
-        xyz=np.ascontiguousarray(xyz[finite]), intensity=intensity, stamp_ns=int(scan.timestamp[0])
-    )
-
-
-def _open_ouster(path: Path, meta: str | Path | None) -> Recording:
-    try:
-        from ouster.sdk import client, open_source  # noqa: F401  (KISS-ICP's reader needs both)
-    except ImportError as error:
-        raise _missing_package(path, "ouster", error, OUSTER_INSTALL_HINT) from error
-    from kiss_icp.datasets.ouster import OusterDataloader
-
-    meta_path = Path(meta).expanduser() if meta else None
-    if meta_path is not None and not meta_path.is_file():
-        raise RecordingError(f"{meta_path}: no such sensor metadata file (data.meta, for {path})")
-
-    def start_reader() -> Any:
-        reader = OusterDataloader(str(path), meta=str(meta_path) if meta_path else None)
-        reader._source = _ScanKeepingSource(reader._source)
-        return reader
-
-    errors = (RuntimeError, OSError, AssertionError)
-    try:
-        reader = _started(path, "ouster", start_reader, errors)
-    except RecordingError as error:
-        raise RecordingError(
-            f"{error} (with {meta_path or 'the .json the Ouster SDK found beside it'}; give the sensor "
-            "metadata recorded with it: data.meta=<file>.json)"
-        ) from error.__cause__
-    files = [path] + ([meta_path] if meta_path else [])
-    # random access by scan index: the one indexed reader serves every iteration
-    return Recording(
-        path, "ouster", None, len(reader), files, lambda: reader, _read_ouster_scan, (*errors, IndexError)
-    )
