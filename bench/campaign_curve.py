@@ -162,12 +162,12 @@ def read_curve(path: Path) -> list[dict]:
 
 def print_table(points: list[dict]) -> None:
     print(
-        "| point | step | synthetic val (kp + RANSAC) | dev kp + RANSAC: all / balm / city 1 / city 2 / mulls "
+        "| point | evaluated | step | synthetic val (kp + RANSAC) | dev kp + RANSAC: all / balm / city 1 / city 2 / mulls "
         "| dev default: all / balm / city 1 / city 2 / mulls | default median RRE "
         "| new kinds, kp + RANSAC: solid-state walk / rosette walk / rosette street "
         "| new kinds, default: solid-state walk / rosette walk / rosette street |"
     )
-    print("|---|---:|---:|---|---|---:|---|---|")
+    print("|---|---|---:|---:|---|---|---:|---|---|")
     for point in sorted(points, key=lambda p: p["step"]):
         dev = point["real_dev"]
         cells = []
@@ -178,7 +178,7 @@ def print_table(points: list[dict]) -> None:
         val = None if val is None else 100.0 * val  # logged as a share
         presets = point.get("presets", {})
         print(
-            f"| {point['label']} | {point['step']} | {'-' if val is None else f'{val:.1f}'} | {cells[0]} | {cells[1]} "
+            f"| {point['label']} | {point.get('evaluated_at', '-')} | {point['step']} | {'-' if val is None else f'{val:.1f}'} | {cells[0]} | {cells[1]} "
             f"| {dev['dfgat']['rre_deg_median']:.2f} deg "
             + "".join(
                 f"| {' / '.join(f'{presets[d][m]:.1f}' if d in presets else '-' for d in PRESET_DRIVES)} "
