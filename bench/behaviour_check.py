@@ -36,6 +36,7 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_HDL64 = REPO.parent / "shared" / "data" / "real" / "hdl64" / "velodyne"
 WORKTREES = REPO / "logs" / "bench" / "worktrees"
 VENV_BIN = Path(sys.executable).parent
+DRIVE_NOISE = 1e-12  # poses' largest difference two runs of one tree's --drive can show (see below)
 
 
 def worktree(rev: str) -> tuple[str, Path]:
@@ -225,11 +226,19 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print("dfgat-register on the real HDL-64E pair: skipped (../shared/data/real/hdl64 absent)")
     if bag is not None:
-        a, b = ((side / "logs/drive/poses_kitti.txt").read_bytes() for side in (before, after))
-        print(
-            f"dfgat-register --drive of a synthetic bag: {'same poses, byte for byte' if a == b else 'DIFFERENT poses'}"
-        )
-        same &= a == b
+        a, b = (np.loadtxt(side / "logs/drive/poses_kitti.txt") for side in (before, after))
+        if a.shape == b.shape and np.array_equal(a, b):
+            print("dfgat-register --drive of a synthetic bag: same poses, bit for bit")
+        else:
+            # the drive's ICP (Open3D, threaded) is not bit-reproducible run to run: two runs of one
+            # tree differed by 3e-15 (2026-12-23); a difference at that level is not a change of code
+            gap = float(np.abs(a - b).max()) if a.shape == b.shape else float("inf")
+            noise = gap <= DRIVE_NOISE
+            print(
+                f"dfgat-register --drive of a synthetic bag: poses differ by at most {gap:.3g} "
+                f"({'within the run-to-run noise, not bit for bit' if noise else 'DIFFERENT'})"
+            )
+            same &= noise
     print(f"[behaviour] {short} -> {head}: {'unchanged' if same else 'CHANGED'}")
     return 0 if same else 1
 
