@@ -113,3 +113,30 @@ def test_a_bundle_that_would_run_code_is_refused_in_one_line(tmp_path):
     message = str(refused.value)
     assert "code.pt: refused: it holds a pickled Python object" in message and "system" in message
     assert "\n" not in message and not (tmp_path / "ran").exists()
+
+
+def test_an_export_repeats_byte_for_byte_whenever_it_runs(tmp_path, monkeypatch):
+    """A recipe that made a shipped bundle makes it again: the same checkpoints and settings give the
+    same file on another day (the bundle records no date), and another setting gives another file."""
+    import datetime
+
+    from dfgat.weights import DEFAULT_WEIGHTS, export_weights
+
+    first = export_weights(
+        DEFAULT_WEIGHTS, DEFAULT_WEIGHTS, tmp_path / "a.pt", inference={"keypoint_radius": 1.5}
+    )
+
+    class Tomorrow(datetime.date):
+        @classmethod
+        def today(cls):
+            return datetime.date(2027, 1, 1)
+
+    monkeypatch.setattr(datetime, "date", Tomorrow)
+    again = export_weights(
+        DEFAULT_WEIGHTS, DEFAULT_WEIGHTS, tmp_path / "b.pt", inference={"keypoint_radius": 1.5}
+    )
+    assert first.read_bytes() == again.read_bytes()
+    other = export_weights(
+        DEFAULT_WEIGHTS, DEFAULT_WEIGHTS, tmp_path / "c.pt", inference={"keypoint_radius": 0.9}
+    )
+    assert other.read_bytes() != first.read_bytes()

@@ -13,7 +13,6 @@ A bundle loads with torch's weights-only unpickler, so a downloaded one cannot r
 
 from __future__ import annotations
 
-import datetime
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -201,8 +200,9 @@ def export_weights(
         "matcher_config": matcher.config,
         "matcher_state": _half(matcher.state_dict()),
         "inference": settings,
+        # no date: the same checkpoints and settings give the same file byte for byte, whenever it is
+        # exported (a recipe reproduces a shipped bundle); the checkpoints' SHA-1 say what it holds
         "metadata": {
-            "created": datetime.date.today().isoformat(),
             **_backbone_record(backbone_source, backbone_path),
             "matcher_checkpoint": matcher_path.name,
             "matcher_sha1": file_sha1(matcher_path),
