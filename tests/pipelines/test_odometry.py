@@ -52,3 +52,18 @@ def test_the_poser_records_what_its_method_reads_and_refuses_an_unknown_method(t
     bare = DrivePoser("registration", KissIcpSettings(), OdometryCheck())
     with pytest.raises(ScanImportError, match="registration odometry needs a registration pipeline"):
         bare([np.zeros((10, 3)), np.zeros((10, 3))])
+
+
+def test_a_bad_registration_setting_is_named_by_where_it_was_given(tmp_path, capsys):
+    """The settings class names its field; the config route puts the config key in front of it, and
+    dfgat-register --drive names its own flag (no Hydra key for a command-line user)."""
+    from dfgat.cli.register import main as register_main
+
+    odometry = shipped_odometry("registration")
+    odometry["registration"] = {**odometry["registration"], "skip": 0}
+    with pytest.raises(ValueError, match=r"^odometry.registration.skip=0: expected a whole number >= 1"):
+        drive_poser(odometry, tmp_path)
+    assert register_main(["--drive", str(tmp_path), "--out", str(tmp_path / "out"), "--skip", "0"]) == 2
+    error = capsys.readouterr().err
+    assert "--skip 0: expected a whole number >= 1" in error and "odometry.registration" not in error
+    assert not (tmp_path / "out").exists()

@@ -189,6 +189,10 @@ def register_drive(args: argparse.Namespace) -> dict:
         raise ValueError(f"{', '.join(unsupported)}: for a pair of scans, not with --drive")
     if args.threads is not None and args.threads < 1:
         raise ValueError(f"--threads {args.threads}: expected a whole number >= 1")
+    if args.skip is not None and args.skip < 1:
+        raise ValueError(
+            f"--skip {args.skip}: expected a whole number >= 1 (edges to that many scans before each)"
+        )
     odometry = shipped_odometry(args.odometry)
     odometry["registration"].update(weights=args.weights, device=args.device)
     if args.skip is not None:

@@ -50,4 +50,7 @@ def checked_dataclass(cls: type, values: Mapping[str, Any] | None, where: str) -
     unknown = sorted(set(values) - fields)
     if unknown:
         raise ValueError(f"{where}: unknown settings {unknown}; expected some of {sorted(fields)}")
-    return cls(**values)
+    try:
+        return cls(**values)
+    except ValueError as error:  # a settings class names its own field; the config key goes in front
+        raise ValueError(f"{where}.{error}") from error

@@ -51,17 +51,13 @@ class DriveOdometrySettings:
 
     def __post_init__(self) -> None:
         if int(self.skip) != self.skip or self.skip < 1:
-            raise ValueError(f"odometry.registration.skip={self.skip}: expected a whole number >= 1")
+            raise ValueError(f"skip={self.skip}: expected a whole number >= 1")
         distances = tuple(float(d) for d in self.icp_distances)
         if not all(np.isfinite(d) and d > 0 for d in distances):
-            raise ValueError(
-                f"odometry.registration.icp_distances={list(self.icp_distances)}: expected positive distances (m)"
-            )
+            raise ValueError(f"icp_distances={list(self.icp_distances)}: expected positive distances (m)")
         object.__setattr__(self, "icp_distances", distances)
         if not 0.0 <= self.min_fitness <= 1.0:
-            raise ValueError(
-                f"odometry.registration.min_fitness={self.min_fitness}: expected a share in [0, 1]"
-            )
+            raise ValueError(f"min_fitness={self.min_fitness}: expected a share in [0, 1]")
 
 
 @dataclass
