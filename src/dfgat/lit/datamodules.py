@@ -78,11 +78,12 @@ class SplitDataModule(L.LightningDataModule):
     def _dataset(self, split: str) -> Any:
         raise NotImplementedError
 
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+    def _loader(self, split: str, shuffle: bool, sampler: Any = None) -> DataLoader:
         return DataLoader(
             self._dataset(split),
             batch_size=self.batch_size,
             shuffle=shuffle,
+            sampler=sampler,
             num_workers=self.num_workers,
             collate_fn=self.collate,
             persistent_workers=self.num_workers > 0,
@@ -165,16 +166,8 @@ class KittiPairDataModule(SplitDataModule):
     def train_dataloader(self) -> DataLoader:
         if self.epoch_seed is None:
             return super().train_dataloader()
-        dataset = self._dataset("train")
-        return DataLoader(
-            dataset,
-            batch_size=self.batch_size,
-            sampler=SeededEpochSampler(len(dataset), self.epoch_seed),
-            num_workers=self.num_workers,
-            collate_fn=self.collate,
-            persistent_workers=self.num_workers > 0,
-            multiprocessing_context=worker_context(self.num_workers),
-        )
+        sampler = SeededEpochSampler(len(self._dataset("train")), self.epoch_seed)
+        return self._loader("train", shuffle=False, sampler=sampler)
 
     def setup(self, stage: str | None = None) -> None:
         splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
