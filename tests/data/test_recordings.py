@@ -304,3 +304,61 @@ def test_dfgat_pairs_refuses_a_bad_recording_in_one_line(recording, override, ex
     assert len(lines) == 1 and lines[0].startswith("dfgat-pairs: error: "), refused.stderr
     assert str(path) in lines[0] and expected in lines[0]
     assert not (tmp_path / "data" / "own" / "x" / "import.json").exists()  # refused before any import
+
+
+def _overwritten(path: Path, start: int, count: int, seed: int = 0) -> None:
+    """`count` bytes of `path` from `start` replaced by random ones: a file damaged in place, its size kept."""
+    data = bytearray(path.read_bytes())
+    data[start : start + count] = (
+        np.random.default_rng(seed).integers(0, 256, count, dtype=np.uint8).tobytes()
+    )
+    path.write_bytes(bytes(data))
+
+
+def _compressible_scans() -> list:
+    """Scans on a 10 cm grid, so the MCAP writer's zstd chunks compress them (random floats it stores raw)."""
+    written = synthetic_scans(count=5, points=2000)
+    for scan in written:
+        scan.xyz[:] = np.round(scan.xyz, 1)
+    return written
+
+
+def test_an_mcap_damaged_in_place_is_refused_naming_the_scan(tmp_path):
+    """Same size, bytes changed inside a zstd chunk: the decompressor's error becomes a RecordingError."""
+    path = write_mcap(tmp_path / "drive.mcap", {"/points": _compressible_scans()})
+    _overwritten(path, path.stat().st_size // 2, 2000)
+    with pytest.raises(RecordingError) as refused:
+        list(open_recording(path))
+    message = _one_line_naming(refused, path)
+    assert "scan 0 of topic /points cannot be read (ZstdError" in message
+
+
+def test_a_ros2_bag_damaged_in_place_reads_or_is_refused_naming_the_bag(tmp_path):
+    """Each 4 KiB page of the .db3 zeroed in turn: every damage either still reads or is one
+    RecordingError naming the bag (rosbags reads through apsw, whose errors are not sqlite3's)."""
+    path = write_rosbag2(tmp_path / "drive", {"/points": _compressible_scans()})
+    database = path / "drive.db3"
+    intact = database.read_bytes()
+    refused_while_reading = 0
+    for start in range(4096, len(intact), 4096):
+        database.write_bytes(intact[:start] + bytes(4096) + intact[start + 4096 :])
+        try:
+            list(open_recording(path))
+        except RecordingError as error:
+            assert str(path) in str(error) and "\n" not in str(error)
+            refused_while_reading += "cannot be read (CorruptError" in str(error)
+    assert refused_while_reading > 0  # some pages are met only while the scans are read
+
+
+def test_a_cloud_whose_data_is_shorter_than_its_width_says_so(tmp_path):
+    class Short(type(synthetic_scans(count=1)[0])):
+        def data(self):
+            return super().data()[:-7]
+
+    written = [Short(**vars(scan)) for scan in synthetic_scans(count=2, points=100)]
+    path = write_mcap(tmp_path / "drive.mcap", {"/points": written})
+    with pytest.raises(RecordingError) as refused:
+        list(open_recording(path))
+    message = _one_line_naming(refused, path)
+    assert "scan 0 of topic /points cannot be read" in message
+    assert "shorter than its width x height x point_step (100 x 1 x 20 = 2000 bytes)" in message

@@ -53,6 +53,25 @@ POINT_FIELD_DATATYPES = {
 DAMAGED_DATA_ERRORS: tuple[type[BaseException], ...] = (ValueError, struct.error, EOFError, StopIteration)
 
 
+def _decoder_errors() -> tuple[type[BaseException], ...]:
+    """The errors of the libraries under the readers that meet damaged bytes first: zstandard (a
+    corrupt MCAP chunk) and apsw (rosbags reads a ROS 2 .db3 through it, not through sqlite3)."""
+    found: list[type[BaseException]] = [sqlite3.DatabaseError]
+    try:
+        import zstandard
+
+        found.append(zstandard.ZstdError)
+    except ImportError:
+        pass
+    try:
+        import apsw
+
+        found.append(apsw.Error)
+    except ImportError:
+        pass
+    return tuple(found)
+
+
 class RecordingError(ScanImportError):
     """A recording that cannot be read as scans, with the file and what to do."""
 
@@ -118,6 +137,12 @@ def scan_from_point_cloud2(msg: Any) -> RecordedScan:
     missing = [axis for axis in ("x", "y", "z") if axis not in names]
     if missing:
         raise ValueError(f"the cloud has no {', '.join(missing)} field (its fields: {', '.join(names)})")
+    points_needed = int(msg.width) * int(msg.height)
+    if len(msg.data) < points_needed * int(msg.point_step):
+        raise ValueError(
+            f"the cloud's data is {len(msg.data)} bytes, shorter than its width x height x point_step "
+            f"({msg.width} x {msg.height} x {msg.point_step} = {points_needed * int(msg.point_step)} bytes)"
+        )
     intensity_name = next((name for name in INTENSITY_FIELDS if name in names), None)
     points = read_points(
         _with_typed_fields(msg), field_names=["x", "y", "z", *([intensity_name] if intensity_name else [])]
@@ -152,7 +177,7 @@ class Recording:
         self.path, self.kind, self.topic = path, kind, topic
         self._length, self._files = length, files
         self._start_reader, self._read_scan = start_reader, read_scan
-        self._reader_errors = (*reader_errors, *DAMAGED_DATA_ERRORS)
+        self._reader_errors = (*reader_errors, *DAMAGED_DATA_ERRORS, *_decoder_errors())
 
     def __len__(self) -> int:
         return self._length
@@ -268,7 +293,7 @@ def _open_rosbag(path: Path, kind: str, topic: str | None) -> Recording:
         from kiss_icp.datasets.rosbag import RosbagDataset
     except ImportError as error:
         raise missing_package(path, kind, error) from error
-    errors = (AnyReaderError, Rosbag1ReaderError, Rosbag2ReaderError, SerdeError, sqlite3.DatabaseError)
+    errors = (AnyReaderError, Rosbag1ReaderError, Rosbag2ReaderError, SerdeError, *_decoder_errors())
     # the files KISS-ICP's reader opens: the file itself, else a folder's .bag files, else the ROS 2 folder
     if path.is_file():
         bag_paths, files = [path], [path]
@@ -307,7 +332,7 @@ def _open_mcap(path: Path, topic: str | None) -> Recording:
         from kiss_icp.datasets.mcap import McapDataloader
     except ImportError as error:
         raise missing_package(path, "mcap", error) from error
-    errors = (McapError,)
+    errors = (McapError, *_decoder_errors())
     try:
         with path.open("rb") as stream:
             summary = make_reader(stream).get_summary()
