@@ -131,3 +131,17 @@ def test_all_nan_is_an_empty_cloud(tmp_path):
         pytest.raises(PointCloudError, match="0 valid points"),
     ):
         read_points(tmp_path / "nan.npy")
+
+
+def test_a_coordinate_beyond_the_documented_bound_is_refused_naming_the_point(tmp_path, cloud):
+    """3e38 is finite, so the NaN check keeps it; it would overflow every voxel grid downstream."""
+    xyz, intensity = cloud
+    xyz = xyz.copy()
+    xyz[42, 1] = 3e38
+    path = tmp_path / "damaged.bin"
+    np.hstack([xyz, intensity[:, None]]).astype(np.float32).tofile(path)
+    with pytest.raises(PointCloudError, match=r"damaged\.bin: point 42 has a coordinate of 3e\+38 m \(1 point"):
+        read_points(path)
+    xyz[42, 1] = 6.5e6  # a UTM northing: far, but a coordinate a map frame holds
+    np.hstack([xyz, intensity[:, None]]).astype(np.float32).tofile(path)
+    assert read_points(path).xyz[42, 1] == np.float32(6.5e6)

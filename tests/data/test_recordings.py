@@ -16,6 +16,7 @@ import pytest
 
 from dfgat.data.recordings import RecordingError, open_recording, recording_kind
 from dfgat.data.scan_import import ScanImportError, import_scan_folder
+from dfgat.files.content_hash import content_digest
 from helpers.configs import CONFIG_DIR
 from helpers.recordings import (
     cut_in_half,
@@ -78,7 +79,7 @@ def test_a_recording_reads_back_every_point_with_its_intensity_and_stamp(kind, s
     recording = open_recording(path)
     assert (recording.kind, recording.topic, len(recording)) == (kind, "/points", len(scans))
     files = sorted(p for p in path.iterdir()) if path.is_dir() else [path]
-    assert recording.fingerprint() == [[p.name, p.stat().st_size] for p in files]
+    assert recording.files() == files
     read = list(recording)
     assert len(read) == len(scans)
     for got, written in zip(read, scans):
@@ -120,7 +121,9 @@ def test_a_recording_imports_as_a_kitti_sequence_and_resumes(kind, scans, tmp_pa
     )
     settings = json.loads((out / "import.json").read_text())["settings"]
     assert settings["recording"] == {"kind": kind, "topic": "/points"}
-    assert settings["scans"] == open_recording(path).fingerprint()
+    assert settings["scans"] == [
+        [file.name, file.stat().st_size, content_digest(file)] for file in open_recording(path).files()
+    ]
 
     # an import cut short: the scans written are kept (here one made unlike its source), the rest written
     manifest = json.loads((out / "import.json").read_text())
@@ -239,7 +242,7 @@ def test_an_ouster_pcap_reads_through_kiss_icps_reader(scans, tmp_path, monkeypa
     recording = open_recording(pcap, meta=meta)
     assert (recording.kind, recording.topic, len(recording)) == ("ouster", None, 3)
     assert sys.modules["ouster.sdk"].opened == [(str(pcap), [str(meta)])]
-    assert recording.fingerprint() == [["os1.pcap", 64], ["os1.json", 2]]
+    assert recording.files() == [pcap, meta]
     for got, written in zip(recording, clean):
         returned = np.arange(len(written.xyz)) % 7 != 0  # the stand-in's points with a return
         assert np.array_equal(got.xyz, written.xyz[returned])
@@ -362,3 +365,24 @@ def test_a_cloud_whose_data_is_shorter_than_its_width_says_so(tmp_path):
     message = _one_line_naming(refused, path)
     assert "scan 0 of topic /points cannot be read" in message
     assert "shorter than its width x height x point_step (100 x 1 x 20 = 2000 bytes)" in message
+
+
+@pytest.mark.parametrize(
+    "damage", ["stamps going backwards", "a scan without points", "a point at 3e38", "missing"]
+)
+def test_a_refused_recording_import_writes_nothing(damage, tmp_path):
+    written = synthetic_scans(count=4, points=120)
+    if damage == "stamps going backwards":
+        written[2].stamp_ns = written[0].stamp_ns
+    elif damage == "a scan without points":
+        written[3].xyz[:] = np.nan
+    elif damage == "a point at 3e38":
+        written[2].xyz[5, 0] = 3e38
+    path = write_mcap(tmp_path / "drive.mcap", {"/points": written})
+    if damage == "missing":
+        path.unlink()
+    out = tmp_path / "kitti"
+    with pytest.raises(RecordingError) as refused:
+        import_scan_folder(path, out, poses=_identity_poses(tmp_path / "p.txt", 4), progress=False)
+    assert "\n" not in str(refused.value) and "drive.mcap" in str(refused.value)
+    assert not out.exists()  # no manifest, no scans, no lock

@@ -254,3 +254,43 @@ def test_given_ground_truth_pairs_replace_odometry_and_are_split_by_time(user_dr
     ):
         import_scan_folder(folder, tmp_path / "own2", pairs=bad, progress=False)
     assert not (tmp_path / "own2" / "sequences").exists()
+
+
+def _every_file(folder) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_a_refused_import_leaves_the_folder_as_it_found_it(user_drive, tmp_path):
+    """Refused at scan 7, after scans 0-6 were written: a new folder is gone, lock and all; a
+    resumed import's folder holds exactly what it held before."""
+    folder, drive, truth = user_drive
+    broken = tmp_path / "broken"
+    shutil.copytree(folder, broken)
+    (broken / "scan_8.npy").write_bytes(b"not a numpy file")
+    fresh = tmp_path / "fresh"
+    with pytest.raises(ScanImportError, match=r"scan 7 of .*scan_8.npy"):
+        import_scan_folder(broken, fresh, poses=folder / "poses_kitti.txt", progress=False)
+    assert not fresh.exists()
+    # a finished import asked to take another source: refused, and the folder holds what it held
+    out = tmp_path / "own"
+    import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)
+    before = _every_file(out)
+    with pytest.raises(SettingsMismatchError, match=r"scan_8.npy: another file"):
+        import_scan_folder(broken, out, poses=folder / "poses_kitti.txt", progress=False)
+    assert _every_file(out) == before
+
+
+def test_a_source_rewritten_at_the_same_size_is_not_the_import_already_made(user_drive, tmp_path):
+    folder, drive, truth = user_drive
+    source = tmp_path / "drive"
+    shutil.copytree(folder, source)
+    out = tmp_path / "own"
+    import_scan_folder(source, out, poses=source / "poses_kitti.txt", progress=False)
+    first = source / "scan_1.bin"
+    rows = np.fromfile(first, dtype="<f4").reshape(-1, 4)
+    rows[:, 0] += 3.0  # the same size, the points 3 m along x
+    rows.tofile(first)
+    with pytest.raises(
+        SettingsMismatchError, match=r"other scans or settings \(scans: scan_1.bin: another file"
+    ):
+        import_scan_folder(source, out, poses=source / "poses_kitti.txt", progress=False)

@@ -9,6 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+# The largest coordinate a scan may hold, in metres (10,000 km: a UTM northing or a map frame far from
+# its origin fits; no LiDAR measures further). A finite 3e38 passes the NaN check, then overflows the
+# voxel grids (Open3D's "voxel_size is too small"): such points are damaged data, refused by scan.
+MAX_COORDINATE_M = 1.0e7
+
 
 class PointCloudError(ValueError):
     """A point cloud file that cannot be used, with the path and what was expected."""
@@ -127,13 +132,29 @@ def drop_non_finite(
     return xyz, intensity
 
 
+def check_coordinate_range(xyz: np.ndarray, source: str) -> None:
+    """Refuse a cloud (N, 3) with a coordinate beyond MAX_COORDINATE_M, naming `source`, the point
+    and its value."""
+    if len(xyz) == 0:
+        return
+    largest = np.abs(xyz).max(axis=1)
+    index = int(np.argmax(largest))
+    if largest[index] > MAX_COORDINATE_M:
+        far = int((largest > MAX_COORDINATE_M).sum())
+        raise PointCloudError(
+            f"{source}: point {index} has a coordinate of {float(largest[index]):.3g} m ({far} point(s) beyond "
+            f"{MAX_COORDINATE_M:.0e} m, the largest a scan may hold); the file holds damaged values"
+        )
+
+
 def read_points(path: str | Path, min_points: int = 1, dtype: type = np.float32) -> PointCloud:
     """Read a point cloud by extension: .bin (KITTI float32 x, y, z, reflectance), .pcd, .ply,
     .npy / .npz ((N, 3) or (N, 4) arrays), .xyz / .txt (N rows of 3 or 4 numbers).
 
     Returns xyz as `dtype` (float32 by default; float64 keeps map coordinates far from the origin
     exact) and float32 intensity when the file has it. Points with NaN or infinite
-    coordinates are dropped with a warning; a cloud with fewer than `min_points` points raises.
+    coordinates are dropped with a warning; a cloud with a coordinate beyond MAX_COORDINATE_M or
+    with fewer than `min_points` points raises.
     """
     path = Path(path)
     reader = _READERS.get(path.suffix.lower())
@@ -150,6 +171,7 @@ def read_points(path: str | Path, min_points: int = 1, dtype: type = np.float32)
     except (ValueError, EOFError, OSError) as error:  # a truncated or foreign file of that extension
         raise PointCloudError(f"{path}: not a readable {path.suffix} point cloud ({error})") from error
     xyz, intensity = drop_non_finite(np.asarray(xyz), intensity, str(path))
+    check_coordinate_range(xyz, str(path))
     if len(xyz) < min_points:
         raise PointCloudError(
             f"{path}: the cloud holds {len(xyz)} valid points, at least {min_points} expected"

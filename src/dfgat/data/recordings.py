@@ -187,9 +187,10 @@ class Recording:
             f"Recording({str(self.path)!r}, kind={self.kind!r}, topic={self.topic!r}, scans={self._length})"
         )
 
-    def fingerprint(self) -> list[list[Any]]:
-        """[file name, size in bytes] of each of the recording's files, for an import's manifest."""
-        return [[file.name, file.stat().st_size] for file in self._files]
+    def files(self) -> list[Path]:
+        """The recording's files (the bag or MCAP file, a split bag's parts, a ROS 2 bag's folder
+        files, an Ouster pcap and its metadata): what an import's manifest fingerprints."""
+        return list(self._files)
 
     def _where(self, index: int) -> str:
         return f"{self.path}: scan {index}" + (f" of topic {self.topic}" if self.topic else "")

@@ -13,7 +13,12 @@ it unchanged.
     out_root/poses/00.txt                       LiDAR pose of scan i in the frame of scan 0
     out_root/sequences/00/pairs.jsonl | .csv    the user's ground-truth pairs, when given (then the pair
                                                 lists are those pairs, and no odometry runs without poses)
-    out_root/import.json                        where it came from; `complete` once the poses are in
+    out_root/import.json                        where it came from (each source file by name, size and
+                                                content digest); `complete` once the poses are in
+    out_root/.content_hashes.json               the sources' digests, so a resume reads only changed files
+
+A refused import (an unreadable scan, stamps out of order, a recording that is not there) leaves
+out_root as it found it; a killed one keeps its scans and resumes.
 
 Poses files (`read_pose_file`, format by the number of values per line unless given):
     kitti   12 values: a 3x4 row-major matrix per scan
@@ -36,21 +41,31 @@ import numpy as np
 from dfgat.checkpoints import file_sha1
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.ground_truth_pairs import PairFileError, read_pairs_file
-from dfgat.data.io import SUPPORTED_EXTENSIONS, PointCloud, PointCloudError, ScanImportError, read_points
+from dfgat.data.io import (
+    SUPPORTED_EXTENSIONS,
+    PointCloud,
+    PointCloudError,
+    ScanImportError,
+    check_coordinate_range,
+    read_points,
+)
 from dfgat.data.kitti import write_calibration, write_poses, write_times
 from dfgat.data.recordings import RecordedScan, Recording, RecordingError, open_recording, recording_kind
 from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
+from dfgat.files.content_hash import CACHE_NAME, ContentHashes
 from dfgat.files.settings import (
     SettingsMismatchError,
     describe_differences,
     settings_differences,
 )
+from dfgat.files.undo import undone_on_error
 from dfgat.geometry.se3 import invert
 
 log = logging.getLogger(__name__)
 POSE_FORMATS = {12: "kitti", 8: "tum", 16: "matrix"}
 MANIFEST = "import.json"
-MANIFEST_FORMAT = "dfgat-import/2"  # 2: the odometry's settings under one key, the poser's record
+# 2: the odometry's settings under one key, the poser's record; 3: the sources keyed by their content
+MANIFEST_FORMAT = "dfgat-import/3"
 STAMPS_FILE = "stamps.txt"  # beside times.txt: a recording's header stamps, integer nanoseconds
 SCAN_PERIOD_S = 0.1  # when the folder has no times.txt: a 10 Hz spinning LiDAR
 
@@ -180,15 +195,36 @@ def _size(pose_format: str) -> int:
     return {name: size for size, name in POSE_FORMATS.items()}[pose_format]
 
 
-def _source_fingerprint(scans: Sequence[Path] | Recording) -> list[list[Any]]:
-    if isinstance(scans, Recording):
-        return scans.fingerprint()
-    return [[p.name, p.stat().st_size] for p in scans]
+def _source_fingerprint(scans: Sequence[Path] | Recording, hashes: ContentHashes) -> list[list[Any]]:
+    """[name, size, content digest] of each source file (the scans, or the recording's files): a
+    source rewritten at the same size is another source, not the import already made."""
+    files = scans.files() if isinstance(scans, Recording) else scans
+    return [[path.name, path.stat().st_size, hashes.digest(path)] for path in files]
+
+
+def _source_differences(stored: Any, now: list[list[Any]]) -> str:
+    """The files of two source fingerprints that differ, by name (at most five): 'a.bin: another
+    file (size or content), b.bin: not there before'."""
+    stored_files = {entry[0]: entry[1:] for entry in stored or [] if isinstance(entry, list) and entry}
+    now_files = {entry[0]: entry[1:] for entry in now}
+    changed = [
+        f"{name}: another file (size or content)"
+        for name in now_files
+        if name in stored_files and stored_files[name] != now_files[name]
+    ]
+    changed += [f"{name}: not there before" for name in now_files if name not in stored_files]
+    changed += [f"{name}: gone" for name in stored_files if name not in now_files]
+    more = f" and {len(changed) - 5} more" if len(changed) > 5 else ""
+    return ", ".join(changed[:5]) + more
 
 
 def _read_scan(scan: Path | RecordedScan, index: int, folder: Path, min_points: int) -> PointCloud:
     """Scan `index` of the drive: a file of the folder read, or a recorded scan checked like one."""
     if isinstance(scan, RecordedScan):
+        try:
+            check_coordinate_range(scan.xyz, f"scan {index} of {folder}")
+        except PointCloudError as error:
+            raise RecordingError(str(error)) from error
         if len(scan) < min_points:
             raise RecordingError(
                 f"scan {index} of {folder}: {len(scan)} valid points, at least {min_points} expected (data.min_points)"
@@ -225,6 +261,9 @@ class DrivePoser(Protocol):
     def __call__(self, clouds: Sequence[np.ndarray]) -> tuple[np.ndarray, str, dict[str, Any]]: ...
 
 
+# a refused import (a scan stamped out of order, one without points, a missing recording) leaves
+# `out_root` as it was: no manifest, scans or lock of its own; a killed one keeps its scans, to resume
+@undone_on_error("out_root", errors=(ValueError, OSError))
 @holds_folder_lock("out_root", "dfgat-pairs (scan import)")
 def import_scan_folder(
     folder: str | Path,
@@ -263,10 +302,19 @@ def import_scan_folder(
             f"{folder}: no poses file, no ground-truth pairs and no odometry to pose the drive; give "
             "data.poses=FILE or data.pairs=FILE, or let conf/odometry pose it"
         )
+    user_poses = read_pose_file(poses, pose_format) if poses else None  # refused here, before any write
+    # the digests are remembered beside the import (not in the user's folder), keyed by size and mtime
+    hashes = ContentHashes(out_root / CACHE_NAME)
     settings: dict[str, Any] = {
         "source": str(folder.resolve()),
-        "scans": _source_fingerprint(scans),
-        "poses": str(Path(poses).expanduser().resolve()) if poses else "odometry",
+        "scans": _source_fingerprint(scans, hashes),
+        # the poses file by its content too: rewritten in place, it is other poses
+        "poses": {
+            "path": str(Path(poses).expanduser().resolve()),
+            "sha1": file_sha1(Path(poses).expanduser()),
+        }
+        if poses
+        else "odometry",
         "pose_format": pose_format,
         "min_points": int(min_points),
     }
@@ -283,6 +331,7 @@ def import_scan_folder(
         settings["pairs"] = {"path": str(pairs.resolve()), "sha1": file_sha1(pairs)}
         if not poses:
             settings["poses"] = "none (ground-truth pairs given)"
+    hashes.save()
     manifest_path = out_root / MANIFEST
     if manifest_path.is_file():
         stored = json.loads(manifest_path.read_text())
@@ -293,8 +342,13 @@ def import_scan_folder(
             )
         differences = settings_differences(stored.get("settings", {}), settings)
         if differences:
+            described = []
+            if "scans" in differences:
+                described.append(f"scans: {_source_differences(*differences.pop('scans'))}")
+            if differences:
+                described.append(describe_differences(differences))
             raise SettingsMismatchError(
-                f"{out_root}: holds an import of other scans or settings ({describe_differences(differences)}); "
+                f"{out_root}: holds an import of other scans or settings ({'; '.join(described)}); "
                 "import into another folder (another data.drive name) or remove it"
             )
         if stored.get("complete"):
@@ -308,7 +362,6 @@ def import_scan_folder(
         json.dumps({"format": MANIFEST_FORMAT, "settings": settings, "complete": False}, indent=2),
     )
 
-    user_poses = read_pose_file(poses, pose_format) if poses else None
     if user_poses is not None and len(user_poses) != len(scans):
         raise ScanImportError(f"{poses}: {len(user_poses)} poses for the {len(scans)} scans of {folder}")
     started = time.perf_counter()
