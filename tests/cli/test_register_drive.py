@@ -78,3 +78,60 @@ def test_register_drive_refuses_what_it_cannot_do_in_one_line(tmp_path, capsys):
         error = capsys.readouterr().err
         assert error.startswith("dfgat-register: error: ") and error.count("\n") == 1, error
         assert expected in error, error
+
+
+def _one_error_line(capsys, expected: str) -> None:
+    """The refusal is stderr's one line after the progress bars (tqdm's carriage returns)."""
+    error = capsys.readouterr().err.split("\r")[-1].splitlines()
+    assert error[-1].startswith("dfgat-register: error: ") and len(error) <= 2, error
+    assert expected in error[-1], error
+
+
+def _every_file(folder) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_register_drive_keeps_the_users_files_and_its_folder_as_it_found_them(
+    synthetic_mini, tmp_path, capsys
+):
+    from dfgat.data.folder_lock import folder_lock
+
+    drive = KittiOdometry(synthetic_mini)[1]
+    export_drive(drive.directory, tmp_path / "drive.mcap", "mcap", every=EVERY)
+    # the user's own outputs of these names: kept, and nothing else written, unless --force
+    out = tmp_path / "mine"
+    out.mkdir()
+    for name in ("poses_kitti.txt", "poses_tum.txt", "summary.json"):
+        (out / name).write_text(f"the user's own {name}\n")
+    before = _every_file(out)
+    assert register_main(["--drive", str(tmp_path / "drive.mcap"), "--out", str(out)]) == 2
+    _one_error_line(
+        capsys, "poses_kitti.txt, poses_tum.txt, summary.json, not written by a dfgat-register --drive"
+    )
+    assert _every_file(out) == before
+    # a CUDA device that is not there: refused before any import
+    if not __import__("torch").cuda.is_available():
+        fresh = tmp_path / "fresh"
+        assert (
+            register_main(["--drive", str(tmp_path / "drive.mcap"), "--out", str(fresh), "--device", "cuda"])
+            == 2
+        )
+        _one_error_line(capsys, "device='cuda': this torch build sees no CUDA GPU")
+        assert not fresh.exists()
+    # a second run on a folder another run holds: one line naming the holder, nothing touched
+    held = tmp_path / "held"
+    with folder_lock(held, "dfgat-register --drive"):
+        assert register_main(["--drive", str(tmp_path / "drive.mcap"), "--out", str(held)]) == 2
+        _one_error_line(capsys, "in use by dfgat-register --drive")
+        assert sorted(p.name for p in held.iterdir()) == [".dfgat.lock"]
+    # a drive refused half-way (a scan without points): no folder left behind
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for k, points in enumerate(
+        (drive.read_scan(0).xyz, np.zeros((0, 3), np.float32), drive.read_scan(6).xyz)
+    ):
+        np.save(broken / f"{k:03d}.npy", points)
+    refused = tmp_path / "refused"
+    assert register_main(["--drive", str(broken), "--out", str(refused)]) == 2
+    _one_error_line(capsys, "scan 1 of")
+    assert not refused.exists()

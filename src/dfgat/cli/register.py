@@ -177,6 +177,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def register_drive(args: argparse.Namespace) -> dict:
     """--drive SOURCE --out DIR: `dfgat.workflow.drive.register_whole_drive` with conf/odometry's
     settings, the command line's choices over them."""
+    from dfgat.pipelines.describe import resolve_device
     from dfgat.workflow.drive import register_whole_drive
     from dfgat.workflow.stages import shipped_odometry
 
@@ -193,6 +194,7 @@ def register_drive(args: argparse.Namespace) -> dict:
         raise ValueError(
             f"--skip {args.skip}: expected a whole number >= 1 (edges to that many scans before each)"
         )
+    resolve_device(args.device)  # a missing CUDA is refused before the import writes anything
     odometry = shipped_odometry(args.odometry)
     odometry["registration"].update(weights=args.weights, device=args.device)
     if args.skip is not None:
@@ -201,7 +203,9 @@ def register_drive(args: argparse.Namespace) -> dict:
         import torch
 
         torch.set_num_threads(args.threads)
-    summary = register_whole_drive(args.drive, args.out, odometry, topic=args.topic, meta=args.meta)
+    summary = register_whole_drive(
+        args.drive, args.out, odometry, topic=args.topic, meta=args.meta, force=args.force
+    )
     posed = summary.get("posed", {})
     print(
         f"{summary['scans']} scans posed ({summary['poses']}): "
@@ -327,15 +331,12 @@ UNTRUSTED_EXIT = 3
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from dfgat.checkpoints import CheckpointError
-    from dfgat.cli.common import one_line, user_wants_tracebacks
-    from dfgat.data.io import PointCloudError
+    from dfgat.cli.common import one_line, user_error_types, user_wants_tracebacks
 
     args = parse_args(argv)
     try:
         out = register(args)
-    except (PointCloudError, CheckpointError, ValueError, OSError) as error:
-        # OSError: a missing, unreadable (permission) or unwritable (full disk) file, named in it
+    except user_error_types() as error:  # the errors every dfgat command reports on one line
         if user_wants_tracebacks():
             raise
         print(f"dfgat-register: error: {one_line(error)}", file=sys.stderr)

@@ -24,9 +24,11 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 
-# files up to this size have their bytes kept, so a rewrite is undone (manifests, journals, poses,
-# the lock); larger ones (scans) are never rewritten in place by a run, only added
-KEPT_BYTES = 256 * 1024
+# the smallest files have their bytes kept, so a rewrite is undone (manifests, journals, poses, the
+# lock), each up to KEPT_FILE_BYTES and together up to KEPT_TOTAL_BYTES, smallest first: scans are
+# larger and never rewritten in place by a run, only added, and a drive of 10,000 of them is not read
+KEPT_FILE_BYTES = 256 * 1024
+KEPT_TOTAL_BYTES = 16 * 1024 * 1024
 
 
 @dataclass
@@ -51,8 +53,12 @@ def snapshot(folder: Path) -> FolderSnapshot:
         elif path.is_file():
             status = path.stat()
             files[name] = (status.st_size, status.st_mtime_ns)
-            if status.st_size <= KEPT_BYTES:
-                small[name] = path.read_bytes()
+    budget = KEPT_TOTAL_BYTES
+    for name, (size, _) in sorted(files.items(), key=lambda item: item[1][0]):
+        if size > min(KEPT_FILE_BYTES, budget):
+            break
+        small[name] = (folder / name).read_bytes()
+        budget -= size
     return FolderSnapshot(existed=True, folders=folders, files=files, small=small)
 
 

@@ -8,6 +8,10 @@ the import keeps the scans it converted and the edges it registered.
     OUT/poses_tum.txt     the same as `timestamp tx ty tz qx qy qz qw` (the scans' own stamps)
     OUT/map.png           the scans placed with the poses, seen from above, the trajectory on top
     OUT/summary.json      how each scan was posed, the path length, the seconds taken
+
+OUT is held by one run at a time (a second is refused naming the first), and a folder holding any of
+these outputs that no drive run wrote (no OUT/kitti import beside them: the user's own poses, say)
+is refused unless `force`.
 """
 
 from __future__ import annotations
@@ -18,10 +22,25 @@ from typing import Any
 
 import numpy as np
 
+from dfgat.data.folder_lock import folder_lock
 from dfgat.data.kitti import KittiOdometry, write_poses, write_tum_poses
-from dfgat.data.scan_import import STAMPS_FILE
+from dfgat.data.scan_import import MANIFEST, STAMPS_FILE
 from dfgat.files.atomic import atomic_write_text
+from dfgat.files.undo import folder_undone_on_error
 from dfgat.geometry.se3 import invert
+
+OUTPUTS = ("poses_kitti.txt", "poses_tum.txt", "map.png", "summary.json")
+
+
+def check_outputs_are_ours(out: Path, force: bool) -> None:
+    """Refuse `out` when it holds an output name that an earlier drive run did not write there (the
+    run's import, OUT/kitti/import.json, marks the folder as a drive run's), unless `force`."""
+    existing = [name for name in OUTPUTS if (out / name).exists()]
+    if existing and not force and not (out / "kitti" / MANIFEST).is_file():
+        raise ValueError(
+            f"{out}: holds {', '.join(existing)}, not written by a dfgat-register --drive run; pass --force "
+            "to overwrite them, or choose another --out"
+        )
 
 
 def scan_stamps(sequence_dir: Path, times: np.ndarray) -> np.ndarray:
@@ -42,15 +61,36 @@ def register_whole_drive(
     map_scans: int = 30,
     min_points: int = 100,
     progress: bool = True,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Register the drive at `source` (a folder of scans, or a recording `topic` / `meta` select in)
     into `out` (module docstring) with `odometry` (conf/odometry/auto.yaml's mapping; its method
-    is used as given: registration, auto or kiss_icp). Returns the summary written to summary.json."""
+    is used as given: registration, auto or kiss_icp). Returns the summary written to summary.json.
+    A refused drive (a bad scan, a busy or foreign `out`) leaves `out` as it found it."""
+    out = Path(out).expanduser()
+    check_outputs_are_ours(out, force)
+    # FolderInUseError is not undone: the files are the other run's
+    with (
+        folder_undone_on_error(out, errors=(ValueError, OSError)),
+        folder_lock(out, "dfgat-register --drive"),
+    ):
+        return _register_whole_drive(source, out, odometry, topic, meta, map_scans, min_points, progress)
+
+
+def _register_whole_drive(
+    source: str | Path,
+    out: Path,
+    odometry: dict[str, Any],
+    topic: str | None,
+    meta: str | Path | None,
+    map_scans: int,
+    min_points: int,
+    progress: bool,
+) -> dict[str, Any]:
     from dfgat.data.scan_import import import_scan_folder
     from dfgat.pipelines.odometry import drive_poser
     from dfgat.viz.birdseye import render_birds_eye
 
-    out = Path(out).expanduser()
     root = out / "kitti"
     imported = import_scan_folder(
         source,
@@ -69,7 +109,7 @@ def register_whole_drive(
     summary = {
         **{k: v for k, v in imported.items() if k != "reused"},
         "source": str(source),
-        "outputs": {name: str(out / name) for name in ("poses_kitti.txt", "poses_tum.txt", "map.png")},
+        "outputs": {name: str(out / name) for name in OUTPUTS[:3]},
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=str))
     return summary
