@@ -9,7 +9,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from dfgat.checkpoints import CheckpointError, build_recorded, read_checkpoint, require_keys
+from dfgat.checkpoints import (
+    CheckpointError,
+    Entry,
+    build_recorded,
+    check_entries,
+    check_state_dict,
+    read_checkpoint,
+    require_keys,
+)
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "dfgat"
 
@@ -47,6 +55,37 @@ def test_what_a_file_holds_is_checked_with_the_same_error():
         build_recorded("x.pt", lambda a: a, {"c": 1}, "config")
     with pytest.raises(CheckpointError, match=r"x\.pt: its config is a int, expected a mapping"):
         build_recorded("x.pt", lambda a: a, 3, "config")
+
+
+def test_a_number_that_is_not_finite_is_refused_naming_the_entry():
+    """An infinite size passes a lower bound (inf >= 0) and NaN fails no comparison at all: both are
+    refused as not finite, before any bound is checked."""
+    schema = {"voxel_size": Entry("number", low=0.0)}
+    check_entries("x.pt", {"voxel_size": 0.3}, schema, where="inference.")
+    for value in (float("inf"), float("-inf"), float("nan")):
+        with pytest.raises(
+            CheckpointError, match=r"x\.pt: entry inference\.voxel_size=\S+: expected a finite number"
+        ):
+            check_entries("x.pt", {"voxel_size": value}, schema, where="inference.")
+
+
+def test_a_state_dict_that_does_not_fit_its_model_is_refused_by_parameter():
+    """The state of another network (a parameter the model lacks, one it has missing, another shape)
+    is refused naming the file and the parameters, before torch loads any (its own error is a
+    multi-line RuntimeError that names neither the file nor the entry)."""
+    model = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Linear(4, 2))
+    state = dict(model.state_dict())
+    check_state_dict("m.pt", "state_dict", state, model)
+    wrong = {
+        "has parameters its config does not 2.weight": {**state, "2.weight": torch.zeros(2, 2)},
+        "lacks 1.bias": {k: v for k, v in state.items() if k != "1.bias"},
+        r"has the shapes 0.weight \(4, 2\) for \(4, 3\)": {**state, "0.weight": torch.zeros(4, 2)},
+    }
+    for problem, tensors in wrong.items():
+        with pytest.raises(
+            CheckpointError, match=rf"m\.pt: entry state_dict {problem} \(the model its config"
+        ):
+            check_state_dict("m.pt", "state_dict", tensors, model)
 
 
 def test_one_function_reads_checkpoint_files_and_models_read_no_file():

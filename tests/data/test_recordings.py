@@ -386,3 +386,17 @@ def test_a_refused_recording_import_writes_nothing(damage, tmp_path):
         import_scan_folder(path, out, poses=_identity_poses(tmp_path / "p.txt", 4), progress=False)
     assert "\n" not in str(refused.value) and "drive.mcap" in str(refused.value)
     assert not out.exists()  # no manifest, no scans, no lock
+
+
+def test_a_point_with_one_coordinate_missing_or_infinite_is_dropped_on_reading(tmp_path):
+    """A driver may leave one axis of a point without a return NaN (z alone) or write an infinite
+    coordinate: neither is a point, so each is dropped like the returns that are NaN in every axis,
+    and the other points are kept in order with their intensities."""
+    written = synthetic_scans(count=1, points=50)
+    scan = written[0]
+    scan.xyz[5, 2] = np.nan
+    scan.xyz[17, 0] = np.inf
+    scan.xyz[30, 1] = -np.inf
+    got = next(iter(open_recording(write_mcap(tmp_path / "drive.mcap", {"/points": written}))))
+    kept = np.setdiff1d(np.arange(50), [5, 17, 30])
+    assert np.array_equal(got.xyz, scan.xyz[kept]) and np.array_equal(got.intensity, scan.intensity[kept])

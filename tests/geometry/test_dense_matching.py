@@ -39,6 +39,22 @@ def test_the_voxel_sample_is_even_sized_and_the_same_on_repeat():
     assert np.array_equal(voxel_grid_sample(points[:100], 3000), np.arange(100))
 
 
+def test_the_voxel_sample_thins_evenly_over_the_whole_grid():
+    """1600 posts 10 m apart, a few points each, sampled to 1550: the grid that holds at least 1550
+    cells has a cell per post, and the 50 cells too many are dropped across the grid, not the last
+    rows of grid order (the far end of the scan in x)."""
+    rng = np.random.default_rng(0)
+    posts = np.array([(x, y, 0.0) for x in range(0, 400, 10) for y in range(0, 400, 10)], dtype=np.float64)
+    points = (posts[:, None, :] + rng.normal(0.0, 0.01, (len(posts), 8, 3))).reshape(-1, 3)
+    points = points[rng.permutation(len(points))]
+    chosen = voxel_grid_sample(points, 1550)
+    assert len(chosen) == 1550
+    kept = np.unique(np.round(points[chosen, :2] / 10.0).astype(np.int64), axis=0)
+    assert len(kept) == 1550  # one point per post
+    per_row = np.bincount(kept[:, 0], minlength=40)  # rows of posts across x
+    assert per_row.min() >= 37, per_row
+
+
 def test_farthest_points_and_scores():
     points = street(4000)
     chosen = farthest_point_sample(points, 200)

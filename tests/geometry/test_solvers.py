@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from dfgat.geometry.kiss_matcher import kiss_matcher_available
+from dfgat.geometry.se3 import apply
 from dfgat.geometry.solvers import RansacSolver, RobinGncSolver, build_solver
 from dfgat.metrics.registration import transform_errors
 from helpers.matches import correspondences_with_outliers
@@ -36,14 +37,25 @@ def test_ransac_scores_by_the_clouds_overlap_when_given_the_clouds():
     src, ref, _, truth, _ = correspondences_with_outliers(num=400, outlier_share=0.9, noise=0.02, seed=1)
     rng = np.random.default_rng(2)
     cloud = rng.uniform(-30, 30, (3000, 3))
-    from dfgat.geometry.se3 import apply
-
     solver = RansacSolver(distance=0.3)
     with_clouds = solver.solve(src, ref, cloud, apply(truth, cloud))
     assert transform_errors(with_clouds.transformation, truth)[0] < 0.1
     # seeded: the same bits on repeat
     again = solver.solve(src, ref, cloud, apply(truth, cloud))
     assert np.array_equal(with_clouds.transformation, again.transformation)
+
+
+def test_ransac_recovers_the_pose_from_clouds_of_different_lengths():
+    """A scan pair rarely has as many points on both sides: the candidates are found in the stacked
+    clouds by each cloud's own length, whichever of the two is longer."""
+    src, ref, _, truth, _ = correspondences_with_outliers(num=400, outlier_share=0.9, noise=0.02, seed=3)
+    world = np.random.default_rng(5).uniform(-30, 30, (3000, 3))
+    solver = RansacSolver(distance=0.3)
+    for src_cloud, ref_cloud in ((world, apply(truth, world[:2500])), (world[:2500], apply(truth, world))):
+        result = solver.solve(src, ref, src_cloud, ref_cloud)
+        rte, rre = transform_errors(result.transformation, truth)
+        assert rte < 0.1 and rre < 0.3, (len(src_cloud), len(ref_cloud), rte, rre)
+        assert result.inliers.shape == (400,) and result.num_inliers >= 30
 
 
 def test_too_few_candidates_give_the_identity_and_names_are_checked():

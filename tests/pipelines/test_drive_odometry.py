@@ -12,13 +12,15 @@ from omegaconf import OmegaConf
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.scan_import import import_scan_folder
-from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
+from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
 from dfgat.pipelines.drive_odometry import (
     DriveOdometrySettings,
     Edge,
     chain_poses,
     edge_disagreement,
+    edges_journal,
     optimise_pose_graph,
+    register_drive,
 )
 from dfgat.pipelines.odometry import drive_poser, kiss_icp_odometry
 from dfgat.pipelines.register import DFGATRegistration
@@ -45,6 +47,23 @@ def _drive_truth(count: int) -> np.ndarray:
     return np.stack(poses)
 
 
+def _uneven_drive() -> np.ndarray:
+    """A drive of unlike steps: 2 m straight, a quarter turn on the spot, 3 m on with a sidestep and
+    a 10 degree roll, then a turn back while climbing."""
+    steps = [
+        make_transform(np.eye(3), np.array([2.0, 0.0, 0.0])),
+        make_transform(rotation_about_axes(0.0, 0.0, np.radians(90.0)), np.zeros(3)),
+        make_transform(rotation_about_axes(np.radians(10.0), 0.0, 0.0), np.array([3.0, 0.5, 0.0])),
+        make_transform(
+            rotation_about_axes(0.0, np.radians(5.0), np.radians(-30.0)), np.array([1.0, -1.0, 0.2])
+        ),
+    ]
+    poses = [np.eye(4)]
+    for step in steps:
+        poses.append(poses[-1] @ step)
+    return np.stack(poses)
+
+
 def test_the_chain_takes_a_skip_edge_where_the_consecutive_one_is_not_trusted():
     truth = _drive_truth(5)
     edges = _edges_from(truth, skip=2)
@@ -56,6 +75,58 @@ def test_the_chain_takes_a_skip_edge_where_the_consecutive_one_is_not_trusted():
     assert posed == {"first": 1, "consecutive": 3, "skip": 1, "untrusted": 0}
     assert max(edge_disagreement(e, poses)[0] for e in edges if e.trusted) < 1e-9
     assert edge_disagreement(wrong, poses)[0] == pytest.approx(5.0)
+
+
+def test_each_edge_is_composed_after_the_pose_of_its_target():
+    """P_i = P_j T_j_i: an edge maps scan i into scan j's frame, so it acts before P_j. A drive of
+    equal steps cannot tell this from T_j_i P_j (the powers of one motion commute); a drive of
+    unlike steps puts its last scan metres away the other way round."""
+    truth = _uneven_drive()
+    poses, posed = chain_poses(len(truth), _edges_from(truth, skip=1))
+    np.testing.assert_allclose(poses, truth, atol=1e-9)
+    assert posed == {"first": 1, "consecutive": 4, "skip": 0, "untrusted": 0}
+
+
+class _NoRegistration:
+    """The pipeline of a drive whose edges are all in its journal: asking it for anything is a bug."""
+
+    def __getattr__(self, name):
+        raise AssertionError(f"pipeline.{name}: an edge in the journal was registered again")
+
+
+def test_a_skip_edge_off_in_metres_alone_or_in_degrees_alone_calls_the_pose_graph(tmp_path):
+    """max_disagreement_m and max_disagreement_deg are two bounds, either one enough: a skip edge
+    0.5 m off with no turn, or 3 degrees off about the scan's own origin (no shift), calls the pose
+    graph, and the poses stay on the truth (the clouds hardly support the wrong edge); edges that
+    all agree call none."""
+    truth = _uneven_drive()
+    world = np.random.default_rng(3).uniform(-20, 20, (3000, 3))
+    scans = [apply(invert(pose), world) for pose in truth]  # one static scene seen from each pose
+    wrong_by = {
+        "none": np.eye(4),
+        "metres": make_transform(np.eye(3), np.array([0.5, 0.0, 0.0])),
+        "degrees": make_transform(rotation_about_axes(0.0, 0.0, np.radians(3.0)), np.zeros(3)),
+    }
+    for name, error in wrong_by.items():
+        edges = _edges_from(truth, skip=2)
+        wrong = next(e for e in edges if (e.source, e.target) == (3, 1))
+        wrong.transformation = wrong.transformation @ error
+        folder = tmp_path / name
+        folder.mkdir()
+        with edges_journal(folder, {"drive": name}).appending() as append:
+            for edge in edges:
+                append(edge.record())
+        odometry = register_drive(
+            scans.__getitem__,
+            len(truth),
+            _NoRegistration(),
+            journal=edges_journal(folder, {"drive": name}),
+            progress=False,
+        )
+        assert (odometry.disagreements, odometry.pose_graph) == (
+            (0, False) if name == "none" else (1, True)
+        ), name
+        assert np.abs(odometry.poses[:, :3, 3] - truth[:, :3, 3]).max() < 0.05, name
 
 
 def test_a_wrong_edge_that_disagrees_is_pruned_by_the_pose_graph(synthetic_mini):
