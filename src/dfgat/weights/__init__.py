@@ -8,7 +8,13 @@ parsers that take a record already read (`backbone_from_state`, `matcher_from_st
 plain state dicts (`backbone_from_record`, `matcher_from_record`).
 
 Float tensors are stored in float16 (half the size; the networks run in float32 after loading).
-A bundle loads with torch's weights-only unpickler, so a downloaded one cannot run code.
+A bundle loads with torch's weights-only unpickler, so a downloaded one cannot run code, and its
+schema is closed (`check_bundle`, which every reader of a bundle and `export_weights` go through,
+before any network is built): the entries of BUNDLE_SCHEMA and nothing else, every tensor a finite
+float16/32/64 weight (BatchNorm's batch counts excepted), every setting of the inference, backbone and
+matcher configs of its type and inside the bounds below (MAX_*: what a bundle may ask of memory and
+time), and the file's zip entries no larger than dfgat.checkpoints.MAX_INFLATED_BYTES once inflated,
+checked from the zip directory before torch.load inflates any.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from dfgat.checkpoints import (
 )
 from dfgat.files.atomic import atomic_output
 from dfgat.models.backbone import KPConvBackbone, backbone_from_record
+from dfgat.models.encoders import COMBINES, ENCODERS
 from dfgat.models.matcher import DFGATMatcher, build_matcher, matcher_from_record
 
 FORMAT = "dfgat-weights/1"
@@ -42,7 +49,30 @@ MODEL_CARD = WEIGHTS_DIR / "MODEL_CARD.md"
 # what the matcher was trained on: keypoints per cloud, the non-maximum suppression radius of their
 # selection, the raw points per patch (PointNet encoder) and the confidence a match needs
 DEFAULT_INFERENCE = {"num_keypoints": 256, "keypoint_radius": 0.9, "patch_size": 32, "match_threshold": 0.0}
-# what every entry of a bundle must be, checked when it is loaded, before any computation
+
+# Bounds of a bundle's sizes, each well above every config in conf/ and the shipped bundle (the
+# figures in brackets), low enough that no bundle asks for more than a few GB or minutes a pair
+# (unbounded, num_keypoints=1e9 ran 107 s at 4.4 GB, a matcher width of 200,000 asked for 160 GB,
+# sinkhorn_iterations=1e9 never ended). The largest networks they allow (about 300 M backbone and
+# 150 M matcher parameters) fit a float16 bundle under dfgat.checkpoints.MAX_INFLATED_BYTES.
+MAX_KEYPOINTS = 4096  # per scan (256; 512 in recipe=campaign): attention and Sinkhorn grow with its square
+MAX_KEYPOINT_RADIUS = 10.0  # m, the keypoints' suppression radius (0.9, 1.5): its neighbours are searched
+MAX_PATCH_POINTS = 128  # raw points per keypoint patch (32): the PointNet encoder runs on K x P points
+VOXEL_RANGE = (0.01, 10.0)  # m, the first voxel (0.3, 0.5): below 1 cm is finer than any LiDAR's noise
+MAX_LEVELS = 8  # backbone levels (5)
+MAX_BACKBONE_CHANNELS = 4096  # at the coarsest level, base_channels x 2^(levels-1) (512; 2048 backbone_kitti)
+MAX_KERNEL_POINTS = 32  # per KPConv (15)
+MAX_BLOCKS_PER_LEVEL = 4  # (2)
+MAX_NEIGHBORS = 256  # per point and level (40)
+MAX_WIDTH = 512  # the matcher's (64; 128 in model/matcher)
+MAX_HEADS = 64  # (4)
+MAX_LAYERS = 24  # graph attention layers (5; 9 in the schedules)
+MAX_MLP_WIDTH = 1024  # an encoder's hidden layers, and a descriptor's dimension (128; 32)
+MAX_MLP_LAYERS = 8  # (3)
+MAX_SINKHORN_ITERATIONS = 500  # (20; SuperGlue's 100)
+
+# What a bundle holds, closed: an entry none of these schemas names is refused by name, and every
+# entry is checked (`check_bundle`) before any network is built.
 BUNDLE_SCHEMA = {
     "format": Entry("text"),
     "backbone_config": Entry("mapping"),
@@ -50,14 +80,90 @@ BUNDLE_SCHEMA = {
     "backbone_state": Entry("state"),
     "matcher_state": Entry("state"),
     "inference": Entry("mapping"),
-    "metadata": Entry("mapping"),
+    "metadata": Entry("record"),
 }
 INFERENCE_SCHEMA = {
-    "num_keypoints": Entry("whole", low=1),
-    "keypoint_radius": Entry("number", low=0.0),
-    "patch_size": Entry("whole", low=1),
+    "num_keypoints": Entry("whole", low=1, high=MAX_KEYPOINTS),
+    "keypoint_radius": Entry("number", low=0.0, high=MAX_KEYPOINT_RADIUS),
+    "patch_size": Entry("whole", low=1, high=MAX_PATCH_POINTS),
     "match_threshold": Entry("number", low=0.0, high=1.0),  # a match's confidence
 }
+# KPConvBackbone's arguments; its radius and sigma (ratios to a level's voxel) a few times either
+# side of KPConv's 2.5 and 1.2
+BACKBONE_SCHEMA = {
+    "in_channels": Entry("whole", low=1, high=16),  # features per input point (1: a constant)
+    "base_channels": Entry("whole", low=1, high=MAX_BACKBONE_CHANNELS),
+    "num_levels": Entry("whole", low=1, high=MAX_LEVELS),
+    "descriptor_dim": Entry("whole", low=1, high=MAX_MLP_WIDTH),
+    "first_voxel_size": Entry("number", low=VOXEL_RANGE[0], high=VOXEL_RANGE[1]),
+    "radius_factor": Entry("number", low=0.5, high=10.0),
+    "sigma_factor": Entry("number", low=0.1, high=10.0),
+    "kernel_size": Entry("whole", low=1, high=MAX_KERNEL_POINTS),
+    "blocks_per_level": Entry("whole", low=1, high=MAX_BLOCKS_PER_LEVEL),
+    "max_neighbors": Entry("wholes", low=1, high=MAX_NEIGHBORS, longest=MAX_LEVELS, single=True),
+    "bn_momentum": Entry("number", low=0.0, high=1.0),
+}
+# DFGATMatcher.config; top-k None is full attention, a k above the keypoint count the same
+MATCHER_SCHEMA = {
+    "width": Entry("whole", low=1, high=MAX_WIDTH),
+    "heads": Entry("whole", low=1, high=MAX_HEADS),
+    "self_k": Entry("wholes", low=1, high=MAX_KEYPOINTS, longest=MAX_LAYERS, gaps=True),
+    "cross_k": Entry("wholes", low=1, high=MAX_KEYPOINTS, longest=MAX_LAYERS, gaps=True),
+    "sinkhorn_iterations": Entry("whole", low=1, high=MAX_SINKHORN_ITERATIONS),
+    "encoder": Entry("mapping"),
+}
+# every encoder's arguments (models.encoders.ENCODERS); one an encoder does not take is refused when
+# it is built, by name too
+ENCODER_SCHEMA = {
+    "name": Entry("text", choices=tuple(sorted(ENCODERS))),
+    "width": Entry("whole", low=1, high=MAX_WIDTH),
+    "descriptor_dim": Entry("whole", low=1, high=MAX_MLP_WIDTH),
+    "global_dim": Entry("whole", low=1, high=MAX_BACKBONE_CHANNELS),  # the backbone's coarsest width
+    "hidden": Entry("wholes", low=1, high=MAX_MLP_WIDTH, longest=MAX_MLP_LAYERS),
+    "point_hidden": Entry("wholes", low=1, high=MAX_MLP_WIDTH, longest=MAX_MLP_LAYERS),
+    "keypoint_hidden": Entry("wholes", low=1, high=MAX_MLP_WIDTH, longest=MAX_MLP_LAYERS),
+    "combine": Entry("text", choices=COMBINES),
+    "xyz_scale": Entry("number", low=0.01, high=1e4),  # m
+    "patch_scale": Entry("number", low=0.01, high=100.0),  # m
+}
+
+
+def check_backbone_config(path: str | Path, config: Mapping[str, Any]) -> None:
+    """CheckpointError naming the file and the first setting of a recorded backbone config outside
+    BACKBONE_SCHEMA, or whose coarsest level (the channels double per level) is wider than
+    MAX_BACKBONE_CHANNELS."""
+    check_entries(path, config, BACKBONE_SCHEMA, where="backbone_config.", closed=True)
+    base, levels = config.get("base_channels"), config.get("num_levels")
+    if base is not None and levels is not None and base * 2 ** (levels - 1) > MAX_BACKBONE_CHANNELS:
+        raise CheckpointError(
+            f"{path}: entry backbone_config.base_channels={base} doubled over {levels} levels gives "
+            f"{base * 2 ** (levels - 1)} channels at the coarsest; expected at most {MAX_BACKBONE_CHANNELS}"
+        )
+
+
+def check_matcher_config(path: str | Path, config: Mapping[str, Any]) -> None:
+    """CheckpointError naming the file and the first setting of a recorded matcher config (its
+    encoder's too) outside MATCHER_SCHEMA and ENCODER_SCHEMA."""
+    check_entries(path, config, MATCHER_SCHEMA, where="matcher_config.", closed=True)
+    encoder = config.get("encoder", {})
+    check_entries(path, encoder, ENCODER_SCHEMA, where="matcher_config.encoder.", closed=True)
+
+
+def check_bundle(path: str | Path, bundle: Any) -> None:
+    """The one check of a bundle, before any network is built: CheckpointError naming the file, the
+    entry and what was expected for an entry no schema names, a missing one, a tensor that is no
+    finite weight, or a setting outside its bounds."""
+    if not isinstance(bundle, dict) or bundle.get("format") != FORMAT:
+        found = bundle.get("format") if isinstance(bundle, dict) else type(bundle).__name__
+        raise CheckpointError(
+            f"{path}: not a dfgat weights bundle (format {found!r}, expected {FORMAT!r}); "
+            "build one with `python -m dfgat.weights export --backbone CKPT --matcher CKPT --out FILE`"
+        )
+    require_keys(path, bundle, BUNDLE_KEYS, "dfgat weights bundle")
+    check_entries(path, bundle, BUNDLE_SCHEMA, closed=True)
+    check_entries(path, bundle.get("inference", {}), INFERENCE_SCHEMA, where="inference.", closed=True)
+    check_backbone_config(path, bundle["backbone_config"])
+    check_matcher_config(path, bundle["matcher_config"])
 
 
 # The file formats a network is read from, parsed here only (models/ takes plain state dicts):
@@ -76,6 +182,7 @@ def backbone_from_state(
     weights file or a bundle (its backbone). `config` (KPConvBackbone's arguments) is needed only when
     the file does not record its own; `source` names the file in CheckpointError."""
     if isinstance(checkpoint, dict) and "backbone_state" in checkpoint:  # a dfgat weights bundle
+        check_bundle(source, checkpoint)
         state = {
             k: v.float() if v.is_floating_point() else v for k, v in checkpoint["backbone_state"].items()
         }
@@ -88,6 +195,8 @@ def backbone_from_state(
             f"{source}: records no backbone_config; pass the backbone's config (model/backbone=...)"
         )
     check_entries(source, checkpoint, {"state_dict": Entry("state"), "backbone_config": Entry("mapping")})
+    if checkpoint.get("backbone_config"):  # recorded, so as bounded as a bundle's
+        check_backbone_config(source, checkpoint["backbone_config"])
     state = checkpoint["state_dict"]
     if any(key.startswith("backbone.") for key in state):  # a Lightning checkpoint
         state = _without_prefix(state, "backbone.")
@@ -103,6 +212,7 @@ def matcher_from_state(checkpoint: Any, source: str | Path) -> DFGATMatcher:
         )
     require_keys(source, checkpoint, ("matcher_config", "state_dict"), "matcher checkpoint")
     check_entries(source, checkpoint, {"state_dict": Entry("state"), "matcher_config": Entry("mapping")})
+    check_matcher_config(source, checkpoint["matcher_config"])
     return matcher_from_record(
         checkpoint["matcher_config"], _without_prefix(checkpoint["state_dict"], "matcher."), source
     )
@@ -211,6 +321,7 @@ def export_weights(
             **dict(metadata or {}),
         },
     }
+    check_bundle(out, bundle)  # what it would write loads: a setting out of bounds is refused now
     out.parent.mkdir(parents=True, exist_ok=True)
     # whole or not at all (synced, the temporary removed on any error): an earlier bundle at `out`
     # survives a full disk or a kill
@@ -246,15 +357,7 @@ def load_weights(path: str | Path | None = None, device: torch.device | str = "c
 
 def weights_from_bundle(bundle: Any, path: Path, device: torch.device | str = "cpu") -> Weights:
     """What a bundle file at `path` held -> Weights, networks in float32 eval mode on `device`."""
-    if not isinstance(bundle, dict) or bundle.get("format") != FORMAT:
-        found = bundle.get("format") if isinstance(bundle, dict) else type(bundle).__name__
-        raise CheckpointError(
-            f"{path}: not a dfgat weights bundle (format {found!r}, expected {FORMAT!r}); "
-            "build one with `python -m dfgat.weights export --backbone CKPT --matcher CKPT --out FILE`"
-        )
-    require_keys(path, bundle, BUNDLE_KEYS, "dfgat weights bundle")
-    check_entries(path, bundle, BUNDLE_SCHEMA)
-    check_entries(path, bundle.get("inference", {}), INFERENCE_SCHEMA, where="inference.", closed=True)
+    check_bundle(path, bundle)
     backbone = build_recorded(path, KPConvBackbone, bundle["backbone_config"], "backbone_config")
     matcher = build_recorded(
         path, lambda **config: build_matcher(config), bundle["matcher_config"], "matcher_config"

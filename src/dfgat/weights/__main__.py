@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 
+from dfgat.checkpoints import CheckpointError
 from dfgat.weights import DEFAULT_WEIGHTS, export_weights, load_weights
 
 
@@ -31,14 +32,23 @@ def main(argv: list[str] | None = None) -> int:
     show = commands.add_parser("show", help="print a bundle's settings and metadata")
     show.add_argument("path", nargs="?", default=str(DEFAULT_WEIGHTS))
     args = parser.parse_args(argv)
-    if args.command == "export":
-        metadata = {key: value for key, value in (("data", args.data), ("commands", args.commands)) if value}
-        inference = {} if args.keypoint_radius is None else {"keypoint_radius": args.keypoint_radius}
-        path = export_weights(args.backbone, args.matcher, args.out, inference=inference, metadata=metadata)
-        print(f"wrote {path} ({path.stat().st_size / 2**20:.1f} MiB)")
-    else:
-        weights = load_weights(args.path)
-        print(json.dumps({"inference": weights.inference, "metadata": weights.metadata}, indent=2))
+    try:
+        if args.command == "export":
+            metadata = {
+                key: value for key, value in (("data", args.data), ("commands", args.commands)) if value
+            }
+            inference = {} if args.keypoint_radius is None else {"keypoint_radius": args.keypoint_radius}
+            path = export_weights(
+                args.backbone, args.matcher, args.out, inference=inference, metadata=metadata
+            )
+            said = f"wrote {path} ({path.stat().st_size / 2**20:.1f} MiB)"
+        else:
+            weights = load_weights(args.path)
+            said = json.dumps({"inference": weights.inference, "metadata": weights.metadata}, indent=2)
+    except (CheckpointError, OSError) as error:
+        # a refused or unreadable file, or an unwritable --out: one line naming it, as every dfgat command
+        parser.exit(2, f"{parser.prog}: error: {' '.join(str(error).split())}\n")
+    print(said)
     return 0
 
 
