@@ -58,7 +58,7 @@ try() {  # file, text, wrong text, test files, what the change does
 }
 
 try src/dfgat/losses/descriptor.py "(self.negative_margin - distances)" "(self.positive_margin - distances)" "tests/losses/test_descriptor.py" "circle negative margin -> positive"
-try src/dfgat/eval/runner.py "yaw_range_deg=180.0" "yaw_range_deg=160.0" "tests/eval/test_runner.py" "headings +/-160"
+try src/dfgat/eval/pairs.py "yaw_range_deg=180.0" "yaw_range_deg=160.0" "tests/eval/test_runner.py" "headings +/-160"
 try src/dfgat/files/settings.py "set(stored) | set(requested)" "set(stored) & set(requested)" "tests/files" "journal key over the intersection"
 try src/dfgat/files/atomic.py "            os.replace(temporary, path)" "            __import__('shutil').copyfile(temporary, path)" "tests/files" "atomic rename -> plain copy"
 # issue 34, item 6: the ten that every mirror test file let through
