@@ -134,6 +134,21 @@ def test_hydra_refusals_are_one_line_with_exit_status_2(command, override, expec
     assert not list(tmp_path.iterdir())  # nothing made, not even a run folder
 
 
+def test_a_user_config_that_is_not_yaml_is_one_line_naming_file_and_line(tmp_path, monkeypatch):
+    """Hydra lets PyYAML's error through (about 70 lines of traceback before)."""
+    configs = tmp_path / "configs" / "data"
+    configs.mkdir(parents=True)
+    (configs / "mine.yaml").write_text("name: mine\n  root: [1, 2\nsplits: : :\n")
+    monkeypatch.setenv("DFGAT_CONFIG_DIR", str(tmp_path / "configs"))
+    refused = run("dfgat-eval", "data=mine", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
+    assert (
+        f'a config file is not valid YAML: mapping values are not allowed here in "{configs / "mine.yaml"}", line 2'
+        in (refused.stderr)
+    )
+    assert not (tmp_path / "run").exists()
+
+
 def test_hydra_full_error_still_gives_the_traceback_and_help_still_works(tmp_path):
     env = {**os.environ, "HYDRA_FULL_ERROR": "1"}
     full = subprocess.run(

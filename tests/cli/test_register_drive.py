@@ -135,3 +135,18 @@ def test_register_drive_keeps_the_users_files_and_its_folder_as_it_found_them(
     assert register_main(["--drive", str(broken), "--out", str(refused)]) == 2
     _one_error_line(capsys, "scan 1 of")
     assert not refused.exists()
+
+
+def test_a_drive_of_random_points_ends_with_status_3_and_says_so(tmp_path, capsys):
+    """No structure to match: every edge fails the trust rule, and the run may not end as a success."""
+    folder = tmp_path / "noise"
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    for k in range(4):
+        np.save(folder / f"{k:03d}.npy", rng.uniform(-30, 30, (4000, 3)).astype(np.float32))
+    out = tmp_path / "out"
+    assert register_main(["--drive", str(folder), "--out", str(out), "--odometry", "registration"]) == 3
+    error = capsys.readouterr().err.split("\r")[-1]
+    assert "3 of 4 scans posed by an edge that cannot be trusted" in error, error
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["trusted"] is False and summary["posed"]["untrusted"] == 3

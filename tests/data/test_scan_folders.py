@@ -176,6 +176,11 @@ def test_eval_on_a_folder_of_drives_reports_each_drive(tmp_path, capsys):
     HydraConfig.instance().set_config(cfg)
     from dfgat.data.folder_lock import FolderInUseError, folder_lock
 
+    def user_files() -> dict[str, bytes]:
+        return {str(p): p.read_bytes() for p in sorted((tmp_path / "sets").rglob("*")) if p.is_file()}
+
+    given = user_files()
+
     with folder_lock(tmp_path / "run", "dfgat-eval"), pytest.raises(FolderInUseError, match="in use by"):
         evaluate_registration(cfg)  # a second evaluation into a folder in use
     summary = evaluate_registration(cfg)
@@ -183,3 +188,5 @@ def test_eval_on_a_folder_of_drives_reports_each_drive(tmp_path, capsys):
     assert set(summary["sets"]) == {"drive_a", "drive_b"}
     assert all(entry["icp_identity"]["pairs"] == 2 for entry in summary["sets"].values())
     assert "drive_b" in capsys.readouterr().out
+    assert user_files() == given  # the scans' digests are kept in the run folder, not the user's
+    assert (tmp_path / "run" / ".content_hashes.json").is_file()

@@ -81,6 +81,8 @@ def test_the_dry_run_prints_each_command(capsys):
         (["recipe=dmo"], "Could not find 'recipe/dmo'"),
         (["recipe=finetune"], "recipe 'finetune' needs data.drive, data.scans"),
         (["torch_thread=2"], "Could not override 'torch_thread'"),
+        (["recipe=demo", "runs=/tmp/r", "+steps.synth.dir=/etc/x"], "dir='/etc/x': expected a folder name"),
+        (["recipe=demo", "runs=/tmp/r", "+steps.synth.dir=../../x"], "inside the recipe's runs folder"),
     ],
 )
 def test_a_bad_recipe_setting_is_one_line_and_exit_2(overrides, message, capsys):
@@ -89,6 +91,18 @@ def test_a_bad_recipe_setting_is_one_line_and_exit_2(overrides, message, capsys)
     assert main(overrides) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("dfgat-recipe: error: ") and message in err and "\n" not in err
+
+
+def test_a_step_name_that_leaves_the_runs_folder_is_refused(tmp_path):
+    from dfgat.workflow.recipe import recipe_steps
+
+    recipe = OmegaConf.create(
+        {"name": "x", "runs": str(tmp_path), "steps": {"../outside": {"stage": "bundle", "out": "w.pt"}}}
+    )
+    with pytest.raises(
+        ValueError, match=r"recipe step '../outside': dir='../outside': expected a folder name inside"
+    ):
+        recipe_steps(recipe)
 
 
 # a recipe of one training step on the fake keypoint cache: seconds an epoch, so that it can be

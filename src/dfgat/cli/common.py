@@ -188,8 +188,9 @@ def hydra_user_error_types() -> tuple[type[BaseException], ...]:
     the run already, in `reports_user_errors`)."""
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
+    from yaml import YAMLError  # a config file of DFGAT_CONFIG_DIR that is not YAML (Hydra lets it through)
 
-    return (HydraException, OmegaConfBaseException, OSError)
+    return (HydraException, OmegaConfBaseException, OSError, YAMLError)
 
 
 def hydra_error_message(error: BaseException, config_name: str) -> str:
@@ -197,7 +198,10 @@ def hydra_error_message(error: BaseException, config_name: str) -> str:
     import re
 
     from hydra.errors import MissingConfigException, OverrideParseException
+    from yaml import YAMLError
 
+    if isinstance(error, YAMLError):  # its message names the file, the line and the column
+        return f"a config file is not valid YAML: {one_line(error)}"
     if isinstance(error, OverrideParseException):
         return f"{error.override}: not an override Hydra can read ({one_line(error).split(' See ')[0]})"
     if isinstance(error, MissingConfigException) and error.options is not None and error.missing_cfg_file:

@@ -7,7 +7,8 @@ time per stage. --out writes it as PREFIX.txt (4x4), PREFIX.npy and PREFIX.kitti
 grey without). Existing files are kept unless --force, inputs are never written over, and all
 outputs are checked before any work. Exit 0: registered; 2: bad input (one line `dfgat-register:
 error: ...`, as every dfgat command); 3: a pose that cannot be trusted (too few voxels or inlier
-correspondences: the reason is printed and no file is written).
+correspondences: the reason is printed and no file is written; with --drive, a scan posed by such
+an edge: the poses are written, summary.json says `trusted: false`).
 """
 
 from __future__ import annotations
@@ -213,7 +214,13 @@ def register_drive(args: argparse.Namespace) -> dict:
         + f"; path {summary.get('path_length_m', 0.0):.1f} m"
     )
     print("wrote " + ", ".join(summary["outputs"].values()))
-    return {"registered": True, **summary}
+    if not summary["trusted"]:
+        print(
+            f"dfgat-register: {posed.get('untrusted', 0)} of {summary['scans']} scans posed by an edge that "
+            "cannot be trusted (too few inliers); their poses are written, marked in summary.json",
+            file=sys.stderr,
+        )
+    return {"registered": summary["trusted"], **summary}
 
 
 def register(args: argparse.Namespace) -> dict:

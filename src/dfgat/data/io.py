@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-# The largest coordinate a scan may hold, in metres (10,000 km: a UTM northing or a map frame far from
-# its origin fits; no LiDAR measures further). A finite 3e38 passes the NaN check, then overflows the
+# The largest coordinate a scan may hold, in metres (100,000 km: UTM, ECEF and map frames far from
+# their origin fit; no LiDAR measures further). A finite 3e38 passes the NaN check, then overflows the
 # voxel grids (Open3D's "voxel_size is too small"): such points are damaged data, refused by scan.
-MAX_COORDINATE_M = 1.0e7
+MAX_COORDINATE_M = 1.0e8
 
 
 class PointCloudError(ValueError):

@@ -84,12 +84,12 @@ class BenchmarkPairs:
         return ScanPair(ids, src, ref, ground_truth_after_turn(pair.transform, turn), turn)
 
 
-def scan_hash_cache(settings: EvalSettings) -> Path:
-    """Where an evaluation remembers its scans' content hashes: beside the pair lists, or for scan
-    folders (data.type=folder), beside the scans."""
+def scan_hash_cache(settings: EvalSettings, output_dir: str | Path) -> Path:
+    """Where an evaluation remembers its scans' content hashes: beside the pair lists (dfgat's), or
+    for scan folders (data.type=folder: the user's, never written) in the evaluation's own folder."""
     from dfgat.files.content_hash import CACHE_NAME
 
-    folder = settings.data.root if settings.data.type == "folder" else settings.pairs_dir
+    folder = output_dir if settings.data.type == "folder" else settings.pairs_dir
     return Path(folder).expanduser() / CACHE_NAME
 
 

@@ -241,7 +241,7 @@ def open_benchmark(settings: EvalSettings, output_dir: str | Path) -> OpenBenchm
         raise ValueError(f"other_settings={settings.other_settings!r}: expected 'refuse' or 'set_aside'")
     import_method_modules(settings.method_modules)
     methods, skipped = runnable_methods(list(settings.methods), evaluation_inputs(settings))
-    hashes = ContentHashes(scan_hash_cache(settings))
+    hashes = ContentHashes(scan_hash_cache(settings, output_dir))
     dataset, pairs = read_eval_pairs(settings, hashes)
     pipelines = load_pipelines(settings) if needs_weights(methods) else (None, None)
     journal = evaluation_journal(settings, output_dir / JOURNAL, dataset, pairs, hashes)

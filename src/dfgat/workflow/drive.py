@@ -7,7 +7,8 @@ the import keeps the scans it converted and the edges it registered.
     OUT/poses_kitti.txt   LiDAR pose of every scan in the first scan's frame, 12 values a line
     OUT/poses_tum.txt     the same as `timestamp tx ty tz qx qy qz qw` (the scans' own stamps)
     OUT/map.png           the scans placed with the poses, seen from above, the trajectory on top
-    OUT/summary.json      how each scan was posed, the path length, the seconds taken
+    OUT/summary.json      how each scan was posed, the path length, the seconds taken; `trusted`
+                          false when a scan was posed by an untrusted edge (posed.untrusted of them)
 
 OUT is held by one run at a time (a second is refused naming the first), and a folder holding any of
 these outputs that no drive run wrote (no OUT/kitti import beside them: the user's own poses, say)
@@ -111,5 +112,8 @@ def _register_whole_drive(
         "source": str(source),
         "outputs": {name: str(out / name) for name in OUTPUTS[:3]},
     }
+    # a scan posed by an edge that failed the trust rule (too few inliers: random points, unrelated
+    # scans) has a pose that cannot be trusted: the poses are written, the run ends with status 3
+    summary["trusted"] = not imported.get("posed", {}).get("untrusted", 0)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=str))
     return summary

@@ -164,8 +164,8 @@ def recipe_steps(recipe: DictConfig) -> list[Step]:
                 f"recipe step {name!r}: stage={stage_name!r}; expected one of {', '.join(STAGES)}"
             )
         stage = STAGES[stage_name]
-        folder = runs / str(body.pop("dir", name))
-        record = runs / STEP_RECORDS / f"{name}.json"
+        folder = runs / _inside_runs(str(body.pop("dir", name)), f"recipe step {name!r}: dir")
+        record = runs / STEP_RECORDS / f"{_inside_runs(str(name), 'recipe step name')}.json"
         title = str(body.pop("title", ""))
         multirun = bool(body.pop("multirun", False))
         # a value interpolated from a null setting reads `key=None`: Hydra's null is `key=null`
@@ -202,6 +202,17 @@ def recipe_steps(recipe: DictConfig) -> list[Step]:
             )
         )
     return steps
+
+
+def _inside_runs(part: str, what: str) -> str:
+    """A step's folder name, refused when it would leave the recipe's `runs` folder (an absolute
+    path, a `..`) or is empty: every step writes under `runs`."""
+    path = Path(part)
+    if not part or path.is_absolute() or ".." in path.parts or part.startswith("~"):
+        raise ValueError(
+            f"{what}={part!r}: expected a folder name inside the recipe's runs folder (no absolute path, no '..')"
+        )
+    return part
 
 
 def _unset(tree: Any, prefix: str = "") -> list[str]:
