@@ -1,6 +1,7 @@
-"""The refusals of issue 25 (items 1-7), each tried the way a user would meet it: one row per probe,
-"refused cleanly" when the command exits with status 2, says why on one line of stderr, and leaves the
-folder or file it was pointed at byte-identical.
+"""The refusals of issue 25 (items 1-7) and issue 34, each tried the way a user would meet it: one row
+per probe, "refused cleanly" when the command exits with status 2, says why on one line of stderr, and
+leaves the folder or file it was pointed at byte-identical. A row's item is issue 25's item number, or
+10 for issue 34's item 4 (bundles: a closed schema, finite float weights, bounded sizes, a zip bomb).
 
     python bench/refusals.py            # about 2 minutes on 2 cores (a 12-scan synthetic drive)
     python bench/refusals.py --keep     # keep the scratch folder and print where it is
@@ -14,9 +15,11 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import struct
 import subprocess
 import sys
 import tempfile
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,9 +34,13 @@ DATA = ["data=synthetic_mini", "protocol.splits={train:[10],val:[10],test:[10]}"
 
 
 def command(name: str, *arguments: str, cwd: Path) -> subprocess.CompletedProcess:
+    return run_module(f"dfgat.cli.{name}", *arguments, cwd=cwd)
+
+
+def run_module(module: str, *arguments: str, cwd: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "HYDRA_FULL_ERROR": "0", "OMP_NUM_THREADS": "1"}
     return subprocess.run(
-        [sys.executable, "-m", f"dfgat.cli.{name}", *arguments],
+        [sys.executable, "-m", module, *arguments],
         capture_output=True,
         text=True,
         cwd=cwd,
@@ -87,6 +94,46 @@ def bundle_with(scratch: Path, name: str, change: Callable[[dict], None]) -> Pat
 class RunsCode:
     def __reduce__(self):
         return (os.system, ("echo this bundle ran code",))
+
+
+# float16 elements of the zip bomb's stand-in storage: a length no other number of the pickle has
+STAND_IN_ELEMENTS = 1_234_567
+
+
+def zip_bomb(scratch: Path, inflated: int = 2 << 30) -> Path:
+    """The shipped bundle with one matcher weight a view into `inflated` bytes of zeros (torch.load
+    inflates a storage whole), every record deflated: about 9 MB on disk. The zeros are never held in
+    memory: the bundle is saved with a stand-in storage, the pickle's record of its length rewritten,
+    and the zeros streamed into the deflated record."""
+    bundle = torch.load(DEFAULT_WEIGHTS, weights_only=True)
+    name, weight = next((n, t) for n, t in bundle["matcher_state"].items() if t.dim() == 2)
+    stand_in = torch.zeros(STAND_IN_ELEMENTS, dtype=weight.dtype)
+    stand_in[: weight.numel()] = weight.flatten()
+    bundle["matcher_state"][name] = stand_in[: weight.numel()].view(weight.shape)
+    saved_path, path = scratch / "stand_in.pt", scratch / "zip_bomb.pt"
+    torch.save(bundle, saved_path)
+    length = struct.pack("<i", inflated // weight.element_size())  # pickle's BININT: "J", 4 bytes
+    chunk = bytes(1 << 24)
+    # level 1: the fastest, and zeros still shrink 200-fold
+    with (
+        zipfile.ZipFile(saved_path) as saved,
+        zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as bomb,
+    ):
+        for record in saved.infolist():
+            data = saved.read(record)
+            if record.filename.endswith("/data.pkl"):
+                data = data.replace(b"J" + struct.pack("<i", STAND_IN_ELEMENTS), b"J" + length)
+            if record.file_size != STAND_IN_ELEMENTS * weight.element_size():
+                bomb.writestr(record.filename, data)
+                continue
+            with bomb.open(record.filename, "w", force_zip64=True) as stream:
+                stream.write(data)
+                left = inflated - len(data)
+                for _ in range(left // len(chunk)):
+                    stream.write(chunk)
+                stream.write(bytes(left % len(chunk)))
+    saved_path.unlink()
+    return path
 
 
 def probes(scratch: Path) -> list[Probe]:
@@ -204,6 +251,67 @@ def probes(scratch: Path) -> list[Probe]:
         ),
         Probe(7, "eval, matcher_ckpt retrained at the same path", retrained_checkpoint, scratch / "run_ckpt"),
     ]
+    # issue 34, item 4: before, each was loaded (exit 3 or a "registered" pose), ran 107 s at 4.4 GB,
+    # asked 160 GB, never ended, or was inflated to 2 GB before it was refused
+    in_config = lambda entry, key, value: lambda b: b[entry].__setitem__(key, value)  # noqa: E731
+
+    def spoiled_weight(spoil: Callable[[torch.Tensor], torch.Tensor]) -> Callable[[dict], None]:
+        def change(bundle: dict) -> None:
+            name = next(n for n, t in bundle["matcher_state"].items() if t.dim() == 2)
+            bundle["matcher_state"][name] = spoil(bundle["matcher_state"][name])
+
+        return change
+
+    closed_schema = {
+        "with an extra entry": lambda b: b.__setitem__("extra", 1),
+        "with an int64 weight": spoiled_weight(lambda weight: weight.long()),
+        "with a NaN weight": spoiled_weight(lambda weight: torch.full_like(weight, float("nan"))),
+        "first_voxel_size=-0.5": in_config("backbone_config", "first_voxel_size", -0.5),
+        "num_keypoints=10**9": inference("num_keypoints", 10**9),
+        "matcher width 200,000": in_config("matcher_config", "width", 200_000),
+        "sinkhorn_iterations=10**9": in_config("matcher_config", "sinkhorn_iterations", 10**9),
+    }
+    spoiled = {
+        name: bundle_with(scratch, f"closed{i}", change)
+        for i, (name, change) in enumerate(closed_schema.items())
+    }
+    found += [
+        Probe(10, f"register, bundle {name}", register(path), scratch / "out")
+        for name, path in spoiled.items()
+    ]
+    bomb = zip_bomb(scratch)
+    found.append(Probe(10, "register, a zip bomb (2 GiB deflated)", register(bomb), scratch / "out"))
+    extra = spoiled["with an extra entry"]
+    found += [
+        Probe(
+            10,
+            "eval weights=, a bundle with an extra entry",
+            evaluate("methods=[dfgat]", f"weights={extra}", folder=scratch / "b"),
+            scratch / "b",
+        ),
+        Probe(
+            10,
+            "python -m dfgat.weights show, the extra entry",
+            lambda: run_module("dfgat.weights", "show", str(extra), cwd=scratch),
+            extra,
+        ),
+        Probe(
+            10,
+            "python -m dfgat.weights export, the zip bomb",
+            lambda: run_module(
+                "dfgat.weights",
+                "export",
+                "--backbone",
+                str(bomb),
+                "--matcher",
+                str(DEFAULT_WEIGHTS),
+                "--out",
+                str(scratch / "exported.pt"),
+                cwd=scratch,
+            ),
+            scratch / "exported.pt",
+        ),
+    ]
     return found
 
 
@@ -269,7 +377,7 @@ def main() -> int:
             shutil.rmtree(scratch, ignore_errors=True)
     width = max(len(probe.name) for probe, *_ in rows)
     for probe, outcome, said in rows:
-        print(f"item {probe.item}  {probe.name:<{width}}  {outcome}  | {said[:110]}")
+        print(f"item {probe.item:<2}  {probe.name:<{width}}  {outcome}  | {said[:110]}")
     clean = sum(outcome == "refused cleanly" for _, outcome, _ in rows)
     print(f"{clean} of {len(rows)} refused cleanly")
     return 0 if clean == len(rows) else 1
