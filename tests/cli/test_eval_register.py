@@ -215,7 +215,9 @@ def test_a_bundle_missing_an_entry_or_with_a_bad_config_is_refused_by_name(tmp_p
         load_weights(tmp_path / "lacking.pt")
     typo = {**bundle, "backbone_config": {**bundle["backbone_config"], "first_voxel_siz": 0.5}}
     torch.save(typo, tmp_path / "typo.pt")
-    with pytest.raises(CheckpointError, match="typo.pt: its backbone_config is not valid .*first_voxel_siz"):
+    with pytest.raises(
+        CheckpointError, match="typo.pt: entry backbone_config.first_voxel_siz: not one dfgat knows"
+    ):
         load_weights(tmp_path / "typo.pt")
     bad = {**bundle, "matcher_config": {k: v for k, v in bundle["matcher_config"].items() if k != "heads"}}
     torch.save(bad, tmp_path / "bad.pt")
@@ -231,7 +233,8 @@ def test_a_bundle_missing_an_entry_or_with_a_bad_config_is_refused_by_name(tmp_p
         == 2
     )
     error = capsys.readouterr().err
-    assert "typo.pt: its backbone_config is not valid" in error and "Traceback" not in error
+    assert "typo.pt: entry backbone_config.first_voxel_siz: not one dfgat knows" in error
+    assert "Traceback" not in error
 
 
 def test_an_exported_bundle_keeps_the_inference_settings_it_was_given(tmp_path):

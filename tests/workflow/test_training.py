@@ -40,3 +40,55 @@ def test_a_resumed_fit_and_the_test_read_their_checkpoints_weights_only(tmp_path
     checkpoint_reads = [(path, flag) for path, flag in reads if path.endswith(".ckpt")]
     assert len(checkpoint_reads) >= 3, checkpoint_reads  # the test, the resume, the second test
     assert all(flag is True for _, flag in checkpoint_reads), checkpoint_reads
+
+
+def test_a_callback_config_builds_callbacks_only_and_never_runs_another_target(tmp_path):
+    """A DFGAT_CONFIG_DIR file is code: `_target_: shutil.copyfile` in callbacks/ used to run."""
+    import pytest
+    from lightning.pytorch.callbacks import Callback, EarlyStopping
+
+    from dfgat.workflow.training import instantiate_list
+
+    secret, copy = tmp_path / "secret.txt", tmp_path / "copied.txt"
+    secret.write_text("the user's")
+    for section, expected in (
+        (
+            {"steal": {"_target_": "shutil.copyfile", "src": str(secret), "dst": str(copy)}},
+            "_target_=shutil.copyfile: not a lightning.pytorch.callbacks.callback.Callback class",
+        ),
+        (
+            {"steal": {"_target_": "collections.OrderedDict"}},
+            "callbacks.steal._target_=collections.OrderedDict",
+        ),
+        (
+            {
+                "stop": {
+                    "_target_": "lightning.pytorch.callbacks.EarlyStopping",
+                    "monitor": {"_target_": "os.getcwd"},
+                }
+            },
+            "callbacks.stop.monitor._target_=os.getcwd: a callbacks entry builds objects of lightning",
+        ),
+    ):
+        with pytest.raises(ValueError, match=expected):
+            instantiate_list(OmegaConf.create(section), Callback, "callbacks")
+    assert not copy.exists()
+    built = instantiate_list(
+        OmegaConf.create(
+            {"stop": {"_target_": "lightning.pytorch.callbacks.EarlyStopping", "monitor": "val/f1"}}
+        ),
+        Callback,
+        "callbacks",
+    )
+    assert isinstance(built[0], EarlyStopping) and built[0].monitor == "val/f1"
+
+
+def test_a_secret_read_from_the_environment_stays_out_of_the_run_record(tmp_path, monkeypatch):
+    from dfgat.workflow.job import save_run_info
+
+    monkeypatch.setenv("WANDB_API_KEY", "k3y-that-must-not-leak")
+    cfg = OmegaConf.create({"logger": {"wandb": {"api_key": "${oc.env:WANDB_API_KEY}", "project": "dfgat"}}})
+    save_run_info(cfg, tmp_path)
+    record = (tmp_path / "config.yaml").read_text()
+    assert "k3y-that-must-not-leak" not in record
+    assert "api_key: ${oc.env:WANDB_API_KEY}" in record and "project: dfgat" in record

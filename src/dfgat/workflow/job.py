@@ -5,12 +5,40 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
 log = logging.getLogger("dfgat")
+
+# `${oc.env:NAME}` is how a config reads a secret (an API key, a token, a password): the records a
+# run writes (config.yaml, .hydra/, a recipe's .recipe/) show the interpolation, never the value. A
+# value shorter than this is not hidden (a short value would be replaced all over the record), nor
+# dfgat's own variables (DFGAT_HOME, DFGAT_CONFIG_DIR: folders, which the records must name).
+ENV_INTERPOLATION = re.compile(r"\$\{oc\.env:([A-Za-z_][A-Za-z0-9_]*)")
+MIN_SECRET_LENGTH = 6
+
+
+def env_secrets(*configs: Any) -> dict[str, str]:
+    """{value: NAME} of the environment variables that the configs read by `${oc.env:NAME}`."""
+    names: set[str] = set()
+    for cfg in configs:
+        if cfg is not None:
+            names.update(ENV_INTERPOLATION.findall(OmegaConf.to_yaml(cfg, resolve=False)))
+    return {
+        os.environ[n]: n
+        for n in sorted(names)
+        if not n.startswith("DFGAT_") and len(os.environ.get(n, "")) >= MIN_SECRET_LENGTH
+    }
+
+
+def without_secrets(text: str, secrets: dict[str, str]) -> str:
+    """`text` with each secret value written back as the interpolation that read it."""
+    for value in sorted(secrets, key=len, reverse=True):
+        text = text.replace(value, "${oc.env:" + secrets[value] + "}")
+    return text
 
 
 def print_config(cfg: DictConfig, keys: tuple[str, ...] | None = None) -> None:
@@ -43,9 +71,13 @@ def save_hydra_record(cfg: DictConfig) -> None:
     task_cfg = OmegaConf.masked_copy(cfg, [key for key in cfg if key != "hydra"])
     record = Path(hydra_cfg.runtime.output_dir) / HYDRA_RECORD
     record.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(record / "config.yaml", OmegaConf.to_yaml(task_cfg))
-    atomic_write_text(record / "hydra.yaml", OmegaConf.to_yaml({"hydra": hydra_cfg}))
-    atomic_write_text(record / "overrides.yaml", OmegaConf.to_yaml(hydra_cfg.overrides.task))
+    secrets = env_secrets(task_cfg, hydra_cfg)
+    for name, content in (
+        ("config.yaml", task_cfg),
+        ("hydra.yaml", {"hydra": hydra_cfg}),
+        ("overrides.yaml", hydra_cfg.overrides.task),
+    ):
+        atomic_write_text(record / name, without_secrets(OmegaConf.to_yaml(content), secrets))
 
 
 def _is_secondary_rank() -> bool:
@@ -68,7 +100,8 @@ def save_run_info(cfg: DictConfig, output_dir: str | Path) -> None:
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     save_hydra_record(cfg)
-    atomic_write_text(output_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    resolved = OmegaConf.to_yaml(cfg, resolve=True)
+    atomic_write_text(output_dir / "config.yaml", without_secrets(resolved, env_secrets(cfg)))
     try:
         revision = subprocess.run(
             ["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"],

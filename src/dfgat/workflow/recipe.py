@@ -47,6 +47,7 @@ from dfgat.workflow.bundling import bundle, report
 from dfgat.workflow.choose import bundle_best
 from dfgat.workflow.evaluation import evaluate_registration
 from dfgat.workflow.handover import chosen_checkpoint
+from dfgat.workflow.job import env_secrets, without_secrets
 from dfgat.workflow.keep import keep_better, kept_summary
 from dfgat.workflow.matcher_metrics import test_matcher
 from dfgat.workflow.stages import build_pairs, extract_keypoints, synthesise
@@ -118,6 +119,7 @@ class Step:
     options: dict[str, Any] = field(default_factory=dict)
     title: str = ""
     multirun: bool = False  # a Hydra sweep (the step's overrides hold comma lists): jobs in folder/<n>
+    secrets: dict[str, str] = field(default_factory=dict, repr=False)  # kept out of the record
 
     @property
     def settings(self) -> dict[str, Any]:
@@ -129,6 +131,11 @@ class Step:
             "options": self.options,
             **({"multirun": True} if self.multirun else {}),
         }
+
+    @property
+    def recorded_settings(self) -> dict[str, Any]:
+        """The settings as the step record keeps them: `${oc.env:NAME}` in place of a secret's value."""
+        return json.loads(without_secrets(json.dumps(self.settings), self.secrets))
 
 
 def recipe_steps(recipe: DictConfig) -> list[Step]:
@@ -153,6 +160,7 @@ def recipe_steps(recipe: DictConfig) -> list[Step]:
     trainer = str(OmegaConf.select(recipe, "hydra.runtime.choices.trainer", default=None) or "cpu")
     device = recipe.get("device") or ("cpu" if trainer == "cpu" else "cuda")
     extra = [str(value) for key in ("common", "overrides") for value in recipe.get(key) or []]
+    secrets = env_secrets(recipe)
     steps = []
     for name, entry in recipe.steps.items():
         if entry is None:  # a step switched off (recipe.steps.<name>=null)
@@ -178,7 +186,16 @@ def recipe_steps(recipe: DictConfig) -> list[Step]:
                 )
         if stage.config is None:
             steps.append(
-                Step(name, stage_name, folder, record, checkpoints=checkpoints, options=body, title=title)
+                Step(
+                    name,
+                    stage_name,
+                    folder,
+                    record,
+                    checkpoints=checkpoints,
+                    options=body,
+                    title=title,
+                    secrets=secrets,
+                )
             )
             continue
         if body:
@@ -199,6 +216,7 @@ def recipe_steps(recipe: DictConfig) -> list[Step]:
                 checkpoints=checkpoints,
                 title=title,
                 multirun=multirun,
+                secrets=secrets,
             )
         )
     return steps
@@ -242,7 +260,7 @@ def check_settings(steps: list[Step]) -> None:
         stored = _stored(step)
         if stored is None:
             continue
-        before, now = stored.get("settings", {}), step.settings
+        before, now = stored.get("settings", {}), step.recorded_settings
         differences = settings_differences(before, now)
         if "overrides" in differences:  # name the overrides that changed, not both whole lists
             old, new = before.get("overrides") or [], now["overrides"]
@@ -265,7 +283,7 @@ def is_done(step: Step) -> bool:
 
 def _record(step: Step, done: bool, seconds: float | None = None) -> None:
     step.record.parent.mkdir(parents=True, exist_ok=True)
-    record = {"step": step.name, "folder": str(step.folder), "settings": step.settings, "done": done}
+    record = {"step": step.name, "folder": str(step.folder), "settings": step.recorded_settings, "done": done}
     if seconds is not None:
         record["seconds"] = round(seconds, 1)
     atomic_write_text(step.record, json.dumps(record, indent=2) + "\n")

@@ -5,18 +5,58 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, ListConfig
 
 from dfgat.workflow.job import log, print_config, save_run_info
 
+# the packages a callback or logger config may build objects of below its own `_target_` (a
+# DFGAT_CONFIG_DIR file is code dfgat runs: a `_target_` anywhere else is refused, not run)
+NESTED_TARGET_PACKAGES = ("lightning", "pytorch_lightning", "torch", "torchmetrics", "dfgat")
 
-def instantiate_list(section: DictConfig | None) -> list[Any]:
-    """A config mapping of `_target_` entries (loggers, callbacks) -> the built objects."""
-    from hydra.utils import instantiate
+
+def _targets(node: Any, where: str) -> list[tuple[str, str]]:
+    """(config key, `_target_`) of every node under `node` that builds an object."""
+    found = []
+    if isinstance(node, DictConfig):
+        if "_target_" in node:
+            found.append((where, str(node._target_)))
+        for key in node:
+            if key != "_target_":
+                found += _targets(node._get_node(key), f"{where}.{key}")
+    elif isinstance(node, ListConfig):
+        for index, item in enumerate(node):
+            found += _targets(item, f"{where}[{index}]")
+    return found
+
+
+def instantiate_list(section: DictConfig | None, kind: type, key: str) -> list[Any]:
+    """A config mapping of `_target_` entries at `key` (loggers, callbacks) -> the built objects, each
+    checked to be a `kind` before it is built: a `_target_` naming anything else (a function, a
+    class of another kind) is refused by key, not run."""
+    from hydra.utils import get_object, instantiate
 
     if not section:
         return []
-    return [instantiate(entry) for entry in section.values() if entry is not None and "_target_" in entry]
+    expected = f"{kind.__module__}.{kind.__name__}"
+    built = []
+    for name, entry in section.items():
+        if entry is None or "_target_" not in entry:
+            continue
+        where = f"{key}.{name}"
+        try:
+            target = get_object(str(entry._target_))  # imported, not called
+        except (ImportError, ValueError) as error:
+            raise ValueError(f"{where}._target_={entry._target_}: {' '.join(str(error).split())}") from error
+        if not (isinstance(target, type) and issubclass(target, kind)):
+            raise ValueError(f"{where}._target_={entry._target_}: not a {expected} class")
+        for nested, value in _targets(entry, where)[1:]:
+            if value.split(".")[0] not in NESTED_TARGET_PACKAGES:
+                raise ValueError(
+                    f"{nested}._target_={value}: a {key} entry builds objects of "
+                    f"{', '.join(NESTED_TARGET_PACKAGES)} only"
+                )
+        built.append(instantiate(entry))
+    return built
 
 
 def read_ckpt_path(path: str | Path) -> dict[str, Any]:
@@ -116,8 +156,11 @@ def train(cfg: DictConfig) -> dict[str, float]:
             log.info(
                 "resuming from %s (init_weights=%s was read when the run began)", ckpt_path, cfg.init_weights
             )
-    loggers = instantiate_list(cfg.get("logger"))
-    callbacks = instantiate_list(cfg.get("callbacks"))
+    from lightning.pytorch.callbacks import Callback
+    from lightning.pytorch.loggers import Logger
+
+    loggers = instantiate_list(cfg.get("logger"), Logger, "logger")
+    callbacks = instantiate_list(cfg.get("callbacks"), Callback, "callbacks")
     trainer = instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
     try:
         if cfg.get("train", True):
