@@ -1,7 +1,10 @@
-"""The refusals of issue 25 (items 1-7) and issue 34, each tried the way a user would meet it: one row
-per probe, "refused cleanly" when the command exits with status 2, says why on one line of stderr, and
-leaves the folder or file it was pointed at byte-identical. A row's item is issue 25's item number, or
-10 for issue 34's item 4 (bundles: a closed schema, finite float weights, bounded sizes, a zip bomb).
+"""The refusals of issue 25 (items 1-7) and issue 34 (items 1-5: bench/refusals_surfaces.py), each tried
+the way a user would meet it: one row per probe, "refused cleanly" when the command exits with the
+status it must (2, a user error; 3, a drive no registration can trust), says why on one line of
+stderr, and leaves the folder or file it was pointed at byte-identical. A row's item is
+<issue>.<item>: 25.1-25.7; 34.1 one error line where a traceback was, 34.2 nothing written where it
+does not belong, 34.3 an untrusted drive, 34.4 bundles (a closed schema, finite float weights,
+bounded sizes, a zip bomb), 34.5 a config folder that builds only what its key is for.
 
     python bench/refusals.py            # about 2 minutes on 2 cores (a 12-scan synthetic drive)
     python bench/refusals.py --keep     # keep the scratch folder and print where it is
@@ -21,66 +24,15 @@ import sys
 import tempfile
 import zipfile
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
+from refusal_kit import DATA, Probe, command, run_module, verdict
+from refusals_surfaces import surface_probes
 
-from dfgat.data.folder_lock import LOCK_NAME, folder_lock
+from dfgat.data.folder_lock import folder_lock
 from dfgat.weights import DEFAULT_WEIGHTS
-
-DATA = ["data=synthetic_mini", "protocol.splits={train:[10],val:[10],test:[10]}", "torch_threads=1"]
-
-
-def command(name: str, *arguments: str, cwd: Path) -> subprocess.CompletedProcess:
-    return run_module(f"dfgat.cli.{name}", *arguments, cwd=cwd)
-
-
-def run_module(module: str, *arguments: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "HYDRA_FULL_ERROR": "0", "OMP_NUM_THREADS": "1"}
-    return subprocess.run(
-        [sys.executable, "-m", module, *arguments],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env=env,
-        timeout=600,
-    )
-
-
-def contents(path: Path) -> dict[str, bytes]:
-    """Every file under `path` (or `path` itself) by its relative name -> its bytes."""
-    if path.is_file():
-        return {path.name: path.read_bytes()}
-    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
-
-
-@dataclass
-class Probe:
-    item: int
-    name: str
-    run: Callable[[], subprocess.CompletedProcess]
-    watched: Path
-
-
-def verdict(probe: Probe) -> tuple[str, str]:
-    before = contents(probe.watched) if probe.watched.exists() else {}
-    result = probe.run()
-    after = contents(probe.watched) if probe.watched.exists() else {}
-    if before.get(LOCK_NAME) is None and after.get(LOCK_NAME) == b"":
-        after.pop(LOCK_NAME)  # the empty lock file a run leaves in a new folder: no content of its own
-    lines = result.stderr.strip().splitlines()
-    problems = []
-    if result.returncode != 2:
-        problems.append(f"exit {result.returncode}")
-    if len(lines) != 1:
-        problems.append(f"{len(lines)} lines")
-    if after != before:
-        changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
-        problems.append(f"changed {', '.join(changed[:3])}")
-    said = lines[-1] if lines else ""
-    return ("refused cleanly" if not problems else "NOT CLEAN: " + "; ".join(problems)), said
 
 
 def bundle_with(scratch: Path, name: str, change: Callable[[dict], None]) -> Path:
@@ -192,16 +144,16 @@ def probes(scratch: Path) -> list[Probe]:
         ),
     }
     found = [
-        Probe(1, "eval, other settings (methods=[dfgat])", evaluate("methods=[dfgat]"), run),
-        Probe(1, "eval, the folder locked by another run", while_locked, run),
+        Probe("25.1", "eval, other settings (methods=[dfgat])", evaluate("methods=[dfgat]"), run),
+        Probe("25.1", "eval, the folder locked by another run", while_locked, run),
     ]
     for index, (name, change) in enumerate(bundles.items()):
         path = bundle_with(scratch, f"bundle{index}", change)
-        found.append(Probe(2, f"register, bundle {name}", register(path), scratch / "out"))
+        found.append(Probe("25.2", f"register, bundle {name}", register(path), scratch / "out"))
     weights = bundle_with(scratch, "eval_bundle", inference("num_keypoints", 0))
     found.append(
         Probe(
-            2,
+            "25.2",
             "eval, bundle num_keypoints=0",
             evaluate("methods=[dfgat]", f"weights={weights}", folder=scratch / "b"),
             scratch / "b",
@@ -210,33 +162,36 @@ def probes(scratch: Path) -> list[Probe]:
     report = run / "report"
     found.append(
         Probe(
-            3,
+            "25.3",
             "report over an existing report without --force",
             lambda: command("report", str(run), "--out", str(report), cwd=scratch),
             report,
         )
     )
     found += [
-        Probe(4, "eval num_pair=2", evaluate("num_pair=2"), run),
-        Probe(4, "eval protocol=standrd", evaluate("protocol=standrd"), run),
+        Probe("25.4", "eval num_pair=2", evaluate("num_pair=2"), run),
+        Probe("25.4", "eval protocol=standrd", evaluate("protocol=standrd"), run),
         Probe(
-            4,
+            "25.4",
             "synth sensor=hdl65",
             lambda: command("synth", *data[:1], f"data.root={root}", "sensor=hdl65", cwd=scratch),
             root,
         ),
         Probe(
-            4, "eval hydra.run.dir unwritable (/dev/null/run)", evaluate(folder=Path("/dev/null/run")), run
+            "25.4",
+            "eval hydra.run.dir unwritable (/dev/null/run)",
+            evaluate(folder=Path("/dev/null/run")),
+            run,
         ),
         Probe(
-            4,
+            "25.4",
             "register, a missing scan",
             lambda: command("register", "nowhere.bin", str(scan), cwd=scratch),
             root,
         ),
-        Probe(5, "eval, a scan rewritten at the same size (x + 3 m)", stale_scan, pairs),
+        Probe("25.5", "eval, a scan rewritten at the same size (x + 3 m)", stale_scan, pairs),
         Probe(
-            6,
+            "25.6",
             "synth data.generator.frames_per_sequence=-3",
             lambda: command(
                 "synth", *data[:1], f"data.root={root}", "data.generator.frames_per_sequence=-3", cwd=scratch
@@ -244,12 +199,17 @@ def probes(scratch: Path) -> list[Probe]:
             root,
         ),
         Probe(
-            6,
+            "25.6",
             "synth data.sequences=[-1]",
             lambda: command("synth", *data[:1], f"data.root={root}", "data.sequences=[-1]", cwd=scratch),
             root,
         ),
-        Probe(7, "eval, matcher_ckpt retrained at the same path", retrained_checkpoint, scratch / "run_ckpt"),
+        Probe(
+            "25.7",
+            "eval, matcher_ckpt retrained at the same path",
+            retrained_checkpoint,
+            scratch / "run_ckpt",
+        ),
     ]
     # issue 34, item 4: before, each was loaded (exit 3 or a "registered" pose), ran 107 s at 4.4 GB,
     # asked 160 GB, never ended, or was inflated to 2 GB before it was refused
@@ -276,27 +236,27 @@ def probes(scratch: Path) -> list[Probe]:
         for i, (name, change) in enumerate(closed_schema.items())
     }
     found += [
-        Probe(10, f"register, bundle {name}", register(path), scratch / "out")
+        Probe("34.4", f"register, bundle {name}", register(path), scratch / "out")
         for name, path in spoiled.items()
     ]
     bomb = zip_bomb(scratch)
-    found.append(Probe(10, "register, a zip bomb (2 GiB deflated)", register(bomb), scratch / "out"))
+    found.append(Probe("34.4", "register, a zip bomb (2 GiB deflated)", register(bomb), scratch / "out"))
     extra = spoiled["with an extra entry"]
     found += [
         Probe(
-            10,
+            "34.4",
             "eval weights=, a bundle with an extra entry",
             evaluate("methods=[dfgat]", f"weights={extra}", folder=scratch / "b"),
             scratch / "b",
         ),
         Probe(
-            10,
+            "34.4",
             "python -m dfgat.weights show, the extra entry",
             lambda: run_module("dfgat.weights", "show", str(extra), cwd=scratch),
             extra,
         ),
         Probe(
-            10,
+            "34.4",
             "python -m dfgat.weights export, the zip bomb",
             lambda: run_module(
                 "dfgat.weights",
@@ -369,7 +329,8 @@ def main() -> int:
     scratch = Path(tempfile.mkdtemp(prefix="dfgat-refusals-"))
     try:
         prepare(scratch)
-        rows = [(probe, *verdict(probe)) for probe in probes(scratch)]
+        found = probes(scratch) + surface_probes(scratch)
+        rows = [(probe, *verdict(probe)) for probe in found]
     finally:
         if args.keep:
             print(f"scratch folder: {scratch}")
@@ -377,7 +338,7 @@ def main() -> int:
             shutil.rmtree(scratch, ignore_errors=True)
     width = max(len(probe.name) for probe, *_ in rows)
     for probe, outcome, said in rows:
-        print(f"item {probe.item:<2}  {probe.name:<{width}}  {outcome}  | {said[:110]}")
+        print(f"item {probe.item:<4}  {probe.name:<{width}}  {outcome}  | {said[:110]}")
     clean = sum(outcome == "refused cleanly" for _, outcome, _ in rows)
     print(f"{clean} of {len(rows)} refused cleanly")
     return 0 if clean == len(rows) else 1

@@ -205,7 +205,13 @@ def register_drive(args: argparse.Namespace) -> dict:
 
         torch.set_num_threads(args.threads)
     summary = register_whole_drive(
-        args.drive, args.out, odometry, topic=args.topic, meta=args.meta, force=args.force
+        args.drive,
+        args.out,
+        odometry,
+        topic=args.topic,
+        meta=args.meta,
+        force=args.force,
+        progress=sys.stderr.isatty(),  # bars for a person watching, none in a log or a pipe
     )
     posed = summary.get("posed", {})
     print(

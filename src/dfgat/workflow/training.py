@@ -29,17 +29,14 @@ def _targets(node: Any, where: str) -> list[tuple[str, str]]:
     return found
 
 
-def instantiate_list(section: DictConfig | None, kind: type, key: str) -> list[Any]:
-    """A config mapping of `_target_` entries at `key` (loggers, callbacks) -> the built objects, each
-    checked to be a `kind` before it is built: a `_target_` naming anything else (a function, a
-    class of another kind) is refused by key, not run."""
-    from hydra.utils import get_object, instantiate
+def check_targets(section: DictConfig | None, kind: type, key: str) -> None:
+    """Refuse, before anything is built, an entry at `key` (loggers, callbacks) whose `_target_` is
+    not a `kind` class (a function, a class of another kind), or that builds objects below it from
+    outside NESTED_TARGET_PACKAGES: named by key, never imported to be run."""
+    from hydra.utils import get_object
 
-    if not section:
-        return []
     expected = f"{kind.__module__}.{kind.__name__}"
-    built = []
-    for name, entry in section.items():
+    for name, entry in (section or {}).items():
         if entry is None or "_target_" not in entry:
             continue
         where = f"{key}.{name}"
@@ -55,8 +52,25 @@ def instantiate_list(section: DictConfig | None, kind: type, key: str) -> list[A
                     f"{nested}._target_={value}: a {key} entry builds objects of "
                     f"{', '.join(NESTED_TARGET_PACKAGES)} only"
                 )
-        built.append(instantiate(entry))
-    return built
+
+
+def check_loggers_and_callbacks(cfg: DictConfig) -> None:
+    from lightning.pytorch.callbacks import Callback
+    from lightning.pytorch.loggers import Logger
+
+    check_targets(cfg.get("logger"), Logger, "logger")
+    check_targets(cfg.get("callbacks"), Callback, "callbacks")
+
+
+def instantiate_list(section: DictConfig | None, kind: type, key: str) -> list[Any]:
+    """A config mapping of `_target_` entries at `key` (loggers, callbacks) -> the built objects, each
+    checked to be a `kind` before it is built (`check_targets`)."""
+    from hydra.utils import instantiate
+
+    check_targets(section, kind, key)
+    return [
+        instantiate(entry) for entry in (section or {}).values() if entry is not None and "_target_" in entry
+    ]
 
 
 def read_ckpt_path(path: str | Path) -> dict[str, Any]:
@@ -123,6 +137,7 @@ def start_lightning_job(cfg: DictConfig, printed: tuple[str, ...]) -> tuple[Path
     from hydra.core.hydra_config import HydraConfig
     from hydra.utils import instantiate
 
+    check_loggers_and_callbacks(cfg)  # a config folder is code: nothing built before this
     print_config(cfg, printed)
     output_dir = Path(HydraConfig.get().runtime.output_dir)
     save_run_info(cfg, output_dir)
