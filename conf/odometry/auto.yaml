@@ -26,3 +26,4 @@ registration:
   max_disagreement_m: 0.2   # a skip edge this far from the chained poses calls the pose graph
   max_disagreement_deg: 1.0
   edge_prune_threshold: 0.25
+  deterministic: false      # dfgat's own ICP and fixed-order sums: a drive repeats bit for bit (--deterministic)

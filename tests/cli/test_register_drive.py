@@ -150,3 +150,47 @@ def test_a_drive_of_random_points_ends_with_status_3_and_says_so(tmp_path, capsy
     assert "3 of 4 scans posed by an edge that cannot be trusted" in error, error
     summary = json.loads((out / "summary.json").read_text())
     assert summary["trusted"] is False and summary["posed"]["untrusted"] == 3
+
+
+def test_a_deterministic_drive_resumed_from_its_journal_writes_the_same_bytes(
+    synthetic_mini, tmp_path, capsys
+):
+    drive = KittiOdometry(synthetic_mini)[1]
+    export_drive(drive.directory, tmp_path / "drive.mcap", "mcap", every=EVERY)
+    clean, resumed = tmp_path / "clean", tmp_path / "resumed"
+    for out in (clean, resumed):
+        assert (
+            register_main(["--drive", str(tmp_path / "drive.mcap"), "--out", str(out), "--deterministic"])
+            == 0
+        )
+    # the second cut short: its last edges and its poses gone, as a kill would leave it
+    journal = resumed / "kitti" / "odometry" / "edges.jsonl"
+    lines = journal.read_text().splitlines(keepends=True)
+    assert len(lines) > 3
+    journal.write_text("".join(lines[:3]))
+    manifest = json.loads((resumed / "kitti" / "import.json").read_text())
+    (resumed / "kitti" / "import.json").write_text(json.dumps({**manifest, "complete": False}))
+    (resumed / "kitti" / "poses" / "00.txt").unlink()
+    assert (
+        register_main(["--drive", str(tmp_path / "drive.mcap"), "--out", str(resumed), "--deterministic"])
+        == 0
+    )
+    assert len(journal.read_text().splitlines()) == len(lines)  # the missing edges registered again
+    for name in ("poses_kitti.txt", "poses_tum.txt"):
+        assert (resumed / name).read_bytes() == (clean / name).read_bytes(), name
+    capsys.readouterr()
+    assert (
+        register_main(
+            [
+                "--drive",
+                str(tmp_path / "drive.mcap"),
+                "--out",
+                str(tmp_path / "k"),
+                "--odometry",
+                "auto",
+                "--deterministic",
+            ]
+        )
+        == 2
+    )
+    _one_error_line(capsys, "--deterministic with --odometry auto: only registration odometry repeats")

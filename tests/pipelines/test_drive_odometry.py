@@ -198,3 +198,21 @@ def test_auto_odometry_poses_a_keyframe_drive_kiss_icp_loses_and_resumes_its_edg
     again = run()
     assert not again["reused"]
     np.testing.assert_array_equal(KittiOdometry(out)[0].lidar_poses, estimate)
+
+
+def test_the_deterministic_information_matrix_is_open3ds(synthetic_mini):
+    """The pose graph's weights, summed in one fixed order: the same matrix Open3D computes."""
+    import open3d as o3d
+
+    from dfgat.geometry.registration import to_open3d, voxel_downsample
+    from dfgat.pipelines.drive_odometry import information_matrix
+
+    drive = KittiOdometry(synthetic_mini)[0]
+    source, target = (voxel_downsample(drive.read_scan(k).xyz.astype(np.float64), 0.1) for k in (2, 0))
+    transformation = invert(drive.lidar_poses[0]) @ drive.lidar_poses[2]
+    theirs = o3d.pipelines.registration.get_information_matrix_from_point_clouds(
+        to_open3d(source), to_open3d(target), 0.3, transformation
+    )
+    ours = information_matrix(source, target, 0.3, transformation)
+    assert ours[3, 3] > 1000  # thousands of correspondences
+    np.testing.assert_allclose(ours, np.asarray(theirs), rtol=1e-9, atol=1e-6)

@@ -138,7 +138,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--deterministic",
         action="store_true",
-        help="with --icp: dfgat's own float64 ICP, the same pose bit for bit on every run and thread count",
+        help="with --icp: dfgat's own float64 ICP, the same pose bit for bit on every run and thread "
+        "count; with --drive (registration odometry): the same poses bit for bit, clean or resumed",
     )
     parser.add_argument(
         "--fine-radius",
@@ -196,8 +197,15 @@ def register_drive(args: argparse.Namespace) -> dict:
             f"--skip {args.skip}: expected a whole number >= 1 (edges to that many scans before each)"
         )
     resolve_device(args.device)  # a missing CUDA is refused before the import writes anything
+    if args.deterministic and args.odometry != "registration":
+        raise ValueError(
+            f"--deterministic with --odometry {args.odometry}: only registration odometry repeats bit for "
+            "bit (KISS-ICP's threads do not); use --odometry registration"
+        )
     odometry = shipped_odometry(args.odometry)
     odometry["registration"].update(weights=args.weights, device=args.device)
+    if args.deterministic:
+        odometry["registration"]["deterministic"] = True
     if args.skip is not None:
         odometry["registration"]["skip"] = args.skip
     if args.threads:

@@ -40,7 +40,10 @@ class DriveOdometrySettings:
     coarse to fine (each on clouds voxelised at a third of it); min_fitness: an edge whose last ICP
     round keeps fewer of its points within that distance is not trusted; max_disagreement_m / _deg: a
     skip edge further than this from the chained poses calls the pose graph; edge_prune_threshold:
-    Open3D's line-process weight under which an uncertain edge is dropped by the optimisation."""
+    Open3D's line-process weight under which an uncertain edge is dropped by the optimisation;
+    deterministic: every edge's ICP by dfgat's own deterministic point-to-plane ICP and the pose
+    graph's information matrices summed in one fixed order, so that a drive registered again, or
+    resumed from its journal, writes the same poses bit for bit (the thread count kept)."""
 
     skip: int = 2
     icp_distances: tuple[float, ...] = (1.0, 0.3)
@@ -48,6 +51,7 @@ class DriveOdometrySettings:
     max_disagreement_m: float = 0.2
     max_disagreement_deg: float = 1.0
     edge_prune_threshold: float = 0.25
+    deterministic: bool = False
 
     def __post_init__(self) -> None:
         if int(self.skip) != self.skip or self.skip < 1:
@@ -130,10 +134,15 @@ def edge_disagreement(edge: Edge, poses: np.ndarray) -> tuple[float, float]:
 
 
 def refine_edge(
-    src_xyz: np.ndarray, ref_xyz: np.ndarray, start: np.ndarray, distances: tuple[float, ...]
+    src_xyz: np.ndarray,
+    ref_xyz: np.ndarray,
+    start: np.ndarray,
+    distances: tuple[float, ...],
+    deterministic: bool = False,
 ) -> tuple[np.ndarray, float]:
     """Point-to-plane ICP rounds from `start` (src -> ref), one per correspondence distance, each on
-    clouds voxelised at a third of it -> (the pose, the last round's fitness)."""
+    clouds voxelised at a third of it -> (the pose, the last round's fitness); `deterministic`:
+    dfgat's own ICP, the same bits on every run."""
     transformation, fitness = np.asarray(start, dtype=np.float64), 0.0
     for distance in distances:
         result = icp(
@@ -144,6 +153,7 @@ def refine_edge(
             max_iteration=50,
             voxel_size=distance / 3.0,
             method="point_to_plane",
+            deterministic=deterministic,
         )
         transformation, fitness = result.transformation, result.fitness
     return transformation, fitness
@@ -173,6 +183,31 @@ def chain_poses(num_scans: int, edges: list[Edge]) -> tuple[np.ndarray, dict[str
     return poses, posed
 
 
+def information_matrix(
+    source_xyz: np.ndarray, target_xyz: np.ndarray, distance: float, transformation: np.ndarray
+) -> np.ndarray:
+    """The (6, 6) information matrix of an edge, as Open3D's get_information_matrix_from_point_clouds
+    defines it (for each source point moved by `transformation` within `distance` of a target point,
+    the target point q adds G^T G with G = [[0, z, -y, 1, 0, 0], [-z, 0, x, 0, 1, 0], [y, -x, 0, 0, 0,
+    1]] at q), but summed in one fixed order (einsum over the points, no threads)."""
+    from scipy.spatial import cKDTree
+
+    moved = np.einsum("ij,nj->ni", transformation[:3, :3], source_xyz) + transformation[:3, 3]
+    found, index = cKDTree(target_xyz).query(moved, distance_upper_bound=distance, workers=1)
+    q = target_xyz[index[np.isfinite(found)]]
+    x, y, z = q[:, 0], q[:, 1], q[:, 2]
+    zero, one = np.zeros(len(q)), np.ones(len(q))
+    g = np.stack(
+        [
+            np.stack([zero, z, -y, one, zero, zero], axis=1),
+            np.stack([-z, zero, x, zero, one, zero], axis=1),
+            np.stack([y, -x, zero, zero, zero, one], axis=1),
+        ],
+        axis=1,
+    )  # (M, 3, 6)
+    return np.einsum("mri,mrj->ij", g, g)
+
+
 def optimise_pose_graph(
     poses: np.ndarray,
     edges: list[Edge],
@@ -193,8 +228,14 @@ def optimise_pose_graph(
     for edge in used:
         source = to_open3d(voxel_downsample(clouds(edge.source), distance / 3.0))
         target = to_open3d(voxel_downsample(clouds(edge.target), distance / 3.0))
-        information = registration.get_information_matrix_from_point_clouds(
-            source, target, distance, edge.transformation
+        information = (
+            information_matrix(
+                np.asarray(source.points), np.asarray(target.points), distance, edge.transformation
+            )
+            if settings.deterministic
+            else registration.get_information_matrix_from_point_clouds(
+                source, target, distance, edge.transformation
+            )
         )
         uncertain = edge.target != edge.source - 1
         graph.edges.append(
@@ -252,7 +293,9 @@ def register_edge(
     src, ref = window.description(source), window.description(target)
     result = pipeline.pose(pipeline.match(src, ref), src, ref)
     reasons = list(pipeline.untrusted_reasons(result, src_xyz, ref_xyz))
-    transformation, fitness = refine_edge(src_xyz, ref_xyz, result.transformation, settings.icp_distances)
+    transformation, fitness = refine_edge(
+        src_xyz, ref_xyz, result.transformation, settings.icp_distances, settings.deterministic
+    )
     if fitness < settings.min_fitness:
         reasons.append(f"ICP fitness {fitness:.2f} < {settings.min_fitness}")
     return Edge(source, target, transformation, fitness, not reasons, "; ".join(reasons))
