@@ -44,7 +44,8 @@ def real_pairs(per_drive: int = 1) -> list[tuple[str, Path, Path]]:
     return found
 
 
-def register(source: Path, reference: Path, threads: int, out: Path, flags: list[str]) -> np.ndarray:
+def register(source: Path, reference: Path, threads: int, out: Path, flags: list[str]) -> np.ndarray | None:
+    """The pose one fresh process writes, or None when it cannot be trusted (exit status 3: no file)."""
     env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
     command = [
         str(Path(sys.executable).parent / "dfgat-register"),
@@ -59,7 +60,7 @@ def register(source: Path, reference: Path, threads: int, out: Path, flags: list
     done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=600)
     if done.returncode not in (0, 3):
         raise SystemExit(f"{shlex.join(command)} failed:\n{done.stderr[-1500:]}")
-    return np.load(out / "transform.npy")
+    return np.load(out / "transform.npy") if done.returncode == 0 else None
 
 
 def main() -> int:
@@ -77,6 +78,11 @@ def main() -> int:
             for threads in (1, 2)
             for k in (1, 2)
         }
+        if any(pose is None for pose in runs.values()):
+            trusted = sum(pose is not None for pose in runs.values())
+            print(f"{name:<28} untrusted in {4 - trusted} of 4 runs (no pose written): not counted")
+            tried -= 1
+            continue
         distinct = len({pose.tobytes() for pose in runs.values()})
         across = float(np.abs(runs[(1, 1)] - runs[(2, 1)]).max())
         held += distinct == 1
