@@ -12,19 +12,20 @@ sweep: ablation_loss
 seeds: 0,1,2
 sweep_overrides: []
 runs: logs/${sweep}
+shared: logs/ablation_data      # the data and cache every sweep reuses (the steps marked shared)
 steps:
   synth:
-    dir: ../ablation_data/synth
+    shared: true
     title: synthesise the drives (data=synthetic)
     stage: synthesise
     overrides: [data=synthetic]
   pairs:
-    dir: ../ablation_data/pairs
+    shared: true
     title: "pairs: standard"
     stage: pairs
     overrides: [data=synthetic]
   extract:
-    dir: ../ablation_data/extract
+    shared: true
     title: keypoint cache of the shipped backbone (cache_name=shipped)
     stage: extract
     overrides: [data=synthetic, ckpt_path=src/dfgat/weights/dfgat_synthetic.pt, cache_name=shipped,

@@ -14,11 +14,11 @@ from omegaconf import OmegaConf
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import PairProtocol, build_pair_lists, pair_list_path, read_pair_list
+from dfgat.data.pose_files import read_pose_file
 from dfgat.data.scan_import import (
     ScanImportError,
     import_scan_folder,
     list_scans,
-    read_pose_file,
     read_timestamps,
 )
 from dfgat.files.settings import SettingsMismatchError

@@ -216,7 +216,8 @@ def test_the_checkpoint_rule_is_named_and_a_missing_run_is_refused(tmp_path):
 
 
 def test_a_recipe_step_record_keeps_an_environment_secret_out(tmp_path, monkeypatch):
-    from dfgat.workflow.recipe import _record, check_settings, recipe_steps
+    from dfgat.workflow.recipe import recipe_steps
+    from dfgat.workflow.steps import check_settings, record_step
 
     monkeypatch.setenv("MY_TOKEN", "t0ken-value-123")
     recipe = OmegaConf.create(
@@ -228,7 +229,7 @@ def test_a_recipe_step_record_keeps_an_environment_secret_out(tmp_path, monkeypa
     )
     steps = recipe_steps(recipe)
     assert steps[0].overrides == ["+token=t0ken-value-123"]  # the job gets the value
-    _record(steps[0], done=True)
+    record_step(steps[0], done=True)
     text = steps[0].record.read_text()
     assert "t0ken-value-123" not in text and "+token=${oc.env:MY_TOKEN}" in text
     check_settings(steps)  # the record still matches the step it was made by

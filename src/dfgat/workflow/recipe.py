@@ -2,7 +2,8 @@
 one process as resumable steps.
 
 A recipe names its run folder (`runs`) and its steps, in order; each step runs one stage into
-`runs/<step>` (or `runs/<dir>`):
+`runs/<step>` (or `runs/<dir>`; a step marked `shared: true` into the recipe's `shared` folder, for
+data several runs reuse; a folder outside these, by '..' or an absolute path, is refused):
 
     steps:
       backbone:                                   # the step's name and, by default, its folder
@@ -31,34 +32,30 @@ hydra.run.dir=<folder>`): the same config, outputs, logs and journals. What the 
 
 from __future__ import annotations
 
-import json
 import shlex
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from dfgat.files.atomic import atomic_write_text
-from dfgat.files.settings import describe_differences, settings_differences
 from dfgat.workflow.bundling import bundle, report
 from dfgat.workflow.choose import bundle_best
 from dfgat.workflow.evaluation import evaluate_registration
 from dfgat.workflow.handover import chosen_checkpoint
-from dfgat.workflow.job import env_secrets, without_secrets
+from dfgat.workflow.job import env_secrets
 from dfgat.workflow.keep import keep_better, kept_summary
 from dfgat.workflow.matcher_metrics import test_matcher
 from dfgat.workflow.stages import build_pairs, extract_keypoints, synthesise
+from dfgat.workflow.steps import STEP_RECORDS, Step, check_settings, is_done, record_step
 from dfgat.workflow.training import train
 
 # `${concat:[a, b],${more}}`: one list of overrides from several (a recipe's own and its user's)
 OmegaConf.register_new_resolver(
     "concat", lambda *lists: [item for items in lists for item in items], replace=True
 )
-
-STEP_RECORDS = ".recipe"  # <runs>/.recipe/<step>.json: each step's settings and state (dfgat-report skips it)
 
 
 @dataclass(frozen=True)
@@ -106,38 +103,6 @@ STAGES: dict[str, Stage] = {
 }
 
 
-@dataclass
-class Step:
-    """One step of a recipe, its settings resolved (the recipe's config with every interpolation)."""
-
-    name: str
-    stage: str
-    folder: Path
-    record: Path
-    overrides: list[str] = field(default_factory=list)
-    checkpoints: dict[str, str] = field(default_factory=dict)
-    options: dict[str, Any] = field(default_factory=dict)
-    title: str = ""
-    multirun: bool = False  # a Hydra sweep (the step's overrides hold comma lists): jobs in folder/<n>
-    secrets: dict[str, str] = field(default_factory=dict, repr=False)  # kept out of the record
-
-    @property
-    def settings(self) -> dict[str, Any]:
-        """What the step's outputs depend on: compared with the record of an earlier run."""
-        return {
-            "stage": self.stage,
-            "overrides": self.overrides,
-            "checkpoints": self.checkpoints,
-            "options": self.options,
-            **({"multirun": True} if self.multirun else {}),
-        }
-
-    @property
-    def recorded_settings(self) -> dict[str, Any]:
-        """The settings as the step record keeps them: `${oc.env:NAME}` in place of a secret's value."""
-        return json.loads(without_secrets(json.dumps(self.settings), self.secrets))
-
-
 def recipe_steps(recipe: DictConfig) -> list[Step]:
     """The steps of a composed recipe config, in order, with the recipe-wide settings (trainer,
     device, extra overrides) applied; unknown stages and malformed steps are refused by name."""
@@ -172,7 +137,16 @@ def recipe_steps(recipe: DictConfig) -> list[Step]:
                 f"recipe step {name!r}: stage={stage_name!r}; expected one of {', '.join(STAGES)}"
             )
         stage = STAGES[stage_name]
-        folder = runs / _inside_runs(str(body.pop("dir", name)), f"recipe step {name!r}: dir")
+        # a step writes under `runs`, or with `shared: true` under the recipe's `shared` folder (data
+        # that several runs of the recipe reuse, such as an ablation's drives and keypoint cache)
+        base = runs
+        if body.pop("shared", False):
+            if not recipe.get("shared"):
+                raise ValueError(
+                    f"recipe step {name!r}: shared: true, and the recipe names no `shared` folder"
+                )
+            base = Path(str(recipe.shared))
+        folder = base / _inside_runs(str(body.pop("dir", name)), f"recipe step {name!r}: dir")
         record = runs / STEP_RECORDS / f"{_inside_runs(str(name), 'recipe step name')}.json"
         title = str(body.pop("title", ""))
         multirun = bool(body.pop("multirun", False))
@@ -223,8 +197,8 @@ def recipe_steps(recipe: DictConfig) -> list[Step]:
 
 
 def _inside_runs(part: str, what: str) -> str:
-    """A step's folder name, refused when it would leave the recipe's `runs` folder (an absolute
-    path, a `..`) or is empty: every step writes under `runs`."""
+    """A step's folder name, refused when it would leave the recipe's `runs` (or `shared`) folder
+    (an absolute path, a `..`) or is empty."""
     path = Path(part)
     if not part or path.is_absolute() or ".." in path.parts or part.startswith("~"):
         raise ValueError(
@@ -242,51 +216,6 @@ def _unset(tree: Any, prefix: str = "") -> list[str]:
 
 def _null_spelt(override: str) -> str:
     return override[: -len("None")] + "null" if override.endswith("=None") else override
-
-
-def _stored(step: Step) -> dict[str, Any] | None:
-    path = step.record
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as error:
-        raise ValueError(f"{path}: unreadable step record ({error}); remove it to redo the step") from error
-
-
-def check_settings(steps: list[Step]) -> None:
-    """Refuse, before anything runs, a step whose folder was made with other settings."""
-    for step in steps:
-        stored = _stored(step)
-        if stored is None:
-            continue
-        before, now = stored.get("settings", {}), step.recorded_settings
-        differences = settings_differences(before, now)
-        if "overrides" in differences:  # name the overrides that changed, not both whole lists
-            old, new = before.get("overrides") or [], now["overrides"]
-            differences["overrides"] = (
-                [value for value in old if value not in new] or old,
-                [value for value in new if value not in old] or new,
-            )
-        if differences:
-            raise ValueError(
-                f"{step.folder}: recipe step {step.name!r} was made with other settings "
-                f"({describe_differences(differences)}; stored = the folder's, now = this run's); "
-                f"give the recipe another runs= folder, or remove {step.folder} to redo it"
-            )
-
-
-def is_done(step: Step) -> bool:
-    stored = _stored(step)
-    return stored is not None and bool(stored.get("done"))
-
-
-def _record(step: Step, done: bool, seconds: float | None = None) -> None:
-    step.record.parent.mkdir(parents=True, exist_ok=True)
-    record = {"step": step.name, "folder": str(step.folder), "settings": step.recorded_settings, "done": done}
-    if seconds is not None:
-        record["seconds"] = round(seconds, 1)
-    atomic_write_text(step.record, json.dumps(record, indent=2) + "\n")
 
 
 def _resolved_checkpoints(step: Step, steps: list[Step]) -> dict[str, str]:
@@ -395,7 +324,7 @@ def run_recipe(
         stamp(heading)
         began = time.monotonic()
         checkpoints = _resolved_checkpoints(step, steps)
-        _record(step, done=False)
+        record_step(step, done=False)
         if stage.config is None:
             result = stage.task({**step.options, **checkpoints})
             if isinstance(result, dict) and result.get("say"):
@@ -404,7 +333,7 @@ def run_recipe(
             run_hydra_job(
                 config_dir, stage.config, stage.task, hydra_overrides(step, checkpoints), step.multirun
             )
-        _record(step, done=True, seconds=time.monotonic() - began)
+        record_step(step, done=True, seconds=time.monotonic() - began)
     if not dry_run:
         stamp("done")
         if recipe.get("done_message"):
