@@ -3,7 +3,7 @@
 # the campaign's drives (data=synthetic_campaign sensor=campaign: streets of the spinning presets and
 # the rosette, indoor storeys of the solid-state grid, the rosette and the wide-field heads, sensors
 # randomised), their pairs by predicted overlap (protocol=campaign), then the backbone warm-started
-# from the shipped one (experiment=backbone_campaign: 24 epochs of 1,600 pairs, about 5 hours on 2
+# from the shipped one (experiment=backbone_campaign: 24 epochs of 1,600 pairs, about 6.5 hours on 2
 # CPU cores, run in chunks: a killed run resumes from its last.ckpt and repeats the run that was not
 # killed, epoch for epoch). `backbone_max_time` caps the backbone's total time over all its chunks.
 # Then the matcher on the new backbone's keypoints (experiment=matcher_campaign: warm-started from the
@@ -14,7 +14,10 @@
 #   python bench/campaign_curve.py logs/campaign                             # the val curve so far
 name: campaign
 runs: logs/campaign
-backbone_max_time: "00:06:00:00"   # DD:HH:MM:SS, over all the chunks (Lightning keeps the time in last.ckpt)
+# DD:HH:MM:SS, over all the chunks (Lightning keeps the time in last.ckpt): a cap above the 24 epochs'
+# 6.5 hours measured here (raised from 6 h at epoch 10, so that the run ends by its epochs, as a rerun
+# on any machine does, not by the clock)
+backbone_max_time: "00:08:00:00"
 out: ${runs}/dfgat_campaign.pt      # the bundle; shipped as src/dfgat/weights/dfgat_synthetic.pt when it wins
 steps:
   synth:
