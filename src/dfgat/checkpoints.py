@@ -9,7 +9,6 @@ checked by its reader against a schema of `Entry`s, which raises the same Checkp
 
 from __future__ import annotations
 
-import hashlib
 import math
 import pickle
 import re
@@ -253,12 +252,3 @@ def check_state_dict(path: str | Path, entry: str, state: Mapping[str, Any], mod
             raise CheckpointError(
                 f"{path}: entry {entry} {what} {', '.join(problems[:3])}{more} (the model its config records)"
             )
-
-
-def file_sha1(path: str | Path) -> str:
-    """The SHA-1 of a file's bytes (hex), read in 1 MiB blocks."""
-    digest = hashlib.sha1()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()

@@ -35,7 +35,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from dfgat.checkpoints import file_sha1
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.ground_truth_pairs import PairFileError, read_pairs_file
 from dfgat.data.io import (
@@ -51,6 +50,7 @@ from dfgat.data.pose_files import read_pose_file
 from dfgat.data.recordings import RecordedScan, Recording, RecordingError, open_recording, recording_kind
 from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
 from dfgat.files.content_hash import CACHE_NAME, ContentHashes
+from dfgat.files.digests import file_sha1
 from dfgat.files.settings import (
     SettingsMismatchError,
     describe_differences,

@@ -42,7 +42,7 @@ def journal_key(
     hashes), data (its root, the full pair list before num_pairs and its scans, by content), the
     methods (as a set: the benchmark runs them in the registry's order whatever order they are
     given in) and every setting that changes a result."""
-    from dfgat.checkpoints import file_sha1
+    from dfgat.files.digests import file_sha1
     from dfgat.weights import DEFAULT_WEIGHTS
 
     weights = Path(settings.weights or DEFAULT_WEIGHTS).expanduser()

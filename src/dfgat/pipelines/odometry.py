@@ -173,7 +173,7 @@ class DriveRegistration:
     root/odometry/ so a killed import resumes. `key`: what the import records (weights by content)."""
 
     def __init__(self, settings: dict, root: Path, progress: bool = True):
-        from dfgat.checkpoints import file_sha1
+        from dfgat.files.digests import file_sha1
         from dfgat.pipelines.drive_odometry import DriveOdometrySettings, settings_record
         from dfgat.weights import DEFAULT_WEIGHTS
 

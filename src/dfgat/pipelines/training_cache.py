@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dfgat.checkpoints import file_sha1
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.keypoint_cache import CacheEntry, KeypointCache
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import Pair
 from dfgat.data.transforms import PairAugmentation
+from dfgat.files.digests import file_sha1
 from dfgat.geometry.se3 import apply
 from dfgat.models.backbone import KPConvBackbone
 from dfgat.pipelines.describe import DescriptionSettings, describe_scan

@@ -32,11 +32,11 @@ from dfgat.checkpoints import (
     build_recorded,
     check_entries,
     check_state_dict,
-    file_sha1,
     read_checkpoint,
     require_keys,
 )
 from dfgat.files.atomic import atomic_output
+from dfgat.files.digests import file_sha1
 from dfgat.models.backbone import KPConvBackbone, backbone_from_record
 from dfgat.models.encoders import COMBINES, ENCODERS
 from dfgat.models.matcher import DFGATMatcher, build_matcher, matcher_from_record

@@ -15,6 +15,7 @@ from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs.protocol import COLUMNS, FORMAT_VERSION, Pair, PairListError, PairProtocol
 from dfgat.files.atomic import atomic_output
 from dfgat.files.content_hash import CACHE_NAME, ContentHashes
+from dfgat.files.digests import json_sha1
 from dfgat.files.journal import Journal
 
 log = logging.getLogger(__name__)
@@ -58,7 +59,7 @@ def scan_digests(dataset: Any, pairs: Iterable[Any], hashes: ContentHashes) -> d
 
 def scans_fingerprint(digests: Mapping[str, str]) -> str:
     """SHA-1 (16 hex digits) of scans' content hashes (scan_digests): one value for a journal key."""
-    return hashlib.sha1(json.dumps(dict(digests), sort_keys=True).encode()).hexdigest()[:16]
+    return json_sha1(dict(digests), 16)
 
 
 def check_scans(

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+
+from dfgat.files.digests import json_sha1
 
 log = logging.getLogger(__name__)
 
@@ -200,7 +200,7 @@ class PairProtocol:
 
     @property
     def fingerprint(self) -> str:
-        return hashlib.sha1(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+        return json_sha1(self.to_dict(), 12)
 
     def frame_range(self, split: str, num_frames: int) -> tuple[int, int]:
         """The frames [first, stop) a split's pairs may use in a sequence of `num_frames` scans."""
