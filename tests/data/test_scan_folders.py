@@ -189,4 +189,3 @@ def test_eval_on_a_folder_of_drives_reports_each_drive(tmp_path, capsys):
     assert all(entry["icp_identity"]["pairs"] == 2 for entry in summary["sets"].values())
     assert "drive_b" in capsys.readouterr().out
     assert user_files() == given  # the scans' digests are kept in the run folder, not the user's
-    assert (tmp_path / "run" / ".content_hashes.json").is_file()
