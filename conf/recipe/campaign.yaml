@@ -3,9 +3,9 @@
 # the campaign's drives (data=synthetic_campaign sensor=campaign: streets of the spinning presets and
 # the rosette, indoor storeys of the solid-state grid, the rosette and the wide-field heads, sensors
 # randomised), their pairs by predicted overlap (protocol=campaign), then the backbone warm-started
-# from the shipped one (experiment=backbone_campaign: 24 epochs of 1,600 pairs, about 6.5 hours on 2
-# CPU cores, run in chunks: a killed run resumes from its last.ckpt and repeats the run that was not
-# killed, epoch for epoch). `backbone_max_time` caps the backbone's total time over all its chunks.
+# from the shipped one (experiment=backbone_campaign, 12 of its 24 epochs of 1,600 pairs: about 3.3
+# hours on 2 CPU cores, run in chunks: a killed run resumes from its last.ckpt and repeats the run
+# that was not killed, epoch for epoch). `backbone_max_time` caps the backbone's total time over all its chunks.
 # Then the matcher on the new backbone's keypoints (experiment=matcher_campaign: warm-started from the
 # shipped matcher, the balanced gap loss, no fixed length: the learning rate drops and the run stops
 # when val F1 stops rising), once at 256 and once at 512 keypoints; the one whose best checkpoint
@@ -31,7 +31,10 @@ steps:
   backbone:
     title: backbone warm-started from the shipped one (max_time ${backbone_max_time})
     stage: train_backbone
-    overrides: [experiment=backbone_campaign, "+trainer.max_time=${backbone_max_time}", test=false]
+    # 12 of the experiment's 24 epochs: stopped at epoch 11 (19,200 steps), the val curve flat since
+    # epoch 5 (docs/benchmarks.md, "Training in progress"), the time given to the matcher instead
+    overrides: [experiment=backbone_campaign, "+trainer.max_time=${backbone_max_time}", trainer.max_epochs=12,
+                test=false]
   backbone_bundle:
     title: the new backbone under the shipped matcher (the curve's and the extraction's bundle)
     stage: bundle
