@@ -22,8 +22,11 @@ $(STAMP): pyproject.toml scripts/ensure_libusb.sh
 	$(PY) -c "import open3d, torch, lightning, hydra; print('[dfgat] installed: torch', torch.__version__, '| open3d', open3d.__version__)"
 	@touch $(STAMP)
 
+# two pytest workers, one per core, each test file on one worker (its fixtures and its order kept),
+# each worker's torch and OpenMP on one thread (two workers of two threads each oversubscribe 2 cores)
+TEST_WORKERS ?= 2
 test: install ## the test suite (slow-marked tests excluded), minutes on a 2-core CPU
-	$(PY) -m pytest -m "not slow" -q
+	OMP_NUM_THREADS=1 $(PY) -m pytest -m "not slow" -q -n $(TEST_WORKERS) --dist loadfile
 
 test-full: install ## every test, the slow ones included
 	$(PY) -m pytest -q

@@ -68,8 +68,11 @@ def save_hydra_record(cfg: DictConfig) -> None:
     if not HydraConfig.initialized() or _is_secondary_rank():
         return
     hydra_cfg = HydraConfig.get()
+    output_dir = OmegaConf.select(hydra_cfg, "runtime.output_dir", default=None, throw_on_missing=False)
+    if not output_dir:  # a Hydra config set up by a caller (compose, a test) without a run folder
+        return
     task_cfg = OmegaConf.masked_copy(cfg, [key for key in cfg if key != "hydra"])
-    record = Path(hydra_cfg.runtime.output_dir) / HYDRA_RECORD
+    record = Path(output_dir) / HYDRA_RECORD
     record.mkdir(parents=True, exist_ok=True)
     secrets = env_secrets(task_cfg, hydra_cfg)
     for name, content in (
