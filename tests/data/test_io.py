@@ -140,7 +140,9 @@ def test_a_coordinate_beyond_the_documented_bound_is_refused_naming_the_point(tm
     xyz[42, 1] = 3e38
     path = tmp_path / "damaged.bin"
     np.hstack([xyz, intensity[:, None]]).astype(np.float32).tofile(path)
-    with pytest.raises(PointCloudError, match=r"damaged\.bin: point 42 has a coordinate of 3e\+38 m \(1 point"):
+    with pytest.raises(
+        PointCloudError, match=r"damaged\.bin: point 42 has a coordinate of 3e\+38 m \(1 point"
+    ):
         read_points(path)
     xyz[42, 1] = 6.5e6  # a UTM northing: far, but a coordinate a map frame holds
     np.hstack([xyz, intensity[:, None]]).astype(np.float32).tofile(path)
