@@ -161,6 +161,21 @@ def test_each_experiment_composes_for_its_command_only(command, experiment):
         compose_config(other, [f"experiment={experiment}"])
 
 
+@pytest.mark.parametrize(("command", "experiment"), EXPERIMENTS, ids=[f"{c}/{e}" for c, e in EXPERIMENTS])
+def test_each_experiments_learning_rate_schedule_builds(command, experiment):
+    """The schedule an experiment composes builds on an optimiser: matcher_campaign inherited demo's
+    MultiStepLR milestones into its ReduceLROnPlateau, which refused them when the training started."""
+    cfg = compose_config(command, [f"experiment={experiment}"])
+    scheduler = OmegaConf.select(cfg, "model.scheduler")
+    if scheduler is None:
+        pytest.skip(f"{experiment} sets no scheduler")
+    optimizer = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
+    assert isinstance(
+        instantiate(scheduler)(optimizer),
+        torch.optim.lr_scheduler.LRScheduler | torch.optim.lr_scheduler.ReduceLROnPlateau,
+    )
+
+
 def test_the_splits_come_with_the_data():
     """A data config says which of its sequences train, validate and test; a protocol brings only its
     pairing rules, except the papers' protocols, whose own KITTI split is part of the protocol."""

@@ -6,6 +6,7 @@
 #   dfgat-train experiment=demo model/encoder=mdgat model/schedule=variant2 model/loss=superglue
 defaults:
   - override /trainer: cpu
+  - override /model/lr_schedule: step_demo  # the paper's step at epoch 20 of 30
 
 tags: [matcher, demo]
 torch_threads: 1  # the second core reads and pads the next batches
@@ -23,5 +24,3 @@ model:
     gnn:
       heads: 4
       num_layers: 5
-  scheduler:
-    milestones: [20]  # the paper's 1e-3 -> 1e-4 step, at about the same fraction of the run
