@@ -14,6 +14,7 @@ from dfgat.data.kitti import KittiOdometry, read_poses
 from dfgat.data.recording_export import START_NS, export_drive
 from dfgat.data.recordings import open_recording
 from dfgat.geometry.se3 import invert
+from helpers.paths import every_file
 
 pytest.importorskip("rosbags", reason="pip install 'dfgat[recordings]'")
 
@@ -87,10 +88,6 @@ def _one_error_line(capsys, expected: str) -> None:
     assert expected in error[-1], error
 
 
-def _every_file(folder) -> dict[str, bytes]:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
 def test_register_drive_keeps_the_users_files_and_its_folder_as_it_found_them(
     synthetic_mini, tmp_path, capsys
 ):
@@ -103,12 +100,12 @@ def test_register_drive_keeps_the_users_files_and_its_folder_as_it_found_them(
     out.mkdir()
     for name in ("poses_kitti.txt", "poses_tum.txt", "summary.json"):
         (out / name).write_text(f"the user's own {name}\n")
-    before = _every_file(out)
+    before = every_file(out)
     assert register_main(["--drive", str(tmp_path / "drive.mcap"), "--out", str(out)]) == 2
     _one_error_line(
         capsys, "poses_kitti.txt, poses_tum.txt, summary.json, not written by a dfgat-register --drive"
     )
-    assert _every_file(out) == before
+    assert every_file(out) == before
     # a CUDA device that is not there: refused before any import
     if not __import__("torch").cuda.is_available():
         fresh = tmp_path / "fresh"

@@ -24,6 +24,7 @@ from dfgat.data.scan_import import (
 from dfgat.files.settings import SettingsMismatchError
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 from helpers.configs import compose_config
+from helpers.paths import every_file
 
 
 def _turn(yaw_deg: float, xyz=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -256,10 +257,6 @@ def test_given_ground_truth_pairs_replace_odometry_and_are_split_by_time(user_dr
     assert not (tmp_path / "own2" / "sequences").exists()
 
 
-def _every_file(folder) -> dict[str, bytes]:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
 def test_a_refused_import_leaves_the_folder_as_it_found_it(user_drive, tmp_path):
     """Refused at scan 7, after scans 0-6 were written: a new folder is gone, lock and all; a
     resumed import's folder holds exactly what it held before."""
@@ -274,10 +271,10 @@ def test_a_refused_import_leaves_the_folder_as_it_found_it(user_drive, tmp_path)
     # a finished import asked to take another source: refused, and the folder holds what it held
     out = tmp_path / "own"
     import_scan_folder(folder, out, poses=folder / "poses_kitti.txt", progress=False)
-    before = _every_file(out)
+    before = every_file(out)
     with pytest.raises(SettingsMismatchError, match=r"scan_8.npy: another file"):
         import_scan_folder(broken, out, poses=folder / "poses_kitti.txt", progress=False)
-    assert _every_file(out) == before
+    assert every_file(out) == before
 
 
 def test_a_source_rewritten_at_the_same_size_is_not_the_import_already_made(user_drive, tmp_path):

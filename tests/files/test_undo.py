@@ -5,10 +5,7 @@ from __future__ import annotations
 import pytest
 
 from dfgat.files.undo import folder_undone_on_error, undone_on_error
-
-
-def _every_file(folder) -> dict[str, bytes]:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+from helpers.paths import every_file
 
 
 def test_a_refused_run_leaves_an_existing_folder_byte_identical(tmp_path):
@@ -16,7 +13,7 @@ def test_a_refused_run_leaves_an_existing_folder_byte_identical(tmp_path):
     (folder / "kept").mkdir(parents=True)
     (folder / "manifest.json").write_text('{"complete": true}')
     (folder / "kept" / "000000.bin").write_bytes(b"\1" * 300_000)  # larger than the bytes kept
-    before = _every_file(folder)
+    before = every_file(folder)
     with pytest.raises(ValueError, match="scan 3"):
         with folder_undone_on_error(folder, errors=(ValueError,)):
             (folder / "manifest.json").write_text('{"complete": false}')
@@ -24,7 +21,7 @@ def test_a_refused_run_leaves_an_existing_folder_byte_identical(tmp_path):
             (folder / "new" / "deep" / "000001.bin").write_bytes(b"\2")
             (folder / "kept" / "000002.bin").write_bytes(b"\3")
             raise ValueError("scan 3: refused")
-    assert _every_file(folder) == before
+    assert every_file(folder) == before
     assert not (folder / "new").exists()
 
 

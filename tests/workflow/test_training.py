@@ -47,7 +47,7 @@ def test_a_callback_config_builds_callbacks_only_and_never_runs_another_target(t
     import pytest
     from lightning.pytorch.callbacks import Callback, EarlyStopping
 
-    from dfgat.workflow.training import instantiate_list
+    from dfgat.workflow.training import check_targets, instantiate_list
 
     secret, copy = tmp_path / "secret.txt", tmp_path / "copied.txt"
     secret.write_text("the user's")
@@ -71,14 +71,12 @@ def test_a_callback_config_builds_callbacks_only_and_never_runs_another_target(t
         ),
     ):
         with pytest.raises(ValueError, match=expected):
-            instantiate_list(OmegaConf.create(section), Callback, "callbacks")
+            check_targets(OmegaConf.create(section), Callback, "callbacks")
     assert not copy.exists()
     built = instantiate_list(
         OmegaConf.create(
             {"stop": {"_target_": "lightning.pytorch.callbacks.EarlyStopping", "monitor": "val/f1"}}
-        ),
-        Callback,
-        "callbacks",
+        )
     )
     assert isinstance(built[0], EarlyStopping) and built[0].monitor == "val/f1"
 

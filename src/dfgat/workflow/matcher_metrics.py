@@ -66,8 +66,6 @@ def print_matching_table(metrics: Mapping[str, float], stage: str, threshold: fl
 def test_matcher(cfg: DictConfig) -> dict[str, float]:
     """Build the datamodule and the model from the config, load ckpt_path, test; returns the metrics."""
     from hydra.utils import instantiate
-    from lightning.pytorch.callbacks import Callback
-    from lightning.pytorch.loggers import Logger
 
     checkpoint = read_ckpt_path(cfg.ckpt_path)  # first: a missing ckpt_path fails before any output
     output_dir, datamodule, model = start_lightning_job(
@@ -84,8 +82,8 @@ def test_matcher(cfg: DictConfig) -> dict[str, float]:
             )
     trainer = instantiate(
         cfg.trainer,
-        logger=instantiate_list(cfg.get("logger"), Logger, "logger") or False,
-        callbacks=instantiate_list(cfg.get("callbacks"), Callback, "callbacks"),
+        logger=instantiate_list(cfg.get("logger")) or False,
+        callbacks=instantiate_list(cfg.get("callbacks")),
     )
     trainer.test(model=model, datamodule=datamodule, ckpt_path=str(cfg.ckpt_path), weights_only=True)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}

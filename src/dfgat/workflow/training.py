@@ -62,12 +62,11 @@ def check_loggers_and_callbacks(cfg: DictConfig) -> None:
     check_targets(cfg.get("callbacks"), Callback, "callbacks")
 
 
-def instantiate_list(section: DictConfig | None, kind: type, key: str) -> list[Any]:
-    """A config mapping of `_target_` entries at `key` (loggers, callbacks) -> the built objects, each
-    checked to be a `kind` before it is built (`check_targets`)."""
+def instantiate_list(section: DictConfig | None) -> list[Any]:
+    """A config mapping of `_target_` entries (loggers, callbacks) -> the built objects; their targets
+    were checked when the job started (`check_loggers_and_callbacks`)."""
     from hydra.utils import instantiate
 
-    check_targets(section, kind, key)
     return [
         instantiate(entry) for entry in (section or {}).values() if entry is not None and "_target_" in entry
     ]
@@ -171,11 +170,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
             log.info(
                 "resuming from %s (init_weights=%s was read when the run began)", ckpt_path, cfg.init_weights
             )
-    from lightning.pytorch.callbacks import Callback
-    from lightning.pytorch.loggers import Logger
-
-    loggers = instantiate_list(cfg.get("logger"), Logger, "logger")
-    callbacks = instantiate_list(cfg.get("callbacks"), Callback, "callbacks")
+    loggers = instantiate_list(cfg.get("logger"))
+    callbacks = instantiate_list(cfg.get("callbacks"))
     trainer = instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks)
     try:
         if cfg.get("train", True):
