@@ -1,7 +1,8 @@
 """What bench/refusals.py and bench/refusals_surfaces.py share: running a dfgat command the way a user
 would (a subprocess of this interpreter, so PYTHONPATH picks the code under test), and the verdict
 on one probe: the exit status it must end with, one line of stderr, and the folder or file it was
-pointed at byte-identical."""
+pointed at byte-identical. A probe that is not a refusal (a run that must succeed without writing into
+the user's folder or keeping a secret in its records) ends with 0 and may print what it likes."""
 
 from __future__ import annotations
 
@@ -49,13 +50,19 @@ def contents(path: Path) -> dict[str, bytes]:
 class Probe:
     """One refusal: `item` names the issue's item ('25.3', '34.4'), `watched` the folder or file that
     must stay byte-identical, `exit_status` the status the command must end with (2, a user error; 3,
-    a pose that cannot be trusted)."""
+    a pose that cannot be trusted; 0, a run that must succeed), `also` any further check on what the
+    run left (-> the problems it found)."""
 
     item: str
     name: str
     run: Callable[[], subprocess.CompletedProcess]
     watched: Path
     exit_status: int = 2
+    also: Callable[[], list[str]] | None = None
+
+    @property
+    def refusal(self) -> bool:
+        return self.exit_status != 0
 
 
 def verdict(probe: Probe) -> tuple[str, str]:
@@ -68,10 +75,13 @@ def verdict(probe: Probe) -> tuple[str, str]:
     problems = []
     if result.returncode != probe.exit_status:
         problems.append(f"exit {result.returncode}")
-    if len(lines) != 1:
+    if probe.refusal and len(lines) != 1:
         problems.append(f"{len(lines)} lines")
     if after != before:
         changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
         problems.append(f"changed {', '.join(changed[:3])}")
-    said = lines[-1] if lines else ""
-    return ("refused cleanly" if not problems else "NOT CLEAN: " + "; ".join(problems)), said
+    if probe.also is not None:
+        problems += probe.also()
+    said = lines[-1] if lines and probe.refusal else f"exit {result.returncode}"
+    clean = "refused cleanly" if probe.refusal else "ran cleanly"
+    return (clean if not problems else "NOT CLEAN: " + "; ".join(problems)), said

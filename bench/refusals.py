@@ -329,11 +329,12 @@ def prepare(scratch: Path) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keep", action="store_true", help="keep the scratch folder")
+    parser.add_argument("--only", default="", help="run the probes whose name holds this text")
     args = parser.parse_args()
     scratch = Path(tempfile.mkdtemp(prefix="dfgat-refusals-"))
     try:
         prepare(scratch)
-        found = probes(scratch) + surface_probes(scratch)
+        found = [p for p in probes(scratch) + surface_probes(scratch) if args.only in p.name]
         rows = [(probe, *verdict(probe)) for probe in found]
     finally:
         if args.keep:
@@ -343,9 +344,12 @@ def main() -> int:
     width = max(len(probe.name) for probe, *_ in rows)
     for probe, outcome, said in rows:
         print(f"item {probe.item:<4}  {probe.name:<{width}}  {outcome}  | {said[:110]}")
-    clean = sum(outcome == "refused cleanly" for _, outcome, _ in rows)
-    print(f"{clean} of {len(rows)} refused cleanly")
-    return 0 if clean == len(rows) else 1
+    refusals = [outcome for probe, outcome, _ in rows if probe.refusal]
+    runs = [outcome for probe, outcome, _ in rows if not probe.refusal]
+    refused, ran = refusals.count("refused cleanly"), runs.count("ran cleanly")
+    print(f"{refused} of {len(refusals)} refused cleanly")
+    print(f"{ran} of {len(runs)} ran cleanly (exit 0, the user's files and records as they must be)")
+    return 0 if refused == len(refusals) and ran == len(runs) else 1
 
 
 if __name__ == "__main__":

@@ -1,10 +1,13 @@
 """The refusals of issue 34's new surfaces (recordings, --drive, recipes, user configs), tried on the
 12-scan synthetic drive bench/refusals.py prepares: items 34.1 (one error line where a traceback
 was), 34.2 (nothing written where it does not belong), 34.3 (an untrusted drive ends with status 3)
-and 34.5 (a config folder builds nothing but what its key is for). Run through bench/refusals.py."""
+and 34.5 (a config folder builds nothing but what its key is for, and a secret it reads stays out of
+the records). Two are runs that must succeed (exit 0): an evaluation of the user's scan folder and a
+recipe reading a secret. Run through bench/refusals.py."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -90,6 +93,34 @@ def recordings(scratch: Path) -> dict[str, Path]:
         np.save(noise / f"{k:03d}.npy", rng.uniform(-30, 30, (4000, 3)).astype(np.float32))
     made["random_points"] = noise
     return made
+
+
+def scan_folder(scratch: Path) -> Path:
+    """The user's own drive for data=folder: the drive's first four scans and three pairs with their
+    ground truth (pairs.jsonl)."""
+    drive = KittiSequence(scratch / "data" / "sequences" / "10", scratch / "data" / "poses" / "10.txt")
+    folder = scratch / "my_drive"
+    (folder / "velodyne").mkdir(parents=True)
+    for k in range(4):
+        np.save(folder / "velodyne" / f"{k:06d}.npy", drive.read_scan(k).xyz)
+    rows = [
+        {"i": i, "j": i + 1, "T_i_j": drive.relative_transform(i, i + 1)[:3].reshape(-1).tolist()}
+        for i in range(3)
+    ]
+    (folder / "pairs.jsonl").write_text("".join(json.dumps(row) + "\n" for row in rows))
+    return folder
+
+
+def secret_left_in(folder: Path, secret: str) -> list[str]:
+    """Every file under `folder` whose name or bytes hold `secret` (-> problems)."""
+    if not folder.exists():
+        return [f"{folder.name} missing"]
+    found = [
+        p
+        for p in folder.rglob("*")
+        if secret in p.name or (p.is_file() and secret.encode() in p.read_bytes())
+    ]
+    return [f"the secret in {p.relative_to(folder)}" for p in found[:3]]
 
 
 def surface_probes(scratch: Path) -> list[Probe]:
@@ -219,6 +250,61 @@ def surface_probes(scratch: Path) -> list[Probe]:
                 cwd=scratch,
             ),
             stolen,
+        )
+    )
+    # 34.2 and 34.5, runs that must succeed: an evaluation of the user's folder writes nothing into it
+    # (its content hashes live in the run folder); a recipe reading a secret from the environment
+    # keeps the value out of its step records, the jobs' configs and every folder name
+    mine_drive = scan_folder(scratch)
+    found.append(
+        Probe(
+            "34.2",
+            "eval data=folder (exit 0): the user's folder untouched",
+            lambda: command(
+                "eval",
+                "data=folder",
+                f"data.root={mine_drive}",
+                "methods=[icp_identity]",
+                "torch_threads=1",
+                f"hydra.run.dir={scratch / 'folder_run'}",
+                cwd=scratch,
+            ),
+            mine_drive,
+            exit_status=0,
+        )
+    )
+    secret = "s3cret-token-4711"
+    recipes = scratch / "my_recipes"
+    (recipes / "recipe").mkdir(parents=True)
+    overrides = [*DATA, f"data.root={root}", f"paths.pairs_dir={pairs}", "methods=[icp_identity]"]
+    overrides.append("+note=${oc.env:DFGAT_BENCH_TOKEN}")
+    (recipes / "recipe" / "with_secret.yaml").write_text(
+        "# @package _global_\n"
+        f"name: with_secret\nruns: {scratch / 'secret_runs'}\n"
+        f"steps:\n  eval:\n    stage: evaluate\n    overrides: {json.dumps(overrides)}\n"
+    )
+    (recipes / "recipe" / "not_yaml.yaml").write_text("name: not_yaml\nsteps: [a: {b\n")
+    found.append(
+        Probe(
+            "34.1",
+            "recipe, a DFGAT_CONFIG_DIR recipe that is not YAML",
+            lambda: command("recipe", "recipe=not_yaml", cwd=scratch, env={"DFGAT_CONFIG_DIR": str(recipes)}),
+            recipes,
+        )
+    )
+    found.append(
+        Probe(
+            "34.5",
+            "recipe, a step reading ${oc.env:...} (exit 0): no secret kept",
+            lambda: command(
+                "recipe",
+                "recipe=with_secret",
+                cwd=scratch,
+                env={"DFGAT_CONFIG_DIR": str(recipes), "DFGAT_BENCH_TOKEN": secret},
+            ),
+            recipes,
+            exit_status=0,
+            also=lambda: secret_left_in(scratch / "secret_runs", secret),
         )
     )
     return found

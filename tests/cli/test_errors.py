@@ -134,13 +134,19 @@ def test_hydra_refusals_are_one_line_with_exit_status_2(command, override, expec
     assert not list(tmp_path.iterdir())  # nothing made, not even a run folder
 
 
-def test_a_user_config_that_is_not_yaml_is_one_line_naming_file_and_line(tmp_path, monkeypatch):
-    """Hydra lets PyYAML's error through (about 70 lines of traceback before)."""
-    configs = tmp_path / "configs" / "data"
+@pytest.mark.parametrize(
+    ("command", "group", "option"),
+    [("dfgat-eval", "data", "data=mine"), ("dfgat-recipe", "recipe", "recipe=mine")],
+)
+def test_a_user_config_that_is_not_yaml_is_one_line_naming_file_and_line(
+    command, group, option, tmp_path, monkeypatch
+):
+    """Hydra lets PyYAML's error through (about 70 lines of traceback before, 106 from dfgat-recipe)."""
+    configs = tmp_path / "configs" / group
     configs.mkdir(parents=True)
     (configs / "mine.yaml").write_text("name: mine\n  root: [1, 2\nsplits: : :\n")
     monkeypatch.setenv("DFGAT_CONFIG_DIR", str(tmp_path / "configs"))
-    refused = run("dfgat-eval", "data=mine", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    refused = run(command, option, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
     assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
     assert (
         f'a config file is not valid YAML: mapping values are not allowed here in "{configs / "mine.yaml"}", line 2'

@@ -233,3 +233,34 @@ def test_a_recipe_step_record_keeps_an_environment_secret_out(tmp_path, monkeypa
     text = steps[0].record.read_text()
     assert "t0ken-value-123" not in text and "+token=${oc.env:MY_TOKEN}" in text
     check_settings(steps)  # the record still matches the step it was made by
+
+
+def test_the_job_a_recipe_step_runs_keeps_the_secret_out_of_its_records(tmp_path, monkeypatch):
+    """The step's overrides hand the job the value (no interpolation left in the job's config): its
+    config.yaml and .hydra/ used to keep the secret in plain text."""
+    from dfgat.workflow import recipe as recipes
+    from dfgat.workflow.job import save_run_info
+
+    monkeypatch.setenv("MY_TOKEN", "t0ken-value-123")
+    seen = []
+
+    def record_the_job(cfg):
+        from hydra.core.hydra_config import HydraConfig
+
+        seen.append(cfg.token)
+        save_run_info(cfg, HydraConfig.get().runtime.output_dir)
+
+    monkeypatch.setitem(recipes.STAGES, "recorded", recipes.Stage(record_the_job, config="eval"))
+    recipe = OmegaConf.create(
+        {
+            "name": "x",
+            "runs": str(tmp_path / "runs"),
+            "steps": {"eval": {"stage": "recorded", "overrides": ["+token=${oc.env:MY_TOKEN}"]}},
+        }
+    )
+    recipes.run_recipe(recipe, str(CONFIG_DIR), echo=lambda line: None)
+    assert seen == ["t0ken-value-123"]  # the job had the value
+    written = [p for p in (tmp_path / "runs").rglob("*") if p.is_file()]
+    assert {"config.yaml", "overrides.yaml", "hydra.yaml", "eval.json"} <= {p.name for p in written}
+    leaks = [p.name for p in written if b"t0ken-value-123" in p.read_bytes()]
+    assert not leaks, leaks

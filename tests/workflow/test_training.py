@@ -90,3 +90,13 @@ def test_a_secret_read_from_the_environment_stays_out_of_the_run_record(tmp_path
     record = (tmp_path / "config.yaml").read_text()
     assert "k3y-that-must-not-leak" not in record
     assert "api_key: ${oc.env:WANDB_API_KEY}" in record and "project: dfgat" in record
+
+
+def test_only_dfgats_own_folders_are_environment_values_the_records_may_name(monkeypatch):
+    """A user's DFGAT_WANDB_KEY is a secret like any other (every DFGAT_* name used to pass as a folder)."""
+    from dfgat.workflow.job import env_secrets
+
+    monkeypatch.setenv("DFGAT_WANDB_KEY", "k3y-of-the-user")
+    monkeypatch.setenv("DFGAT_HOME", "/data/dfgat-home")
+    cfg = OmegaConf.create({"key": "${oc.env:DFGAT_WANDB_KEY}", "home": "${oc.env:DFGAT_HOME}"})
+    assert env_secrets(cfg) == {"k3y-of-the-user": "DFGAT_WANDB_KEY"}

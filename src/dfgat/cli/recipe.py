@@ -7,7 +7,14 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from dfgat.cli.common import config_dir, one_line, usage, user_error_types
+from dfgat.cli.common import (
+    config_dir,
+    hydra_error_message,
+    hydra_user_error_types,
+    one_line,
+    usage,
+    user_error_types,
+)
 
 
 def recipe_names() -> list[str]:
@@ -25,8 +32,7 @@ def compose_recipe(overrides: list[str]):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
+    from yaml import YAMLError
 
     from dfgat.workflow.recipe import run_recipe
 
@@ -39,10 +45,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         recipe = compose_recipe(overrides)
         run_recipe(recipe, config_dir(), dry_run=dry_run)
-    except (*user_error_types(), HydraException, OmegaConfBaseException) as error:
+    except (*user_error_types(), *hydra_user_error_types()) as error:
         if os.environ.get("HYDRA_FULL_ERROR") == "1":
             raise
-        print(f"dfgat-recipe: error: {one_line(error)} (HYDRA_FULL_ERROR=1 shows where)", file=sys.stderr)
+        # a recipe (or a config one of its steps composes) in DFGAT_CONFIG_DIR that is not YAML
+        said = hydra_error_message(error, "recipe") if isinstance(error, YAMLError) else one_line(error)
+        print(f"dfgat-recipe: error: {said} (HYDRA_FULL_ERROR=1 shows where)", file=sys.stderr)
         return 2
     return 0
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import logging
 import os
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -16,21 +18,44 @@ log = logging.getLogger("dfgat")
 # `${oc.env:NAME}` is how a config reads a secret (an API key, a token, a password): the records a
 # run writes (config.yaml, .hydra/, a recipe's .recipe/) show the interpolation, never the value. A
 # value shorter than this is not hidden (a short value would be replaced all over the record), nor
-# dfgat's own variables (DFGAT_HOME, DFGAT_CONFIG_DIR: folders, which the records must name).
+# dfgat's own folders (DFGAT_HOME, DFGAT_CONFIG_DIR, which the records must name): any other
+# variable, DFGAT_WANDB_KEY included, is a secret.
 ENV_INTERPOLATION = re.compile(r"\$\{oc\.env:([A-Za-z_][A-Za-z0-9_]*)")
 MIN_SECRET_LENGTH = 6
+DFGAT_FOLDERS = ("DFGAT_HOME", "DFGAT_CONFIG_DIR")
+
+
+# the secrets a caller in this process read for the jobs it runs: a recipe resolves its steps'
+# overrides, so a job's own config holds the value and no longer the interpolation that read it
+_HANDED_DOWN: dict[str, str] = {}
+
+
+@contextmanager
+def secrets_handed_down(secrets: dict[str, str]) -> Iterator[None]:
+    """Within: every record a job writes keeps these {value: NAME} out, as its own."""
+    earlier = dict(_HANDED_DOWN)
+    _HANDED_DOWN.update(secrets)
+    try:
+        yield
+    finally:
+        _HANDED_DOWN.clear()
+        _HANDED_DOWN.update(earlier)
 
 
 def env_secrets(*configs: Any) -> dict[str, str]:
-    """{value: NAME} of the environment variables that the configs read by `${oc.env:NAME}`."""
+    """{value: NAME} of the environment variables that the configs read by `${oc.env:NAME}`, and
+    those handed down by the caller (`secrets_handed_down`)."""
     names: set[str] = set()
     for cfg in configs:
         if cfg is not None:
             names.update(ENV_INTERPOLATION.findall(OmegaConf.to_yaml(cfg, resolve=False)))
     return {
-        os.environ[n]: n
-        for n in sorted(names)
-        if not n.startswith("DFGAT_") and len(os.environ.get(n, "")) >= MIN_SECRET_LENGTH
+        **_HANDED_DOWN,
+        **{
+            os.environ[n]: n
+            for n in sorted(names)
+            if n not in DFGAT_FOLDERS and len(os.environ.get(n, "")) >= MIN_SECRET_LENGTH
+        },
     }
 
 

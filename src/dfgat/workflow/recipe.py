@@ -45,7 +45,7 @@ from dfgat.workflow.bundling import bundle, report
 from dfgat.workflow.choose import bundle_best
 from dfgat.workflow.evaluation import evaluate_registration
 from dfgat.workflow.handover import chosen_checkpoint
-from dfgat.workflow.job import env_secrets
+from dfgat.workflow.job import env_secrets, secrets_handed_down, without_secrets
 from dfgat.workflow.keep import keep_better, kept_summary
 from dfgat.workflow.matcher_metrics import test_matcher
 from dfgat.workflow.stages import build_pairs, extract_keypoints, synthesise
@@ -316,7 +316,7 @@ def run_recipe(
         stage = STAGES[step.stage]
         heading = f"{number}/{len(steps)} {step.name}" + (f": {step.title}" if step.title else "")
         if dry_run:
-            echo(f"[{name}] {heading}\n  {command_line(step)}")
+            echo(f"[{name}] {heading}\n  {without_secrets(command_line(step), step.secrets)}")
             continue
         if stage.skip_when_done and is_done(step):
             stamp(f"{heading} (finished before, skipped)")
@@ -330,9 +330,10 @@ def run_recipe(
             if isinstance(result, dict) and result.get("say"):
                 said.append(str(result["say"]))
         else:
-            run_hydra_job(
-                config_dir, stage.config, stage.task, hydra_overrides(step, checkpoints), step.multirun
-            )
+            with secrets_handed_down(step.secrets):  # its overrides hand the job the values
+                run_hydra_job(
+                    config_dir, stage.config, stage.task, hydra_overrides(step, checkpoints), step.multirun
+                )
         record_step(step, done=True, seconds=time.monotonic() - began)
     if not dry_run:
         stamp("done")
