@@ -13,6 +13,11 @@ from <runs>/curve/curve.jsonl.
     python bench/campaign_curve.py logs/campaign --start      # once: the shipped weights
     python bench/campaign_curve.py logs/campaign              # every hour or so while it trains
     python bench/campaign_curve.py logs/campaign --table      # print only
+    python bench/campaign_curve.py logs/campaign --matcher matcher_k256   # the matcher step's curve
+With `--matcher RUN` the point is the matcher being trained (<runs>/RUN/checkpoints/last.ckpt) on
+the new backbone (the recipe's backbone/best), bundled as the recipe's bundle step bundles it, and
+the synthetic val figures are the matcher's (val/success of the full matcher, val/f1); its curve is
+<runs>/curve/RUN.jsonl.
 The dev drives are a yardstick here, never the selection: the recipe keeps its checkpoint by the
 synthetic val split.
 """
@@ -64,20 +69,28 @@ def per_drive_success(eval_dir: Path) -> dict[str, dict[str, float]]:
     return table
 
 
-def synthetic_val(runs: Path, epoch: int) -> dict[str, float]:
-    """The training log's val/success and val/selection at `epoch` (the CSV logger's metrics)."""
+def synthetic_val(runs: Path, epoch: int, run: str = "backbone") -> dict[str, float]:
+    """The training log's val/success and val/selection (and a matcher's val/f1, precision) at
+    `epoch` (the CSV logger's metrics)."""
     found: dict[str, float] = {}
-    for metrics in sorted((runs / "backbone" / "csv").glob("**/metrics.csv")):
+    for metrics in sorted((runs / run / "csv").glob("**/metrics.csv")):
         for row in csv.DictReader(metrics.open()):
             if row.get("epoch") and int(float(row["epoch"])) == epoch:
-                for key in ("val/success", "val/selection", "real/success"):
+                for key in ("val/success", "val/selection", "real/success", "val/f1", "val/precision"):
                     if row.get(key):
                         found[key] = float(row[key])
     return found
 
 
 def evaluate(
-    runs: Path, label: str, weights: Path, step: int, epoch: int | None, threads: int, presets: bool = False
+    runs: Path,
+    label: str,
+    weights: Path,
+    step: int,
+    epoch: int | None,
+    threads: int,
+    presets: bool = False,
+    run_name: str = "backbone",
 ) -> dict:
     folder = runs / "curve" / label
     eval_dir = folder / "real_dev"
@@ -119,7 +132,7 @@ def evaluate(
             rows = json.loads((drive_dir / "summary.json").read_text())["methods"]
             point["presets"][drive] = {method: rows[method]["success"] for method in METHODS}
     if epoch is not None:
-        point["synthetic_val"] = synthetic_val(runs, epoch)
+        point["synthetic_val"] = synthetic_val(runs, epoch, run_name)
     point["evaluated_at"] = time.strftime("%Y-%m-%d %H:%M")
     return point
 
@@ -154,6 +167,31 @@ def export(folder: Path, last: Path) -> Path:
     return weights
 
 
+def export_matcher(folder: Path, runs: Path, run_name: str) -> Path:
+    """A copy of the matcher's last.ckpt bundled with the recipe's chosen backbone, with the
+    inference settings the recipe's bundle step would give it (its keypoint count, radius 1.5 m)."""
+    from dfgat.weights import export_weights
+    from dfgat.workflow.choose import trained_keypoints
+    from dfgat.workflow.handover import chosen_checkpoint
+
+    folder.mkdir(parents=True, exist_ok=True)
+    frozen = folder / "last.ckpt"
+    frozen.write_bytes((runs / run_name / "checkpoints" / "last.ckpt").read_bytes())
+    weights = folder / "weights.pt"
+    if not weights.is_file():
+        export_weights(
+            chosen_checkpoint(runs / "backbone", "best"),
+            frozen,
+            weights,
+            inference={"num_keypoints": trained_keypoints(runs / run_name), "keypoint_radius": 1.5},
+            metadata={
+                "data": "synthetic_campaign (backbone and matcher)",
+                "commands": "bench/campaign_curve.py",
+            },
+        )
+    return weights
+
+
 def read_curve(path: Path) -> list[dict]:
     return (
         [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
@@ -176,9 +214,11 @@ def print_table(points: list[dict]) -> None:
             cells.append(" / ".join(f"{row[key]:.1f}" if key in row else "-" for key in ("all", *DRIVES)))
         val = point.get("synthetic_val", {}).get("val/success")
         val = None if val is None else 100.0 * val  # logged as a share
+        f1 = point.get("synthetic_val", {}).get("val/f1")
+        shown = "-" if val is None else f"{val:.1f}" + ("" if f1 is None else f" (F1 {100.0 * f1:.1f})")
         presets = point.get("presets", {})
         print(
-            f"| {point['label']} | {point.get('evaluated_at', '-')} | {point['step']} | {'-' if val is None else f'{val:.1f}'} | {cells[0]} | {cells[1]} "
+            f"| {point['label']} | {point.get('evaluated_at', '-')} | {point['step']} | {shown} | {cells[0]} | {cells[1]} "
             f"| {dev['dfgat']['rre_deg_median']:.2f} deg "
             + "".join(
                 f"| {' / '.join(f'{presets[d][m]:.1f}' if d in presets else '-' for d in PRESET_DRIVES)} "
@@ -197,8 +237,10 @@ def main() -> None:
     parser.add_argument("--table", action="store_true", help="print the curve, evaluate nothing")
     parser.add_argument("--threads", type=int, default=1, help="torch threads of the evaluation")
     parser.add_argument("--presets", action="store_true", help="also the new sensor kinds' drives (data/own)")
+    parser.add_argument("--matcher", default=None, help="the matcher step's run (matcher_k256, matcher_k512)")
     args = parser.parse_args()
-    curve_path = args.runs / "curve" / "curve.jsonl"
+    run_name = args.matcher or "backbone"
+    curve_path = args.runs / "curve" / ("curve.jsonl" if args.matcher is None else f"{args.matcher}.jsonl")
     points = read_curve(curve_path)
     if not args.table:
         by_step = {point["step"]: point for point in points}
@@ -206,14 +248,17 @@ def main() -> None:
             by_step.setdefault(0, None)
             labels = {0: ("shipped", SHIPPED, None)}
         else:
-            last = args.runs / "backbone" / "checkpoints" / "last.ckpt"
+            last = args.runs / run_name / "checkpoints" / "last.ckpt"
             if not last.is_file():
-                raise SystemExit(f"error: {last} does not exist yet: the backbone has not finished an epoch")
+                raise SystemExit(f"error: {last} does not exist yet: {run_name} has not finished an epoch")
             step, epoch = checkpoint_step(last)
-            label = f"epoch_{epoch:03d}"
+            label = f"epoch_{epoch:03d}" if args.matcher is None else f"{args.matcher}_epoch_{epoch:03d}"
             if step not in by_step:
                 by_step[step] = None
-                export(args.runs / "curve" / label, last)
+                if args.matcher is None:
+                    export(args.runs / "curve" / label, last)
+                else:
+                    export_matcher(args.runs / "curve" / label, args.runs, args.matcher)
             labels = {step: (label, args.runs / "curve" / label / "weights.pt", epoch)}
         for step, point in sorted(by_step.items()):
             if point is not None and (not args.presets or "presets" in point):
@@ -225,7 +270,9 @@ def main() -> None:
                 else args.runs / "curve" / point["label"] / "weights.pt",
                 point["epoch"],
             )
-            by_step[step] = evaluate(args.runs, label, weights, step, epoch, args.threads, args.presets)
+            by_step[step] = evaluate(
+                args.runs, label, weights, step, epoch, args.threads, args.presets, run_name
+            )
         points = [by_step[step] for step in sorted(by_step)]
         curve_path.parent.mkdir(parents=True, exist_ok=True)
         curve_path.write_text("".join(json.dumps(point) + "\n" for point in points))

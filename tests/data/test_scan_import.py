@@ -15,12 +15,7 @@ from omegaconf import OmegaConf
 from dfgat.data.kitti import KittiOdometry
 from dfgat.data.pairs import PairProtocol, build_pair_lists, pair_list_path, read_pair_list
 from dfgat.data.pose_files import read_pose_file
-from dfgat.data.scan_import import (
-    ScanImportError,
-    import_scan_folder,
-    list_scans,
-    read_timestamps,
-)
+from dfgat.data.scan_import import ScanImportError, import_scan_folder
 from dfgat.files.settings import SettingsMismatchError
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
 from helpers.configs import compose_config
@@ -51,25 +46,6 @@ def user_drive(synthetic_mini, tmp_path_factory):
     truth = invert(drive.lidar_poses[0]) @ drive.lidar_poses
     np.savetxt(folder / "poses_kitti.txt", truth[:, :3, :4].reshape(-1, 12))
     return folder, drive, truth
-
-
-def test_scans_are_listed_in_natural_order_with_their_timestamps(user_drive, tmp_path):
-    folder, drive, _ = user_drive
-    scans = list_scans(folder)
-    assert [p.stem for p in scans] == [f"scan_{k}" for k in range(1, len(drive) + 1)]  # 2 before 10
-    assert {p.suffix for p in scans} == {".bin", ".npy", ".pcd"}
-    np.testing.assert_allclose(read_timestamps(folder, len(scans)), drive.times)
-    np.testing.assert_allclose(read_timestamps(tmp_path, 3), [0.0, 0.1, 0.2])  # no times.txt: 10 Hz
-    (tmp_path / "times.txt").write_text("0.0\n0.1\n")
-    with pytest.raises(ScanImportError, match=r"times.txt: 2 timestamps for 3 scans"):
-        read_timestamps(tmp_path, 3)
-    (tmp_path / "times.txt").write_text("0.0\n0.2\n0.1\n")
-    with pytest.raises(ScanImportError, match="must be finite and increase"):
-        read_timestamps(tmp_path, 3)
-    with pytest.raises(ScanImportError, match="0 point cloud file"):
-        list_scans(tmp_path)
-    with pytest.raises(ScanImportError, match="no such folder"):
-        list_scans(tmp_path / "nowhere")
 
 
 def test_poses_files_of_each_format_read_the_same_poses(user_drive, tmp_path):

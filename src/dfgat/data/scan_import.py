@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import logging
-import re
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -37,17 +36,11 @@ import numpy as np
 
 from dfgat.data.folder_lock import holds_folder_lock
 from dfgat.data.ground_truth_pairs import PairFileError, read_pairs_file
-from dfgat.data.io import (
-    SUPPORTED_EXTENSIONS,
-    PointCloud,
-    PointCloudError,
-    ScanImportError,
-    check_coordinate_range,
-    read_points,
-)
+from dfgat.data.io import PointCloud, PointCloudError, ScanImportError, check_coordinate_range, read_points
 from dfgat.data.kitti import write_calibration, write_poses, write_times
 from dfgat.data.pose_files import read_pose_file
 from dfgat.data.recordings import RecordedScan, Recording, RecordingError, open_recording, recording_kind
+from dfgat.data.scan_listing import list_scans, read_timestamps
 from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
 from dfgat.files.content_hash import CACHE_NAME, ContentHashes
 from dfgat.files.digests import file_sha1
@@ -64,59 +57,6 @@ MANIFEST = "import.json"
 # 2: the odometry's settings under one key, the poser's record; 3: the sources keyed by their content
 MANIFEST_FORMAT = "dfgat-import/3"
 STAMPS_FILE = "stamps.txt"  # beside times.txt: a recording's header stamps, integer nanoseconds
-SCAN_PERIOD_S = 0.1  # when the folder has no times.txt: a 10 Hz spinning LiDAR
-
-
-def _natural_key(path: Path) -> list[Any]:
-    """scan_2 before scan_10: digits compare as numbers."""
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
-
-
-# files beside the scans that are not scans (.txt is also a point cloud format)
-SIDE_FILE_NAMES = ("times.txt", "calib.txt")
-SIDE_FILE_PREFIXES = ("poses", "pairs", "timestamps")
-
-
-def _is_side_file(path: Path) -> bool:
-    return path.name.lower() in SIDE_FILE_NAMES or path.name.lower().startswith(SIDE_FILE_PREFIXES)
-
-
-def list_scans(folder: str | Path) -> list[Path]:
-    """The point cloud files of a folder (or of its velodyne/ subfolder), in natural name order; files
-    named times.txt, calib.txt or poses* / pairs* / timestamps* are not scans."""
-    folder = Path(folder).expanduser()
-    if not folder.is_dir():
-        raise ScanImportError(f"{folder}: no such folder of scans")
-    scan_dir = folder / "velodyne" if (folder / "velodyne").is_dir() else folder
-    scans = sorted(
-        (
-            p
-            for p in scan_dir.iterdir()
-            if p.is_file() and p.suffix.lower() in SUPPORTED_EXTENSIONS and not _is_side_file(p)
-        ),
-        key=_natural_key,
-    )
-    if len(scans) < 2:
-        raise ScanImportError(
-            f"{scan_dir}: {len(scans)} point cloud file(s) ({', '.join(SUPPORTED_EXTENSIONS)}); a drive needs at least 2"
-        )
-    return scans
-
-
-def read_timestamps(folder: str | Path, count: int) -> np.ndarray:
-    """The folder's times.txt (one timestamp in seconds per scan), else `count` scans 0.1 s apart."""
-    path = Path(folder).expanduser() / "times.txt"
-    if not path.is_file():
-        return np.arange(count) * SCAN_PERIOD_S
-    try:
-        times = np.loadtxt(path, dtype=np.float64, ndmin=1)
-    except ValueError as error:
-        raise ScanImportError(f"{path}: expected one timestamp (s) per line ({error})") from error
-    if len(times) != count:
-        raise ScanImportError(f"{path}: {len(times)} timestamps for {count} scans")
-    if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
-        raise ScanImportError(f"{path}: timestamps must be finite and increase from scan to scan")
-    return times
 
 
 def _source_fingerprint(scans: Sequence[Path] | Recording, hashes: ContentHashes) -> list[list[Any]]:
@@ -185,6 +125,126 @@ class DrivePoser(Protocol):
     def __call__(self, clouds: Sequence[np.ndarray]) -> tuple[np.ndarray, str, dict[str, Any]]: ...
 
 
+def _open_source(
+    folder: Path, topic: str | None, meta: str | Path | None
+) -> tuple[Sequence[Path] | Recording, Recording | None, np.ndarray | None]:
+    """(the scans in order, the recording when `folder` is one, the scans' times when the folder
+    gives them: a recording's come from its stamps as its scans are read)."""
+    recording = open_recording(folder, topic=topic, meta=meta) if recording_kind(folder) else None
+    scans = recording if recording is not None else list_scans(folder)
+    if recording is not None and len(recording) < 2:
+        raise RecordingError(
+            f"{folder}: {len(recording)} scan(s) on topic {recording.topic}; a drive needs at least 2"
+        )
+    times = read_timestamps(folder, len(scans)) if recording is None else None
+    return scans, recording, times
+
+
+def _import_settings(
+    folder: Path,
+    out_root: Path,
+    scans: Sequence[Path] | Recording,
+    recording: Recording | None,
+    poses: str | Path | None,
+    pose_format: str,
+    min_points: int,
+    pose_drive: DrivePoser | None,
+    pairs: Path | None,
+) -> dict[str, Any]:
+    """What the import is made of and from, as its manifest records it: the sources by content,
+    the poses file by content, the odometry's record, the recording's topic, the pairs file."""
+    # the digests are remembered beside the import (not in the user's folder), keyed by size and mtime
+    hashes = ContentHashes(out_root / CACHE_NAME)
+    settings: dict[str, Any] = {
+        "source": str(folder.resolve()),
+        "scans": _source_fingerprint(scans, hashes),
+        # the poses file by its content too: rewritten in place, it is other poses
+        "poses": {
+            "path": str(Path(poses).expanduser().resolve()),
+            "sha1": file_sha1(Path(poses).expanduser()),
+        }
+        if poses
+        else "odometry",
+        "pose_format": pose_format,
+        "min_points": int(min_points),
+    }
+    if pose_drive is not None:  # the odometry's method and everything it reads
+        settings["odometry"] = dict(pose_drive.record)
+    if recording is not None:
+        settings["recording"] = {"kind": recording.kind, "topic": recording.topic}
+    if pairs is not None:
+        settings["pairs"] = {"path": str(pairs.resolve()), "sha1": file_sha1(pairs)}
+        if not poses:
+            settings["poses"] = "none (ground-truth pairs given)"
+    hashes.save()
+    return settings
+
+
+def _earlier_import(out_root: Path, settings: dict[str, Any]) -> dict[str, Any] | None:
+    """The summary of a complete earlier import of the same sources and settings in `out_root`
+    (None: none, or one left half-done, to resume); another import there is refused by name."""
+    manifest_path = out_root / MANIFEST
+    if not manifest_path.is_file():
+        return None
+    stored = json.loads(manifest_path.read_text())
+    if stored.get("format") != MANIFEST_FORMAT:
+        raise SettingsMismatchError(
+            f"{manifest_path}: an import by an earlier dfgat (format {stored.get('format', 'none')}, "
+            f"expected {MANIFEST_FORMAT}); remove {out_root} and import the drive again"
+        )
+    differences = settings_differences(stored.get("settings", {}), settings)
+    if differences:
+        described = []
+        if "scans" in differences:
+            described.append(f"scans: {_source_differences(*differences.pop('scans'))}")
+        if differences:
+            described.append(describe_differences(differences))
+        raise SettingsMismatchError(
+            f"{out_root}: holds an import of other scans or settings ({'; '.join(described)}); "
+            "import into another folder (another data.drive name) or remove it"
+        )
+    return stored["summary"] if stored.get("complete") else None
+
+
+def _convert_scans(
+    scans: Sequence[Path] | Recording,
+    folder: Path,
+    velodyne: Path,
+    min_points: int,
+    keep_points: bool,
+    progress: bool,
+) -> tuple[list[np.ndarray], list[int]]:
+    """Write every scan not written before as velodyne/NNNNNN.bin -> (the clouds' points when
+    `keep_points`, for the odometry; every scan's stamp when the source is a recording)."""
+    from tqdm import tqdm
+
+    clouds, stamps_ns = [], []
+    for index, scan in enumerate(tqdm(scans, desc="scans", unit="scan", disable=not progress)):
+        target = velodyne / f"{index:06d}.bin"
+        if isinstance(scan, RecordedScan):  # every scan's stamp, the ones written before too
+            stamps_ns.append(scan.stamp_ns)
+        if target.is_file() and not keep_points:
+            continue  # converted by an earlier run, and no odometry needs its points
+        cloud = _read_scan(scan, index, folder, min_points)
+        if not target.is_file():
+            intensity = cloud.intensity if cloud.intensity is not None else np.zeros(len(cloud.xyz))
+            rows = np.concatenate([cloud.xyz, np.asarray(intensity, dtype=np.float32)[:, None]], axis=1)
+            atomic_write_bytes(target, rows.astype("<f4").tobytes())
+        if keep_points:
+            clouds.append(cloud.xyz)
+    return clouds, stamps_ns
+
+
+def _copy_pairs(pairs: Path, sequence_dir: Path) -> None:
+    """The user's ground-truth pairs file beside the scans, under the name the readers look for."""
+    name = (
+        "pairs.jsonl"
+        if pairs.suffix == ".jsonl"
+        else f"pairs{pairs.suffix if pairs.suffix in ('.csv', '.tsv') else '.txt'}"
+    )
+    atomic_write_bytes(sequence_dir / name, pairs.read_bytes())
+
+
 # a refused import (a scan stamped out of order, one without points, a missing recording) leaves
 # `out_root` as it was: no manifest, scans or lock of its own; a killed one keeps its scans, to resume
 @undone_on_error("out_root", errors=(ValueError, OSError))
@@ -208,18 +268,10 @@ def import_scan_folder(
     pairs file, `dfgat.data.ground_truth_pairs`; copied beside the scans, every row checked first),
     else `pose_drive`'s (odometry: dfgat.pipelines.odometry.drive_poser). `folder` may be a recording
     instead (`dfgat.data.recordings`; `topic` picks its point-cloud topic, `meta` is an Ouster pcap's
-    metadata .json): read whole on every run, its scans already written kept. Returns a summary."""
-    from tqdm import tqdm
-
+    metadata .json): read whole on every run, its scans already written kept. Returns a summary.
+    In order: open the source, check it against an earlier import's manifest, convert, pose."""
     folder, out_root = Path(folder).expanduser(), Path(out_root).expanduser()
-    # a recording or the folder's files: either way len(scans) scans, iterated in order
-    recording = open_recording(folder, topic=topic, meta=meta) if recording_kind(folder) else None
-    scans = recording if recording is not None else list_scans(folder)
-    if recording is not None and len(recording) < 2:
-        raise RecordingError(
-            f"{folder}: {len(recording)} scan(s) on topic {recording.topic}; a drive needs at least 2"
-        )
-    times = read_timestamps(folder, len(scans)) if recording is None else None  # else from the stamps
+    scans, recording, times = _open_source(folder, topic, meta)
     run_odometry = not poses and not pairs
     if run_odometry and pose_drive is None:
         raise ScanImportError(
@@ -227,56 +279,27 @@ def import_scan_folder(
             "data.poses=FILE or data.pairs=FILE, or let conf/odometry pose it"
         )
     user_poses = read_pose_file(poses, pose_format) if poses else None  # refused here, before any write
-    # the digests are remembered beside the import (not in the user's folder), keyed by size and mtime
-    hashes = ContentHashes(out_root / CACHE_NAME)
-    settings: dict[str, Any] = {
-        "source": str(folder.resolve()),
-        "scans": _source_fingerprint(scans, hashes),
-        # the poses file by its content too: rewritten in place, it is other poses
-        "poses": {
-            "path": str(Path(poses).expanduser().resolve()),
-            "sha1": file_sha1(Path(poses).expanduser()),
-        }
-        if poses
-        else "odometry",
-        "pose_format": pose_format,
-        "min_points": int(min_points),
-    }
-    if run_odometry:  # the odometry's method and everything it reads
-        settings["odometry"] = dict(pose_drive.record)
-    if recording is not None:
-        settings["recording"] = {"kind": recording.kind, "topic": recording.topic}
     if pairs:
         pairs = Path(pairs).expanduser()
         try:
             num_given = len(read_pairs_file(pairs, num_scans=len(scans)))
         except PairFileError as error:
             raise ScanImportError(f"data.pairs: {error}") from error
-        settings["pairs"] = {"path": str(pairs.resolve()), "sha1": file_sha1(pairs)}
-        if not poses:
-            settings["poses"] = "none (ground-truth pairs given)"
-    hashes.save()
+    settings = _import_settings(
+        folder,
+        out_root,
+        scans,
+        recording,
+        poses,
+        pose_format,
+        min_points,
+        pose_drive if run_odometry else None,
+        Path(pairs) if pairs else None,
+    )
+    earlier = _earlier_import(out_root, settings)
+    if earlier is not None:
+        return {**earlier, "reused": True}
     manifest_path = out_root / MANIFEST
-    if manifest_path.is_file():
-        stored = json.loads(manifest_path.read_text())
-        if stored.get("format") != MANIFEST_FORMAT:
-            raise SettingsMismatchError(
-                f"{manifest_path}: an import by an earlier dfgat (format {stored.get('format', 'none')}, "
-                f"expected {MANIFEST_FORMAT}); remove {out_root} and import the drive again"
-            )
-        differences = settings_differences(stored.get("settings", {}), settings)
-        if differences:
-            described = []
-            if "scans" in differences:
-                described.append(f"scans: {_source_differences(*differences.pop('scans'))}")
-            if differences:
-                described.append(describe_differences(differences))
-            raise SettingsMismatchError(
-                f"{out_root}: holds an import of other scans or settings ({'; '.join(described)}); "
-                "import into another folder (another data.drive name) or remove it"
-            )
-        if stored.get("complete"):
-            return {**stored["summary"], "reused": True}
     sequence_dir = out_root / "sequences" / "00"
     velodyne = sequence_dir / "velodyne"
     velodyne.mkdir(parents=True, exist_ok=True)
@@ -289,21 +312,7 @@ def import_scan_folder(
     if user_poses is not None and len(user_poses) != len(scans):
         raise ScanImportError(f"{poses}: {len(user_poses)} poses for the {len(scans)} scans of {folder}")
     started = time.perf_counter()
-    clouds = []
-    stamps_ns: list[int] = []
-    for index, scan in enumerate(tqdm(scans, desc="scans", unit="scan", disable=not progress)):
-        target = velodyne / f"{index:06d}.bin"
-        if recording is not None:  # every scan's stamp, the ones written before too: times.txt needs all
-            stamps_ns.append(scan.stamp_ns)
-        if target.is_file() and not run_odometry:
-            continue  # converted by an earlier run, and no odometry needs its points
-        cloud = _read_scan(scan, index, folder, min_points)
-        if not target.is_file():
-            intensity = cloud.intensity if cloud.intensity is not None else np.zeros(len(cloud.xyz))
-            rows = np.concatenate([cloud.xyz, np.asarray(intensity, dtype=np.float32)[:, None]], axis=1)
-            atomic_write_bytes(target, rows.astype("<f4").tobytes())
-        if run_odometry:
-            clouds.append(cloud.xyz)
+    clouds, stamps_ns = _convert_scans(scans, folder, velodyne, min_points, run_odometry, progress)
     if recording is not None:
         times = _recording_times(stamps_ns, recording)
         atomic_write_text(sequence_dir / STAMPS_FILE, "".join(f"{stamp}\n" for stamp in stamps_ns))
@@ -326,13 +335,7 @@ def import_scan_folder(
         steps = np.linalg.norm(np.diff(lidar_poses[:, :3, 3], axis=0), axis=1)
         summary["path_length_m"] = float(steps.sum())
     if pairs:
-        pairs = Path(pairs)
-        name = (
-            "pairs.jsonl"
-            if pairs.suffix == ".jsonl"
-            else f"pairs{pairs.suffix if pairs.suffix in ('.csv', '.tsv') else '.txt'}"
-        )
-        atomic_write_bytes(sequence_dir / name, pairs.read_bytes())
+        _copy_pairs(Path(pairs), sequence_dir)
         summary["given_pairs"] = num_given
     summary["seconds"] = time.perf_counter() - started
     atomic_write_text(
