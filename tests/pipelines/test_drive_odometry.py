@@ -129,6 +129,30 @@ def test_a_skip_edge_off_in_metres_alone_or_in_degrees_alone_calls_the_pose_grap
         assert np.abs(odometry.poses[:, :3, 3] - truth[:, :3, 3]).max() < 0.05, name
 
 
+def test_an_edges_journal_of_the_earlier_format_is_refused_not_misread(tmp_path):
+    """Format 2 names an edge's ICP overlap icp_fitness (it was `fitness`, the word dfgat keeps for the
+    share of a pose's correspondences): a format-1 journal is refused by its key, not read as
+    edges without a fitness."""
+    from dfgat.files.journal import Journal
+    from dfgat.files.settings import SettingsMismatchError
+
+    edges = _edges_from(_drive_truth(4), skip=1)
+    with edges_journal(tmp_path, {"drive": "d"}).appending() as append:
+        for edge in edges:
+            append(edge.record())
+    resumed = [Edge.from_record(r) for r in edges_journal(tmp_path, {"drive": "d"}).resume()]
+    assert [(e.source, e.target, e.icp_fitness) for e in resumed] == [
+        (e.source, e.target, 0.9) for e in edges
+    ]
+    (tmp_path / "edges.jsonl").unlink()
+    with Journal(
+        tmp_path / "edges.jsonl", {"drive": "d"}, what="registration odometry"
+    ).appending() as append:
+        append({**edges[0].record(), "fitness": 0.9})  # what format 1 wrote
+    with pytest.raises(SettingsMismatchError, match="format"):
+        edges_journal(tmp_path, {"drive": "d"}).resume()
+
+
 def test_a_wrong_edge_that_disagrees_is_pruned_by_the_pose_graph(synthetic_mini):
     drive = KittiOdometry(synthetic_mini)[1]
     frames = list(range(0, 5 * KEYFRAME_STRIDE, KEYFRAME_STRIDE))

@@ -56,9 +56,18 @@ def test_icp_refinement_tightens_a_rough_pose():
     src_scan = apply(invert(truth), scene)
     matched = apply(truth, src_scan[:50]) + rng.normal(0, 0.1, (50, 3))
     rough = RegistrationResult(
-        weighted_kabsch(src_scan[:50], matched, np.ones(50)), 1.0, 0.0, 50, {"pose": 0.0}
+        weighted_kabsch(src_scan[:50], matched, np.ones(50)), 0.8, 0.12, 50, {"pose": 0.0}, 40, 50
     )
+    assert np.isnan(rough.icp_fitness) and np.isnan(rough.icp_rmse)  # no ICP yet
     refined = refine_with_icp(rough, src_scan, scene, voxel_size=0.2)
+    # one meaning of fitness: the matches' share stays; the scans' overlap after ICP sits beside it
+    assert (refined.fitness, refined.inlier_rmse, refined.num_inliers, refined.num_candidates) == (
+        0.8,
+        0.12,
+        40,
+        50,
+    )
+    assert refined.icp_fitness > 0.95 and 0.0 < refined.icp_rmse < 0.1
     assert (
         transform_errors(refined.transformation, truth)[0] < transform_errors(rough.transformation, truth)[0]
     )

@@ -292,6 +292,7 @@ def register(args: argparse.Namespace) -> dict:
         "inliers": result.num_inliers,
         "candidates": result.num_candidates,
         "inlier_rmse": result.inlier_rmse,
+        **({"icp_fitness": result.icp_fitness, "icp_rmse": result.icp_rmse} if args.icp else {}),
         "timings": timings,
         "registered": not reasons,
         "reasons": reasons,
@@ -304,6 +305,7 @@ def register(args: argparse.Namespace) -> dict:
         f"fitness {result.fitness:.3f}, inlier RMSE {result.inlier_rmse:.3f} m, "
         f"{len(matches.mutual)} mutual keypoint matches; the pose rests on {result.num_inliers} of "
         f"{result.num_candidates} {args.candidates} candidates ({args.solver})"
+        + (f"; ICP: fitness {result.icp_fitness:.3f}, RMSE {result.icp_rmse:.3f} m" if args.icp else "")
     )
     print(
         "time: "

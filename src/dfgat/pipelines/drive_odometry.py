@@ -67,12 +67,12 @@ class DriveOdometrySettings:
 @dataclass
 class Edge:
     """scan `source` registered into scan `target` (target < source): transformation T_target_source
-    (4, 4), the last ICP round's fitness, whether it is trusted and, if not, why."""
+    (4, 4), the last ICP round's fitness (the scans' overlap), whether it is trusted and, if not, why."""
 
     source: int
     target: int
     transformation: np.ndarray
-    fitness: float
+    icp_fitness: float
     trusted: bool
     reason: str = ""
 
@@ -81,7 +81,7 @@ class Edge:
             "source": self.source,
             "target": self.target,
             "transformation": self.transformation.tolist(),
-            "fitness": self.fitness,
+            "icp_fitness": self.icp_fitness,
             "trusted": self.trusted,
             "reason": self.reason,
         }
@@ -92,7 +92,7 @@ class Edge:
             int(record["source"]),
             int(record["target"]),
             np.asarray(record["transformation"], dtype=np.float64),
-            float(record["fitness"]),
+            float(record["icp_fitness"]),
             bool(record["trusted"]),
             str(record.get("reason", "")),
         )
@@ -141,9 +141,9 @@ def refine_edge(
     deterministic: bool = False,
 ) -> tuple[np.ndarray, float]:
     """Point-to-plane ICP rounds from `start` (src -> ref), one per correspondence distance, each on
-    clouds voxelised at a third of it -> (the pose, the last round's fitness); `deterministic`:
+    clouds voxelised at a third of it -> (the pose, the last round's ICP fitness); `deterministic`:
     dfgat's own ICP, the same bits on every run."""
-    transformation, fitness = np.asarray(start, dtype=np.float64), 0.0
+    transformation, icp_fitness = np.asarray(start, dtype=np.float64), 0.0
     for distance in distances:
         result = icp(
             src_xyz,
@@ -155,8 +155,8 @@ def refine_edge(
             method="point_to_plane",
             deterministic=deterministic,
         )
-        transformation, fitness = result.transformation, result.fitness
-    return transformation, fitness
+        transformation, icp_fitness = result.transformation, result.fitness
+    return transformation, icp_fitness
 
 
 def chain_poses(num_scans: int, edges: list[Edge]) -> tuple[np.ndarray, dict[str, int]]:
@@ -293,12 +293,12 @@ def register_edge(
     src, ref = window.description(source), window.description(target)
     result = pipeline.pose(pipeline.match(src, ref), src, ref)
     reasons = list(pipeline.untrusted_reasons(result, src_xyz, ref_xyz))
-    transformation, fitness = refine_edge(
+    transformation, icp_fitness = refine_edge(
         src_xyz, ref_xyz, result.transformation, settings.icp_distances, settings.deterministic
     )
-    if fitness < settings.min_fitness:
-        reasons.append(f"ICP fitness {fitness:.2f} < {settings.min_fitness}")
-    return Edge(source, target, transformation, fitness, not reasons, "; ".join(reasons))
+    if icp_fitness < settings.min_fitness:
+        reasons.append(f"ICP fitness {icp_fitness:.2f} < {settings.min_fitness}")
+    return Edge(source, target, transformation, icp_fitness, not reasons, "; ".join(reasons))
 
 
 def register_edges(
@@ -367,10 +367,16 @@ def _beyond(disagreement: tuple[float, float], metres: float, degrees: float) ->
     return disagreement[0] > metres or disagreement[1] > degrees
 
 
+EDGES_FORMAT = 2
+
+
 def edges_journal(folder: Path, key: dict[str, Any]) -> Journal:
     """The journal of a drive's edges in `folder` (edges.jsonl), keyed by what changes them: the
     scans, the weights and the settings."""
-    return Journal(Path(folder) / "edges.jsonl", key, what="registration odometry")
+    # format 2: an edge's ICP overlap is icp_fitness (was fitness); a journal of format 1 is refused
+    return Journal(
+        Path(folder) / "edges.jsonl", {"format": EDGES_FORMAT, **key}, what="registration odometry"
+    )
 
 
 def settings_record(settings: DriveOdometrySettings) -> dict[str, Any]:

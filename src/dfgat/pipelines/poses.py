@@ -20,9 +20,10 @@ from dfgat.geometry.solvers import PoseSolver
 
 @dataclass
 class RegistrationResult:
-    """Like Open3D's: transformation (4, 4) src -> ref, fitness (fraction of matches that are inliers
-    of the final pose), inlier_rmse (metres, over those inliers), num_matches, and seconds per stage;
-    num_inliers of num_candidates: the correspondences the pose was solved from that agree with it
+    """transformation (4, 4) src -> ref; fitness: the share of the correspondences the pose was solved
+    from that agree with it (dfgat's one meaning of fitness), inlier_rmse (metres, over those); the
+    scans' overlap after an ICP refinement is icp_fitness, its RMSE icp_rmse (nan without ICP);
+    num_matches, seconds per stage; num_inliers of num_candidates: the correspondences that agree
     (a pipeline's untrusted-result rule reads them)."""
 
     transformation: np.ndarray
@@ -32,6 +33,8 @@ class RegistrationResult:
     timings: dict[str, float] = field(default_factory=dict)
     num_inliers: int = 0
     num_candidates: int = 0
+    icp_fitness: float = float("nan")
+    icp_rmse: float = float("nan")
 
 
 def _inlier_statistics(
@@ -141,9 +144,10 @@ def refine_with_icp(
     max_iteration: int = 50,
     deterministic: bool = False,
 ) -> RegistrationResult:
-    """Point-to-plane ICP of the scans (N, 3), (M, 3) from `result`'s pose; fitness and RMSE become
-    ICP's, the match and candidate counts stay. `deterministic`: dfgat's own ICP, the same pose bit
-    for bit on every run and thread count (`dfgat.geometry.registration.icp`)."""
+    """Point-to-plane ICP of the scans (N, 3), (M, 3) from `result`'s pose; the ICP's fitness (the
+    share of source points within reach of the reference) and RMSE are kept beside the matches'
+    fitness, RMSE and counts. `deterministic`: dfgat's own ICP, the same pose bit for bit on every
+    run and thread count (`dfgat.geometry.registration.icp`)."""
     start = time.perf_counter()
     refined = icp(
         src_scan,
@@ -158,12 +162,14 @@ def refine_with_icp(
     timings = {**result.timings, "icp": time.perf_counter() - start}
     return RegistrationResult(
         refined.transformation,
-        refined.fitness,
-        refined.inlier_rmse,
+        result.fitness,
+        result.inlier_rmse,
         result.num_matches,
         timings,
         result.num_inliers,
         result.num_candidates,
+        icp_fitness=refined.fitness,
+        icp_rmse=refined.inlier_rmse,
     )
 
 
