@@ -55,10 +55,16 @@ def worktree(rev: str) -> tuple[str, Path]:
 
 
 def tree_env(tree: Path) -> dict[str, str]:
+    """The environment that runs `tree`'s code with `tree`'s configs. The configs are the package
+    dfgat.conf, which this checkout's editable install maps to its own conf/: a worktree whose
+    configs sit at its top level gets the link src/dfgat/conf -> conf, so that its code imports its
+    own (DFGAT_CONFIG_DIR would only add them to this checkout's, new keys and options included)."""
     env = dict(os.environ, PYTHONPATH=str(tree / "src"), DFGAT_BIN=str(VENV_BIN), OMP_NUM_THREADS="1")
     env.pop("DFGAT_HOME", None)
-    if (tree / "conf" / "eval.yaml").is_file():  # the configs at the top level (else inside src/dfgat)
-        env["DFGAT_CONFIG_DIR"] = str(tree / "conf")
+    env.pop("DFGAT_CONFIG_DIR", None)
+    link = tree / "src" / "dfgat" / "conf"
+    if tree.resolve() != REPO.resolve() and (tree / "conf" / "__init__.py").is_file() and not link.exists():
+        link.symlink_to(tree / "conf", target_is_directory=True)
     return env
 
 
