@@ -27,3 +27,13 @@ registration:
   max_disagreement_deg: 1.0
   edge_prune_threshold: 0.25
   deterministic: false      # dfgat's own ICP and fixed-order sums: a drive repeats bit for bit (--deterministic)
+  loops:                    # loop closures (dfgat.pipelines.loops; --no-loops switches them off)
+    enabled: true
+    radius_m: 10.0          # a revisit candidate: an earlier scan this close by the chained poses,
+    min_travel_m: 40.0      #   left at least this far back along the drive,
+    spacing: 5              #   for every 5th scan at most
+    max_drift_share: 0.05   # a verified loop edge within 2 m + 5 % of the travel between its scans
+    max_drift_m: 2.0        #   of the chain (and 5 deg per 100 m): else two places, not one
+    max_drift_deg_per_100m: 5.0
+    max_residual_m: 0.5     # a kept loop edge this far from the settled poses: the worst such one is
+    max_residual_deg: 2.0   #   dropped and the graph settled again

@@ -81,6 +81,23 @@ def test_register_drive_refuses_what_it_cannot_do_in_one_line(tmp_path, capsys):
         assert expected in error, error
 
 
+@pytest.mark.parametrize("flags, enabled", [([], True), (["--no-loops"], False)])
+def test_loop_closures_are_on_for_a_drive_unless_no_loops_says_otherwise(
+    flags, enabled, tmp_path, monkeypatch
+):
+    import dfgat.workflow.drive as drive_workflow
+
+    seen = {}
+
+    def register_whole_drive(source, out, odometry, **kwargs):
+        seen.update(odometry["registration"]["loops"])
+        raise ValueError("stop here")
+
+    monkeypatch.setattr(drive_workflow, "register_whole_drive", register_whole_drive)
+    assert register_main(["--drive", str(tmp_path), "--out", str(tmp_path / "o"), *flags]) == 2
+    assert seen["enabled"] is enabled and seen["radius_m"] == 10.0 and seen["min_travel_m"] == 40.0
+
+
 def _one_error_line(capsys, expected: str) -> None:
     """The refusal is stderr's one line after the progress bars (tqdm's carriage returns)."""
     error = capsys.readouterr().err.split("\r")[-1].splitlines()

@@ -14,15 +14,13 @@ from dfgat.data.kitti import KittiOdometry
 from dfgat.data.scan_import import import_scan_folder
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
 from dfgat.pipelines.drive_odometry import (
-    DriveOdometrySettings,
     Edge,
     chain_poses,
-    edge_disagreement,
     edges_journal,
-    optimise_pose_graph,
     register_drive,
 )
 from dfgat.pipelines.odometry import drive_poser, kiss_icp_odometry
+from dfgat.pipelines.pose_graph import edge_disagreement
 from dfgat.pipelines.register import DFGATRegistration
 from helpers.configs import compose_config
 
@@ -153,23 +151,6 @@ def test_an_edges_journal_of_the_earlier_format_is_refused_not_misread(tmp_path)
         edges_journal(tmp_path, {"drive": "d"}).resume()
 
 
-def test_a_wrong_edge_that_disagrees_is_pruned_by_the_pose_graph(synthetic_mini):
-    drive = KittiOdometry(synthetic_mini)[1]
-    frames = list(range(0, 5 * KEYFRAME_STRIDE, KEYFRAME_STRIDE))
-    truth = invert(drive.lidar_poses[0]) @ drive.lidar_poses[frames]
-    edges = _edges_from(truth, skip=2)
-    wrong = next(e for e in edges if (e.source, e.target) == (3, 1))  # a skip edge 1.5 m and 10 deg off
-    wrong.transformation = wrong.transformation @ make_transform(
-        rotation_about_axes(0.0, 0.0, np.radians(10.0)), np.array([1.5, 0.0, 0.0])
-    )
-    poses, _ = chain_poses(len(truth), edges)
-    assert edge_disagreement(wrong, poses)[0] > 1.0
-    clouds = {k: drive.read_scan(frame).xyz for k, frame in enumerate(frames)}
-    optimised, pruned = optimise_pose_graph(poses, edges, clouds.__getitem__, DriveOdometrySettings())
-    assert pruned >= 1  # the line process dropped it
-    assert np.abs(optimised[:, :3, 3] - truth[:, :3, 3]).max() < 0.05  # and the others held the poses
-
-
 @pytest.fixture(scope="module")
 def keyframe_drive(synthetic_mini, tmp_path_factory):
     """Drive 0 of synthetic_mini as keyframes (every 4th scan, every 3rd point, .npy files): KISS-ICP
@@ -222,21 +203,3 @@ def test_auto_odometry_poses_a_keyframe_drive_kiss_icp_loses_and_resumes_its_edg
     again = run()
     assert not again["reused"]
     np.testing.assert_array_equal(KittiOdometry(out)[0].lidar_poses, estimate)
-
-
-def test_the_deterministic_information_matrix_is_open3ds(synthetic_mini):
-    """The pose graph's weights, summed in one fixed order: the same matrix Open3D computes."""
-    import open3d as o3d
-
-    from dfgat.geometry.registration import to_open3d, voxel_downsample
-    from dfgat.pipelines.drive_odometry import information_matrix
-
-    drive = KittiOdometry(synthetic_mini)[0]
-    source, target = (voxel_downsample(drive.read_scan(k).xyz.astype(np.float64), 0.1) for k in (2, 0))
-    transformation = invert(drive.lidar_poses[0]) @ drive.lidar_poses[2]
-    theirs = o3d.pipelines.registration.get_information_matrix_from_point_clouds(
-        to_open3d(source), to_open3d(target), 0.3, transformation
-    )
-    ours = information_matrix(source, target, 0.3, transformation)
-    assert ours[3, 3] > 1000  # thousands of correspondences
-    np.testing.assert_allclose(ours, np.asarray(theirs), rtol=1e-9, atol=1e-6)

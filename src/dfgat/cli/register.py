@@ -131,6 +131,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     drive.add_argument(
         "--skip", type=int, default=None, help="edges to this many scans before each (default 2)"
     )
+    drive.add_argument(
+        "--no-loops",
+        action="store_true",
+        help="look for no loop closures (revisits registered into the pose graph; on by default)",
+    )
     parser.add_argument(
         "--weights", default=None, help="a dfgat weights bundle (default: the shipped weights)"
     )
@@ -208,6 +213,8 @@ def register_drive(args: argparse.Namespace) -> dict:
         odometry["registration"]["deterministic"] = True
     if args.skip is not None:
         odometry["registration"]["skip"] = args.skip
+    if args.no_loops:
+        odometry["registration"]["loops"]["enabled"] = False
     if args.threads:
         import torch
 
@@ -226,6 +233,7 @@ def register_drive(args: argparse.Namespace) -> dict:
         f"{summary['scans']} scans posed ({summary['poses']}): "
         + ", ".join(f"{count} {how}" for how, count in posed.items() if count)
         + f"; path {summary.get('path_length_m', 0.0):.1f} m"
+        + _loops_said(summary)
     )
     print("wrote " + ", ".join(summary["outputs"].values()))
     if not summary["trusted"]:
@@ -235,6 +243,14 @@ def register_drive(args: argparse.Namespace) -> dict:
             file=sys.stderr,
         )
     return {"registered": summary["trusted"], **summary}
+
+
+def _loops_said(summary: dict) -> str:
+    """'; loops: C candidates, V verified, K kept' when the drive's registration looked for any."""
+    loops = (summary.get("registration") or {}).get("loops") or {}
+    if not loops.get("candidates"):
+        return ""
+    return f"; loops: {loops['candidates']} candidates, {loops['verified']} verified, {loops['kept']} kept"
 
 
 def register(args: argparse.Namespace) -> dict:

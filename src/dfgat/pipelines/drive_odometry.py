@@ -17,20 +17,23 @@ import logging
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from dfgat.files.journal import Journal
-from dfgat.geometry.registration import icp, to_open3d, voxel_downsample
-from dfgat.geometry.se3 import invert, pose_difference
+from dfgat.geometry.registration import icp
+from dfgat.pipelines.loops import LoopSettings, revisit_candidates, within_drift
+from dfgat.pipelines.pose_graph import edge_disagreement, settle_pose_graph
 
 log = logging.getLogger(__name__)
 
 # how each scan's pose was found (DriveOdometry.posed)
 POSED_BY = ("first", "consecutive", "skip", "untrusted")
+# the loop closures of a drive (DriveOdometry.loops)
+LOOP_COUNTS = ("candidates", "verified", "kept")
 
 
 @dataclass(frozen=True)
@@ -103,7 +106,8 @@ class DriveOdometry:
     """poses (S, 4, 4) of every scan in the first scan's frame; the edges; how many scans were posed
     each way (POSED_BY: the first scan, by its consecutive edge, by a skip edge when the consecutive
     one was not trusted, by an untrusted edge when none was); how many skip edges disagreed with the
-    chain, whether the pose graph ran, and the edges it pruned."""
+    chain, whether the pose graph ran, and the edges it pruned; the loop closures (LOOP_COUNTS:
+    revisit candidates, loop edges verified, loop edges the pose graph kept; `dfgat.pipelines.loops`)."""
 
     poses: np.ndarray
     edges: list[Edge]
@@ -112,6 +116,7 @@ class DriveOdometry:
     pose_graph: bool
     pruned_edges: int = 0
     seconds: float = 0.0
+    loops: dict[str, int] = field(default_factory=lambda: dict.fromkeys(LOOP_COUNTS, 0))
 
     def summary(self) -> dict[str, Any]:
         steps = np.linalg.norm(np.diff(self.poses[:, :3, 3], axis=0), axis=1)
@@ -123,14 +128,10 @@ class DriveOdometry:
             "disagreements": self.disagreements,
             "pose_graph": self.pose_graph,
             "pruned_edges": self.pruned_edges,
+            "loops": dict(self.loops),
             "path_length_m": float(steps.sum()),
             "seconds": self.seconds,
         }
-
-
-def edge_disagreement(edge: Edge, poses: np.ndarray) -> tuple[float, float]:
-    """How far `edge` is from the poses: (metres, degrees) of P_target^-1 P_source against T."""
-    return pose_difference(edge.transformation, invert(poses[edge.target]) @ poses[edge.source])
 
 
 def refine_edge(
@@ -181,83 +182,6 @@ def chain_poses(num_scans: int, edges: list[Edge]) -> tuple[np.ndarray, dict[str
             raise ValueError(f"scan {index} has no edge to an earlier scan")
         poses[index] = poses[edge.target] @ edge.transformation
     return poses, posed
-
-
-def information_matrix(
-    source_xyz: np.ndarray, target_xyz: np.ndarray, distance: float, transformation: np.ndarray
-) -> np.ndarray:
-    """The (6, 6) information matrix of an edge, as Open3D's get_information_matrix_from_point_clouds
-    defines it (for each source point moved by `transformation` within `distance` of a target point,
-    the target point q adds G^T G with G = [[0, z, -y, 1, 0, 0], [-z, 0, x, 0, 1, 0], [y, -x, 0, 0, 0,
-    1]] at q), but summed in one fixed order (einsum over the points, no threads)."""
-    from scipy.spatial import cKDTree
-
-    moved = np.einsum("ij,nj->ni", transformation[:3, :3], source_xyz) + transformation[:3, 3]
-    found, index = cKDTree(target_xyz).query(moved, distance_upper_bound=distance, workers=1)
-    q = target_xyz[index[np.isfinite(found)]]
-    x, y, z = q[:, 0], q[:, 1], q[:, 2]
-    zero, one = np.zeros(len(q)), np.ones(len(q))
-    g = np.stack(
-        [
-            np.stack([zero, z, -y, one, zero, zero], axis=1),
-            np.stack([-z, zero, x, zero, one, zero], axis=1),
-            np.stack([y, -x, zero, zero, zero, one], axis=1),
-        ],
-        axis=1,
-    )  # (M, 3, 6)
-    return np.einsum("mri,mrj->ij", g, g)
-
-
-def optimise_pose_graph(
-    poses: np.ndarray,
-    edges: list[Edge],
-    clouds: Callable[[int], np.ndarray],
-    settings: DriveOdometrySettings,
-) -> tuple[np.ndarray, int]:
-    """Open3D's global optimisation (Levenberg-Marquardt with line processes) of `poses` over the
-    trusted edges: consecutive ones as odometry, skip ones as uncertain (prunable), each weighted by
-    the information matrix of its clouds at the finest ICP distance -> (poses, edges pruned)."""
-    import open3d as o3d
-
-    registration = o3d.pipelines.registration
-    graph = registration.PoseGraph()
-    for pose in poses:
-        graph.nodes.append(registration.PoseGraphNode(np.asarray(pose, dtype=np.float64)))
-    distance = settings.icp_distances[-1]
-    used = [e for e in edges if e.trusted]
-    for edge in used:
-        source = to_open3d(voxel_downsample(clouds(edge.source), distance / 3.0))
-        target = to_open3d(voxel_downsample(clouds(edge.target), distance / 3.0))
-        information = (
-            information_matrix(
-                np.asarray(source.points), np.asarray(target.points), distance, edge.transformation
-            )
-            if settings.deterministic
-            else registration.get_information_matrix_from_point_clouds(
-                source, target, distance, edge.transformation
-            )
-        )
-        uncertain = edge.target != edge.source - 1
-        graph.edges.append(
-            registration.PoseGraphEdge(
-                edge.source, edge.target, edge.transformation, information, uncertain=uncertain
-            )
-        )
-    option = registration.GlobalOptimizationOption(
-        max_correspondence_distance=distance,
-        edge_prune_threshold=settings.edge_prune_threshold,
-        reference_node=0,
-    )
-    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        registration.global_optimization(
-            graph,
-            registration.GlobalOptimizationLevenbergMarquardt(),
-            registration.GlobalOptimizationConvergenceCriteria(),
-            option,
-        )
-    optimised = np.stack([np.asarray(node.pose) for node in graph.nodes])
-    optimised = invert(optimised[0]) @ optimised  # scan 0 stays the frame
-    return optimised, len(used) - len(graph.edges)
 
 
 class _Window:
@@ -333,11 +257,13 @@ def register_drive(
     settings: DriveOdometrySettings = DriveOdometrySettings(),
     journal: Journal | None = None,
     progress: bool = True,
+    loops: LoopSettings | None = None,
 ) -> DriveOdometry:
     """The poses of `num_scans` consecutive scans (`read_scan(i)` -> (N_i, 3) in the sensor's frame)
     with `pipeline` (a DFGATRegistration): the edges (module docstring), journalled when `journal`
-    is given (a resumed run keeps the edges it finds there), chained into poses, and a pose graph
-    when a skip edge disagrees with the chain."""
+    is given (a resumed run keeps the edges it finds there), chained into poses; with `loops`, the
+    drive's revisits registered and verified (`dfgat.pipelines.loops`); and a pose graph when a skip
+    edge disagrees with the chain or a loop edge is verified."""
     started = time.perf_counter()
     if num_scans < 1:
         raise ValueError("a drive needs at least one scan")
@@ -351,13 +277,35 @@ def register_drive(
         and e.target != e.source - 1
         and _beyond(edge_disagreement(e, poses), settings.max_disagreement_m, settings.max_disagreement_deg)
     ]
+    candidates = revisit_candidates(poses, loops) if loops is not None else []
+    found = dict.fromkeys(LOOP_COUNTS, 0)
+    loop_edges: list[Edge] = []
+    if candidates:
+        registered = register_edges(read_scan, candidates, pipeline, settings, journal, progress)
+        for edge in registered.values():
+            if edge.trusted and not within_drift(edge.transformation, poses, edge.source, edge.target, loops):
+                edge = Edge(
+                    edge.source, edge.target, edge.transformation, edge.icp_fitness, False, "beyond the drift"
+                )
+            loop_edges.append(edge)
+        found.update(candidates=len(candidates), verified=sum(e.trusted for e in loop_edges))
     pose_graph, pruned = False, 0
-    if disagreeing:
+    if disagreeing or found["verified"]:
         cache = _Window(read_scan, pipeline, num_scans)  # the graph reads every trusted edge's clouds
-        poses, pruned = optimise_pose_graph(poses, edges, cache.scan, settings)
+        poses, pruned, kept, loop_edges = settle_pose_graph(
+            poses, edges, loop_edges, cache.scan, settings, loops
+        )
+        found["kept"] = sum(1 for e in kept if e.target < e.source - settings.skip)
         pose_graph = True
     odometry = DriveOdometry(
-        poses, edges, posed, len(disagreeing), pose_graph, pruned, time.perf_counter() - started
+        poses,
+        edges + loop_edges,
+        posed,
+        len(disagreeing),
+        pose_graph,
+        pruned,
+        time.perf_counter() - started,
+        found,
     )
     log.info("registration odometry: %s", odometry.summary())
     return odometry

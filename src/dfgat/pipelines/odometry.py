@@ -175,17 +175,24 @@ class DriveRegistration:
     def __init__(self, settings: dict, root: Path, progress: bool = True):
         from dfgat.files.digests import file_sha1
         from dfgat.pipelines.drive_odometry import DriveOdometrySettings, settings_record
+        from dfgat.pipelines.loops import LoopSettings
         from dfgat.weights import DEFAULT_WEIGHTS
 
         settings = dict(settings)
         self.weights = Path(settings.pop("weights") or DEFAULT_WEIGHTS).expanduser()
         self.device = str(settings.pop("device"))
+        self.loops = checked_dataclass(
+            LoopSettings, settings.pop("loops", None), "odometry.registration.loops"
+        )
         self.settings = checked_dataclass(DriveOdometrySettings, settings, "odometry.registration")
         if not self.weights.is_file():
             raise FileNotFoundError(f"odometry.registration.weights={self.weights}: no such weights file")
         self.root = Path(root)
         self.progress = progress
+        # what the edges depend on (their journal's key); the loop settings choose which edges are
+        # registered, not what one edge is, so they are recorded beside it (`record`), not in it
         self.key = {"weights_sha1": file_sha1(self.weights), "settings": settings_record(self.settings)}
+        self.record = {**self.key, "loops": asdict(self.loops)}
         self._pipeline: Any = None
 
     @property
@@ -215,6 +222,7 @@ class DriveRegistration:
             self.settings,
             self._journal(clouds),
             self.progress,
+            self.loops,
         )
         return odometry.poses, odometry.summary()
 
@@ -272,7 +280,7 @@ def drive_poser(odometry: Mapping[str, Any], root: Path, progress: bool = True) 
         kiss_icp=kiss_icp_settings(odometry["kiss_icp"]),
         check=checked_dataclass(OdometryCheck, odometry["check"], "odometry.check"),
         registration=registration,
-        registration_key=registration.key if registration is not None else None,
+        registration_key=registration.record if registration is not None else None,
     )
 
 
