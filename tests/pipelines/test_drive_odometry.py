@@ -23,17 +23,9 @@ from dfgat.pipelines.odometry import drive_poser, kiss_icp_odometry
 from dfgat.pipelines.pose_graph import edge_disagreement
 from dfgat.pipelines.register import DFGATRegistration
 from helpers.configs import compose_config
+from helpers.drives import edges_from
 
 KEYFRAME_STRIDE = 4  # every 4th scan of a 10 Hz synthetic drive: 3-4 m apart
-
-
-def _edges_from(truth: np.ndarray, skip: int) -> list[Edge]:
-    return [
-        Edge(i, i - d, invert(truth[i - d]) @ truth[i], 0.9, True)
-        for i in range(1, len(truth))
-        for d in range(1, skip + 1)
-        if i - d >= 0
-    ]
 
 
 def _drive_truth(count: int) -> np.ndarray:
@@ -64,7 +56,7 @@ def _uneven_drive() -> np.ndarray:
 
 def test_the_chain_takes_a_skip_edge_where_the_consecutive_one_is_not_trusted():
     truth = _drive_truth(5)
-    edges = _edges_from(truth, skip=2)
+    edges = edges_from(truth, skip=2)
     wrong = next(e for e in edges if (e.source, e.target) == (3, 2))
     wrong.transformation = wrong.transformation @ make_transform(np.eye(3), np.array([5.0, 0.0, 0.0]))
     wrong.trusted = False
@@ -80,7 +72,7 @@ def test_each_edge_is_composed_after_the_pose_of_its_target():
     equal steps cannot tell this from T_j_i P_j (the powers of one motion commute); a drive of
     unlike steps puts its last scan metres away the other way round."""
     truth = _uneven_drive()
-    poses, posed = chain_poses(len(truth), _edges_from(truth, skip=1))
+    poses, posed = chain_poses(len(truth), edges_from(truth, skip=1))
     np.testing.assert_allclose(poses, truth, atol=1e-9)
     assert posed == {"first": 1, "consecutive": 4, "skip": 0, "untrusted": 0}
 
@@ -106,7 +98,7 @@ def test_a_skip_edge_off_in_metres_alone_or_in_degrees_alone_calls_the_pose_grap
         "degrees": make_transform(rotation_about_axes(0.0, 0.0, np.radians(3.0)), np.zeros(3)),
     }
     for name, error in wrong_by.items():
-        edges = _edges_from(truth, skip=2)
+        edges = edges_from(truth, skip=2)
         wrong = next(e for e in edges if (e.source, e.target) == (3, 1))
         wrong.transformation = wrong.transformation @ error
         folder = tmp_path / name
@@ -134,7 +126,7 @@ def test_an_edges_journal_of_the_earlier_format_is_refused_not_misread(tmp_path)
     from dfgat.files.journal import Journal
     from dfgat.files.settings import SettingsMismatchError
 
-    edges = _edges_from(_drive_truth(4), skip=1)
+    edges = edges_from(_drive_truth(4), skip=1)
     with edges_journal(tmp_path, {"drive": "d"}).appending() as append:
         for edge in edges:
             append(edge.record())

@@ -13,6 +13,7 @@ from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axe
 from dfgat.pipelines.drive_odometry import Edge, chain_poses, edges_journal, register_drive
 from dfgat.pipelines.loops import LoopSettings, revisit_candidates, travelled, within_drift
 from dfgat.pipelines.poses import RegistrationResult
+from helpers.drives import edges_from
 
 TURN = make_transform(rotation_about_axes(0.0, 0.0, np.pi), np.zeros(3))  # the sensor turned round
 
@@ -33,15 +34,6 @@ def _journal(folder, edges: list[Edge]):
         for edge in edges:
             append(edge.record())
     return edges_journal(folder, {"drive": "test"})
-
-
-def _chain_edges(poses: np.ndarray, skip: int = 2) -> list[Edge]:
-    return [
-        Edge(i, i - d, invert(poses[i - d]) @ poses[i], 0.9, True)
-        for i in range(1, len(poses))
-        for d in range(1, skip + 1)
-        if i - d >= 0
-    ]
 
 
 def test_revisits_are_the_nearest_earlier_scans_after_enough_travel():
@@ -122,9 +114,9 @@ def test_a_drifting_chain_is_pulled_back_by_its_loops_and_a_wrong_one_is_pruned(
     for i in range(1, len(truth)):
         drifted.append(drifted[-1] @ (invert(truth[i - 1]) @ truth[i]) @ drift)
     drifted = np.stack(drifted)
-    journal = _journal(tmp_path, _chain_edges(drifted))
+    journal = _journal(tmp_path, edges_from(drifted, skip=2))
     settings = LoopSettings(radius_m=4.0, min_travel_m=20.0, spacing=5, max_drift_m=2.0, max_drift_share=0.1)
-    candidates = revisit_candidates(chain_poses(len(truth), _chain_edges(drifted))[0], settings)
+    candidates = revisit_candidates(chain_poses(len(truth), edges_from(drifted, skip=2))[0], settings)
     wrong_pair = candidates[len(candidates) // 2]
     # one loop lands a cross-wall further along the street (they stand 7.3 m apart): ICP keeps it
     # there, and it is within the drift bound; the pose graph must drop it
@@ -165,7 +157,7 @@ def test_a_candidate_of_another_place_is_refused_by_the_trust_rule(tmp_path):
     settings = LoopSettings(radius_m=3.0, min_travel_m=20.0, spacing=100)
     ((source, target),) = revisit_candidates(truth, settings)
     scans[source] = np.random.default_rng(0).uniform(-30, 30, scans[source].shape)
-    journal = _journal(tmp_path, _chain_edges(truth))
+    journal = _journal(tmp_path, edges_from(truth, skip=2))
 
     class Refusing(_TruthRegistration):
         def untrusted_reasons(self, result, src_xyz, ref_xyz):
@@ -195,7 +187,7 @@ def test_a_loop_is_found_at_the_opposite_heading_by_dfgat(synthetic_mini, tmp_pa
     drifted = [truth[0]]
     for i in range(1, len(truth)):
         drifted.append(drifted[-1] @ (invert(truth[i - 1]) @ truth[i]) @ drift)
-    journal = _journal(tmp_path, _chain_edges(np.stack(drifted)))
+    journal = _journal(tmp_path, edges_from(np.stack(drifted), skip=2))
     length = travelled(truth)[-1]
     settings = LoopSettings(radius_m=4.0, min_travel_m=0.4 * length, spacing=2)
     pipeline = DFGATRegistration(load_weights())

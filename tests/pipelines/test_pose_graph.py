@@ -7,26 +7,18 @@ import numpy as np
 
 from dfgat.data.kitti import KittiOdometry
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
-from dfgat.pipelines.drive_odometry import DriveOdometrySettings, Edge, chain_poses
+from dfgat.pipelines.drive_odometry import DriveOdometrySettings, chain_poses
 from dfgat.pipelines.pose_graph import edge_disagreement, information_matrix, optimise_pose_graph
+from helpers.drives import edges_from
 
 KEYFRAME_STRIDE = 4  # every 4th scan of a 10 Hz synthetic drive: 3-4 m apart
-
-
-def _edges_from(truth: np.ndarray, skip: int) -> list[Edge]:
-    return [
-        Edge(i, i - d, invert(truth[i - d]) @ truth[i], 0.9, True)
-        for i in range(1, len(truth))
-        for d in range(1, skip + 1)
-        if i - d >= 0
-    ]
 
 
 def test_a_wrong_edge_that_disagrees_is_pruned_by_the_pose_graph(synthetic_mini):
     drive = KittiOdometry(synthetic_mini)[1]
     frames = list(range(0, 5 * KEYFRAME_STRIDE, KEYFRAME_STRIDE))
     truth = invert(drive.lidar_poses[0]) @ drive.lidar_poses[frames]
-    edges = _edges_from(truth, skip=2)
+    edges = edges_from(truth, skip=2)
     wrong = next(e for e in edges if (e.source, e.target) == (3, 1))  # a skip edge 1.5 m and 10 deg off
     wrong.transformation = wrong.transformation @ make_transform(
         rotation_about_axes(0.0, 0.0, np.radians(10.0)), np.array([1.5, 0.0, 0.0])
