@@ -12,7 +12,9 @@ tree's own code (PYTHONPATH=<tree>/src) and configs:
   register  dfgat-register on the two real HDL-64E scans in ../shared/data/real/hdl64 (skipped
             when absent);
   drive     dfgat-register --drive of one synthetic ROS 2 bag (written once, by this checkout, under
-            --out: 24 frames of synthetic_mini drive 0, every second one), registration odometry.
+            --out: 24 frames of synthetic_mini drive 0, every second one), registration odometry;
+            with --deterministic-drive, `--deterministic` on both sides (a REV from 44419eb on),
+            whose poses must then be equal bit for bit.
 Then every per-pair CSV is compared column by column, timing columns (time_*) left out, the two
 transforms of dfgat-register bit by bit, and the drive's poses_kitti.txt byte for byte. Exit status 1 when anything differs. The rows of --vary
 methods (default kiss_matcher: the KISS-Matcher library's answer changes from call to call within
@@ -96,7 +98,14 @@ def drive_bag(out: Path) -> Path:
     return bag
 
 
-def figures(tree: Path, folder: Path, pairs: int, demo: bool, bag: Path | None = None) -> None:
+def figures(
+    tree: Path,
+    folder: Path,
+    pairs: int,
+    demo: bool,
+    bag: Path | None = None,
+    drive_flags: tuple[str, ...] = (),
+) -> None:
     """Run the demo, the turned evaluation, dfgat-register and (with `bag`) dfgat-register --drive of
     `tree` into `folder`."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -139,7 +148,7 @@ def figures(tree: Path, folder: Path, pairs: int, demo: bool, bag: Path | None =
             "--out",
             str(folder / "logs" / "drive"),
         ]
-        run([*drive, "--threads", "1"], folder, env, log)
+        run([*drive, "--threads", "1", *drive_flags], folder, env, log)
 
 
 def read_rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -193,6 +202,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--compare-only", action="store_true", help="compare what an earlier run left in --out"
     )
+    parser.add_argument(
+        "--deterministic-drive",
+        action="store_true",
+        help="register the drive with --deterministic on both sides (REV must have it): bit for bit or not",
+    )
     args = parser.parse_args(argv)
     short, tree = worktree(args.against)
     head = subprocess.run(
@@ -205,7 +219,8 @@ def main(argv: list[str] | None = None) -> int:
     for label, (source, folder) in sides.items():
         if not args.compare_only:
             print(f"[behaviour] {label}: {source}", flush=True)
-            figures(source, folder, args.pairs, demo=not args.skip_demo, bag=bag)
+            flags = ("--deterministic",) if args.deterministic_drive else ()
+            figures(source, folder, args.pairs, demo=not args.skip_demo, bag=bag, drive_flags=flags)
     (_, before), (_, after) = sides["before"], sides["after"]
     same = True
     if not args.skip_demo:
@@ -235,6 +250,11 @@ def main(argv: list[str] | None = None) -> int:
         a, b = (np.loadtxt(side / "logs/drive/poses_kitti.txt") for side in (before, after))
         if a.shape == b.shape and np.array_equal(a, b):
             print("dfgat-register --drive of a synthetic bag: same poses, bit for bit")
+        elif args.deterministic_drive:
+            print(
+                f"dfgat-register --drive --deterministic of a synthetic bag: DIFFERENT (max {np.abs(a - b).max() if a.shape == b.shape else 'shape'})"
+            )
+            same = False
         else:
             # the drive's ICP (Open3D, threaded) is not bit-reproducible run to run: two runs of one
             # tree differed by 3e-15 (2026-12-23); a difference at that level is not a change of code
