@@ -61,8 +61,9 @@ def solve_and_refit(
     src_xyz = np.asarray(src_xyz, dtype=np.float64)
     transform = np.eye(4)
     if len(src_xyz) >= 3:
-        transform = solver.solve(src_xyz, ref_xyz, src_cloud, ref_cloud).transformation
-        inliers, fitness, _ = _inlier_statistics(src_xyz, ref_xyz, transform, solver.distance)
+        solved = solver.solve(src_xyz, ref_xyz, src_cloud, ref_cloud)  # its inliers: at solver.distance
+        transform, inliers = solved.transformation, solved.inliers
+        fitness = float(inliers.mean())
         if inliers.sum() >= 3 and weights[inliers].sum() > 0:
             refit = weighted_kabsch(src_xyz[inliers], ref_xyz[inliers], weights[inliers])
             if _inlier_statistics(src_xyz, ref_xyz, refit, solver.distance)[1] >= fitness:
