@@ -61,6 +61,21 @@ def test_register_drive_of_a_bag_writes_kitti_and_tum_poses_a_map_and_resumes(
     assert (out / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["posed"]["consecutive"] + summary["posed"]["skip"] == 3
+    assert summary["registration"]["loops"] == {"candidates": 0, "verified": 0, "kept": 0}  # no revisit
+    # the map: every scan placed with its pose, voxelised at 0.2 m (no two points in one voxel)
+    import open3d as o3d
+
+    from dfgat.geometry.se3 import apply
+
+    mapped = np.asarray(o3d.io.read_point_cloud(str(out / "map.ply")).points)
+    scan = apply(kitti[2], drive.read_scan(frames[2]).xyz.astype(np.float64))
+    nearest = o3d.geometry.KDTreeFlann(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(mapped)))
+    gaps = [np.sqrt(nearest.search_knn_vector_3d(p, 1)[2][0]) for p in scan[::97]]
+    assert (
+        len(mapped) > 1000 and np.median(gaps) < 0.2 and summary["outputs"]["map.ply"] == str(out / "map.ply")
+    )
+    raw = sum(len(drive.read_scan(f).xyz) for f in frames)
+    assert len(mapped) < 0.5 * raw  # voxelised, not every point of every scan
 
     # a second run reuses the import and its edges and writes the same poses
     before = (out / "poses_kitti.txt").read_bytes()

@@ -117,6 +117,7 @@ class DriveOdometry:
     pruned_edges: int = 0
     seconds: float = 0.0
     loops: dict[str, int] = field(default_factory=lambda: dict.fromkeys(LOOP_COUNTS, 0))
+    loop_edges: list[tuple[int, int]] = field(default_factory=list)  # (source, target) of those kept
 
     def summary(self) -> dict[str, Any]:
         steps = np.linalg.norm(np.diff(self.poses[:, :3, 3], axis=0), axis=1)
@@ -129,6 +130,7 @@ class DriveOdometry:
             "pose_graph": self.pose_graph,
             "pruned_edges": self.pruned_edges,
             "loops": dict(self.loops),
+            "loop_edges": [list(pair) for pair in self.loop_edges],
             "path_length_m": float(steps.sum()),
             "seconds": self.seconds,
         }
@@ -289,13 +291,14 @@ def register_drive(
                 )
             loop_edges.append(edge)
         found.update(candidates=len(candidates), verified=sum(e.trusted for e in loop_edges))
-    pose_graph, pruned = False, 0
+    pose_graph, pruned, closed = False, 0, []
     if disagreeing or found["verified"]:
         cache = _Window(read_scan, pipeline, num_scans)  # the graph reads every trusted edge's clouds
         poses, pruned, kept, loop_edges = settle_pose_graph(
             poses, edges, loop_edges, cache.scan, settings, loops
         )
-        found["kept"] = sum(1 for e in kept if e.target < e.source - settings.skip)
+        closed = [(e.source, e.target) for e in kept if e.target < e.source - settings.skip]
+        found["kept"] = len(closed)
         pose_graph = True
     odometry = DriveOdometry(
         poses,
@@ -306,6 +309,7 @@ def register_drive(
         pruned,
         time.perf_counter() - started,
         found,
+        closed,
     )
     log.info("registration odometry: %s", odometry.summary())
     return odometry

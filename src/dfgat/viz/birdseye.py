@@ -18,6 +18,7 @@ _RAMP = np.array(
 )
 TRAJECTORY_COLOUR = np.array([255, 255, 255], dtype=np.uint8)
 START_COLOUR = np.array([255, 0, 255], dtype=np.uint8)
+LINK_COLOUR = np.array([255, 200, 0], dtype=np.uint8)  # a loop closure: the two scans it joins
 
 
 def height_colours(heights: np.ndarray, low: float, high: float) -> np.ndarray:
@@ -35,9 +36,11 @@ def render_birds_eye(
     scans: int = 6,
     metres_per_pixel: float = 0.2,
     max_range_m: float = 60.0,
+    links: list[tuple[int, int]] | None = None,
 ) -> Path:
     """Accumulate `scans` evenly spaced scans of `sequence` in the frame of its first LiDAR pose
-    (inv(W_0) W_i), colour by height above the road, draw the trajectory, write `png_path`.
+    (inv(W_0) W_i), colour by height above the road, draw the trajectory and, for each (i, j) of
+    `links` (a drive's loop closures), a line from scan i's position to scan j's; write `png_path`.
     Returns the path."""
     png_path = Path(png_path)
     drive = KittiOdometry(root)[sequence]
@@ -83,6 +86,10 @@ def render_birds_eye(
             image[np.clip(rows + row_shift, 0, height - 1), np.clip(columns + column_shift, 0, width - 1)] = (
                 TRAJECTORY_COLOUR
             )
+    for i, j in links or []:
+        along = np.linspace(0.0, 1.0, 200)[:, None]
+        rows, columns = to_pixels(track[i] * (1.0 - along) + track[j] * along)
+        image[rows, columns] = LINK_COLOUR
     start_rows, start_columns = to_pixels(track[:1])
     image[
         max(start_rows[0] - 4, 0) : start_rows[0] + 5, max(start_columns[0] - 4, 0) : start_columns[0] + 5

@@ -7,6 +7,8 @@ the import keeps the scans it converted and the edges it registered.
     OUT/poses_kitti.txt   LiDAR pose of every scan in the first scan's frame, 12 values a line
     OUT/poses_tum.txt     the same as `timestamp tx ty tz qx qy qz qw` (the scans' own stamps)
     OUT/map.png           the scans placed with the poses, seen from above, the trajectory on top
+                          and the loop closures kept as lines between the scans they join
+    OUT/map.ply           the whole map: every scan placed with its pose, voxelised at 0.2 m
     OUT/summary.json      how each scan was posed, the path length, the seconds taken; `trusted`
                           false when a scan was posed by an untrusted edge (posed.untrusted of them)
 
@@ -28,9 +30,32 @@ from dfgat.data.kitti import KittiOdometry, write_poses, write_tum_poses
 from dfgat.data.scan_import import MANIFEST, STAMPS_FILE
 from dfgat.files.atomic import atomic_write_text
 from dfgat.files.undo import folder_undone_on_error
-from dfgat.geometry.se3 import invert
+from dfgat.geometry.se3 import apply, invert
 
-OUTPUTS = ("poses_kitti.txt", "poses_tum.txt", "map.png", "summary.json")
+OUTPUTS = ("poses_kitti.txt", "poses_tum.txt", "map.png", "map.ply", "summary.json")
+MAP_VOXEL_M = 0.2
+
+
+def write_map(drive: KittiOdometry, poses: np.ndarray, path: Path, voxel: float = MAP_VOXEL_M) -> Path:
+    """Every scan of `drive` placed with `poses` (S, 4, 4), voxelised at `voxel` metres as it is
+    added (the map of a long drive never holds all its points at once), written as a PLY file."""
+    import open3d as o3d
+
+    from dfgat.geometry.registration import to_open3d
+
+    merged = o3d.geometry.PointCloud()
+    for index, pose in enumerate(poses):
+        merged += to_open3d(apply(pose, drive.read_scan(index).xyz.astype(np.float64)))
+        if index % 20 == 19 or index == len(poses) - 1:
+            merged = merged.voxel_down_sample(voxel)
+    # Open3D writes by file name (the format from its suffix): a file beside the target, renamed
+    # over it once whole, so a kill never leaves half a map under the map's name
+    staged = path.with_name(f".{path.stem}.writing{path.suffix}")
+    if not o3d.io.write_point_cloud(str(staged), merged):
+        staged.unlink(missing_ok=True)
+        raise OSError(f"{path}: Open3D could not write the map")
+    staged.replace(path)
+    return path
 
 
 def check_outputs_are_ours(out: Path, force: bool) -> None:
@@ -106,11 +131,13 @@ def _register_whole_drive(
     poses = invert(drive.lidar_poses[0]) @ drive.lidar_poses
     write_poses(out / "poses_kitti.txt", poses)
     write_tum_poses(out / "poses_tum.txt", scan_stamps(drive.directory, drive.times), poses)
-    render_birds_eye(root, 0, out / "map.png", scans=min(map_scans, len(poses)))
+    loops = [tuple(pair) for pair in (imported.get("registration") or {}).get("loop_edges", [])]
+    render_birds_eye(root, 0, out / "map.png", scans=min(map_scans, len(poses)), links=loops)
+    write_map(drive, poses, out / "map.ply")
     summary = {
         **{k: v for k, v in imported.items() if k != "reused"},
         "source": str(source),
-        "outputs": {name: str(out / name) for name in OUTPUTS[:3]},
+        "outputs": {name: str(out / name) for name in OUTPUTS[:4]},
     }
     # a scan posed by an edge that failed the trust rule (too few inliers: random points, unrelated
     # scans) has a pose that cannot be trusted: the poses are written, the run ends with status 3

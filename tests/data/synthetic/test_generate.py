@@ -423,3 +423,8 @@ def test_birds_eye_picture(dataset, tmp_path: Path) -> None:
     image = np.asarray(o3d.io.read_image(filename=str(png)))
     assert image.ndim == 3 and image.shape[2] == 3 and min(image.shape[:2]) > 100
     assert (image == 255).all(axis=2).any()  # the trajectory is drawn
+    from dfgat.viz.birdseye import LINK_COLOUR
+
+    assert not (image == LINK_COLOUR).all(axis=2).any()
+    linked = render_birds_eye(root, 0, tmp_path / "linked.png", scans=3, links=[(9, 0)])
+    assert (np.asarray(o3d.io.read_image(filename=str(linked))) == LINK_COLOUR).all(axis=2).sum() > 20
