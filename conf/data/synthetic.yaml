@@ -11,6 +11,7 @@ generator:
   seed: 0
   frames_per_sequence: 300
   motion_skew: false  # true: smear each scan by the vehicle's motion during the 0.1 s sweep
+  route: random       # random | out_and_back | circuit (drives that come back: loop closures)
   scene: {}
   indoor_sequences: []  # sequences built as indoor storeys (dfgat.data.synthetic.indoor), not streets
   indoor_scene: {}

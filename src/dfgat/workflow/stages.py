@@ -44,6 +44,7 @@ def synthesise(cfg: DictConfig) -> dict:
         overwrite=bool(cfg.overwrite),
         indoor_sequences=list(generator.indoor_sequences),
         indoor_scene_cfg=OmegaConf.to_container(generator.indoor_scene, resolve=True),
+        route=str(generator.get("route", "random")),
     )
     if cfg.birds_eye_png:
         sequence = int(cfg.data.sequences[0])

@@ -36,7 +36,7 @@ from dfgat.data.synthetic.sensors import (
     sensor_record,
     with_presets,
 )
-from dfgat.data.synthetic.trajectory import frame_timestamps, plan_trajectory
+from dfgat.data.synthetic.trajectory import ROUTES, frame_timestamps, plan_trajectory
 from dfgat.files.atomic import atomic_write_bytes, atomic_write_text
 from dfgat.files.settings import SettingsMismatchError, describe_differences, settings_differences
 from dfgat.geometry.se3 import invert, make_transform, rotation_about_axes
@@ -181,11 +181,14 @@ def generate_dataset(
     progress: bool = True,
     indoor_sequences: Sequence[int] = (),
     indoor_scene_cfg: Mapping[str, Any] | None = None,
+    route: str = "random",
 ) -> dict[str, Any]:
     """Generate (or finish) the sequences under `root`; complete sequences are left untouched.
 
     sensor_cfg: a sensor mapping (`conf/sensor/*.yaml`); one with `choices` draws a sensor per sequence.
     scene_cfg: keyword arguments of `build_scene` (`extent_m` included, default 300 m).
+    route: how the street drives are routed (`trajectory.ROUTES`: a random walk, or out and back, or
+    round a circuit, for drives that come back to where they were).
     indoor_sequences: sequences whose scene is an indoor storey (`indoor.build_indoor_scene`, keyword
     arguments `indoor_scene_cfg`), scanned by a sensor of the sensor config's `indoor_choices` if any.
     overwrite: regenerate the requested sequences from scratch; needed when `root` holds a dataset made
@@ -206,6 +209,10 @@ def generate_dataset(
         "scene": scene_kwargs,
         "motion_skew": bool(motion_skew),
     }
+    if route not in ROUTES:
+        raise ValueError(f"data.generator.route={route!r}: expected one of {', '.join(ROUTES)}")
+    if route != "random":  # only then, so that earlier datasets keep their settings
+        settings["route"] = route
     indoor = sorted(int(sequence) for sequence in indoor_sequences)
     if indoor:  # only then, so that the manifests of street-only datasets keep their settings
         settings["indoor"] = {"sequences": indoor, "scene": _plain(indoor_scene_cfg or {})}
@@ -249,6 +256,7 @@ def generate_dataset(
             manifest,
             progress,
             layout="indoor" if sequence in indoor else "street",
+            route=route,
         )
         _save_manifest(manifest_path, manifest)
         generated.append(sequence)
@@ -280,6 +288,7 @@ def _generate_sequence(
     manifest: dict[str, Any],
     progress: bool,
     layout: str = "street",
+    route: str = "random",
 ) -> list[int]:
     """Write one sequence, keeping scans already on disk (they are byte-identical to what would be
     written). Marks it complete in `manifest`. Returns the point counts of the scans written."""
@@ -306,7 +315,13 @@ def _generate_sequence(
     # a frame is a spinning head's turn or a grid's readout (0.1 s), or a rosette's integration time
     period = sensor.frame_period_s
     timestamps = frame_timestamps(frames, drive_rng, period_s=period)
-    trajectory = plan_trajectory(scene, float(timestamps[-1]) + period, sensor.mount_height, drive_rng)
+    trajectory = plan_trajectory(
+        scene,
+        float(timestamps[-1]) + period,
+        sensor.mount_height,
+        drive_rng,
+        route_kind=route if layout == "street" else "random",
+    )
     # a tilted head: the sensor frame turns on its mount, so the written poses are the tilted ones
     tilt = mount_rotation(sensor)
     poses = trajectory.poses_at(timestamps) @ tilt

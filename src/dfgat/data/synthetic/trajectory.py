@@ -1,7 +1,9 @@
 """A vehicle driving through a scene's street network, sampled as LiDAR poses.
 
 The route is a random walk over the road graph (no U-turns; straight on is the likeliest choice),
-driven in the right-hand lane. Junction turns are smooth cubic curves between the lanes. The speed
+driven in the right-hand lane; or, for drives that come back to where they were (loop closures), a
+walk driven out and back (a U-turn at its far end, the same streets seen the other way round) or a
+circuit round the shortest cycle of streets through a random one, driven round until long enough. Junction turns are smooth cubic curves between the lanes. The speed
 profile respects a cruise speed per street (0-20 m/s), a lateral-acceleration limit in curves, stops
 or slow passes at some junctions, and bounded acceleration and braking. The body pitches and rolls
 with the terrain slope under it, plus a little squat, dive and lean from the accelerations.
@@ -80,12 +82,21 @@ def _lane_offset(edge: RoadEdge, forward: bool) -> float:
     return 0.5 * usable
 
 
-def _random_route(roads: RoadGraph, rng: np.random.Generator, length_needed: float) -> list[tuple[int, bool]]:
-    """A walk over the graph as (edge index, driven start->end?) until it is long enough."""
-    edge_index = int(rng.integers(len(roads.edges)))
-    forward = bool(rng.random() < 0.5)
-    route = [(edge_index, forward)]
-    length = roads.edges[edge_index].length
+def _random_route(
+    roads: RoadGraph,
+    rng: np.random.Generator,
+    length_needed: float,
+    start: list[tuple[int, bool]] | None = None,
+) -> list[tuple[int, bool]]:
+    """A walk over the graph as (edge index, driven start->end?) until it is long enough; after the
+    walk `start` when given (its length counted), else from a random street."""
+    if start:
+        route = list(start)
+    else:
+        edge_index = int(rng.integers(len(roads.edges)))
+        forward = bool(rng.random() < 0.5)
+        route = [(edge_index, forward)]
+    length = sum(roads.edges[index].length for index, _ in route)
     while length < length_needed:
         edge = roads.edges[route[-1][0]]
         node = edge.end if route[-1][1] else edge.start
@@ -105,6 +116,64 @@ def _random_route(roads: RoadGraph, rng: np.random.Generator, length_needed: flo
         route.append(choice)
         length += roads.edges[choice[0]].length
     return route
+
+
+ROUTES = ("random", "out_and_back", "circuit")
+TYPICAL_SPEED_MPS = 8.0  # a loop route's length: the drive's duration at about this mean speed
+
+
+def _length(roads: RoadGraph, route: list[tuple[int, bool]]) -> float:
+    return sum(roads.edges[index].length for index, _ in route)
+
+
+def _out_and_back(roads: RoadGraph, rng: np.random.Generator, length_needed: float) -> list[tuple[int, bool]]:
+    """A walk of half the length, then the same streets driven back in the other lane."""
+    out = _random_route(roads, rng, 0.5 * length_needed)
+    return out + [(index, not forward) for index, forward in reversed(out)]
+
+
+def _shortest_cycle(roads: RoadGraph, start: tuple[int, bool]) -> list[tuple[int, bool]] | None:
+    """The shortest closed walk (no U-turn) that leaves along `start` (edge index, forward) and
+    comes back to drive it again -> its edges from `start` on, or None (a dead-end street)."""
+    import heapq
+
+    def successors(state: tuple[int, bool]) -> list[tuple[int, bool]]:
+        edge = roads.edges[state[0]]
+        node = edge.end if state[1] else edge.start
+        return [
+            (other, roads.edges[other].start == node)
+            for other in roads.incident_edges(node)
+            if other != state[0]
+        ]
+
+    queue = [(roads.edges[start[0]].length, 0, start)]
+    came_from: dict[tuple[int, bool], tuple[int, bool] | None] = {start: None}
+    order = 1
+    while queue:
+        length, _, state = heapq.heappop(queue)
+        for following in successors(state):
+            if following == start:
+                walk = [state]
+                while came_from[walk[-1]] is not None:
+                    walk.append(came_from[walk[-1]])
+                return walk[::-1]
+            if following not in came_from:
+                came_from[following] = state
+                heapq.heappush(queue, (length + roads.edges[following[0]].length, order, following))
+                order += 1
+    return None
+
+
+def _circuit(roads: RoadGraph, rng: np.random.Generator, length_needed: float) -> list[tuple[int, bool]]:
+    """The shortest cycle of streets through a random street, driven round until long enough."""
+    for index in rng.permutation(len(roads.edges)):
+        cycle = _shortest_cycle(roads, (int(index), bool(rng.random() < 0.5)))
+        if cycle is not None and len(cycle) >= 3:
+            break
+    else:
+        raise RuntimeError("the street graph has no cycle of three streets or more to drive round")
+    lap = _length(roads, cycle)
+    return cycle * int(np.ceil(length_needed / lap))
 
 
 def _direction_at(edge: RoadEdge, forward: bool, at_end: bool) -> np.ndarray:
@@ -232,11 +301,22 @@ def _speed_profile(
 
 
 def plan_trajectory(
-    scene: Scene, duration_s: float, mount_height: float, rng: np.random.Generator
+    scene: Scene, duration_s: float, mount_height: float, rng: np.random.Generator, route_kind: str = "random"
 ) -> Trajectory:
-    """A drive of at least `duration_s` seconds through `scene`, deterministic given `rng`."""
+    """A drive of at least `duration_s` seconds through `scene` along a route of `route_kind`
+    (ROUTES), deterministic given `rng`."""
+    if route_kind not in ROUTES:
+        raise ValueError(f"route={route_kind!r}: expected one of {', '.join(ROUTES)}")
     length_needed = duration_s * MAX_SPEED_MPS * scene.speed_scale + 100.0
-    route = _random_route(scene.roads, rng, length_needed)
+    if route_kind == "random":
+        route = _random_route(scene.roads, rng, length_needed)
+    else:
+        # the loop sized to what the drive covers at a typical pace, then a walk on from where it
+        # ends, so that the drive never runs out of road; a drive cut short still comes back over
+        # the streets it drove last
+        plan = {"out_and_back": _out_and_back, "circuit": _circuit}[route_kind]
+        loop = plan(scene.roads, rng, duration_s * TYPICAL_SPEED_MPS * scene.speed_scale)
+        route = _random_route(scene.roads, rng, length_needed + _length(scene.roads, loop), start=loop)
     # Start a little into the first street, moving, so even a short sequence travels some metres.
     path = _route_path(scene.roads, route, rng, start_offset=rng.uniform(5.0, 15.0))
     path = replace(path, cruise_speed=path.cruise_speed * scene.speed_scale)
