@@ -115,13 +115,18 @@ def dfgat_poses(
     return invert(poses[0]) @ poses, summary
 
 
-def true_revisits(truth: np.ndarray) -> set[int]:
-    """The keyframes the loop candidate rule (conf/odometry/auto.yaml) pairs by the true poses."""
-    from dfgat.pipelines.loops import LoopSettings, revisit_candidates
+def loop_settings():
+    from dfgat.pipelines.loops import LoopSettings
     from dfgat.workflow.stages import shipped_odometry
 
-    settings = LoopSettings(**shipped_odometry("registration")["registration"]["loops"])
-    return {source for source, _ in revisit_candidates(truth, settings)}
+    return LoopSettings(**shipped_odometry("registration")["registration"]["loops"])
+
+
+def true_revisits(truth: np.ndarray) -> set[int]:
+    """The keyframes the loop candidate rule (conf/odometry/auto.yaml) pairs by the true poses."""
+    from dfgat.pipelines.loops import revisit_candidates
+
+    return {source for source, _ in revisit_candidates(truth, loop_settings())}
 
 
 def judge_loops(summary: dict, truth: np.ndarray, revisits: set[int]) -> dict:
@@ -138,11 +143,14 @@ def judge_loops(summary: dict, truth: np.ndarray, revisits: set[int]) -> dict:
     for source, target in kept:
         metres, degrees = pose_difference(edges[(source, target)], invert(truth[target]) @ truth[source])
         wrong += metres > 0.5 or degrees > 2.0
-    found = {source for source, _ in kept}
+    # a true revisit is closed when a kept loop leaves from a keyframe near it (the candidates are
+    # every `spacing`-th keyframe from the first that qualifies, by the chain's poses, not the truth's)
+    spacing = loop_settings().spacing
+    closed = {i for i in revisits if any(abs(source - i) < spacing for source, _ in kept)}
     return {
         **registration.get("loops", {}),
         "true_revisits": len(revisits),
-        "recall": 100.0 * len(found & revisits) / len(revisits) if revisits else float("nan"),
+        "recall": 100.0 * len(closed) / len(revisits) if revisits else float("nan"),
         "wrong_kept": int(wrong),
     }
 

@@ -195,3 +195,46 @@ def test_auto_odometry_poses_a_keyframe_drive_kiss_icp_loses_and_resumes_its_edg
     again = run()
     assert not again["reused"]
     np.testing.assert_array_equal(KittiOdometry(out)[0].lidar_poses, estimate)
+
+
+def test_an_icp_that_slides_off_the_registration_is_not_taken(monkeypatch):
+    """A 16-beam sensor's rings snap onto the rings of the scan before, as if it had not moved (a
+    synthetic VLP-16 drive: DFGAT 3 cm off, its ICP 3.6 m off, with fitness 0.46): past 0.5 m or 2 deg
+    from the registration's pose, ICP's pose is not taken and the registration's is judged by its fit."""
+    import dfgat.pipelines.drive_odometry as drive_odometry
+    from dfgat.geometry.se3 import apply
+    from dfgat.pipelines.drive_odometry import DriveOdometrySettings, _Window, register_edge
+    from dfgat.pipelines.poses import RegistrationResult
+
+    world = np.random.default_rng(1).uniform(-20, 20, (4000, 3))
+    truth = _drive_truth(2)
+    scans = [apply(invert(pose), world) for pose in truth]
+    step = invert(truth[0]) @ truth[1]
+
+    class Registration:
+        def describe(self, xyz):
+            return xyz
+
+        def match(self, src, ref):
+            return None
+
+        def pose(self, matches, src, ref):
+            return RegistrationResult(step, 1.0, 0.0, 100, {}, 100, 100)
+
+        def untrusted_reasons(self, result, src_xyz, ref_xyz):
+            return []
+
+    slid = make_transform(np.eye(3), np.zeros(3))  # no motion at all
+    monkeypatch.setattr(drive_odometry, "refine_edge", lambda *args: (slid, 0.46))
+    registration = Registration()
+    edge = register_edge(
+        registration, _Window(scans.__getitem__, registration, 2), 1, 0, DriveOdometrySettings()
+    )
+    np.testing.assert_array_equal(edge.transformation, step)
+    assert edge.trusted and edge.icp_fitness > 0.99  # the registration's pose fits the scene exactly
+    nudged = step @ make_transform(np.eye(3), np.array([0.2, 0.0, 0.0]))  # a correction ICP may make
+    monkeypatch.setattr(drive_odometry, "refine_edge", lambda *args: (nudged, 0.9))
+    edge = register_edge(
+        registration, _Window(scans.__getitem__, registration, 2), 1, 0, DriveOdometrySettings()
+    )
+    np.testing.assert_array_equal(edge.transformation, nudged)

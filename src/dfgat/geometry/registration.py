@@ -207,6 +207,19 @@ def deterministic_point_to_plane_icp(
     return IcpResult(transformation=transform, fitness=fitness, inlier_rmse=rmse)
 
 
+def fitness_at(
+    source_xyz: np.ndarray, target_xyz: np.ndarray, transform: np.ndarray, distance: float
+) -> float:
+    """ICP's fitness of a pose without moving it: the share of the source, voxelised at a third of
+    `distance` (as `icp` voxelises), that lands within `distance` of the target voxelised alike."""
+    source = voxel_downsample(source_xyz, distance / 3.0)
+    target = voxel_downsample(target_xyz, distance / 3.0)
+    if len(source) == 0 or len(target) == 0:
+        return 0.0
+    found, _ = cKDTree(target).query(apply(transform, source), k=1, distance_upper_bound=distance, workers=1)
+    return float(np.isfinite(found).mean())
+
+
 def voxel_overlap(
     source_xyz: np.ndarray, target_xyz: np.ndarray, transform: np.ndarray, voxel_size: float = 0.3
 ) -> tuple[float, int]:

@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from dfgat.files.journal import Journal
-from dfgat.geometry.registration import icp
+from dfgat.geometry.registration import fitness_at, icp
+from dfgat.geometry.se3 import pose_difference
 from dfgat.pipelines.loops import LoopSettings, revisit_candidates, within_drift
 from dfgat.pipelines.pose_graph import edge_disagreement, settle_pose_graph
 
@@ -44,6 +45,8 @@ class DriveOdometrySettings:
     round keeps fewer of its points within that distance is not trusted; max_disagreement_m / _deg: a
     skip edge further than this from the chained poses calls the pose graph; edge_prune_threshold:
     Open3D's line-process weight under which an uncertain edge is dropped by the optimisation;
+    max_icp_move_m / _deg: an edge's ICP that moves the registration's pose further than this is
+    not taken (the registration's pose is kept, its fitness measured where it is);
     deterministic: every edge's ICP by dfgat's own deterministic point-to-plane ICP and the pose
     graph's information matrices summed in one fixed order, so that a drive registered again, or
     resumed from its journal, writes the same poses bit for bit (the thread count kept)."""
@@ -55,6 +58,8 @@ class DriveOdometrySettings:
     max_disagreement_deg: float = 1.0
     edge_prune_threshold: float = 0.25
     deterministic: bool = False
+    max_icp_move_m: float = 0.5
+    max_icp_move_deg: float = 2.0
 
     def __post_init__(self) -> None:
         if int(self.skip) != self.skip or self.skip < 1:
@@ -222,6 +227,15 @@ def register_edge(
     transformation, icp_fitness = refine_edge(
         src_xyz, ref_xyz, result.transformation, settings.icp_distances, settings.deterministic
     )
+    if _beyond(
+        pose_difference(transformation, result.transformation),
+        settings.max_icp_move_m,
+        settings.max_icp_move_deg,
+    ):
+        # ICP slid off the registration's pose (a sparse sensor's rings snap onto the rings of the
+        # scan before, as if it had not moved): the registration's pose stays, judged by its own fit
+        transformation = result.transformation
+        icp_fitness = fitness_at(src_xyz, ref_xyz, transformation, settings.icp_distances[-1])
     if icp_fitness < settings.min_fitness:
         reasons.append(f"ICP fitness {icp_fitness:.2f} < {settings.min_fitness}")
     return Edge(source, target, transformation, icp_fitness, not reasons, "; ".join(reasons))
