@@ -5,6 +5,7 @@ its work; and the export that wrote the recording reads back through the recordi
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -48,6 +49,7 @@ def test_register_drive_of_a_bag_writes_kitti_and_tum_poses_a_map_and_resumes(
     assert register_main(["--drive", str(tmp_path / "drive_bag"), "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "4 scans posed (registration odometry)" in printed, printed
+    assert re.search(r"posed in \d+ s \(\d+\.\d\d scans a second\)", printed), printed
 
     frames = written["frames"]
     truth = invert(drive.lidar_poses[frames[0]]) @ drive.lidar_poses[frames]

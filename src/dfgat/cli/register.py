@@ -234,6 +234,7 @@ def register_drive(args: argparse.Namespace) -> dict:
         + ", ".join(f"{count} {how}" for how, count in posed.items() if count)
         + f"; path {summary.get('path_length_m', 0.0):.1f} m"
         + _loops_said(summary)
+        + _rate_said(summary)
     )
     print("wrote " + ", ".join(summary["outputs"].values()))
     if not summary["trusted"]:
@@ -243,6 +244,15 @@ def register_drive(args: argparse.Namespace) -> dict:
             file=sys.stderr,
         )
     return {"registered": summary["trusted"], **summary}
+
+
+def _rate_said(summary: dict) -> str:
+    """'; posed in S s (R scans a second)': the import that posed the drive (a rerun that reuses it
+    says the first run's time)."""
+    seconds = summary.get("seconds")
+    if not seconds:
+        return ""
+    return f"; posed in {seconds:.0f} s ({summary['scans'] / seconds:.2f} scans a second)"
 
 
 def _loops_said(summary: dict) -> str:
