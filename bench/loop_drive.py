@@ -218,6 +218,10 @@ def main() -> int:
             "rpe_deg": rpe[1],
             "seconds": seconds[method],
         }
+    # acceptance 2 of issue 32: on a drive without revisits the loops change nothing
+    extra["loops_moved_cm"] = 100.0 * float(
+        np.linalg.norm(estimates["dfgat_loops"][:, :3, 3] - estimates["dfgat"][:, :3, 3], axis=1).max()
+    )
     results = {"drive": name, "keyframes": len(frames), "path_m": path, "methods": rows, **extra}
     (out / "results.json").write_text(json.dumps(results, indent=2))
     print(
@@ -234,7 +238,8 @@ def main() -> int:
         print(
             f"loops: {loops.get('candidates', 0)} candidates, {loops.get('verified', 0)} verified, "
             f"{loops.get('kept', 0)} kept; true revisits {loops['true_revisits']}, recall "
-            f"{loops['recall']:.1f} %, wrong kept {loops['wrong_kept']}"
+            f"{loops['recall']:.1f} %, wrong kept {loops['wrong_kept']}; the loops moved the poses by at "
+            f"most {extra['loops_moved_cm']:.1f} cm"
         )
     return 0
 
