@@ -3,6 +3,7 @@
 
     python bench/campaign_acceptance.py logs/campaign/dfgat_campaign.pt
     python bench/campaign_acceptance.py NEW.pt --baseline OLD.pt --out logs/acceptance
+    python bench/campaign_acceptance.py - --baseline-only     # the shipped weights' side alone, first
 
 For each bundle, in <out>/<label>/ (a finished evaluation is reused):
   real_dev        dfgat-eval data=real_dev data.max_pairs_per_set=20 robustness=true
@@ -171,17 +172,22 @@ def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("weights", type=Path, help="the bundle to judge")
+    parser.add_argument("weights", type=Path, help="the bundle to judge ('-' with --baseline-only)")
     parser.add_argument(
         "--baseline", type=Path, default=SHIPPED, help="the bundle beside it (the shipped one)"
     )
     parser.add_argument("--out", type=Path, default=REPO / "logs" / "campaign" / "acceptance")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--baseline-only", action="store_true", help="evaluate the baseline alone (a later run reuses it)"
+    )
     args = parser.parse_args()
     ensure_synthetic_standard(args.threads)
     labels = ("new", "baseline")
-    new = figures(args.weights.resolve(), args.out / labels[0], args.threads)
     old = figures(args.baseline.resolve(), args.out / labels[1], args.threads)
+    if args.baseline_only:
+        return 0
+    new = figures(args.weights.resolve(), args.out / labels[0], args.threads)
     return 0 if report(new, old, labels) else 1
 
 
