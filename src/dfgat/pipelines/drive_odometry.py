@@ -17,7 +17,7 @@ import logging
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -300,9 +300,7 @@ def register_drive(
         registered = register_edges(read_scan, candidates, pipeline, settings, journal, progress)
         for edge in registered.values():
             if edge.trusted and not within_drift(edge.transformation, poses, edge.source, edge.target, loops):
-                edge = Edge(
-                    edge.source, edge.target, edge.transformation, edge.icp_fitness, False, "beyond the drift"
-                )
+                edge = replace(edge, trusted=False, reason="beyond the drift")
             loop_edges.append(edge)
         found.update(candidates=len(candidates), verified=sum(e.trusted for e in loop_edges))
     pose_graph, pruned, closed = False, 0, []
