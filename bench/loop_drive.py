@@ -19,7 +19,8 @@ the positions after the rigid alignment that minimises it, as % of the path), re
 between consecutive keyframes (median cm and deg), seconds; and for dfgat_loops the loops kept
 against the true revisits (keyframes the candidate rule would pair by the true poses): recall, and
 the kept loop edges whose pose is off the truth by more than 0.5 m or 2 deg (wrong ones). A table
-in Markdown and OUT/NAME/results.json.
+in Markdown and OUT/NAME/results.json. Run again, a drive keeps its KISS poses and dfgat's chain (and
+their seconds); dfgat's loops are searched afresh.
 """
 
 from __future__ import annotations
@@ -41,7 +42,18 @@ SLAM_VENV = REPO / ".venv-kiss-slam"
 SLAM_RUNNER = Path(__file__).with_name("kiss_slam_poses.py")
 
 
-def synthesise(name: str, route: str, sensor: str, frames: int, seed: int) -> Path:
+# a street of facades alone (no parked cars, trees or bushes), where registration slides along it
+FEATURE_POOR = {
+    "parked_car_probability": 0.0,
+    "street_tree_probability": 0.0,
+    "yard_tree_density_per_ha": 0.0,
+    "bush_density_per_ha": 0.0,
+}
+
+
+def synthesise(
+    name: str, route: str, sensor: str, frames: int, seed: int, feature_poor: bool, range_noise: float | None
+) -> Path:
     root = REPO / "data" / "loop_drives" / name
     command = [
         str(BIN / "dfgat-synth"),
@@ -55,6 +67,10 @@ def synthesise(name: str, route: str, sensor: str, frames: int, seed: int) -> Pa
         "birds_eye_png=false",
         f"hydra.run.dir={REPO / 'logs' / 'loops' / name / 'synth'}",
     ]
+    if feature_poor:
+        command += [f"+data.generator.scene.{key}={value}" for key, value in FEATURE_POOR.items()]
+    if range_noise is not None:
+        command.append(f"sensor.range_noise_std={range_noise}")
     subprocess.run(command, check=True, cwd=REPO)
     return root
 
@@ -164,6 +180,8 @@ def main() -> int:
     parser.add_argument("--frames", type=int, default=1200, help="scans at 10 Hz (1,200: about 1 km)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--keyframe-every", type=int, default=5, help="dfgat poses every N-th scan")
+    parser.add_argument("--feature-poor", action="store_true", help="streets of facades alone")
+    parser.add_argument("--range-noise", type=float, help="the sensor's range noise (m, 1 sigma)")
     parser.add_argument("--skip-kiss-slam", action="store_true")
     parser.add_argument("--out", type=Path, default=REPO / "logs" / "loops")
     args = parser.parse_args()
@@ -173,9 +191,13 @@ def main() -> int:
     from dfgat.pipelines.odometry import kiss_icp_odometry
 
     name = f"{args.route}_{args.sensor}_{args.frames}_s{args.seed}"
+    name += "_poor" if args.feature_poor else ""
+    name += f"_noise{args.range_noise:g}" if args.range_noise is not None else ""
     out = args.out / name
     out.mkdir(parents=True, exist_ok=True)
-    root = synthesise(name, args.route, args.sensor, args.frames, args.seed)
+    root = synthesise(
+        name, args.route, args.sensor, args.frames, args.seed, args.feature_poor, args.range_noise
+    )
     drive = KittiOdometry(root)[0]
     truth_all = invert(drive.lidar_poses[0]) @ drive.lidar_poses
     frames = np.arange(0, len(drive), args.keyframe_every)
@@ -189,21 +211,42 @@ def main() -> int:
             np.save(target, drive.read_scan(int(frame)).xyz)
 
     estimates, seconds, extra = {}, {}, {}
-    started = time.perf_counter()
-    stream = kiss_icp_odometry([drive.read_scan(i).xyz for i in range(len(drive))])
-    seconds["kiss_icp"] = time.perf_counter() - started
-    estimates["kiss_icp"] = invert(stream[frames[0]]) @ stream[frames]
-    if not args.skip_kiss_slam:
-        started = time.perf_counter()
-        slam = kiss_slam_poses(drive.velodyne_dir, out / "kiss_slam_poses.npy")
-        seconds["kiss_slam"] = time.perf_counter() - started
-        estimates["kiss_slam"] = invert(slam[frames[0]]) @ slam[frames]
+    # KISS-ICP's and KISS-SLAM's poses are kept (OUT/NAME/*_poses.npy, their seconds in results.json):
+    # a run again, for dfgat's settings, does not pose the drive with them again
+    earlier = (
+        json.loads((out / "results.json").read_text())["methods"] if (out / "results.json").is_file() else {}
+    )
+    for method in ("kiss_icp", "kiss_slam"):
+        kept = out / f"{method}_poses.npy"
+        if method in earlier and kept.is_file() and not (method == "kiss_slam" and args.skip_kiss_slam):
+            everything, seconds[method] = np.load(kept), earlier[method]["seconds"]
+        elif method == "kiss_icp":
+            started = time.perf_counter()
+            everything = kiss_icp_odometry([drive.read_scan(i).xyz for i in range(len(drive))])
+            seconds[method] = time.perf_counter() - started
+            np.save(kept, everything)
+        elif not args.skip_kiss_slam:
+            started = time.perf_counter()
+            everything = kiss_slam_poses(drive.velodyne_dir, kept)
+            seconds[method] = time.perf_counter() - started
+        else:
+            continue
+        estimates[method] = invert(everything[frames[0]]) @ everything[frames]
     for method, loops in (("dfgat", False), ("dfgat_loops", True)):
+        reused = (out / method / "odometry" / "edges.jsonl").is_file() and method in earlier
+        if loops:  # the loops searched afresh each run over the chain's edges (its seconds: the loops')
+            shutil.rmtree(out / method, ignore_errors=True)
+        elif reused:  # the chain imported afresh (the settings may have changed) from its edges' journal
+            journal = (out / method / "odometry" / "edges.jsonl").read_bytes()
+            shutil.rmtree(out / method)
+            (out / method / "odometry").mkdir(parents=True)
+            (out / method / "odometry" / "edges.jsonl").write_bytes(journal)
         started = time.perf_counter()
         estimates[method], summary = dfgat_poses(
             keyframes, out / method, loops, out / "dfgat" if loops else None
         )
-        seconds[method] = time.perf_counter() - started
+        # the chain's edges come from its journal when it was registered before: its seconds are that run's
+        seconds[method] = earlier[method]["seconds"] if reused else time.perf_counter() - started
         if loops:
             extra["loops"] = judge_loops(summary, truth, true_revisits(truth))
 

@@ -39,3 +39,4 @@ registration:
     max_drift_deg_per_100m: 5.0
     max_residual_m: 0.5     # a kept loop edge this far from the settled poses: the worst such one is
     max_residual_deg: 2.0   #   dropped and the graph settled again
+    max_rounds: 10          # the candidates searched again in the poses the verified loops settled

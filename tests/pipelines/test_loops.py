@@ -209,3 +209,35 @@ def pose_gap(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     from dfgat.geometry.se3 import pose_difference
 
     return pose_difference(a, b)
+
+
+def test_the_revisits_a_drifted_chain_hides_are_found_in_the_poses_its_loops_settle(tmp_path):
+    """0.5 deg of yaw off every step bends the way back away from the way out: in the chained poses
+    the last revisits lie beyond the candidate radius; searched again in the poses the first loops
+    settled, every true revisit is closed."""
+    truth = _out_and_back()
+    scans = _world_scans(truth)
+    drift = make_transform(rotation_about_axes(0.0, 0.0, np.radians(0.5)), np.zeros(3))
+    drifted = [truth[0]]
+    for i in range(1, len(truth)):
+        drifted.append(drifted[-1] @ (invert(truth[i - 1]) @ truth[i]) @ drift)
+    base = dict(radius_m=4.0, min_travel_m=20.0, spacing=5, max_drift_share=0.2, max_drift_deg_per_100m=30.0)
+    revisits = revisit_candidates(truth, LoopSettings(**base))
+    found = {}
+    for rounds in (1, 10):
+        (tmp_path / str(rounds)).mkdir()
+        journal = _journal(tmp_path / str(rounds), edges_from(np.stack(drifted), skip=2))
+        found[rounds] = register_drive(
+            scans.__getitem__,
+            len(truth),
+            _TruthRegistration(scans, truth),
+            journal=journal,
+            progress=False,
+            loops=LoopSettings(**base, max_rounds=rounds),
+        )
+    assert len(found[1].loop_edges) < len(revisits), "the chain alone hides some revisits"
+    assert sorted(found[10].loop_edges) == sorted(revisits), "the rounds close every one"
+    errors = {k: np.linalg.norm(o.poses[:, :3, 3] - truth[:, :3, 3], axis=1).mean() for k, o in found.items()}
+    assert errors[10] < errors[1], errors
+    with pytest.raises(ValueError, match="max_rounds=0"):
+        LoopSettings(max_rounds=0)

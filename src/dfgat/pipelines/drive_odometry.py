@@ -17,7 +17,7 @@ import logging
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ import numpy as np
 from dfgat.files.journal import Journal
 from dfgat.geometry.registration import fitness_at, icp
 from dfgat.geometry.se3 import pose_difference
-from dfgat.pipelines.loops import LoopSettings, revisit_candidates, within_drift
+from dfgat.pipelines.loops import LoopSettings, search_loops
 from dfgat.pipelines.pose_graph import edge_disagreement, settle_pose_graph
 
 log = logging.getLogger(__name__)
@@ -293,22 +293,24 @@ def register_drive(
         and e.target != e.source - 1
         and _beyond(edge_disagreement(e, poses), settings.max_disagreement_m, settings.max_disagreement_deg)
     ]
-    candidates = revisit_candidates(poses, loops) if loops is not None else []
     found = dict.fromkeys(LOOP_COUNTS, 0)
     loop_edges: list[Edge] = []
-    if candidates:
-        registered = register_edges(read_scan, candidates, pipeline, settings, journal, progress)
-        for edge in registered.values():
-            if edge.trusted and not within_drift(edge.transformation, poses, edge.source, edge.target, loops):
-                edge = replace(edge, trusted=False, reason="beyond the drift")
-            loop_edges.append(edge)
-        found.update(candidates=len(candidates), verified=sum(e.trusted for e in loop_edges))
+    cache = _Window(read_scan, pipeline, num_scans)  # the graph reads every trusted edge's clouds
+    informations: dict[tuple[int, int], np.ndarray] = {}
+
+    def settle(loop_edges: list[Edge]) -> tuple[np.ndarray, int, list[Edge], list[Edge]]:
+        return settle_pose_graph(poses, edges, loop_edges, cache.scan, settings, loops, informations)
+
+    def register(pairs: list[tuple[int, int]]) -> list[Edge]:
+        return list(register_edges(read_scan, pairs, pipeline, settings, journal, progress).values())
+
+    if loops is not None and loops.enabled:
+        loop_edges, found["candidates"], found["verified"] = search_loops(
+            poses, register, lambda loop_edges: settle(loop_edges)[::3], loops
+        )
     pose_graph, pruned, closed = False, 0, []
     if disagreeing or found["verified"]:
-        cache = _Window(read_scan, pipeline, num_scans)  # the graph reads every trusted edge's clouds
-        poses, pruned, kept, loop_edges = settle_pose_graph(
-            poses, edges, loop_edges, cache.scan, settings, loops
-        )
+        poses, pruned, kept, loop_edges = settle(loop_edges)
         closed = [(e.source, e.target) for e in kept if e.target < e.source - settings.skip]
         found["kept"] = len(closed)
         pose_graph = True

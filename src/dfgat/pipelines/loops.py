@@ -13,17 +13,25 @@ graph, which spreads the drift of the chain along the loop.
     kept        the verified edges the pose graph keeps: its line process prunes, and while a kept
                 loop edge is further than `max_residual_m` / `_deg` from the settled poses, the
                 worst one is dropped and the graph settled again
+    rounds      the candidates are searched again in the poses the verified loops settled: a long
+                drive's chain drifts further than `radius_m` from the places it comes back to, and
+                each closed loop brings the next stretch of the revisit within reach (`max_rounds`)
 
 Loop edges are journalled with the drive's other edges, so a killed run registers none twice.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dfgat.geometry.se3 import invert
+
+if TYPE_CHECKING:
+    from dfgat.pipelines.drive_odometry import Edge
 
 
 @dataclass(frozen=True)
@@ -33,7 +41,8 @@ class LoopSettings:
     max_drift_m: how far a verified loop edge may be from the chained poses (metres, over the
     travel between its scans); max_drift_deg_per_100m: the same in degrees; max_residual_m / _deg:
     how far a loop edge the pose graph kept may be from the settled poses (the worst one beyond is
-    dropped and the graph settled again)."""
+    dropped and the graph settled again); max_rounds: how many times the candidates are searched
+    again in the settled poses (module docstring; 1: in the chained poses alone)."""
 
     enabled: bool = True
     radius_m: float = 10.0
@@ -44,6 +53,7 @@ class LoopSettings:
     max_drift_deg_per_100m: float = 5.0
     max_residual_m: float = 0.5
     max_residual_deg: float = 2.0
+    max_rounds: int = 10
 
     def __post_init__(self) -> None:
         for name in (
@@ -60,6 +70,8 @@ class LoopSettings:
                 raise ValueError(f"{name}={getattr(self, name)}: expected a finite value >= 0")
         if int(self.spacing) != self.spacing or self.spacing < 1:
             raise ValueError(f"spacing={self.spacing}: expected a whole number >= 1")
+        if int(self.max_rounds) != self.max_rounds or self.max_rounds < 1:
+            raise ValueError(f"max_rounds={self.max_rounds}: expected a whole number >= 1")
 
 
 def travelled(poses: np.ndarray) -> np.ndarray:
@@ -104,3 +116,43 @@ def within_drift(
         metres <= settings.max_drift_m + settings.max_drift_share * travel
         and degrees <= settings.max_drift_deg_per_100m * max(travel, 100.0) / 100.0
     )
+
+
+def search_loops(
+    chained: np.ndarray,
+    register: Callable[[list[tuple[int, int]]], list[Edge]],
+    settle: Callable[[list[Edge]], tuple[np.ndarray, list[Edge]]],
+    settings: LoopSettings,
+) -> tuple[list[Edge], int, int]:
+    """The loop edges of a drive in rounds (module docstring): the candidates in the poses so far
+    (the `chained` ones first), registered by `register` (pairs -> edges), verified against the
+    drift, then `settle` (the loop edges so far -> the settled poses, the loop edges as the pose
+    graph judged them) gives the poses of the next round; until a round finds no candidate it has
+    not tried or verifies none, or after `max_rounds`. -> (every loop edge, the candidates tried,
+    those verified)."""
+    poses, loop_edges, tried, verified = chained, [], {}, 0
+    for _ in range(settings.max_rounds):
+        fresh = [(i, j) for i, j in revisit_candidates(poses, settings) if not _tried(tried, i, j, settings)]
+        if not fresh:
+            break
+        verified_before = verified
+        for edge in register(fresh):
+            tried.setdefault(edge.source, []).append(edge)
+            if edge.trusted and not within_drift(
+                edge.transformation, poses, edge.source, edge.target, settings
+            ):
+                edge = replace(edge, trusted=False, reason="beyond the drift")
+                tried[edge.source][-1] = edge
+            verified += edge.trusted
+            loop_edges.append(edge)
+        if verified == verified_before:
+            break
+        poses, loop_edges = settle(loop_edges)
+    return loop_edges, sum(len(edges) for edges in tried.values()), verified
+
+
+def _tried(tried: dict[int, list[Edge]], source: int, target: int, settings: LoopSettings) -> bool:
+    """Whether scan `source` has a verified loop edge, or was tried with a target within `spacing`
+    of `target` (the same place: a candidate is tried again only where the settled poses moved
+    it to another one)."""
+    return any(e.trusted or abs(e.target - target) < settings.spacing for e in tried.get(source, []))

@@ -122,13 +122,15 @@ def settle_pose_graph(
     clouds: Callable[[int], np.ndarray],
     settings: Any,
     loops: LoopSettings | None,
+    informations: dict[tuple[int, int], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, int, list[Edge], list[Edge]]:
     """The pose graph from the chained poses over the drive's edges and its verified loop edges;
     while a verified loop edge (kept or pruned) disagrees with the settled poses beyond the loops'
     bound, the worst of them is dropped (marked untrusted) and the graph settled again from the
     chain: one wrong loop bends the graph, and the line process then prunes the right ones too.
+    `informations`: the edges' information matrices (optimise_pose_graph), kept for the next call.
     -> (poses, edges pruned, edges kept, the loop edges as judged)."""
-    informations: dict[tuple[int, int], np.ndarray] = {}
+    informations = {} if informations is None else informations
     loop_edges = list(loop_edges)
     while True:
         poses, pruned, kept = optimise_pose_graph(chained, edges + loop_edges, clouds, settings, informations)
