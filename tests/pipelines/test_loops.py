@@ -28,6 +28,14 @@ def _out_and_back(steps: int = 30, step_m: float = 2.0) -> np.ndarray:
     return np.stack(out + back)
 
 
+def _drifted(truth: np.ndarray, drift: np.ndarray) -> np.ndarray:
+    """The poses a chain makes of `truth` when every step is off by `drift` (4, 4)."""
+    drifted = [truth[0]]
+    for i in range(1, len(truth)):
+        drifted.append(drifted[-1] @ (invert(truth[i - 1]) @ truth[i]) @ drift)
+    return np.stack(drifted)
+
+
 def _journal(folder, edges: list[Edge]):
     journal = edges_journal(folder, {"drive": "test"})
     with journal.appending() as append:
@@ -109,11 +117,7 @@ def test_a_drifting_chain_is_pulled_back_by_its_loops_and_a_wrong_one_is_pruned(
     scans = _world_scans(truth)
     # the chain drifts: every 2 m step 0.08 deg of yaw off (4 deg per 100 m), which bends the street;
     # a loop sees the bend (a drift along the street, an out-and-back cannot see)
-    drift = make_transform(rotation_about_axes(0.0, 0.0, np.radians(0.08)), np.zeros(3))
-    drifted = [truth[0]]
-    for i in range(1, len(truth)):
-        drifted.append(drifted[-1] @ (invert(truth[i - 1]) @ truth[i]) @ drift)
-    drifted = np.stack(drifted)
+    drifted = _drifted(truth, make_transform(rotation_about_axes(0.0, 0.0, np.radians(0.08)), np.zeros(3)))
     journal = _journal(tmp_path, edges_from(drifted, skip=2))
     settings = LoopSettings(radius_m=4.0, min_travel_m=20.0, spacing=5, max_drift_m=2.0, max_drift_share=0.1)
     candidates = revisit_candidates(chain_poses(len(truth), edges_from(drifted, skip=2))[0], settings)
@@ -184,10 +188,8 @@ def test_a_loop_is_found_at_the_opposite_heading_by_dfgat(synthetic_mini, tmp_pa
     scans = [drive.read_scan(f).xyz.astype(np.float64) for f in out_frames]
     scans += [apply(invert(TURN), drive.read_scan(f).xyz.astype(np.float64)) for f in back_frames]
     drift = make_transform(rotation_about_axes(0.0, 0.0, np.radians(0.5)), np.array([0.0, 0.05, 0.0]))
-    drifted = [truth[0]]
-    for i in range(1, len(truth)):
-        drifted.append(drifted[-1] @ (invert(truth[i - 1]) @ truth[i]) @ drift)
-    journal = _journal(tmp_path, edges_from(np.stack(drifted), skip=2))
+    drifted = _drifted(truth, drift)
+    journal = _journal(tmp_path, edges_from(drifted, skip=2))
     length = travelled(truth)[-1]
     settings = LoopSettings(radius_m=4.0, min_travel_m=0.4 * length, spacing=2)
     pipeline = DFGATRegistration(load_weights())
@@ -200,7 +202,7 @@ def test_a_loop_is_found_at_the_opposite_heading_by_dfgat(synthetic_mini, tmp_pa
     assert turn > 150  # registered at the opposite heading
     error = pose_gap(loop.transformation, invert(truth[loop.target]) @ truth[loop.source])
     assert error[0] < 0.2 and error[1] < 1.0, error
-    before = np.linalg.norm(np.stack(drifted)[-1, :3, 3] - truth[-1, :3, 3])
+    before = np.linalg.norm(drifted[-1, :3, 3] - truth[-1, :3, 3])
     after = np.linalg.norm(odometry.poses[-1, :3, 3] - truth[-1, :3, 3])
     assert after < before / 2, (before, after)
 
@@ -217,16 +219,13 @@ def test_the_revisits_a_drifted_chain_hides_are_found_in_the_poses_its_loops_set
     settled, every true revisit is closed."""
     truth = _out_and_back()
     scans = _world_scans(truth)
-    drift = make_transform(rotation_about_axes(0.0, 0.0, np.radians(0.5)), np.zeros(3))
-    drifted = [truth[0]]
-    for i in range(1, len(truth)):
-        drifted.append(drifted[-1] @ (invert(truth[i - 1]) @ truth[i]) @ drift)
+    drifted = _drifted(truth, make_transform(rotation_about_axes(0.0, 0.0, np.radians(0.5)), np.zeros(3)))
     base = dict(radius_m=4.0, min_travel_m=20.0, spacing=5, max_drift_share=0.2, max_drift_deg_per_100m=30.0)
     revisits = revisit_candidates(truth, LoopSettings(**base))
     found = {}
     for rounds in (1, 10):
         (tmp_path / str(rounds)).mkdir()
-        journal = _journal(tmp_path / str(rounds), edges_from(np.stack(drifted), skip=2))
+        journal = _journal(tmp_path / str(rounds), edges_from(drifted, skip=2))
         found[rounds] = register_drive(
             scans.__getitem__,
             len(truth),
