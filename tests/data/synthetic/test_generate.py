@@ -428,3 +428,19 @@ def test_birds_eye_picture(dataset, tmp_path: Path) -> None:
     assert not (image == LINK_COLOUR).all(axis=2).any()
     linked = render_birds_eye(root, 0, tmp_path / "linked.png", scans=3, links=[(9, 0)])
     assert (np.asarray(o3d.io.read_image(filename=str(linked))) == LINK_COLOUR).all(axis=2).sum() > 20
+
+
+def test_a_street_of_facades_alone_has_no_trees_bushes_or_cars() -> None:
+    """Densities and probabilities of 0 (the feature-poor drives of bench/loop_drive.py) leave the
+    streets and buildings and place nothing else."""
+    bare = build_scene(
+        seed=5,
+        extent_m=150.0,
+        parked_car_probability=0.0,
+        street_tree_probability=0.0,
+        yard_tree_density_per_ha=0.0,
+        bush_density_per_ha=0.0,
+    )
+    names = {MATERIALS[mesh.material].name for mesh in bare.meshes}
+    assert {"asphalt", "concrete", "glass"} <= names and not {"vegetation", "bark"} & names
+    assert bare.num_triangles < build_scene(seed=5, extent_m=150.0).num_triangles

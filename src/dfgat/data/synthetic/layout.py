@@ -145,6 +145,8 @@ class Occupancy:
     def point_cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """points (N, 2) -> their cells, or None when any lies outside the grid."""
         index = np.floor((points + self.half) / OCCUPANCY_CELL_M).astype(int)
+        if len(index) == 0:  # nothing to place (a density of 0: a street without trees or bushes)
+            return index[:, 0], index[:, 1]
         if index.min() < 0 or index.max() >= self.cells:
             return None
         return index[:, 0], index[:, 1]
