@@ -19,7 +19,8 @@ the positions after the rigid alignment that minimises it, as % of the path), re
 between consecutive keyframes (median cm and deg), seconds; and for dfgat_loops the loops kept
 against the true revisits (keyframes the candidate rule would pair by the true poses): recall, and
 the kept loop edges whose pose is off the truth by more than 0.5 m or 2 deg (wrong ones). A table
-in Markdown and OUT/NAME/results.json. Run again, a drive keeps its KISS poses and dfgat's chain (and
+in Markdown, OUT/NAME/results.json, and the maps seen from above (OUT/NAME/map_chain.png, and
+map_loops.png with the kept loop edges drawn). Run again, a drive keeps its KISS poses and dfgat's chain (and
 their seconds); dfgat's loops are searched afresh.
 """
 
@@ -249,6 +250,17 @@ def main() -> int:
         seconds[method] = earlier[method]["seconds"] if reused else time.perf_counter() - started
         if loops:
             extra["loops"] = judge_loops(summary, truth, true_revisits(truth))
+
+    # the two maps seen from above: the chain's, and the loops' with their edges drawn
+    from dfgat.viz.birdseye import render_birds_eye
+
+    for method, png in (("dfgat", "map_chain.png"), ("dfgat_loops", "map_loops.png")):
+        links = (
+            [tuple(p) for p in summary["registration"].get("loop_edges", [])]
+            if method == "dfgat_loops"
+            else []
+        )
+        render_birds_eye(out / method, 0, out / png, scans=120, metres_per_pixel=0.5, links=links)
 
     rows = {}
     for method, estimate in estimates.items():
