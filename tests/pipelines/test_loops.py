@@ -5,6 +5,8 @@ that registers no edge twice."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -240,3 +242,33 @@ def test_the_revisits_a_drifted_chain_hides_are_found_in_the_poses_its_loops_set
     assert errors[10] < errors[1], errors
     with pytest.raises(ValueError, match="max_rounds=0"):
         LoopSettings(max_rounds=0)
+
+
+def test_the_loops_close_across_a_scan_whose_edges_cannot_be_trusted(tmp_path):
+    """Scan 3's two edges and the edge over it (4 -> 2) fail the trust rule (the chain poses scan 3 by
+    its edge to scan 2 all the same): the pose graph keeps that edge as a weak link, else it is in
+    two pieces, which Open3D does not optimise at all, and the loops of the way back move nothing."""
+    truth = _out_and_back()
+    scans = _world_scans(truth)
+    drifted = _drifted(truth, make_transform(rotation_about_axes(0.0, 0.0, np.radians(0.3)), np.zeros(3)))
+    edges = [
+        replace(e, trusted=False, reason="ICP fitness 0.2 < 0.3")
+        if e.source == 3 or (e.source, e.target) == (4, 2)
+        else e
+        for e in edges_from(drifted, skip=2)
+    ]
+    settings = LoopSettings(
+        radius_m=4.0, min_travel_m=20.0, spacing=5, max_drift_share=0.2, max_drift_deg_per_100m=30.0
+    )
+    odometry = register_drive(
+        scans.__getitem__,
+        len(truth),
+        _TruthRegistration(scans, truth),
+        journal=_journal(tmp_path, edges),
+        progress=False,
+        loops=settings,
+    )
+    assert odometry.posed["untrusted"] == 1 and odometry.loops["kept"] >= 4, odometry.loops
+    before = np.linalg.norm(drifted[:, :3, 3] - truth[:, :3, 3], axis=1).mean()
+    after = np.linalg.norm(odometry.poses[:, :3, 3] - truth[:, :3, 3], axis=1).mean()
+    assert after < before / 2, (before, after)

@@ -19,6 +19,10 @@ from dfgat.geometry.registration import to_open3d, voxel_downsample
 from dfgat.geometry.se3 import invert, pose_difference
 from dfgat.pipelines.loops import LoopSettings
 
+# the information of an untrusted edge the graph needs to stay in one piece (`_weak_links`), relative
+# to what its clouds give
+WEAK_LINK_INFORMATION = 0.01
+
 if TYPE_CHECKING:
     from dfgat.pipelines.drive_odometry import Edge
 
@@ -72,8 +76,9 @@ def optimise_pose_graph(
         graph.nodes.append(registration.PoseGraphNode(np.asarray(pose, dtype=np.float64)))
     distance = settings.icp_distances[-1]
     used = [e for e in edges if e.trusted]
+    weak = _weak_links(edges)
     informations = {} if informations is None else informations
-    for edge in used:
+    for edge in used + weak:
         information = informations.get((edge.source, edge.target))
         if information is None:
             source = to_open3d(voxel_downsample(clouds(edge.source), distance / 3.0))
@@ -90,7 +95,9 @@ def optimise_pose_graph(
             informations[(edge.source, edge.target)] = information
         # a skip edge may be wrong (the line process weighs and prunes it); a loop edge is judged
         # before (`_settle`): as an uncertain edge far from a drifted chain it would get no weight
-        uncertain = edge.source - settings.skip <= edge.target < edge.source - 1
+        uncertain = edge.source - settings.skip <= edge.target < edge.source - 1 and edge.trusted
+        if not edge.trusted:
+            information = information * WEAK_LINK_INFORMATION
         graph.edges.append(
             registration.PoseGraphEdge(
                 edge.source, edge.target, edge.transformation, information, uncertain=uncertain
@@ -112,7 +119,23 @@ def optimise_pose_graph(
     optimised = invert(optimised[0]) @ optimised  # scan 0 stays the frame
     kept_pairs = {(int(e.source_node_id), int(e.target_node_id)) for e in graph.edges}
     kept = [e for e in used if (e.source, e.target) in kept_pairs]
-    return optimised, len(used) - len(graph.edges), kept
+    return optimised, len(used) + len(weak) - len(graph.edges), kept
+
+
+def _weak_links(edges: list[Edge]) -> list[Edge]:
+    """The untrusted edges that keep the graph in one piece: for every scan with no trusted edge to
+    an earlier one, its edge to the nearest earlier scan (the one the chain posed it by). Open3D
+    does not optimise a graph in pieces at all (it warns and leaves every pose as it was), and a
+    drive's loops must still close across one bad edge; such an edge enters with a hundredth of its
+    information, so that a loop's correction bends the chain there rather than elsewhere."""
+    sources = {e.source for e in edges}
+    anchored = {e.source for e in edges if e.trusted and e.target < e.source}
+    nearest: dict[int, Edge] = {}
+    for edge in edges:
+        if edge.source not in anchored and edge.target < edge.source:
+            if edge.source not in nearest or edge.target > nearest[edge.source].target:
+                nearest[edge.source] = edge
+    return [nearest[source] for source in sorted(sources - anchored) if source in nearest]
 
 
 def settle_pose_graph(
