@@ -36,7 +36,7 @@ solver: ransac      # which solver picks among them: ransac | robin_gnc (KISS-Ma
 ransac_iterations: 50000  # RANSAC's hypotheses at most...
 ransac_confidence: 0.999  # ...stopped early when more draws are pointless at this confidence
 dense:
-  samples: 5000     # points of each scan the dense matches are taken among
+  samples: 2000     # points of each scan the dense matches are taken among (docs/benchmarks.md, "Speed")
   sampler: voxel    # voxel (an even grid) | fps (farthest points) | score (highest detection scores)
   ratio: 1.0        # Lowe's ratio test on top of the mutual check; 1.0 = off
 pose_matches: 128   # the matcher's candidates: the most confident assignment rows (0 = the mutual matches only)

@@ -26,7 +26,7 @@ registration:
   max_disagreement_m: 0.2   # a skip edge this far from the chained poses calls the pose graph
   max_disagreement_deg: 1.0
   edge_prune_threshold: 0.25
-  max_icp_move_m: 0.5       # an edge's ICP moving dfgat's pose further than this is not taken: a sparse
+  max_icp_move_m: 0.15      # an edge's ICP moving dfgat's pose further than this is not taken: a sparse
   max_icp_move_deg: 2.0     #   sensor's rings snap onto the rings before (dfgat's pose kept, fit measured there)
   deterministic: false      # dfgat's own ICP and fixed-order sums: a drive repeats bit for bit (--deterministic)
   loops:                    # loop closures (dfgat.pipelines.loops; --no-loops switches them off)

@@ -169,8 +169,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--dense-samples",
         type=int,
-        default=5000,
-        help="points of each scan the dense candidates are taken among (default: 5000)",
+        default=2000,
+        help="points of each scan the dense candidates are taken among (default: 2000)",
     )
     parser.add_argument("--out", default=None, help="write PREFIX.txt, PREFIX.npy and PREFIX.kitti.txt")
     parser.add_argument("--gt", default=None, help="reference transform (4x4 or KITTI row) for RTE/RRE")

@@ -26,7 +26,7 @@ class DenseSettings:
     or 'score'; `dfgat.geometry.dense_matching`), mutual nearest neighbours of their descriptors,
     Lowe's `ratio` test on top when below 1."""
 
-    samples: int = 5000
+    samples: int = 2000
     sampler: str = "voxel"
     ratio: float = 1.0
 

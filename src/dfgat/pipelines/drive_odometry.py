@@ -58,7 +58,7 @@ class DriveOdometrySettings:
     max_disagreement_deg: float = 1.0
     edge_prune_threshold: float = 0.25
     deterministic: bool = False
-    max_icp_move_m: float = 0.5
+    max_icp_move_m: float = 0.15
     max_icp_move_deg: float = 2.0
 
     def __post_init__(self) -> None:
