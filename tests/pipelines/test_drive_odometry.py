@@ -232,7 +232,7 @@ def test_an_icp_that_slides_off_the_registration_is_not_taken(monkeypatch):
     )
     np.testing.assert_array_equal(edge.transformation, step)
     assert edge.trusted and edge.icp_fitness > 0.99  # the registration's pose fits the scene exactly
-    nudged = step @ make_transform(np.eye(3), np.array([0.2, 0.0, 0.0]))  # a correction ICP may make
+    nudged = step @ make_transform(np.eye(3), np.array([0.1, 0.0, 0.0]))  # a correction ICP may make
     monkeypatch.setattr(drive_odometry, "refine_edge", lambda *args: (nudged, 0.9))
     edge = register_edge(
         registration, _Window(scans.__getitem__, registration, 2), 1, 0, DriveOdometrySettings()

@@ -61,6 +61,14 @@ def _estimate_normals(cloud: open3d.geometry.PointCloud, voxel_size: float) -> o
     return cloud
 
 
+def icp_cloud(xyz: np.ndarray, voxel_size: float, normals: bool) -> open3d.geometry.PointCloud:
+    """xyz (N, 3) as `icp` prepares it: voxelised at `voxel_size`, with point-to-plane's normals
+    when `normals` (a target's; a source's are never read). For a caller that refines many pairs
+    of the same scans (a drive's edges) and prepares each scan once."""
+    cloud = to_open3d(voxel_downsample(xyz, voxel_size))
+    return _estimate_normals(cloud, voxel_size) if normals else cloud
+
+
 def icp(
     source_xyz: np.ndarray,
     target_xyz: np.ndarray,
@@ -72,12 +80,15 @@ def icp(
     relative_fitness: float = 1e-6,
     relative_rmse: float = 1e-6,
     deterministic: bool = False,
+    clouds: tuple[open3d.geometry.PointCloud, open3d.geometry.PointCloud] | None = None,
 ) -> IcpResult:
     """Refine `init` (source -> target, (4, 4)) with Open3D ICP on optionally voxelised clouds.
 
-    method: 'point_to_point' or 'point_to_plane' (normals from a hybrid radius search, 3 voxels or 0.3 m).
-    deterministic: point-to-plane by `deterministic_point_to_plane_icp` instead (the same result
-    bit for bit on every run and thread count, where Open3D's parallel sums vary in the last bits).
+    method: 'point_to_point' or 'point_to_plane' (the target's normals from a hybrid radius search,
+    3 voxels or 0.3 m). deterministic: point-to-plane by `deterministic_point_to_plane_icp` instead
+    (the same result bit for bit on every run and thread count, where Open3D's parallel sums vary in
+    the last bits). clouds: the (source, target) already prepared by `icp_cloud` at `voxel_size`
+    (the target with normals for point-to-plane), in place of the arrays (not with `deterministic`).
     """
     if deterministic:
         if method != "point_to_plane":
@@ -92,13 +103,16 @@ def icp(
             relative_fitness,
             relative_rmse,
         )
-    source = to_open3d(voxel_downsample(source_xyz, voxel_size))
-    target = to_open3d(voxel_downsample(target_xyz, voxel_size))
+    if clouds is None:
+        source = icp_cloud(source_xyz, voxel_size, normals=False)
+        target = icp_cloud(target_xyz, voxel_size, normals=method == "point_to_plane")
+    else:
+        source, target = clouds
     if method == "point_to_point":
         estimation = _registration().TransformationEstimationPointToPoint(with_scaling=False)
     elif method == "point_to_plane":
-        for cloud in (source, target):
-            _estimate_normals(cloud, voxel_size)
+        if not target.has_normals():
+            raise ValueError("point-to-plane ICP needs the target's normals: icp_cloud(..., normals=True)")
         estimation = _registration().TransformationEstimationPointToPlane()
     else:
         raise ValueError(f"icp method {method!r}: expected 'point_to_point' or 'point_to_plane'")

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from dfgat.files.journal import Journal
-from dfgat.geometry.registration import fitness_at, icp
+from dfgat.geometry.registration import fitness_at, icp, icp_cloud
 from dfgat.geometry.se3 import pose_difference
 from dfgat.pipelines.loops import LoopSettings, search_loops
 from dfgat.pipelines.pose_graph import edge_disagreement, settle_pose_graph
@@ -147,21 +147,28 @@ def refine_edge(
     start: np.ndarray,
     distances: tuple[float, ...],
     deterministic: bool = False,
+    clouds: Callable[[str, float], Any] | None = None,
 ) -> tuple[np.ndarray, float]:
     """Point-to-plane ICP rounds from `start` (src -> ref), one per correspondence distance, each on
     clouds voxelised at a third of it -> (the pose, the last round's ICP fitness); `deterministic`:
-    dfgat's own ICP, the same bits on every run."""
+    dfgat's own ICP, the same bits on every run; `clouds`: ('source' | 'target', voxel) -> that scan
+    prepared by `icp_cloud` (kept by the caller: a drive's scan serves four edges at every scale)."""
     transformation, icp_fitness = np.asarray(start, dtype=np.float64), 0.0
     for distance in distances:
+        voxel = distance / 3.0
+        prepared = (
+            None if clouds is None or deterministic else (clouds("source", voxel), clouds("target", voxel))
+        )
         result = icp(
             src_xyz,
             ref_xyz,
             init=transformation,
             max_correspondence_distance=distance,
             max_iteration=50,
-            voxel_size=distance / 3.0,
+            voxel_size=voxel,
             method="point_to_plane",
             deterministic=deterministic,
+            clouds=prepared,
         )
         transformation, icp_fitness = result.transformation, result.fitness
     return transformation, icp_fitness
@@ -199,6 +206,7 @@ class _Window:
         self.read_scan, self.pipeline, self.size = read_scan, pipeline, size
         self.points: dict[int, np.ndarray] = {}
         self.described: dict[int, Any] = {}
+        self.prepared: dict[tuple[int, float, bool], Any] = {}
 
     def scan(self, index: int) -> np.ndarray:
         if index not in self.points:
@@ -206,6 +214,15 @@ class _Window:
             for old in [k for k in self.points if k < index - self.size]:
                 del self.points[old]
         return self.points[index]
+
+    def icp_cloud(self, index: int, voxel: float, normals: bool) -> Any:
+        """Scan `index` voxelised for ICP at `voxel` (with its normals when a target), prepared once."""
+        key = (index, voxel, normals)
+        if key not in self.prepared:
+            self.prepared[key] = icp_cloud(self.scan(index), voxel, normals)
+            for old in [k for k in self.prepared if k[0] < index - self.size]:
+                del self.prepared[old]
+        return self.prepared[key]
 
     def description(self, index: int) -> Any:
         if index not in self.described:
@@ -225,7 +242,12 @@ def register_edge(
     result = pipeline.pose(pipeline.match(src, ref), src, ref)
     reasons = list(pipeline.untrusted_reasons(result, src_xyz, ref_xyz))
     transformation, icp_fitness = refine_edge(
-        src_xyz, ref_xyz, result.transformation, settings.icp_distances, settings.deterministic
+        src_xyz,
+        ref_xyz,
+        result.transformation,
+        settings.icp_distances,
+        settings.deterministic,
+        lambda role, voxel: window.icp_cloud(source if role == "source" else target, voxel, role == "target"),
     )
     if _beyond(
         pose_difference(transformation, result.transformation),
