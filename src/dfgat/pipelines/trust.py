@@ -28,9 +28,7 @@ def untrusted_reasons(
     backbone's voxel size, or fewer than `min_inliers` candidates behind the pose."""
     reasons = []
     for name, scan in (("source", src_scan), ("target", ref_scan)):
-        voxels = len(
-            np.unique(np.floor(np.asarray(scan, dtype=np.float64) / voxel_size).astype(np.int64), axis=0)
-        )
+        voxels = occupied_voxels(scan, voxel_size)
         if voxels < MIN_VOXELS:
             reasons.append(
                 f"the {name} scan fills {voxels} voxels of {voxel_size:g} m, at least {MIN_VOXELS} expected"
@@ -40,3 +38,17 @@ def untrusted_reasons(
             f"the pose rests on {result.num_inliers} inlier correspondences, at least {min_inliers} expected"
         )
     return reasons
+
+
+def occupied_voxels(scan: np.ndarray, voxel_size: float) -> int:
+    """How many cubic cells of `voxel_size` the points (N, 3) occupy. One int64 key per cell, so a
+    1-D unique (a row unique of a 100k-point scan sorts ten times longer, and a drive checks every
+    scan in four edges)."""
+    cells = np.floor(np.asarray(scan, dtype=np.float64).reshape(-1, 3) / voxel_size).astype(np.int64)
+    if len(cells) == 0:
+        return 0
+    cells -= cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    if np.prod(extent.astype(np.float64)) >= 2.0**62:  # a grid too large for one key per cell
+        return len(np.unique(cells, axis=0))
+    return len(np.unique((cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]))
