@@ -194,7 +194,8 @@ def main() -> int:
     name = f"{args.route}_{args.sensor}_{args.frames}_s{args.seed}"
     name += "_poor" if args.feature_poor else ""
     name += f"_noise{args.range_noise:g}" if args.range_noise is not None else ""
-    out = args.out / name
+    out_name = name + (f"_kf{args.keyframe_every}" if args.keyframe_every != 5 else "")
+    out = args.out / out_name  # the drive is synthesised once (`name`), posed per keyframe spacing
     out.mkdir(parents=True, exist_ok=True)
     root = synthesise(
         name, args.route, args.sensor, args.frames, args.seed, args.feature_poor, args.range_noise
@@ -277,10 +278,10 @@ def main() -> int:
     extra["loops_moved_cm"] = 100.0 * float(
         np.linalg.norm(estimates["dfgat_loops"][:, :3, 3] - estimates["dfgat"][:, :3, 3], axis=1).max()
     )
-    results = {"drive": name, "keyframes": len(frames), "path_m": path, "methods": rows, **extra}
+    results = {"drive": out_name, "keyframes": len(frames), "path_m": path, "methods": rows, **extra}
     (out / "results.json").write_text(json.dumps(results, indent=2))
     print(
-        f"\n{name}: {len(frames)} keyframes (every {args.keyframe_every}th of {len(drive)} scans), path {path:.0f} m"
+        f"\n{out_name}: {len(frames)} keyframes (every {args.keyframe_every}th of {len(drive)} scans), path {path:.0f} m"
     )
     print("| method | ATE (m) | ATE (% of path) | RPE (cm / deg) | s |\n|---|---:|---:|---|---:|")
     for method, row in rows.items():
