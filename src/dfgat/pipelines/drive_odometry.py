@@ -199,8 +199,9 @@ def chain_poses(num_scans: int, edges: list[Edge]) -> tuple[np.ndarray, dict[str
 
 
 class _Window:
-    """The last few scans, read and described once each: the raw points (for ICP) and what the
-    pipeline describes (for the matcher)."""
+    """The last few scans, read and described once each: the raw points, what the pipeline
+    describes (for the matcher) and the clouds ICP refines on (voxelised per scale, a target's with
+    its normals)."""
 
     def __init__(self, read_scan: Callable[[int], np.ndarray], pipeline: Any, size: int):
         self.read_scan, self.pipeline, self.size = read_scan, pipeline, size
