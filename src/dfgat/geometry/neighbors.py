@@ -20,11 +20,8 @@ def grid_subsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
     if len(points) == 0:
         return np.zeros((0, 3), dtype=np.float32)
     cells = np.floor(points / voxel_size).astype(np.int64)
-    cells -= cells.min(axis=0)
-    extent = cells.max(axis=0) + 1
-    if np.prod(extent.astype(np.float64)) < 2.0**62:
-        # one int64 key per cell, ordered like the (x, y, z) rows: a 1-D unique sorts far faster
-        keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
+    keys = cell_keys(cells)
+    if keys is not None:
         _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     else:  # a grid too large for one int64 key per cell
         _, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
@@ -33,6 +30,17 @@ def grid_subsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
         [np.bincount(inverse, weights=points[:, axis], minlength=len(counts)) for axis in range(3)], axis=1
     )
     return (sums / counts[:, None]).astype(np.float32)
+
+
+def cell_keys(cells: np.ndarray) -> np.ndarray | None:
+    """Integer cells (N, 3) -> one int64 key per cell (N,), ordered like the (x, y, z) rows, so that
+    a 1-D unique stands in for a row unique (it sorts far faster); None when the grid is too large
+    for one int64 key per cell."""
+    cells = cells - cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    if np.prod(extent.astype(np.float64)) >= 2.0**62:
+        return None
+    return (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
 
 
 def radius_neighbors(

@@ -320,16 +320,30 @@ def register_drive(
     loop_edges: list[Edge] = []
     cache = _Window(read_scan, pipeline, num_scans)  # the graph reads every trusted edge's clouds
     informations: dict[tuple[int, int], np.ndarray] = {}
+    last: list[Any] = []  # [the loop edges last settled, the result]
 
     def settle(loop_edges: list[Edge]) -> tuple[np.ndarray, int, list[Edge], list[Edge]]:
-        return settle_pose_graph(poses, edges, loop_edges, cache.scan, settings, loops, informations)
+        # the last round of the loop search settles the same loop edges the drive's graph then does
+        same = (
+            bool(last)
+            and len(last[0]) == len(loop_edges)
+            and all(a is b for a, b in zip(last[0], loop_edges))
+        )
+        if not same:
+            result = settle_pose_graph(poses, edges, loop_edges, cache.scan, settings, loops, informations)
+            last[:] = [list(loop_edges), result]
+        return last[1]
+
+    def settled_poses(loop_edges: list[Edge]) -> tuple[np.ndarray, list[Edge]]:
+        poses_now, _, _, judged = settle(loop_edges)
+        return poses_now, judged
 
     def register(pairs: list[tuple[int, int]]) -> list[Edge]:
         return list(register_edges(read_scan, pairs, pipeline, settings, journal, progress).values())
 
     if loops is not None and loops.enabled:
         loop_edges, found["candidates"], found["verified"] = search_loops(
-            poses, register, lambda loop_edges: settle(loop_edges)[::3], loops
+            poses, register, settled_poses, loops
         )
     pose_graph, pruned, closed = False, 0, []
     if disagreeing or found["verified"]:

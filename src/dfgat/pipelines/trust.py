@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dfgat.geometry.neighbors import cell_keys
 from dfgat.pipelines.poses import RegistrationResult
 
 # a pose resting on fewer inlier candidates, or scans with fewer occupied voxels, is not to be
@@ -41,14 +42,11 @@ def untrusted_reasons(
 
 
 def occupied_voxels(scan: np.ndarray, voxel_size: float) -> int:
-    """How many cubic cells of `voxel_size` the points (N, 3) occupy. One int64 key per cell, so a
-    1-D unique (a row unique of a 100k-point scan sorts ten times longer, and a drive checks every
+    """How many cubic cells of `voxel_size` the points (N, 3) occupy, by one key per cell
+    (`cell_keys`: a row unique of a 100k-point scan sorts ten times longer, and a drive checks every
     scan in four edges)."""
     cells = np.floor(np.asarray(scan, dtype=np.float64).reshape(-1, 3) / voxel_size).astype(np.int64)
     if len(cells) == 0:
         return 0
-    cells -= cells.min(axis=0)
-    extent = cells.max(axis=0) + 1
-    if np.prod(extent.astype(np.float64)) >= 2.0**62:  # a grid too large for one key per cell
-        return len(np.unique(cells, axis=0))
-    return len(np.unique((cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]))
+    keys = cell_keys(cells)
+    return len(np.unique(cells, axis=0)) if keys is None else len(np.unique(keys))
