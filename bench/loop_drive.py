@@ -53,7 +53,14 @@ FEATURE_POOR = {
 
 
 def synthesise(
-    name: str, route: str, sensor: str, frames: int, seed: int, feature_poor: bool, range_noise: float | None
+    name: str,
+    route: str,
+    sensor: str,
+    frames: int,
+    seed: int,
+    feature_poor: bool,
+    range_noise: float | None,
+    motion_skew: bool = False,
 ) -> Path:
     root = REPO / "data" / "loop_drives" / name
     command = [
@@ -72,6 +79,8 @@ def synthesise(
         command += [f"+data.generator.scene.{key}={value}" for key, value in FEATURE_POOR.items()]
     if range_noise is not None:
         command.append(f"sensor.range_noise_std={range_noise}")
+    if motion_skew:
+        command.append("data.generator.motion_skew=true")
     subprocess.run(command, check=True, cwd=REPO)
     return root
 
@@ -183,6 +192,11 @@ def main() -> int:
     parser.add_argument("--keyframe-every", type=int, default=5, help="dfgat poses every N-th scan")
     parser.add_argument("--feature-poor", action="store_true", help="streets of facades alone")
     parser.add_argument("--range-noise", type=float, help="the sensor's range noise (m, 1 sigma)")
+    parser.add_argument(
+        "--motion-skew",
+        action="store_true",
+        help="scans not deskewed: each column fired from the pose at its time in the 0.1 s sweep",
+    )
     parser.add_argument("--skip-kiss-slam", action="store_true")
     parser.add_argument("--out", type=Path, default=REPO / "logs" / "loops")
     args = parser.parse_args()
@@ -194,11 +208,19 @@ def main() -> int:
     name = f"{args.route}_{args.sensor}_{args.frames}_s{args.seed}"
     name += "_poor" if args.feature_poor else ""
     name += f"_noise{args.range_noise:g}" if args.range_noise is not None else ""
+    name += "_skew" if args.motion_skew else ""
     out_name = name + (f"_kf{args.keyframe_every}" if args.keyframe_every != 5 else "")
     out = args.out / out_name  # the drive is synthesised once (`name`), posed per keyframe spacing
     out.mkdir(parents=True, exist_ok=True)
     root = synthesise(
-        name, args.route, args.sensor, args.frames, args.seed, args.feature_poor, args.range_noise
+        name,
+        args.route,
+        args.sensor,
+        args.frames,
+        args.seed,
+        args.feature_poor,
+        args.range_noise,
+        args.motion_skew,
     )
     drive = KittiOdometry(root)[0]
     truth_all = invert(drive.lidar_poses[0]) @ drive.lidar_poses

@@ -7,7 +7,7 @@ every sampled match within `distance` after the fit) and counted by its inliers 
 Like Open3D, the winner is then chosen by geometric overlap: the share of all source points with a
 reference point within `distance` (a wrong pose can gather a few chance match inliers, it rarely
 overlaps the clouds); only the few hypotheses of a batch with the most match inliers are scored that
-way, which keeps the cost of a batch at a handful of KD-tree queries. The best (largest overlap, then
+way, in one KD-tree query of their moved clouds (which keeps a batch cheap). The best (largest overlap, then
 lowest RMSE, then first drawn) is refitted on its match inliers when that does not lose overlap. The loop stops at
 `max_iteration` hypotheses or when the best inlier share w makes more draws pointless at `confidence`
 (k >= log(1 - confidence) / log(1 - w^3), Open3D's rule). Arithmetic is float64 elementwise numpy (no
@@ -94,12 +94,18 @@ def ransac_on_correspondences(
     src, ref = src_points[correspondences[:, 0]], ref_points[correspondences[:, 1]]
     ref_tree = cKDTree(ref_points)
 
-    def overlap(transform: np.ndarray) -> tuple[int, float]:
-        """(source points within `distance` of a reference point, their RMSE) under `transform`."""
-        moved = (transform[:3, :3] * src_points[:, None, :]).sum(axis=2) + transform[:3, 3]
-        gaps, _ = ref_tree.query(moved, distance_upper_bound=distance)
-        close = gaps[np.isfinite(gaps)]
-        return len(close), float(np.sqrt((close**2).mean())) if len(close) else 0.0
+    def overlaps(transforms: np.ndarray) -> list[tuple[int, float]]:
+        """(H, 4, 4) -> per transform (source points within `distance` of a reference point, their
+        RMSE). One tree query for all H (split over the cores: each point's answer is the same on any
+        thread count), the sums row by row as for one transform."""
+        moved = (transforms[:, None, :3, :3] * src_points[None, :, None, :]).sum(axis=3)
+        moved += transforms[:, None, :3, 3]
+        gaps, _ = ref_tree.query(moved.reshape(-1, 3), distance_upper_bound=distance, workers=-1)
+        found = []
+        for row in gaps.reshape(len(transforms), len(src_points)):
+            close = row[np.isfinite(row)]
+            found.append((len(close), float(np.sqrt((close**2).mean())) if len(close) else 0.0))
+        return found
 
     rng = np.random.default_rng(0 if seed is None else seed)
     best: tuple[int, float, float, np.ndarray] | None = None  # (overlap, -rmse, inlier share, transform)
@@ -126,8 +132,8 @@ def ransac_on_correspondences(
         inliers = np.where(sampled_ok, (residuals < distance).sum(axis=1), 0)
         # the batch's hypotheses with the most match inliers (ties: first drawn), scored by overlap
         order = np.lexsort((np.arange(len(keep)), -inliers))[:OVERLAP_CANDIDATES]
-        for index in order[inliers[order] > 0]:
-            covered, rmse = overlap(transforms[index])
+        scored = order[inliers[order] > 0]
+        for index, (covered, rmse) in zip(scored, overlaps(transforms[scored])):
             candidate = (covered, -rmse, inliers[index] / count, transforms[index])
             if best is None or candidate[:2] > best[:2]:
                 best = candidate
@@ -143,7 +149,7 @@ def ransac_on_correspondences(
     # refit on the best hypothesis' match inliers, kept only when it does not lose overlap
     inlier = _residuals(transform[None], src, ref)[0] < distance
     refit = batched_kabsch(src[inlier][None], ref[inlier][None])[0]
-    if overlap(refit)[0] >= best[0]:
+    if overlaps(refit[None])[0][0] >= best[0]:
         transform = refit
     residuals = _residuals(transform[None], src, ref)[0]
     inlier = residuals < distance
