@@ -3,13 +3,15 @@
 # the campaign's drives (data=synthetic_campaign sensor=campaign: streets of the spinning presets and
 # the rosette, indoor storeys of the solid-state grid, the rosette and the wide-field heads, sensors
 # randomised), their pairs by predicted overlap (protocol=campaign), then the backbone warm-started
-# from the shipped one (experiment=backbone_campaign, 12 of its 24 epochs of 1,600 pairs: about 3.3
+# from the shipped one (experiment=backbone_campaign, 10 of its 24 epochs of 1,600 pairs: about 2.5
 # hours on 2 CPU cores, run in chunks: a killed run resumes from its last.ckpt and repeats the run
 # that was not killed, epoch for epoch). `backbone_max_time` caps the backbone's total time over all its chunks.
 # Then the matcher on the new backbone's keypoints (experiment=matcher_campaign: warm-started from the
 # shipped matcher, the balanced gap loss, no fixed length: the learning rate drops and the run stops
-# when val F1 stops rising), once at 256 and once at 512 keypoints; the one whose best checkpoint
-# registers more val pairs is bundled with the backbone (`out`), and the bundle is evaluated.
+# when val F1 stops rising) at 512 keypoints, bundled with the backbone (`out`), and the bundle is
+# evaluated. The first run (2026-12-23/24, lost with its machine at the matcher's epoch 14) trained
+# 256 keypoints too: its best val success 88.9 % against 512's 92.6 % (synthetic campaign val pairs),
+# so the rerun trains 512 only; a bundle_best step still records the choice.
 #   nohup dfgat-recipe recipe=campaign > logs/campaign/recipe.log 2>&1 &     # again after a stop: it resumes
 #   python bench/campaign_curve.py logs/campaign                             # the val curve so far
 name: campaign
@@ -31,9 +33,10 @@ steps:
   backbone:
     title: backbone warm-started from the shipped one (max_time ${backbone_max_time})
     stage: train_backbone
-    # 12 of the experiment's 24 epochs: stopped at epoch 11 (19,200 steps), the val curve flat since
-    # epoch 5 (docs/benchmarks.md, "Training in progress"), the time given to the matcher instead
-    overrides: [experiment=backbone_campaign, "+trainer.max_time=${backbone_max_time}", trainer.max_epochs=12,
+    # 10 of the experiment's 24 epochs: the first run's val curve was flat from epoch 5 and its best
+    # checkpoint epoch 9 (98.3 %; epochs 10 and 11 scored 93.3 and 91.7 %; docs/benchmarks.md,
+    # "Training in progress"), so the rerun stops after epoch 9 and gives the time to the matcher
+    overrides: [experiment=backbone_campaign, "+trainer.max_time=${backbone_max_time}", trainer.max_epochs=10,
                 test=false]
   backbone_bundle:
     title: the new backbone under the shipped matcher (the curve's and the extraction's bundle)
@@ -51,18 +54,14 @@ steps:
                 settings.num_keypoints=512, settings.keypoint_radius=1.5, "headings={train:2,val:1,test:1}",
                 "torch_threads=${torch_threads}"]
     checkpoints: {ckpt_path: backbone/best}
-  matcher_k256:
-    title: matcher, 256 keypoints (until val F1 stops rising)
-    stage: train_matcher
-    overrides: [experiment=matcher_campaign, datamodule.num_keypoints=256, seed=0, test=false]
   matcher_k512:
     title: matcher, 512 keypoints (until val F1 stops rising)
     stage: train_matcher
     overrides: [experiment=matcher_campaign, datamodule.num_keypoints=512, seed=0, test=false]
   bundle:
-    title: the bundle (the matcher that registers more val pairs)
+    title: the bundle (the 512-keypoint matcher's best checkpoint by val F1; its val success recorded)
     stage: bundle_best
-    candidates: {k256: "${runs}/matcher_k256", k512: "${runs}/matcher_k512"}
+    candidates: {k512: "${runs}/matcher_k512"}
     monitor: val/selection
     checkpoints: {backbone: backbone/best}
     out: ${out}
