@@ -28,6 +28,9 @@ registration:
   edge_prune_threshold: 0.25
   max_icp_move_m: 0.15      # an edge's ICP moving dfgat's pose further than this is not taken: a sparse
   max_icp_move_deg: 2.0     #   sensor's rings snap onto the rings before (dfgat's pose kept, fit measured there)
+  motion_prior_m: 2.0       # a scan no edge is trusted for: its nearest edge is taken only within 2 m + half
+  motion_prior_share: 0.5   #   the step before, and 45 deg, of that step repeated; else that step (a failed
+  motion_prior_deg: 45.0    #   registration costs a speed change, not a scan turned end for end)
   deterministic: false      # dfgat's own ICP and fixed-order sums: a drive repeats bit for bit (--deterministic)
   loops:                    # loop closures (dfgat.pipelines.loops; --no-loops switches them off)
     enabled: true

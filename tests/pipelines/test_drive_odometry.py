@@ -14,9 +14,12 @@ from dfgat.data.kitti import KittiOdometry
 from dfgat.data.scan_import import import_scan_folder
 from dfgat.geometry.se3 import apply, invert, make_transform, rotation_about_axes
 from dfgat.pipelines.drive_odometry import (
+    PREDICTED,
+    DriveOdometrySettings,
     Edge,
     chain_poses,
     edges_journal,
+    motion_prior_edges,
     register_drive,
 )
 from dfgat.pipelines.odometry import drive_poser, kiss_icp_odometry
@@ -75,6 +78,57 @@ def test_each_edge_is_composed_after_the_pose_of_its_target():
     poses, posed = chain_poses(len(truth), edges_from(truth, skip=1))
     np.testing.assert_allclose(poses, truth, atol=1e-9)
     assert posed == {"first": 1, "consecutive": 4, "skip": 0, "untrusted": 0}
+
+
+def _fail_every_edge_of(edges: list[Edge], source: int, error: np.ndarray) -> None:
+    """Every edge from `source` untrusted, and its pose moved by `error` (applied in the source's frame)."""
+    for edge in edges:
+        if edge.source == source:
+            edge.transformation = edge.transformation @ error
+            edge.trusted = False
+
+
+def test_a_scan_no_edge_is_trusted_for_is_not_chained_turned_end_for_end():
+    """A failed registration of a keyframe on a street of facades: the scan turned by 180 degrees
+    and put 20 m off. Chained as it is, every later pose follows it; the step before repeated
+    (a constant-velocity drive here) puts the scan where it is."""
+    truth = _drive_truth(8)
+    edges = edges_from(truth, skip=2)
+    _fail_every_edge_of(
+        edges, 5, make_transform(rotation_about_axes(0.0, 0.0, np.pi), np.array([20.0, 0.0, 0.0]))
+    )
+    as_they_are, _ = chain_poses(len(truth), edges)
+    assert np.linalg.norm(as_they_are[5, :3, 3] - truth[5, :3, 3]) > 15.0
+    checked, replaced = motion_prior_edges(len(truth), edges, DriveOdometrySettings())
+    assert replaced == 1
+    substitute = next(e for e in checked if e.source == 5 and e.target == 4)
+    assert not substitute.trusted and substitute.reason == PREDICTED
+    poses, posed = chain_poses(len(truth), checked)
+    assert posed["untrusted"] == 1
+    np.testing.assert_allclose(poses, truth, atol=1e-9)  # equal steps: the prediction is exact
+    assert len(checked) == len(edges) and [e.source for e in checked] == [e.source for e in edges]
+
+
+def test_an_untrusted_edge_near_the_step_before_is_kept():
+    """Too few inliers but the right place (a 30 cm, 2 degree error): the edge stays, not the
+    prediction; and a motion prior switched off (0 m, 0 deg, no share) replaces it."""
+    truth = _drive_truth(8)
+    edges = edges_from(truth, skip=2)
+    small = make_transform(rotation_about_axes(0.0, 0.0, np.radians(2.0)), np.array([0.3, 0.0, 0.0]))
+    _fail_every_edge_of(edges, 5, small)
+    checked, replaced = motion_prior_edges(len(truth), edges, DriveOdometrySettings())
+    assert replaced == 0 and all(a is b for a, b in zip(checked, edges))
+    strict = DriveOdometrySettings(motion_prior_m=0.0, motion_prior_share=0.0, motion_prior_deg=0.0)
+    assert motion_prior_edges(len(truth), edges, strict)[1] == 1
+
+
+def test_the_motion_prior_settings_are_checked_and_not_in_the_edge_journal_key():
+    from dfgat.pipelines.drive_odometry import settings_record
+
+    with pytest.raises(ValueError, match="motion_prior_deg=-1"):
+        DriveOdometrySettings(motion_prior_deg=-1.0)
+    record = settings_record(DriveOdometrySettings(motion_prior_m=9.0))
+    assert record == settings_record(DriveOdometrySettings()) and "motion_prior_m" not in record
 
 
 class _NoRegistration:

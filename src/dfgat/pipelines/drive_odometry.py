@@ -49,7 +49,10 @@ class DriveOdometrySettings:
     not taken (the registration's pose is kept, its fitness measured where it is);
     deterministic: every edge's ICP by dfgat's own deterministic point-to-plane ICP and the pose
     graph's information matrices summed in one fixed order, so that a drive registered again, or
-    resumed from its journal, writes the same poses bit for bit (the thread count kept)."""
+    resumed from its journal, writes the same poses bit for bit (the thread count kept);
+    motion_prior_m / _share / _deg: a scan no edge is trusted for is chained by its nearest edge
+    only where that lands within `motion_prior_m` + `motion_prior_share` x the step before, and
+    `motion_prior_deg`, of the step before repeated; else by that repeated step (`motion_prior_edges`)."""
 
     skip: int = 2
     icp_distances: tuple[float, ...] = (1.0, 0.3)
@@ -60,6 +63,9 @@ class DriveOdometrySettings:
     deterministic: bool = False
     max_icp_move_m: float = 0.15
     max_icp_move_deg: float = 2.0
+    motion_prior_m: float = 2.0
+    motion_prior_share: float = 0.5
+    motion_prior_deg: float = 45.0
 
     def __post_init__(self) -> None:
         if int(self.skip) != self.skip or self.skip < 1:
@@ -70,6 +76,9 @@ class DriveOdometrySettings:
         object.__setattr__(self, "icp_distances", distances)
         if not 0.0 <= self.min_fitness <= 1.0:
             raise ValueError(f"min_fitness={self.min_fitness}: expected a share in [0, 1]")
+        for name in ("motion_prior_m", "motion_prior_share", "motion_prior_deg"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name}={getattr(self, name)}: expected a finite number >= 0")
 
 
 @dataclass
@@ -123,6 +132,7 @@ class DriveOdometry:
     seconds: float = 0.0
     loops: dict[str, int] = field(default_factory=lambda: dict.fromkeys(LOOP_COUNTS, 0))
     loop_edges: list[tuple[int, int]] = field(default_factory=list)  # (source, target) of those kept
+    predicted: int = 0  # scans chained by the step before repeated (`motion_prior_edges`)
 
     def summary(self) -> dict[str, Any]:
         steps = np.linalg.norm(np.diff(self.poses[:, :3, 3], axis=0), axis=1)
@@ -131,6 +141,7 @@ class DriveOdometry:
             "posed": dict(self.posed),
             "edges": len(self.edges),
             "untrusted_edges": sum(not e.trusted for e in self.edges),
+            "predicted": self.predicted,
             "disagreements": self.disagreements,
             "pose_graph": self.pose_graph,
             "pruned_edges": self.pruned_edges,
@@ -196,6 +207,62 @@ def chain_poses(num_scans: int, edges: list[Edge]) -> tuple[np.ndarray, dict[str
             raise ValueError(f"scan {index} has no edge to an earlier scan")
         poses[index] = poses[edge.target] @ edge.transformation
     return poses, posed
+
+
+# the reason a substituted edge gives (`motion_prior_edges`)
+PREDICTED = "no edge trusted and the nearest one far from the step before: the step before repeated"
+
+
+def motion_prior_edges(
+    num_scans: int, edges: list[Edge], settings: DriveOdometrySettings
+) -> tuple[list[Edge], int]:
+    """The edges with the chain's last resort checked: where no edge of a scan is trusted, the chain
+    takes the nearest one (`chain_poses`); when that one lands far from the step before repeated (a
+    constant-velocity prediction: a failed registration that turned the scan end for end, or slid it
+    a block along a street of facades), it is replaced by an untrusted edge of that prediction, so
+    one failed keyframe costs the chain a speed change, not a wrong turn. The first two scans have
+    no step before and keep their edges. -> (edges, how many were replaced)."""
+    from dfgat.geometry.se3 import invert
+
+    by_source: dict[int, list[Edge]] = {}
+    for edge in edges:
+        by_source.setdefault(edge.source, []).append(edge)
+    poses = np.tile(np.eye(4), (num_scans, 1, 1))
+    replaced: dict[int, Edge] = {}  # id of the edge replaced: its replacement
+    for index in range(1, num_scans):
+        candidates = sorted(by_source.get(index, []), key=lambda e: index - e.target)
+        trusted = [e for e in candidates if e.trusted]
+        if not candidates:
+            raise ValueError(f"scan {index} has no edge to an earlier scan")
+        edge = trusted[0] if trusted else candidates[0]
+        if not trusted and index >= 2:
+            step = invert(poses[index - 2]) @ poses[index - 1]
+            predicted = poses[index - 1] @ step
+            metres, degrees = pose_difference(predicted, poses[edge.target] @ edge.transformation)
+            allowed = settings.motion_prior_m + settings.motion_prior_share * float(
+                np.linalg.norm(step[:3, 3])
+            )
+            if metres > allowed or degrees > settings.motion_prior_deg:
+                log.warning(
+                    "scan %d: no edge trusted, and its nearest (to scan %d) lands %.1f m / %.1f deg from "
+                    "the step before repeated: chained by that step instead",
+                    index,
+                    edge.target,
+                    metres,
+                    degrees,
+                )
+                substitute = Edge(
+                    index,
+                    edge.target,
+                    invert(poses[edge.target]) @ predicted,
+                    edge.icp_fitness,
+                    False,
+                    PREDICTED,
+                )
+                replaced[id(edge)] = substitute
+                edge = substitute
+        poses[index] = poses[edge.target] @ edge.transformation
+    return [replaced.get(id(e), e) for e in edges], len(replaced)
 
 
 class _Window:
@@ -308,6 +375,7 @@ def register_drive(
         raise ValueError("a drive needs at least one scan")
     wanted = [(i, i - d) for i in range(1, num_scans) for d in range(1, settings.skip + 1) if i - d >= 0]
     edges = list(register_edges(read_scan, wanted, pipeline, settings, journal, progress).values())
+    edges, predicted = motion_prior_edges(num_scans, edges, settings)
     poses, posed = chain_poses(num_scans, edges)
     disagreeing = [
         e
@@ -361,6 +429,7 @@ def register_drive(
         time.perf_counter() - started,
         found,
         closed,
+        predicted,
     )
     log.info("registration odometry: %s", odometry.summary())
     return odometry
@@ -385,4 +454,8 @@ def edges_journal(folder: Path, key: dict[str, Any]) -> Journal:
 def settings_record(settings: DriveOdometrySettings) -> dict[str, Any]:
     record = asdict(settings)
     record["icp_distances"] = list(settings.icp_distances)
+    # the motion prior chooses how edges are chained, not what an edge is: a journal of edges
+    # registered before it existed (or under other values) still serves
+    for name in ("motion_prior_m", "motion_prior_share", "motion_prior_deg"):
+        record.pop(name)
     return record
