@@ -9,8 +9,8 @@ The drive is bench/loop_drive.py's of the same arguments (data/loop_drives/NAME,
 it is not there yet); the keyframes are its every --keyframe-every-th scan, as loop_drive poses them.
 
   truth        a keyframe revisits when an earlier keyframe lies within `--radius` metres of it (true
-               positions) and the drive travelled at least `--min-travel` metres in between (the loop
-               candidate rule's numbers, conf/odometry: 10 m, 50 m)
+               positions) and the drive travelled at least `--min-travel` metres in between (10 m
+               as the loop candidate rule, conf/odometry/auto.yaml; 50 m back, where the rule's is 40)
   global       the shipped backbone's global feature (max-pooled over its coarsest level) of every
                keyframe; the earlier keyframe at least `--min-travel` back with the highest cosine
                similarity is the keyframe's guess
