@@ -28,9 +28,10 @@ registration:
   edge_prune_threshold: 0.25
   max_icp_move_m: 0.15      # an edge's ICP moving dfgat's pose further than this is not taken: a sparse
   max_icp_move_deg: 2.0     #   sensor's rings snap onto the rings before (dfgat's pose kept, fit measured there)
-  motion_prior_m: 2.0       # a scan no edge is trusted for: its nearest edge is taken only within 2 m + half
-  motion_prior_share: 0.5   #   the step before, and 45 deg, of that step repeated; else that step (a failed
-  motion_prior_deg: 45.0    #   registration costs a speed change, not a scan turned end for end)
+  motion_prior_m: 2.0       # a scan no edge is trusted for: its nearest edge is taken only within 2 m + 3/4
+  motion_prior_share: 0.75  #   of the step before, and 90 deg, of that step repeated; else that step (a failed
+  motion_prior_deg: 90.0    #   registration slid back a step or turned end for end costs a speed change instead;
+                            #   a right edge after a turn, where the repeated step is off, stays within it)
   deterministic: false      # dfgat's own ICP and fixed-order sums: a drive repeats bit for bit (--deterministic)
   loops:                    # loop closures (dfgat.pipelines.loops; --no-loops switches them off)
     enabled: true

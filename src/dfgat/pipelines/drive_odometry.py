@@ -64,8 +64,8 @@ class DriveOdometrySettings:
     max_icp_move_m: float = 0.15
     max_icp_move_deg: float = 2.0
     motion_prior_m: float = 2.0
-    motion_prior_share: float = 0.5
-    motion_prior_deg: float = 45.0
+    motion_prior_share: float = 0.75
+    motion_prior_deg: float = 90.0
 
     def __post_init__(self) -> None:
         if int(self.skip) != self.skip or self.skip < 1:
