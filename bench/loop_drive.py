@@ -157,6 +157,7 @@ def true_revisits(truth: np.ndarray) -> set[int]:
 
 def judge_loops(summary: dict, truth: np.ndarray, revisits: set[int]) -> dict:
     from dfgat.geometry.se3 import invert, pose_difference
+    from dfgat.pipelines.loops import travelled
 
     registration = summary.get("registration", {})
     kept = [tuple(pair) for pair in registration.get("loop_edges", [])]
@@ -170,9 +171,18 @@ def judge_loops(summary: dict, truth: np.ndarray, revisits: set[int]) -> dict:
         metres, degrees = pose_difference(edges[(source, target)], invert(truth[target]) @ truth[source])
         wrong += metres > 0.5 or degrees > 2.0
     # a true revisit is closed when a kept loop leaves from a keyframe near it (the candidates are
-    # every `spacing`-th keyframe from the first that qualifies, by the chain's poses, not the truth's)
-    spacing = loop_settings().spacing
-    closed = {i for i in revisits if any(abs(source - i) < spacing for source, _ in kept)}
+    # `spacing` keyframes and `spacing_m` metres apart from the first that qualifies, by the chain's
+    # poses, not the truth's)
+    settings = loop_settings()
+    distance = travelled(truth)
+    closed = {
+        i
+        for i in revisits
+        if any(
+            abs(source - i) < settings.spacing or abs(distance[source] - distance[i]) < settings.spacing_m
+            for source, _ in kept
+        )
+    }
     return {
         **registration.get("loops", {}),
         "true_revisits": len(revisits),

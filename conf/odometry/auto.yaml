@@ -37,7 +37,10 @@ registration:
     enabled: true
     radius_m: 10.0          # a revisit candidate: an earlier scan this close by the chained poses,
     min_travel_m: 40.0      #   left at least this far back along the drive,
-    spacing: 5              #   for every 5th scan at most
+    spacing: 5              #   for every 5th scan at most,
+    spacing_m: 0.0          #   and this far along from the last candidate (m; 18 with spacing 1: a
+                            #   candidate every 18 m whatever the keyframes' spacing; no better on
+                            #   keyframes 13-29 m apart, docs/benchmarks.md)
     max_drift_share: 0.05   # a verified loop edge within 2 m + 5 % of the travel between its scans
     max_drift_m: 2.0        #   of the chain (and 5 deg per 100 m): else two places, not one
     max_drift_deg_per_100m: 5.0

@@ -63,6 +63,21 @@ def test_revisits_are_the_nearest_earlier_scans_after_enough_travel():
         LoopSettings(radius_m=-1)
 
 
+def test_candidates_are_spaced_by_travel_whatever_the_keyframe_spacing():
+    """`spacing_m`: keyframes 2 m apart get a candidate every 9th or so (18 m), keyframes 20 m
+    apart every one: the same places along the way back, not the same count of keyframes."""
+    settings = LoopSettings(radius_m=3.0, min_travel_m=20.0, spacing=1, spacing_m=18.0)
+    for step_m, every in ((2.0, 9), (20.0, 1)):
+        poses = _out_and_back(steps=60 if step_m == 2.0 else 8, step_m=step_m)
+        found = revisit_candidates(poses, settings)
+        sources = [source for source, _ in found]
+        assert len(found) >= 3, (step_m, found)
+        assert all(b - a == every for a, b in zip(sources, sources[1:])), (step_m, sources)
+        assert all(np.linalg.norm(poses[i, :3, 3] - poses[j, :3, 3]) <= 3.0 for i, j in found)
+    with pytest.raises(ValueError, match="spacing_m=-2"):
+        LoopSettings(spacing_m=-2.0)
+
+
 def test_a_loop_edge_further_from_the_chain_than_its_drift_is_not_a_revisit():
     poses = _out_and_back()
     settings = LoopSettings(max_drift_m=0.5, max_drift_share=0.01)  # 0.5 m + 1 % of the travel

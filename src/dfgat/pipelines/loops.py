@@ -3,9 +3,11 @@ been, the scan there is registered to the earlier one by DFGAT's global registra
 a street driven back is seen the other way round), and the edges that are trusted join the pose
 graph, which spreads the drift of the chain along the loop.
 
-    candidates  for every `spacing`-th scan i, the nearest earlier scan j within `radius_m` of it by
-                the chained poses, once the drive has travelled at least `min_travel_m` from j to i
-                (a revisit, not the scan before it)
+    candidates  for every `spacing`-th scan i that is also `spacing_m` metres of travel on from the
+                last candidate, the nearest earlier scan j within `radius_m` of it by the chained
+                poses, once the drive has travelled at least `min_travel_m` from j to i (a revisit,
+                not the scan before it); by metres, keyframes 20 m apart get a candidate each, and
+                keyframes 4 m apart one every 4th or so
     verified    DFGAT's pose of i into j, then ICP (the drive edges' own rule: its trust rule and
                 ICP fitness), and the chain's disagreement with it no more than the drift the chain
                 can have gathered over the travel between them (`max_drift_share` of it, plus
@@ -37,7 +39,7 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class LoopSettings:
     """enabled: look for loops at all (`dfgat-register --drive --no-loops` switches it off);
-    radius_m, min_travel_m, spacing: the candidates (module docstring); max_drift_share,
+    radius_m, min_travel_m, spacing, spacing_m: the candidates (module docstring); max_drift_share,
     max_drift_m: how far a verified loop edge may be from the chained poses (metres, over the
     travel between its scans); max_drift_deg_per_100m: the same in degrees; max_residual_m / _deg:
     how far a loop edge the pose graph kept may be from the settled poses (the worst one beyond is
@@ -48,6 +50,7 @@ class LoopSettings:
     radius_m: float = 10.0
     min_travel_m: float = 40.0
     spacing: int = 5
+    spacing_m: float = 0.0
     max_drift_share: float = 0.05
     max_drift_m: float = 2.0
     max_drift_deg_per_100m: float = 5.0
@@ -59,6 +62,7 @@ class LoopSettings:
         for name in (
             "radius_m",
             "min_travel_m",
+            "spacing_m",
             "max_drift_share",
             "max_drift_m",
             "max_drift_deg_per_100m",
@@ -81,15 +85,18 @@ def travelled(poses: np.ndarray) -> np.ndarray:
 
 
 def revisit_candidates(poses: np.ndarray, settings: LoopSettings) -> list[tuple[int, int]]:
-    """(source i, target j) pairs, j < i: for each `spacing`-th scan, the nearest earlier scan within
-    `radius_m` that the drive left at least `min_travel_m` before (module docstring)."""
+    """(source i, target j) pairs, j < i: for each `spacing`-th scan `spacing_m` on from the last
+    candidate, the nearest earlier scan within `radius_m` that the drive left at least
+    `min_travel_m` before (module docstring)."""
     if not settings.enabled or len(poses) < 2:
         return []
     positions, distance = poses[:, :3, 3], travelled(poses)
     found: list[tuple[int, int]] = []
-    last = -settings.spacing
+    last = None
     for i in range(1, len(poses)):
-        if i - last < settings.spacing:
+        if last is not None and (
+            i - last < settings.spacing or distance[i] - distance[last] < settings.spacing_m
+        ):
             continue
         earlier = np.flatnonzero(distance[:i] <= distance[i] - settings.min_travel_m)
         if len(earlier) == 0:
@@ -132,7 +139,12 @@ def search_loops(
     those verified)."""
     poses, loop_edges, tried, verified = chained, [], {}, 0
     for _ in range(settings.max_rounds):
-        fresh = [(i, j) for i, j in revisit_candidates(poses, settings) if not _tried(tried, i, j, settings)]
+        distance = travelled(poses)
+        fresh = [
+            (i, j)
+            for i, j in revisit_candidates(poses, settings)
+            if not _tried(tried, i, j, settings, distance)
+        ]
         if not fresh:
             break
         verified_before = verified
@@ -151,8 +163,15 @@ def search_loops(
     return loop_edges, sum(len(edges) for edges in tried.values()), verified
 
 
-def _tried(tried: dict[int, list[Edge]], source: int, target: int, settings: LoopSettings) -> bool:
+def _tried(
+    tried: dict[int, list[Edge]], source: int, target: int, settings: LoopSettings, distance: np.ndarray
+) -> bool:
     """Whether scan `source` has a verified loop edge, or was tried with a target within `spacing`
-    of `target` (the same place: a candidate is tried again only where the settled poses moved
-    it to another one)."""
-    return any(e.trusted or abs(e.target - target) < settings.spacing for e in tried.get(source, []))
+    scans or `spacing_m` metres of travel (`distance`) of `target` (the same place: a candidate is
+    tried again only where the settled poses moved it to another one)."""
+    return any(
+        e.trusted
+        or abs(e.target - target) < settings.spacing
+        or abs(distance[e.target] - distance[target]) < settings.spacing_m
+        for e in tried.get(source, [])
+    )
