@@ -5,6 +5,8 @@
 # and the before / after figures printed from the runs' summaries (bench/own_sensor_figures.py).
 #   bash bench/own_sensor_finetune.sh                      # every drive below, one after another
 #   bash bench/own_sensor_finetune.sh solid_state_indoor   # one of them
+#   IMPORT_ONLY=1 bash bench/own_sensor_finetune.sh        # only the drives and their pairs (data/own/*:
+#                                                            what bench/campaign_acceptance.py evaluates)
 # A killed run resumes where it stopped (the recipe's steps and the evaluations' journals).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -17,6 +19,12 @@ synthetic() {  # name, data config, sensor, extra dfgat-synth overrides...
     shift 3
     "$BIN/dfgat-synth" "data=$data" "sensor=$sensor" "data.root=data/drives/$name" birds_eye_png=false "$@"
     "$BIN/python" bench/own_pairs_vs_truth.py "data/drives/$name" --write-poses "logs/own_sensor/$name.poses.txt"
+    if [ -n "${IMPORT_ONLY:-}" ]; then  # the recipe's first step alone: the import and the pairs
+        "$BIN/dfgat-pairs" data=own "data.drive=$name" protocol=own_finetune \
+            "data.scans=data/drives/$name/sequences/00/velodyne" "data.poses=logs/own_sensor/$name.poses.txt" \
+            data.pairs=null "hydra.run.dir=logs/own_sensor/$name/pairs"
+        return
+    fi
     "$BIN/dfgat-recipe" recipe=finetune "data.scans=data/drives/$name/sequences/00/velodyne" \
         "data.poses=logs/own_sensor/$name.poses.txt" "data.drive=$name" "runs=logs/own_sensor/$name"
 }
@@ -32,6 +40,7 @@ run() {
             # the shared real indoor drive, its own ground-truth pairs; 23 scans, so val and test get
             # more of the drive than the default 10 / 25 % (4 val and 14 test pairs)
             [ -d "$DEV/balm_os0_indoor" ] || { echo "no $DEV/balm_os0_indoor: skipped"; return; }
+            [ -z "${IMPORT_ONLY:-}" ] || return 0  # read from ../shared where it is: nothing to import
             "$BIN/dfgat-recipe" recipe=finetune "data.scans=$DEV/balm_os0_indoor/velodyne" \
                 "data.pairs=$DEV/balm_os0_indoor/pairs.jsonl" data.drive=balm_os0_indoor \
                 runs=logs/own_sensor/balm_os0_indoor \
@@ -47,4 +56,4 @@ for drive in "${DRIVES[@]}"; do
     echo "=== $drive ($(date -u +%H:%M:%S))"
     run "$drive"
 done
-"$BIN/python" bench/own_sensor_figures.py logs/own_sensor
+[ -n "${IMPORT_ONLY:-}" ] || "$BIN/python" bench/own_sensor_figures.py logs/own_sensor
