@@ -6,8 +6,9 @@ graph, which spreads the drift of the chain along the loop.
     candidates  for every `spacing`-th scan i that is also `spacing_m` metres of travel on from the
                 last candidate, the nearest earlier scan j within `radius_m` of it by the chained
                 poses, once the drive has travelled at least `min_travel_m` from j to i (a revisit,
-                not the scan before it); by metres, keyframes 20 m apart get a candidate each, and
-                keyframes 4 m apart one every 4th or so
+                not the scan before it); spaced by metres (`spacing: 1, spacing_m: 18`; 0, off, by
+                default), keyframes 20 m apart get a candidate each and keyframes 4 m apart one
+                every 4th or so
     verified    DFGAT's pose of i into j, then ICP (the drive edges' own rule: its trust rule and
                 ICP fitness), and the chain's disagreement with it no more than the drift the chain
                 can have gathered over the travel between them (`max_drift_share` of it, plus
