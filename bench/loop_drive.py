@@ -52,6 +52,22 @@ FEATURE_POOR = {
 }
 
 
+def drive_name(
+    route: str,
+    sensor: str,
+    frames: int,
+    seed: int,
+    feature_poor: bool,
+    range_noise: float | None,
+    motion_skew: bool = False,
+) -> str:
+    """The drive's folder name under data/loop_drives/ (and its results' under --out)."""
+    name = f"{route}_{sensor}_{frames}_s{seed}"
+    name += "_poor" if feature_poor else ""
+    name += f"_noise{range_noise:g}" if range_noise is not None else ""
+    return name + ("_skew" if motion_skew else "")
+
+
 def synthesise(
     name: str,
     route: str,
@@ -215,10 +231,9 @@ def main() -> int:
     from dfgat.geometry.se3 import invert
     from dfgat.pipelines.odometry import kiss_icp_odometry
 
-    name = f"{args.route}_{args.sensor}_{args.frames}_s{args.seed}"
-    name += "_poor" if args.feature_poor else ""
-    name += f"_noise{args.range_noise:g}" if args.range_noise is not None else ""
-    name += "_skew" if args.motion_skew else ""
+    name = drive_name(
+        args.route, args.sensor, args.frames, args.seed, args.feature_poor, args.range_noise, args.motion_skew
+    )
     out_name = name + (f"_kf{args.keyframe_every}" if args.keyframe_every != 5 else "")
     out = args.out / out_name  # the drive is synthesised once (`name`), posed per keyframe spacing
     out.mkdir(parents=True, exist_ok=True)

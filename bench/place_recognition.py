@@ -40,19 +40,16 @@ REPO = Path(__file__).resolve().parents[1]
 SLAM_PYTHON = REPO / ".venv-kiss-slam" / "bin" / "python"
 
 
-def travelled(positions: np.ndarray) -> np.ndarray:
-    """(K, 3) positions -> (K,) metres driven from the first to each."""
-    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))])
-
-
 def eligible(distance: np.ndarray, query: int, min_travel: float) -> np.ndarray:
     """Earlier keyframes the drive left at least `min_travel` metres before reaching `query`."""
     return np.flatnonzero(distance[query] - distance[:query] >= min_travel)
 
 
-def true_revisits(positions: np.ndarray, radius: float, min_travel: float) -> dict[int, set[int]]:
-    """{keyframe: the earlier keyframes within `radius` of it, `min_travel` or more back}."""
-    distance = travelled(positions)
+def true_revisits(
+    positions: np.ndarray, distance: np.ndarray, radius: float, min_travel: float
+) -> dict[int, set[int]]:
+    """{keyframe: the earlier keyframes within `radius` of it, `min_travel` or more back}; positions
+    (K, 3), distance (K,) the metres travelled to each."""
     revisits = {}
     for query in range(len(positions)):
         earlier = eligible(distance, query, min_travel)
@@ -62,7 +59,7 @@ def true_revisits(positions: np.ndarray, radius: float, min_travel: float) -> di
     return revisits
 
 
-def global_guesses(scans: list[np.ndarray], positions: np.ndarray, min_travel: float) -> dict[int, int]:
+def global_guesses(scans: list[np.ndarray], distance: np.ndarray, min_travel: float) -> dict[int, int]:
     """{keyframe: the eligible earlier keyframe of most similar pooled backbone descriptor}."""
     import torch
 
@@ -78,7 +75,6 @@ def global_guesses(scans: list[np.ndarray], positions: np.ndarray, min_travel: f
         feature = describe_voxels(backbone, points)["global_feature"]
         features.append(feature / max(np.linalg.norm(feature), 1e-12))
     features = np.stack(features)
-    distance = travelled(positions)
     guesses = {}
     for query in range(len(scans)):
         earlier = eligible(distance, query, min_travel)
@@ -91,8 +87,9 @@ def local_maps(drive, frames: np.ndarray, poses: np.ndarray, half_length: float)
     """Each keyframe's local map: the drive's scans within `half_length` metres of travel of it,
     merged by the true poses into the keyframe's frame."""
     from dfgat.geometry.se3 import invert
+    from dfgat.pipelines.loops import travelled
 
-    distance = travelled(poses[:, :3, 3])
+    distance = travelled(poses)
     maps = []
     for frame in frames:
         near = np.flatnonzero(np.abs(distance - distance[frame]) <= half_length)
@@ -181,10 +178,11 @@ def main() -> int:
     args = parser.parse_args()
     from dfgat.data.kitti import KittiOdometry
     from dfgat.geometry.se3 import invert
+    from dfgat.pipelines.loops import travelled
 
-    name = f"{args.route}_{args.sensor}_{args.frames}_s{args.seed}"
-    name += "_poor" if args.feature_poor else ""
-    name += f"_noise{args.range_noise:g}" if args.range_noise is not None else ""
+    name = loop_drive.drive_name(
+        args.route, args.sensor, args.frames, args.seed, args.feature_poor, args.range_noise
+    )
     root = REPO / "data" / "loop_drives" / name
     if not (root / "sequences").is_dir():
         loop_drive.synthesise(
@@ -193,14 +191,13 @@ def main() -> int:
     drive = KittiOdometry(root)[0]
     poses = invert(drive.lidar_poses[0]) @ drive.lidar_poses
     frames = np.arange(0, len(drive), args.keyframe_every)
-    positions = poses[frames, :3, 3]
-    revisits = true_revisits(positions, args.radius, args.min_travel)
+    positions, distance = poses[frames, :3, 3], travelled(poses[frames])
+    revisits = true_revisits(positions, distance, args.radius, args.min_travel)
     scans = [drive.read_scan(int(frame)).xyz for frame in frames]
 
     figures = {
-        "global": judge(global_guesses(scans, positions, args.min_travel), revisits, positions, args.radius)
+        "global": judge(global_guesses(scans, distance, args.min_travel), revisits, positions, args.radius)
     }
-    distance = travelled(positions)
     best: dict[int, tuple[int, int]] = {}  # keyframe: (inliers, earlier keyframe), eligible ones only
     for query, target, inliers in mapclosures_closures(local_maps(drive, frames, poses, args.local_map)):
         if inliers > args.inliers and distance[query] - distance[target] >= args.min_travel:

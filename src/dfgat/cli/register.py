@@ -239,15 +239,11 @@ def register_drive(args: argparse.Namespace) -> dict:
     print("wrote " + ", ".join(summary["outputs"].values()))
     if not summary["trusted"]:
         predicted = (summary.get("registration") or {}).get("predicted", 0)
+        how = f", {predicted} of them by the step before repeated (their own edge landed far from it)"
         print(
             f"dfgat-register: {posed.get('untrusted', 0)} of {summary['scans']} scans posed by an edge that "
-            "cannot be trusted (too few inliers)"
-            + (
-                f", {predicted} of them by the step before repeated (their own edge landed far from it)"
-                if predicted
-                else ""
-            )
-            + "; their poses are written, marked in summary.json",
+            f"cannot be trusted (too few inliers){how if predicted else ''}; their poses are written, "
+            "marked in summary.json",
             file=sys.stderr,
         )
     return {"registered": summary["trusted"], **summary}

@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 
 # how each scan's pose was found (DriveOdometry.posed)
 POSED_BY = ("first", "consecutive", "skip", "untrusted")
+# the settings that choose how the edges are chained, not what an edge is (`motion_prior_edges`)
+MOTION_PRIOR_FIELDS = ("motion_prior_m", "motion_prior_share", "motion_prior_deg")
 # the loop closures of a drive (DriveOdometry.loops)
 LOOP_COUNTS = ("candidates", "verified", "kept")
 
@@ -76,7 +78,7 @@ class DriveOdometrySettings:
         object.__setattr__(self, "icp_distances", distances)
         if not 0.0 <= self.min_fitness <= 1.0:
             raise ValueError(f"min_fitness={self.min_fitness}: expected a share in [0, 1]")
-        for name in ("motion_prior_m", "motion_prior_share", "motion_prior_deg"):
+        for name in MOTION_PRIOR_FIELDS:
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name}={getattr(self, name)}: expected a finite number >= 0")
 
@@ -188,24 +190,7 @@ def refine_edge(
 def chain_poses(num_scans: int, edges: list[Edge]) -> tuple[np.ndarray, dict[str, int]]:
     """Poses from the edges, scan by scan: by the consecutive edge when trusted, else by the nearest
     trusted skip edge, else by the consecutive edge as it is (counted 'untrusted')."""
-    by_source: dict[int, list[Edge]] = {}
-    for edge in edges:
-        by_source.setdefault(edge.source, []).append(edge)
-    poses = np.tile(np.eye(4), (num_scans, 1, 1))
-    posed = dict.fromkeys(POSED_BY, 0)
-    posed["first"] = 1 if num_scans else 0
-    for index in range(1, num_scans):
-        candidates = sorted(by_source.get(index, []), key=lambda e: index - e.target)
-        trusted = [e for e in candidates if e.trusted]
-        if trusted:
-            edge = trusted[0]
-            posed["consecutive" if edge.target == index - 1 else "skip"] += 1
-        elif candidates:
-            edge = candidates[0]
-            posed["untrusted"] += 1
-        else:
-            raise ValueError(f"scan {index} has no edge to an earlier scan")
-        poses[index] = poses[edge.target] @ edge.transformation
+    poses, posed, _ = _chain(num_scans, edges, None)
     return poses, posed
 
 
@@ -222,47 +207,61 @@ def motion_prior_edges(
     a block along a street of facades), it is replaced by an untrusted edge of that prediction, so
     one failed keyframe costs the chain a speed change, not a wrong turn. The first two scans have
     no step before and keep their edges. -> (edges, how many were replaced)."""
+    _, _, replaced = _chain(num_scans, edges, settings)
+    return [replaced.get(id(e), e) for e in edges], len(replaced)
+
+
+def _chain(
+    num_scans: int, edges: list[Edge], prior: DriveOdometrySettings | None
+) -> tuple[np.ndarray, dict[str, int], dict[int, Edge]]:
+    """The chain of `chain_poses`, with the motion prior of `motion_prior_edges` when `prior` gives
+    its settings -> (poses, how each scan was posed, {id of an edge replaced: its replacement})."""
     from dfgat.geometry.se3 import invert
 
     by_source: dict[int, list[Edge]] = {}
     for edge in edges:
         by_source.setdefault(edge.source, []).append(edge)
     poses = np.tile(np.eye(4), (num_scans, 1, 1))
-    replaced: dict[int, Edge] = {}  # id of the edge replaced: its replacement
+    posed = dict.fromkeys(POSED_BY, 0)
+    posed["first"] = 1 if num_scans else 0
+    replaced: dict[int, Edge] = {}
     for index in range(1, num_scans):
         candidates = sorted(by_source.get(index, []), key=lambda e: index - e.target)
         trusted = [e for e in candidates if e.trusted]
-        if not candidates:
+        if trusted:
+            edge = trusted[0]
+            posed["consecutive" if edge.target == index - 1 else "skip"] += 1
+        elif candidates:
+            edge = candidates[0]
+            posed["untrusted"] += 1
+            if prior is not None and index >= 2:
+                predicted = poses[index - 1] @ invert(poses[index - 2]) @ poses[index - 1]
+                step_m = float(np.linalg.norm(poses[index - 1][:3, 3] - poses[index - 2][:3, 3]))
+                metres, degrees = pose_difference(predicted, poses[edge.target] @ edge.transformation)
+                if metres > prior.motion_prior_m + prior.motion_prior_share * step_m or (
+                    degrees > prior.motion_prior_deg
+                ):
+                    log.warning(
+                        "scan %d: no edge trusted, and its nearest (to scan %d) lands %.1f m / %.1f deg "
+                        "from the step before repeated: chained by that step instead",
+                        index,
+                        edge.target,
+                        metres,
+                        degrees,
+                    )
+                    substitute = Edge(
+                        index,
+                        edge.target,
+                        invert(poses[edge.target]) @ predicted,
+                        edge.icp_fitness,
+                        False,
+                        PREDICTED,
+                    )
+                    replaced[id(edge)] = edge = substitute
+        else:
             raise ValueError(f"scan {index} has no edge to an earlier scan")
-        edge = trusted[0] if trusted else candidates[0]
-        if not trusted and index >= 2:
-            step = invert(poses[index - 2]) @ poses[index - 1]
-            predicted = poses[index - 1] @ step
-            metres, degrees = pose_difference(predicted, poses[edge.target] @ edge.transformation)
-            allowed = settings.motion_prior_m + settings.motion_prior_share * float(
-                np.linalg.norm(step[:3, 3])
-            )
-            if metres > allowed or degrees > settings.motion_prior_deg:
-                log.warning(
-                    "scan %d: no edge trusted, and its nearest (to scan %d) lands %.1f m / %.1f deg from "
-                    "the step before repeated: chained by that step instead",
-                    index,
-                    edge.target,
-                    metres,
-                    degrees,
-                )
-                substitute = Edge(
-                    index,
-                    edge.target,
-                    invert(poses[edge.target]) @ predicted,
-                    edge.icp_fitness,
-                    False,
-                    PREDICTED,
-                )
-                replaced[id(edge)] = substitute
-                edge = substitute
         poses[index] = poses[edge.target] @ edge.transformation
-    return [replaced.get(id(e), e) for e in edges], len(replaced)
+    return poses, posed, replaced
 
 
 class _Window:
@@ -375,8 +374,8 @@ def register_drive(
         raise ValueError("a drive needs at least one scan")
     wanted = [(i, i - d) for i in range(1, num_scans) for d in range(1, settings.skip + 1) if i - d >= 0]
     edges = list(register_edges(read_scan, wanted, pipeline, settings, journal, progress).values())
-    edges, predicted = motion_prior_edges(num_scans, edges, settings)
-    poses, posed = chain_poses(num_scans, edges)
+    poses, posed, replaced = _chain(num_scans, edges, settings)  # the chain, its motion prior applied
+    edges, predicted = [replaced.get(id(e), e) for e in edges], len(replaced)
     disagreeing = [
         e
         for e in edges
@@ -456,6 +455,6 @@ def settings_record(settings: DriveOdometrySettings) -> dict[str, Any]:
     record["icp_distances"] = list(settings.icp_distances)
     # the motion prior chooses how edges are chained, not what an edge is: a journal of edges
     # registered before it existed (or under other values) still serves
-    for name in ("motion_prior_m", "motion_prior_share", "motion_prior_deg"):
+    for name in MOTION_PRIOR_FIELDS:
         record.pop(name)
     return record
