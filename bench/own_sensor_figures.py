@@ -1,6 +1,7 @@
 """The before / after table of fine-tunes on own drives (bench/own_sensor_finetune.sh): for every
 recipe run folder under ROOT, its pairs per split, the test success of FPFH + RANSAC, KISS-Matcher and
-DFGAT before (the starting weights) and after (what the recipe kept), and the recipe's choice.
+DFGAT before (the starting weights, without and with ICP) and after (what the recipe kept: its
+networks without ICP, and with the pose the recipe chose for the drive), and the recipe's choice.
     python bench/own_sensor_figures.py logs/own_sensor
 """
 
@@ -41,17 +42,22 @@ def main() -> None:
     parser.add_argument("root", type=Path)
     args = parser.parse_args()
     print(
-        "| drive | train / val / test pairs | FPFH + RANSAC | KISS-Matcher | DFGAT before | DFGAT after | kept |"
+        "| drive | train / val / test pairs | FPFH + RANSAC | KISS-Matcher | DFGAT before | DFGAT + ICP before "
+        "| DFGAT after | DFGAT after, the recipe's pose | kept |"
     )
-    print("|---|---|---:|---:|---:|---:|---|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
     for run in sorted(path for path in args.root.iterdir() if (path / "eval_before").is_dir()):
         before, after = methods(run / "eval_before"), methods(run / "eval_after")
         counts = pair_counts(run)
         kept = (run / "kept.txt").read_text().strip() if (run / "kept.txt").is_file() else "(not finished)"
+        refinement = run / "refinement.json"
+        refine = refinement.is_file() and json.loads(refinement.read_text())["refine"]
         print(
             f"| {run.name} | {' / '.join(str(counts.get(s, '?')) for s in SPLITS)} "
             f"| {success(before.get('fpfh_ransac'))} | {success(before.get('kiss_matcher'))} "
-            f"| {success(before.get('dfgat'), True)} | {success(after.get('dfgat'), True)} | {kept} |"
+            f"| {success(before.get('dfgat'), True)} | {success(before.get('dfgat_icp'), True)} "
+            f"| {success(after.get('dfgat'), True)} "
+            f"| {success(after.get('dfgat_icp' if refine else 'dfgat'), True)} | {kept} |"
         )
 
 

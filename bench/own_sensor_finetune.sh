@@ -25,8 +25,12 @@ synthetic() {  # name, data config, sensor, extra dfgat-synth overrides...
             data.pairs=null "hydra.run.dir=logs/own_sensor/$name/pairs"
         return
     fi
+    # The generator's poses are exact, so the pairs keep them as they are (protocol own_finetune_truth:
+    # no ICP refinement). Refined by ICP, the rosette walk's test pairs moved 0.84 deg (median) away
+    # from the truth: ICP on a rosette's petals is biased (bench/own_pairs_vs_truth.py, 2026-12-24).
     "$BIN/dfgat-recipe" recipe=finetune "data.scans=data/drives/$name/sequences/00/velodyne" \
-        "data.poses=logs/own_sensor/$name.poses.txt" "data.drive=$name" "runs=logs/own_sensor/$name"
+        "data.poses=logs/own_sensor/$name.poses.txt" "data.drive=$name" "runs=logs/own_sensor/$name" \
+        "overrides=['protocol.icp.enabled=false','protocol.name=own_finetune_truth']"
 }
 
 run() {

@@ -13,9 +13,12 @@
 # by val registration success) and kept only when the bundle with it beats the baseline on val; the
 # keypoint cache of the kept backbone; the matcher fine-tuned on it (best epoch by val registration
 # success) and kept only when it beats the kept backbone's bundle on val and does not abstain (val F1
-# 0); the kept bundle evaluated on the same test pairs; one report of both. A stage that beats nothing
-# hands on the bundle it started from, byte for byte; the last line says which networks were kept and
-# why (also in <runs>/kept.txt and the report).
+# 0); the pose stage chosen for the drive: ICP refinement (dfgat-register --icp) recommended when, on
+# the val pairs, the kept bundle with it registers no fewer pairs and lands closer to the ground truth
+# on clearly more of them (dfgat.workflow.keep.choose_refinement); the kept bundle evaluated on the
+# same test pairs, with and without ICP; one report of both. A stage that beats nothing hands on the
+# bundle it started from, byte for byte; the last line says which networks were kept, whether to
+# refine by ICP, and why (also in <runs>/kept.txt and the report).
 name: finetune
 data:
   scans: ???
@@ -31,7 +34,9 @@ common: [data=own, "data.drive=${data.drive}", protocol=own_finetune]   # before
 # the kept backbone's keypoint cache, in the extract step's folder: each run of the recipe has its own
 keypoint_cache: ${runs}/extract/cache
 # the val evaluations that decide what is kept: DFGAT's full default pose, sources at random headings
-val_eval: [split=val, robustness=true, "methods=[dfgat]"]
+# (the networks are judged on the dfgat row; dfgat_icp, the same pose refined by ICP, decides the
+# refinement)
+val_eval: [split=val, robustness=true, "methods=[dfgat,dfgat_icp]"]
 steps:
   pairs:
     title: import ${data.scans} and build the pairs (protocol=own_finetune)
@@ -41,7 +46,7 @@ steps:
     title: evaluate ${weights} on the test part
     stage: evaluate
     overrides: [split=test, robustness=true, "weights=${oc.select:_weights_file.${weights},${weights}}",
-                "methods=[${methods},dfgat]"]
+                "methods=[${methods},dfgat,dfgat_icp]"]
   val_start:
     title: "the baseline: ${weights} on the val part"
     stage: evaluate
@@ -104,16 +109,22 @@ steps:
     start_verdict: ${runs}/kept/backbone.json
     candidate_eval: ${runs}/val_matcher
     out: ${runs}/weights.pt
+  refinement:
+    title: refine the pose by ICP on this drive? (the kept weights' val pairs, with and without)
+    stage: refinement
+    verdict: ${runs}/weights.json
+    out: ${runs}/refinement.json
   kept:
-    title: which networks were kept
+    title: which networks were kept, and the pose
     stage: kept
     verdicts: [ "${runs}/kept/backbone.pt", "${runs}/weights.pt" ]
+    refinement: ${runs}/refinement.json
     start_name: ${weights}
     out: ${runs}/kept.txt
   eval_after:
-    title: evaluate the kept weights on the same test pairs
+    title: evaluate the kept weights on the same test pairs (with and without ICP)
     stage: evaluate
-    overrides: [split=test, robustness=true, "weights=${runs}/weights.pt", "methods=[dfgat]"]
+    overrides: [split=test, robustness=true, "weights=${runs}/weights.pt", "methods=[dfgat,dfgat_icp]"]
   report:
     title: one report of both
     stage: report

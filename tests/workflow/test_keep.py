@@ -19,7 +19,9 @@ from dfgat.weights import DEFAULT_WEIGHTS, load_weights
 from dfgat.workflow.keep import (
     ValFigures,
     chance_of_gain,
+    choose_refinement,
     decide,
+    decide_refinement,
     keep_better,
     kept_summary,
     read_val_figures,
@@ -151,16 +153,53 @@ def test_a_finetune_forced_worse_keeps_the_starting_bundle_byte_for_byte(synthet
     assert (tmp_path / "kept.txt").read_text().strip() == said
 
 
-def summary_with(folder: Path, registered: int, f1: float | None, pairs: int = 20) -> Path:
-    """An evaluation folder whose dfgat row registered the first `registered` of `pairs` pairs."""
+def summary_with(
+    folder: Path, registered: int, f1: float | None, pairs: int = 20, refined: list[tuple[float, float]] = ()
+) -> Path:
+    """An evaluation folder whose dfgat row registered the first `registered` of `pairs` pairs (each
+    at 30 cm and 2 deg, a failure at 50 cm and 6 deg); with `refined`, (RTE cm, RRE deg) of each
+    pair's dfgat_icp row."""
     folder.mkdir(parents=True)
     matching = None if f1 is None else {"f1": f1, "precision": 0.0, "recall": 0.0}
     row = {"label": "DFGAT", "pairs": pairs, "success": 100.0 * registered / pairs, "matching": matching}
     (folder / "summary.json").write_text(json.dumps({"methods": {"dfgat": row}}))
-    lines = ["method,sequence,src_frame,ref_frame,success"]
-    lines += [f"dfgat,0,{k},{k + 1},{int(k < registered)}" for k in range(pairs)]
+    lines = ["method,sequence,src_frame,ref_frame,rte_cm,rre_deg,success"]
+    lines += [
+        f"dfgat,0,{k},{k + 1},{30 if k < registered else 50},{2 if k < registered else 6},{int(k < registered)}"
+        for k in range(pairs)
+    ]
+    lines += [
+        f"dfgat_icp,0,{k},{k + 1},{rte},{rre},{int(rte < 200 and rre < 5)}"
+        for k, (rte, rre) in enumerate(refined)
+    ]
     (folder / "pairs.csv").write_text("\n".join(lines) + "\n")
     return folder
+
+
+def test_icp_is_recommended_only_when_it_loses_no_pair_and_is_clearly_closer(tmp_path):
+    """10 val pairs, 8 registered without ICP (30 cm, 2 deg each): ICP at 5 cm and 0.2 deg on 9 of
+    them, registering a failure too, is recommended; closer on 9 but one pair lost is not; closer on
+    6 and farther on 4 (a coin's result) is not; an evaluation without the dfgat_icp row is refused."""
+    better = [(5.0, 0.2)] * 9 + [(60.0, 7.0)]
+    record = choose_refinement(
+        {"eval": str(summary_with(tmp_path / "a", 8, 10.0, 10, better)), "out": str(tmp_path / "a.json")}
+    )
+    assert record["refine"] and record["reason"] == (
+        "val success 80.0 -> 90.0 % (1 gained, 0 lost), median RRE 2.00 -> 0.20 deg, "
+        "closer on 9 of 10 pairs, farther on 1, chance 0.01"
+    )
+    assert json.loads((tmp_path / "a.json").read_text()) == record
+    # closer on 9 pairs (the two failures a little), but one registered pair lost
+    loses = [(5.0, 0.2)] * 7 + [(300.0, 1.0)] + [(45.0, 5.5)] * 2
+    kept, reason = decide_refinement(summary_with(tmp_path / "b", 8, 10.0, 10, loses))
+    assert not kept and "(0 gained, 1 lost)" in reason and "closer on 9 of 10 pairs" in reason
+    coin = [(5.0, 0.2)] * 6 + [(40.0, 3.0)] * 2 + [(60.0, 7.0)] * 2
+    kept, reason = decide_refinement(summary_with(tmp_path / "c", 8, 10.0, 10, coin))
+    assert not kept and reason.startswith("no clear gain on val:") and "farther on 4, chance 0.38" in reason
+    with pytest.raises(ValueError, match=r"pairs.csv: needs the rows dfgat and dfgat_icp"):
+        decide_refinement(summary_with(tmp_path / "d", 8, 10.0, 10))
+    with pytest.raises(ValueError, match="refinement stage: needs out and eval or verdict"):
+        choose_refinement({"out": str(tmp_path / "e.json")})
 
 
 def test_an_abstaining_matcher_is_never_bundled_and_the_recipe_says_so_last(tmp_path, capsys):
@@ -173,7 +212,8 @@ def test_an_abstaining_matcher_is_never_bundled_and_the_recipe_says_so_last(tmp_
     candidate.write_bytes(b"fine-tuned bundle")
     runs = tmp_path / "runs"
     summary_with(runs / "val_start", 8, 10.0)
-    summary_with(runs / "val_backbone", 14, 12.0)  # the matcher stage's baseline: 14 of 20 to beat
+    # the matcher stage's baseline: 14 of 20 to beat; refined by ICP it lands closer on all 20
+    summary_with(runs / "val_backbone", 14, 12.0, refined=[(5.0, 0.2)] * 14 + [(50.0, 5.5)] * 6)
     summary_with(runs / "val_matcher", 18, 0.0)
     recipe = OmegaConf.create(
         {
@@ -198,9 +238,15 @@ def test_an_abstaining_matcher_is_never_bundled_and_the_recipe_says_so_last(tmp_
                     "candidate_eval": str(runs / "val_matcher"),
                     "out": str(runs / "weights.pt"),
                 },
+                "refinement": {
+                    "stage": "refinement",
+                    "verdict": str(runs / "weights.json"),
+                    "out": str(runs / "refinement.json"),
+                },
                 "kept": {
                     "stage": "kept",
                     "verdicts": [str(runs / "kept" / "backbone.pt"), str(runs / "weights.pt")],
+                    "refinement": str(runs / "refinement.json"),
                     "start_name": "start.pt",
                 },
             },
@@ -211,7 +257,9 @@ def test_an_abstaining_matcher_is_never_bundled_and_the_recipe_says_so_last(tmp_
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[-1] == (
         "[guarded] kept: backbone fine-tuned (val success 40.0 -> 70.0 % (6 pairs gained, 0 lost, "
-        "chance 0.02)); matcher of start.pt (the fine-tuned matcher abstains (val F1 0.0 %))"
+        "chance 0.02)); matcher of start.pt (the fine-tuned matcher abstains (val F1 0.0 %)); pose refined "
+        "by ICP (dfgat-register --icp; val success 70.0 -> 70.0 % (0 gained, 0 lost), median RRE 2.00 -> "
+        "0.20 deg, closer on 20 of 20 pairs, farther on 0, chance 0.00)"
     )
     assert (runs / "weights.pt").read_bytes() == b"fine-tuned bundle"  # the kept backbone's bundle
     assert json.loads((runs / "weights.json").read_text())["kept"] == "start"

@@ -12,6 +12,14 @@ keypoint to the dustbin) is never kept, whatever its registration figures, becau
 comes from the dense stage alone and the matcher would be dead weight that the next fine-tune starts
 from. Each decision is a small JSON record beside the kept bundle; the recipe's last line and its
 report read them back.
+
+The pose stage is chosen for the drive the same way (`choose_refinement`): DFGAT's pose refined by
+point-to-plane ICP (`dfgat-register --icp`, the eval row dfgat_icp) is recommended when, on the val
+pairs, it registers no fewer of them and brings the pose closer to the ground truth on more pairs
+than a coin would (the same sign test, on each pair's error in units of the success thresholds). In
+small scenes a 0.3 m voxel grid leaves the coarse pose about a degree off (the synthetic indoor
+walks: median RRE 0.7-0.9 deg, some pairs past 5), which ICP on the full clouds removes; on a drive
+whose ground truth is itself ICP-refined the errors favour ICP somewhat, the success counts do not.
 """
 
 from __future__ import annotations
@@ -25,11 +33,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from dfgat.files.atomic import atomic_output, atomic_write_text
+from dfgat.metrics.registration import SUCCESS_RRE_DEG, SUCCESS_RTE_M
 from dfgat.workflow.job import log
 
 NETWORKS = ("backbone", "matcher")
 METHOD = "dfgat"  # the row of dfgat-eval's summary the decision reads: the full default pose
+REFINED_METHOD = "dfgat_icp"  # the same pose refined by ICP (dfgat-register --icp)
 MAX_CHANCE = 0.1  # the largest chance that a gain this size is a coin's, for a fine-tuned network to be kept
 
 
@@ -79,18 +91,27 @@ def read_val_figures(eval_dir: str | Path) -> ValFigures:
     )
 
 
-def registered_pairs(path: Path) -> frozenset[tuple[int, int, int]]:
-    """pairs.csv of an evaluation -> (sequence, src_frame, ref_frame) of every pair dfgat registered."""
+def _pair_rows(path: Path, method: str) -> dict[tuple[int, int, int], dict[str, str]]:
+    """pairs.csv of an evaluation -> {(sequence, src_frame, ref_frame): its row} of one method."""
     try:
         with path.open(newline="") as handle:
             rows = list(csv.DictReader(handle))
     except OSError as error:
         raise ValueError(f"{path}: no readable per-pair results ({error})") from error
-    return frozenset(
-        (int(row["sequence"]), int(row["src_frame"]), int(row["ref_frame"]))
+    return {
+        (int(row["sequence"]), int(row["src_frame"]), int(row["ref_frame"])): row
         for row in rows
-        if row.get("method") == METHOD and row.get("success") in ("1", "True", "true")
-    )
+        if row.get("method") == method
+    }
+
+
+def _succeeded(row: Mapping[str, str]) -> bool:
+    return row.get("success") in ("1", "True", "true")
+
+
+def registered_pairs(path: Path, method: str = METHOD) -> frozenset[tuple[int, int, int]]:
+    """pairs.csv of an evaluation -> (sequence, src_frame, ref_frame) of every pair `method` registered."""
+    return frozenset(key for key, row in _pair_rows(path, method).items() if _succeeded(row))
 
 
 def abstains(figures: ValFigures) -> bool:
@@ -127,6 +148,67 @@ def decide(
     if gained > lost and chance <= max_chance:
         return True, figures
     return False, f"no clear gain on val: {figures}"
+
+
+def threshold_error(row: Mapping[str, str]) -> float:
+    """A pair's pose error in units of the success thresholds: RTE / 2 m + RRE / 5 deg (a failure
+    that left no pose counts as infinitely far)."""
+    try:
+        error = float(row["rte_cm"]) / (100.0 * SUCCESS_RTE_M) + float(row["rre_deg"]) / SUCCESS_RRE_DEG
+    except (KeyError, TypeError, ValueError):
+        return math.inf
+    return error if math.isfinite(error) else math.inf
+
+
+def decide_refinement(eval_dir: str | Path, max_chance: float = MAX_CHANCE) -> tuple[bool, str]:
+    """A val evaluation with the rows dfgat and dfgat_icp -> (recommend the ICP refinement, why):
+    recommended when it registers at least as many of the val pairs and its pose is closer to the
+    ground truth on clearly more pairs than it is farther (`chance_of_gain` at most `max_chance`)."""
+    path = Path(eval_dir) / "pairs.csv"
+    plain, refined = _pair_rows(path, METHOD), _pair_rows(path, REFINED_METHOD)
+    if not plain or not refined:
+        raise ValueError(
+            f"{path}: needs the rows {METHOD} and {REFINED_METHOD} (methods=[{METHOD},{REFINED_METHOD}])"
+        )
+    shared = sorted(set(plain) & set(refined))
+    plain_done = {key for key in shared if _succeeded(plain[key])}
+    refined_done = {key for key in shared if _succeeded(refined[key])}
+    gained, lost = len(refined_done - plain_done), len(plain_done - refined_done)
+    closer = sum(threshold_error(refined[key]) < threshold_error(plain[key]) for key in shared)
+    farther = sum(threshold_error(refined[key]) > threshold_error(plain[key]) for key in shared)
+    chance = chance_of_gain(closer, farther)
+    median_rre = [
+        float(np.median([float(rows[key]["rre_deg"]) for key in shared])) for rows in (plain, refined)
+    ]
+    figures = (
+        f"val success {100.0 * len(plain_done) / len(shared):.1f} -> {100.0 * len(refined_done) / len(shared):.1f} % "
+        f"({gained} gained, {lost} lost), median RRE {median_rre[0]:.2f} -> {median_rre[1]:.2f} deg, "
+        f"closer on {closer} of {len(shared)} pairs, farther on {farther}, chance {chance:.2f}"
+    )
+    if gained >= lost and closer > farther and chance <= max_chance:
+        return True, figures
+    return False, f"no clear gain on val: {figures}"
+
+
+def choose_refinement(options: Mapping[str, Any]) -> dict[str, Any]:
+    """The recipe stage `refinement`: read the val evaluation `eval` (rows dfgat and dfgat_icp of the
+    kept bundle; or `verdict`, the keep record whose kept bundle's val evaluation it is) and write to
+    `out` (JSON) whether the drive's pose should be refined by ICP, and why."""
+    if not options.get("out") or not (options.get("eval") or options.get("verdict")):
+        raise ValueError(f"refinement stage: needs out and eval or verdict (got {sorted(options)})")
+    eval_dir = options.get("eval") or read_verdict(str(options["verdict"])).kept_eval
+    refine, reason = decide_refinement(str(eval_dir), float(options.get("max_chance", MAX_CHANCE)))
+    record = {"refine": refine, "reason": reason, "eval": str(eval_dir)}
+    atomic_write_text(Path(str(options["out"])), json.dumps(record, indent=2) + "\n")
+    log.info("pose: %s (%s)", "with ICP" if refine else "without ICP", reason)
+    return record
+
+
+def describe_refinement(record: Mapping[str, Any]) -> str:
+    """The pose part of the recipe's last line."""
+    if record["refine"]:
+        return f"pose refined by ICP (dfgat-register --icp; {record['reason']})"
+    return f"pose without ICP ({record['reason']})"
 
 
 def verdict_path(out: str | Path) -> Path:
@@ -207,7 +289,15 @@ def kept_summary(options: Mapping[str, Any]) -> dict[str, Any]:
     if not verdicts:
         raise ValueError("kept stage: needs verdicts (the kept bundles of the keep steps)")
     line = describe_kept(verdicts, str(options.get("start_name") or "the start"))
+    refinement = None
+    if options.get("refinement"):
+        path = Path(str(options["refinement"]))
+        try:
+            refinement = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as error:
+            raise ValueError(f"{path}: not a readable refinement record ({error})") from error
+        line += "; " + describe_refinement(refinement)
     out = options.get("out")
     if out:
         atomic_write_text(Path(str(out)), line + "\n")
-    return {"say": line, "verdicts": [asdict(v) for v in verdicts]}
+    return {"say": line, "verdicts": [asdict(v) for v in verdicts], "refinement": refinement}

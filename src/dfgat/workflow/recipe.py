@@ -46,7 +46,7 @@ from dfgat.workflow.choose import bundle_best
 from dfgat.workflow.evaluation import evaluate_registration
 from dfgat.workflow.handover import chosen_checkpoint
 from dfgat.workflow.job import env_secrets, secrets_handed_down, without_secrets
-from dfgat.workflow.keep import keep_better, kept_summary
+from dfgat.workflow.keep import choose_refinement, keep_better, kept_summary
 from dfgat.workflow.matcher_metrics import test_matcher
 from dfgat.workflow.stages import build_pairs, extract_keypoints, synthesise
 from dfgat.workflow.steps import STEP_RECORDS, Step, check_settings, is_done, record_step
@@ -98,6 +98,7 @@ STAGES: dict[str, Stage] = {
     "bundle": Stage(bundle, skip_when_done=True),
     "keep": Stage(keep_better),
     "kept": Stage(kept_summary),
+    "refinement": Stage(choose_refinement),
     "bundle_best": Stage(bundle_best, skip_when_done=True),
     "report": Stage(report),
 }
