@@ -178,7 +178,7 @@ def decide_refinement(eval_dir: str | Path, max_chance: float = MAX_CHANCE) -> t
     farther = sum(threshold_error(refined[key]) > threshold_error(plain[key]) for key in shared)
     chance = chance_of_gain(closer, farther)
     median_rre = [
-        float(np.median([float(rows[key]["rre_deg"]) for key in shared])) for rows in (plain, refined)
+        float(np.nanmedian([float(rows[key]["rre_deg"]) for key in shared])) for rows in (plain, refined)
     ]
     figures = (
         f"val success {100.0 * len(plain_done) / len(shared):.1f} -> {100.0 * len(refined_done) / len(shared):.1f} % "
