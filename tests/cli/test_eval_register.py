@@ -28,7 +28,14 @@ from dfgat.metrics.registration import CM_PER_M, is_success, transform_errors
 from dfgat.models.backbone import KPConvBackbone
 from dfgat.models.matcher import DFGATMatcher
 from dfgat.pipelines.poses import RegistrationResult
-from dfgat.weights import DEFAULT_WEIGHTS, MODEL_CARD, export_weights, load_weights
+from dfgat.weights import (
+    DEFAULT_WEIGHTS,
+    MODEL_CARD,
+    SHIPPED_BUNDLES,
+    export_weights,
+    load_weights,
+    weights_path,
+)
 from helpers.configs import compose_config
 from helpers.paths import SHARED_REAL
 
@@ -279,6 +286,24 @@ def test_shipped_weights_load_and_have_a_model_card():
         assert needed in card
 
 
+def test_the_bundles_dfgat_ships_are_found_by_name_and_a_file_of_that_name_wins(tmp_path, monkeypatch):
+    """weights=multisensor (recipe=campaign's bundle, 512 keypoints) and weights=shipped resolve to
+    the package's files wherever dfgat runs; a file called `multisensor` in the working directory is
+    taken as the path it is; both bundles are in the model card."""
+    assert weights_path(None) == weights_path("shipped") == DEFAULT_WEIGHTS
+    multisensor = load_weights("multisensor")
+    assert multisensor.path == SHIPPED_BUNDLES["multisensor"] and multisensor.path.stat().st_size < 20 * 2**20
+    assert multisensor.inference["num_keypoints"] == 512 and multisensor.inference["keypoint_radius"] == 1.5
+    assert "recipe=campaign" in multisensor.metadata["commands"]
+    card = MODEL_CARD.read_text()
+    assert "dfgat_multisensor.pt" in card and "weights=multisensor" in card
+    monkeypatch.chdir(tmp_path)
+    Path("multisensor").write_bytes(b"not a bundle")
+    assert weights_path("multisensor") == Path("multisensor")
+    with pytest.raises(CheckpointError, match="multisensor"):
+        load_weights("multisensor")
+
+
 # ---------------------------------------------------------------------------------------------
 # dfgat-register
 
@@ -410,6 +435,21 @@ def test_register_real_scans_at_a_new_heading(tmp_path, capsys):
 
     image = np.asarray(Image.open(tmp_path / "m.png").convert("RGB"))
     assert image.ndim == 3 and image.std() > 0
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data/real/hdl64 is not present")
+def test_register_with_the_multisensor_bundle_by_name(tmp_path, capsys):
+    """`--weights multisensor` registers the turned real pair, refined by ICP as the fine-tune recipe
+    recommends indoors (`--icp`)."""
+    source, target, truth = turned_real_pair(tmp_path, seed=1)
+    out = tmp_path / "pose"
+    assert (
+        register_main([str(source), str(target), "--weights", "multisensor", "--icp", "--out", f"{out}/"])
+        == 0
+    )
+    rte, rre = transform_errors(np.loadtxt(out / "transform.txt"), truth)
+    assert rte < 0.2 and rre < 0.5, (rte, rre)
+    assert "ICP: fitness" in capsys.readouterr().out
 
 
 # ---------------------------------------------------------------------------------------------

@@ -43,9 +43,9 @@ def journal_key(
     methods (as a set: the benchmark runs them in the registry's order whatever order they are
     given in) and every setting that changes a result."""
     from dfgat.files.digests import file_sha1
-    from dfgat.weights import DEFAULT_WEIGHTS
+    from dfgat.weights import weights_path
 
-    weights = Path(settings.weights or DEFAULT_WEIGHTS).expanduser()
+    weights = weights_path(settings.weights)
     return {
         "weights_sha1": file_sha1(weights) if weights.is_file() else None,
         **{

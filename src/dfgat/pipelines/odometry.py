@@ -176,10 +176,10 @@ class DriveRegistration:
         from dfgat.files.digests import file_sha1
         from dfgat.pipelines.drive_odometry import DriveOdometrySettings, settings_record
         from dfgat.pipelines.loops import LoopSettings
-        from dfgat.weights import DEFAULT_WEIGHTS
+        from dfgat.weights import weights_path
 
         settings = dict(settings)
-        self.weights = Path(settings.pop("weights") or DEFAULT_WEIGHTS).expanduser()
+        self.weights = weights_path(settings.pop("weights") or None)
         self.device = str(settings.pop("device"))
         self.loops = checked_dataclass(
             LoopSettings, settings.pop("loops", None), "odometry.registration.loops"

@@ -45,6 +45,12 @@ FORMAT = "dfgat-weights/1"
 BUNDLE_KEYS = ("backbone_config", "matcher_config", "backbone_state", "matcher_state")
 WEIGHTS_DIR = Path(__file__).resolve().parent
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "dfgat_synthetic.pt"
+# the bundles that ship, by the names `weights=` and `--weights` take (MODEL_CARD.md: what each is for)
+SHIPPED_BUNDLES = {
+    "shipped": DEFAULT_WEIGHTS,
+    # recipe=campaign's bundle: better zero-shot on solid-state and rosette sensors, not the default
+    "multisensor": WEIGHTS_DIR / "dfgat_multisensor.pt",
+}
 MODEL_CARD = WEIGHTS_DIR / "MODEL_CARD.md"
 # what the matcher was trained on: keypoints per cloud, the non-maximum suppression radius of their
 # selection, the raw points per patch (PointNet encoder) and the confidence a match needs
@@ -332,9 +338,9 @@ def export_weights(
 
 def starting_network(path: str | Path, network: str) -> torch.nn.Module:
     """The network a fine-tuning run starts from (`init_weights=`): `network` "backbone" or "matcher"
-    of a weights bundle ("shipped" = the shipped bundle), or of a checkpoint of the command that
+    of a weights bundle (a name of SHIPPED_BUNDLES or a path), or of a checkpoint of the command that
     trains it (dfgat-train-backbone, dfgat-train). In eval mode, float32, on the CPU."""
-    path = DEFAULT_WEIGHTS if str(path) == "shipped" else Path(path).expanduser()
+    path = weights_path(path)
     if network not in ("backbone", "matcher"):
         raise ValueError(f"network={network!r}: expected 'backbone' or 'matcher'")
     record = read_checkpoint(path, "weights bundle or checkpoint")
@@ -345,12 +351,24 @@ def starting_network(path: str | Path, network: str) -> torch.nn.Module:
     return matcher_from_state(record, path)
 
 
+def weights_path(name_or_path: str | Path | None) -> Path:
+    """A bundle's path from what a user gives: None or "shipped" (the default bundle), another name of
+    SHIPPED_BUNDLES ("multisensor"), or a path (a file of that name in the working directory wins)."""
+    if name_or_path is None:
+        return DEFAULT_WEIGHTS
+    path = Path(name_or_path).expanduser()
+    if str(name_or_path) in SHIPPED_BUNDLES and not path.is_file():
+        return SHIPPED_BUNDLES[str(name_or_path)]
+    return path
+
+
 def load_weights(path: str | Path | None = None, device: torch.device | str = "cpu") -> Weights:
-    """A bundle (default: the shipped one) -> Weights, networks in float32 eval mode on `device`."""
-    path = Path(path).expanduser() if path is not None else DEFAULT_WEIGHTS
-    if not path.is_file() and path == DEFAULT_WEIGHTS:
+    """A bundle (default: the shipped one; a name of SHIPPED_BUNDLES or a path) -> Weights, networks
+    in float32 eval mode on `device`."""
+    path = weights_path(path)
+    if not path.is_file() and path in SHIPPED_BUNDLES.values():
         raise CheckpointError(
-            f"{path}: no such weights file (the shipped weights are missing: reinstall dfgat)"
+            f"{path}: no such weights file (a bundle dfgat ships is missing: reinstall dfgat)"
         )
     return weights_from_bundle(read_checkpoint(path, "dfgat weights file"), path, device)
 

@@ -12,11 +12,11 @@ from dfgat.workflow.job import log
 
 def bundle(options: Mapping[str, Any]) -> Path:
     """A weights bundle of a backbone and a matcher checkpoint, either of them also a bundle
-    (`shipped`: the shipped one) whose network is taken (python -m dfgat.weights export)."""
-    from dfgat.weights import DEFAULT_WEIGHTS, export_weights
+    (`shipped`, `multisensor`: a bundle dfgat ships) whose network is taken (python -m dfgat.weights export)."""
+    from dfgat.weights import export_weights, weights_path
 
     def named(key: str) -> str:
-        return str(DEFAULT_WEIGHTS) if str(options[key]) == "shipped" else str(options[key])
+        return str(weights_path(str(options[key])))
 
     metadata = {key: options[key] for key in ("data", "commands") if options.get(key)}
     inference = (

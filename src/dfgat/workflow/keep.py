@@ -232,7 +232,7 @@ def keep_better(options: Mapping[str, Any]) -> dict[str, Any]:
     (the start's) or start_verdict (the record of the stage that kept the start: the val
     evaluation of what it kept is the start's), out (where the kept bundle goes), max_chance
     (default MAX_CHANCE)."""
-    from dfgat.weights import DEFAULT_WEIGHTS
+    from dfgat.weights import weights_path
 
     missing = [
         key for key in ("network", "start", "candidate", "candidate_eval", "out") if not options.get(key)
@@ -242,7 +242,7 @@ def keep_better(options: Mapping[str, Any]) -> dict[str, Any]:
     if missing:
         raise ValueError(f"keep stage: needs {', '.join(missing)} (got {sorted(options)})")
     network = str(options["network"])
-    start = DEFAULT_WEIGHTS if str(options["start"]) == "shipped" else Path(str(options["start"]))
+    start = weights_path(str(options["start"]))
     candidate, out = Path(str(options["candidate"])), Path(str(options["out"]))
     start_eval = str(options.get("start_eval") or read_verdict(str(options["start_verdict"])).kept_eval)
     start_figures = read_val_figures(start_eval)
