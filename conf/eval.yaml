@@ -20,7 +20,7 @@ tags: [eval]
 seed: 0
 torch_threads: null
 device: cpu
-weights: null       # a dfgat weights bundle (python -m dfgat.weights export); null = the shipped one
+weights: null       # a dfgat weights bundle (python -m dfgat.weights export) or multisensor; null = the shipped default
 backbone_ckpt: null # a dfgat-train-backbone checkpoint in place of the bundle's backbone
 matcher_ckpt: null  # a dfgat-train checkpoint in place of the bundle's matcher (trained on that backbone's cache)
 mdgat_ckpt: null    # a dfgat-train checkpoint with model/encoder=mdgat: the MDGAT-style row (skipped without)

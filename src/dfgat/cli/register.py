@@ -137,7 +137,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="look for no loop closures (revisits registered into the pose graph; on by default)",
     )
     parser.add_argument(
-        "--weights", default=None, help="a dfgat weights bundle (default: the shipped weights)"
+        "--weights",
+        default=None,
+        help="a dfgat weights bundle: a path, or multisensor (default: the shipped default bundle)",
     )
     parser.add_argument("--icp", action="store_true", help="refine the pose with point-to-plane ICP")
     parser.add_argument(
