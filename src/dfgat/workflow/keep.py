@@ -17,9 +17,10 @@ The pose stage is chosen for the drive the same way (`choose_refinement`): DFGAT
 point-to-plane ICP (`dfgat-register --icp`, the eval row dfgat_icp) is recommended when, on the val
 pairs, it registers no fewer of them and brings the pose closer to the ground truth on more pairs
 than a coin would (the same sign test, on each pair's error in units of the success thresholds). In
-small scenes a 0.3 m voxel grid leaves the coarse pose about a degree off (the synthetic indoor
-walks: median RRE 0.7-0.9 deg, some pairs past 5), which ICP on the full clouds removes; on a drive
-whose ground truth is itself ICP-refined the errors favour ICP somewhat, the success counts do not.
+small scenes the backbone's 0.5 m first voxel grid leaves the coarse pose about a degree off (the
+synthetic indoor walks: median RRE 0.7-1.7 deg, some pairs past 5), which ICP on the full clouds
+removes; on a drive whose ground truth is itself ICP-refined the errors favour ICP somewhat, the
+success counts do not.
 """
 
 from __future__ import annotations
