@@ -33,6 +33,7 @@ import shutil
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -52,53 +53,66 @@ FEATURE_POOR = {
 }
 
 
-def drive_name(
-    route: str,
-    sensor: str,
-    frames: int,
-    seed: int,
-    feature_poor: bool,
-    range_noise: float | None,
-    motion_skew: bool = False,
-) -> str:
-    """The drive's folder name under data/loop_drives/ (and its results' under --out)."""
-    name = f"{route}_{sensor}_{frames}_s{seed}"
-    name += "_poor" if feature_poor else ""
-    name += f"_noise{range_noise:g}" if range_noise is not None else ""
-    return name + ("_skew" if motion_skew else "")
+@dataclass(frozen=True)
+class LoopDrive:
+    """One synthetic drive of this bench: what `dfgat-synth` is given, and its folder name under
+    data/loop_drives/ (and its results' under --out)."""
+
+    route: str
+    sensor: str
+    frames: int
+    seed: int
+    feature_poor: bool
+    range_noise: float | None
+    motion_skew: bool = False
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> LoopDrive:
+        """The drive the bench's --route, --sensor, ... options name (--motion-skew where it has one)."""
+        return cls(
+            args.route,
+            args.sensor,
+            args.frames,
+            args.seed,
+            args.feature_poor,
+            args.range_noise,
+            getattr(args, "motion_skew", False),
+        )
+
+    @property
+    def name(self) -> str:
+        name = f"{self.route}_{self.sensor}_{self.frames}_s{self.seed}"
+        name += "_poor" if self.feature_poor else ""
+        name += f"_noise{self.range_noise:g}" if self.range_noise is not None else ""
+        return name + ("_skew" if self.motion_skew else "")
+
+    @property
+    def root(self) -> Path:
+        return REPO / "data" / "loop_drives" / self.name
 
 
-def synthesise(
-    name: str,
-    route: str,
-    sensor: str,
-    frames: int,
-    seed: int,
-    feature_poor: bool,
-    range_noise: float | None,
-    motion_skew: bool = False,
-) -> Path:
-    root = REPO / "data" / "loop_drives" / name
+def synthesise(drive: LoopDrive) -> Path:
+    """dfgat-synth the drive into `drive.root` (scans already written are kept) -> that root."""
     command = [
         str(BIN / "dfgat-synth"),
         "data=synthetic",
-        f"sensor={sensor}",
-        f"data.root={root}",
+        f"sensor={drive.sensor}",
+        f"data.root={drive.root}",
         "data.sequences=[0]",
-        f"data.generator.frames_per_sequence={frames}",
-        f"data.generator.route={route}",
-        f"data.generator.seed={seed}",
+        f"data.generator.frames_per_sequence={drive.frames}",
+        f"data.generator.route={drive.route}",
+        f"data.generator.seed={drive.seed}",
         "birds_eye_png=false",
-        f"hydra.run.dir={REPO / 'logs' / 'loops' / name / 'synth'}",
+        f"hydra.run.dir={REPO / 'logs' / 'loops' / drive.name / 'synth'}",
     ]
-    if feature_poor:
+    if drive.feature_poor:
         command += [f"+data.generator.scene.{key}={value}" for key, value in FEATURE_POOR.items()]
-    if range_noise is not None:
-        command.append(f"sensor.range_noise_std={range_noise}")
-    if motion_skew:
+    if drive.range_noise is not None:
+        command.append(f"sensor.range_noise_std={drive.range_noise}")
+    if drive.motion_skew:
         command.append("data.generator.motion_skew=true")
     subprocess.run(command, check=True, cwd=REPO)
-    return root
+    return drive.root
 
 
 def aligned_ate(estimate: np.ndarray, truth: np.ndarray) -> float:
@@ -231,22 +245,12 @@ def main() -> int:
     from dfgat.geometry.se3 import invert
     from dfgat.pipelines.odometry import kiss_icp_odometry
 
-    name = drive_name(
-        args.route, args.sensor, args.frames, args.seed, args.feature_poor, args.range_noise, args.motion_skew
-    )
+    loop_drive = LoopDrive.from_args(args)
+    name = loop_drive.name
     out_name = name + (f"_kf{args.keyframe_every}" if args.keyframe_every != 5 else "")
     out = args.out / out_name  # the drive is synthesised once (`name`), posed per keyframe spacing
     out.mkdir(parents=True, exist_ok=True)
-    root = synthesise(
-        name,
-        args.route,
-        args.sensor,
-        args.frames,
-        args.seed,
-        args.feature_poor,
-        args.range_noise,
-        args.motion_skew,
-    )
+    root = synthesise(loop_drive)
     drive = KittiOdometry(root)[0]
     truth_all = invert(drive.lidar_poses[0]) @ drive.lidar_poses
     frames = np.arange(0, len(drive), args.keyframe_every)

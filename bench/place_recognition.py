@@ -180,14 +180,10 @@ def main() -> int:
     from dfgat.geometry.se3 import invert
     from dfgat.pipelines.loops import travelled
 
-    name = loop_drive.drive_name(
-        args.route, args.sensor, args.frames, args.seed, args.feature_poor, args.range_noise
-    )
-    root = REPO / "data" / "loop_drives" / name
+    wanted = loop_drive.LoopDrive.from_args(args)
+    name, root = wanted.name, wanted.root
     if not (root / "sequences").is_dir():
-        loop_drive.synthesise(
-            name, args.route, args.sensor, args.frames, args.seed, args.feature_poor, args.range_noise
-        )
+        loop_drive.synthesise(wanted)
     drive = KittiOdometry(root)[0]
     poses = invert(drive.lidar_poses[0]) @ drive.lidar_poses
     frames = np.arange(0, len(drive), args.keyframe_every)

@@ -190,7 +190,7 @@ def refine_edge(
 def chain_poses(num_scans: int, edges: list[Edge]) -> tuple[np.ndarray, dict[str, int]]:
     """Poses from the edges, scan by scan: by the consecutive edge when trusted, else by the nearest
     trusted skip edge, else by the consecutive edge as it is (counted 'untrusted')."""
-    poses, posed, _ = _chain(num_scans, edges, None)
+    poses, posed, _, _ = _chain(num_scans, edges, None)
     return poses, posed
 
 
@@ -207,24 +207,50 @@ def motion_prior_edges(
     a block along a street of facades), it is replaced by an untrusted edge of that prediction, so
     one failed keyframe costs the chain a speed change, not a wrong turn. The first two scans have
     no step before and keep their edges. -> (edges, how many were replaced)."""
-    _, _, replaced = _chain(num_scans, edges, settings)
-    return [replaced.get(id(e), e) for e in edges], len(replaced)
+    return _chain(num_scans, edges, settings)[2:]
+
+
+def _predicted_edge(poses: np.ndarray, edge: Edge, prior: DriveOdometrySettings) -> Edge | None:
+    """The motion prior for scan `edge.source` >= 2, its earlier scans' `poses` chained: None when
+    the untrusted `edge` lands within the prior of the step before repeated, else the untrusted
+    edge of that repeated step."""
+    from dfgat.geometry.se3 import invert
+
+    index = edge.source
+    predicted = poses[index - 1] @ invert(poses[index - 2]) @ poses[index - 1]
+    step_m = float(np.linalg.norm(poses[index - 1][:3, 3] - poses[index - 2][:3, 3]))
+    metres, degrees = pose_difference(predicted, poses[edge.target] @ edge.transformation)
+    far = (
+        metres > prior.motion_prior_m + prior.motion_prior_share * step_m or degrees > prior.motion_prior_deg
+    )
+    if not far:
+        return None
+    log.warning(
+        "scan %d: no edge trusted, and its nearest (to scan %d) lands %.1f m / %.1f deg from the step "
+        "before repeated: chained by that step instead",
+        index,
+        edge.target,
+        metres,
+        degrees,
+    )
+    return Edge(
+        index, edge.target, invert(poses[edge.target]) @ predicted, edge.icp_fitness, False, PREDICTED
+    )
 
 
 def _chain(
     num_scans: int, edges: list[Edge], prior: DriveOdometrySettings | None
-) -> tuple[np.ndarray, dict[str, int], dict[int, Edge]]:
+) -> tuple[np.ndarray, dict[str, int], list[Edge], int]:
     """The chain of `chain_poses`, with the motion prior of `motion_prior_edges` when `prior` gives
-    its settings -> (poses, how each scan was posed, {id of an edge replaced: its replacement})."""
-    from dfgat.geometry.se3 import invert
-
+    its settings -> (poses, how each scan was posed, the edges with the replaced ones swapped in
+    place, how many were replaced)."""
     by_source: dict[int, list[Edge]] = {}
     for edge in edges:
         by_source.setdefault(edge.source, []).append(edge)
     poses = np.tile(np.eye(4), (num_scans, 1, 1))
     posed = dict.fromkeys(POSED_BY, 0)
     posed["first"] = 1 if num_scans else 0
-    replaced: dict[int, Edge] = {}
+    replaced: dict[int, Edge] = {}  # id of an edge replaced -> its replacement
     for index in range(1, num_scans):
         candidates = sorted(by_source.get(index, []), key=lambda e: index - e.target)
         trusted = [e for e in candidates if e.trusted]
@@ -234,34 +260,13 @@ def _chain(
         elif candidates:
             edge = candidates[0]
             posed["untrusted"] += 1
-            if prior is not None and index >= 2:
-                predicted = poses[index - 1] @ invert(poses[index - 2]) @ poses[index - 1]
-                step_m = float(np.linalg.norm(poses[index - 1][:3, 3] - poses[index - 2][:3, 3]))
-                metres, degrees = pose_difference(predicted, poses[edge.target] @ edge.transformation)
-                if metres > prior.motion_prior_m + prior.motion_prior_share * step_m or (
-                    degrees > prior.motion_prior_deg
-                ):
-                    log.warning(
-                        "scan %d: no edge trusted, and its nearest (to scan %d) lands %.1f m / %.1f deg "
-                        "from the step before repeated: chained by that step instead",
-                        index,
-                        edge.target,
-                        metres,
-                        degrees,
-                    )
-                    substitute = Edge(
-                        index,
-                        edge.target,
-                        invert(poses[edge.target]) @ predicted,
-                        edge.icp_fitness,
-                        False,
-                        PREDICTED,
-                    )
-                    replaced[id(edge)] = edge = substitute
+            substitute = _predicted_edge(poses, edge, prior) if prior is not None and index >= 2 else None
+            if substitute is not None:
+                replaced[id(edge)] = edge = substitute
         else:
             raise ValueError(f"scan {index} has no edge to an earlier scan")
         poses[index] = poses[edge.target] @ edge.transformation
-    return poses, posed, replaced
+    return poses, posed, [replaced.get(id(e), e) for e in edges], len(replaced)
 
 
 class _Window:
@@ -374,8 +379,7 @@ def register_drive(
         raise ValueError("a drive needs at least one scan")
     wanted = [(i, i - d) for i in range(1, num_scans) for d in range(1, settings.skip + 1) if i - d >= 0]
     edges = list(register_edges(read_scan, wanted, pipeline, settings, journal, progress).values())
-    poses, posed, replaced = _chain(num_scans, edges, settings)  # the chain, its motion prior applied
-    edges, predicted = [replaced.get(id(e), e) for e in edges], len(replaced)
+    poses, posed, edges, predicted = _chain(num_scans, edges, settings)  # its motion prior applied
     disagreeing = [
         e
         for e in edges

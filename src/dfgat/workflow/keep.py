@@ -92,18 +92,18 @@ def read_val_figures(eval_dir: str | Path) -> ValFigures:
     )
 
 
-def _pair_rows(path: Path, method: str) -> dict[tuple[int, int, int], dict[str, str]]:
-    """pairs.csv of an evaluation -> {(sequence, src_frame, ref_frame): its row} of one method."""
+def _pair_rows(path: Path) -> dict[str, dict[tuple[int, int, int], dict[str, str]]]:
+    """pairs.csv of an evaluation -> {method: {(sequence, src_frame, ref_frame): its row}}."""
     try:
         with path.open(newline="") as handle:
             rows = list(csv.DictReader(handle))
     except OSError as error:
         raise ValueError(f"{path}: no readable per-pair results ({error})") from error
-    return {
-        (int(row["sequence"]), int(row["src_frame"]), int(row["ref_frame"])): row
-        for row in rows
-        if row.get("method") == method
-    }
+    by_method: dict[str, dict[tuple[int, int, int], dict[str, str]]] = {}
+    for row in rows:
+        key = (int(row["sequence"]), int(row["src_frame"]), int(row["ref_frame"]))
+        by_method.setdefault(row.get("method", ""), {})[key] = row
+    return by_method
 
 
 def _succeeded(row: Mapping[str, str]) -> bool:
@@ -112,7 +112,7 @@ def _succeeded(row: Mapping[str, str]) -> bool:
 
 def registered_pairs(path: Path, method: str = METHOD) -> frozenset[tuple[int, int, int]]:
     """pairs.csv of an evaluation -> (sequence, src_frame, ref_frame) of every pair `method` registered."""
-    return frozenset(key for key, row in _pair_rows(path, method).items() if _succeeded(row))
+    return frozenset(key for key, row in _pair_rows(path).get(method, {}).items() if _succeeded(row))
 
 
 def abstains(figures: ValFigures) -> bool:
@@ -166,7 +166,8 @@ def decide_refinement(eval_dir: str | Path, max_chance: float = MAX_CHANCE) -> t
     recommended when it registers at least as many of the val pairs and its pose is closer to the
     ground truth on clearly more pairs than it is farther (`chance_of_gain` at most `max_chance`)."""
     path = Path(eval_dir) / "pairs.csv"
-    plain, refined = _pair_rows(path, METHOD), _pair_rows(path, REFINED_METHOD)
+    rows = _pair_rows(path)
+    plain, refined = rows.get(METHOD), rows.get(REFINED_METHOD)
     if not plain or not refined:
         raise ValueError(
             f"{path}: needs the rows {METHOD} and {REFINED_METHOD} (methods=[{METHOD},{REFINED_METHOD}])"
